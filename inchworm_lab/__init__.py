@@ -1,0 +1,3 @@
+"""inchworm-lab: run, film, model and replay SMA inchworm locomotion experiments."""
+
+__version__ = "0.1.0"

@@ -1,0 +1,161 @@
+"""Robot parameters: one frozen, validated record with units in every field name.
+
+Lengths are in centimetres and masses in grams because the paper states its robot in those
+units (sigma_min = 6.636 cm, rho0 = 4.8 g/cm) and its actuation amplitudes A multiply a beta
+density whose heights are in cm. Outputs at the CLI boundary are converted to mm.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import tomllib
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any
+
+FRICTION_RULES = ("contact-length", "tangent-angle")
+
+
+class ParameterError(ValueError):
+    """A parameter set that cannot describe a physical robot."""
+
+
+@dataclass(frozen=True)
+class RobotParams:
+    """Shape, mass and friction parameters of one SMA inchworm.
+
+    Attributes (units in the names):
+        alpha, beta: beta-density exponents of each actuator's bump (both > 1).
+        sigma_min_cm: feet distance under maximal actuation of both sides; the support
+            length of each bump.
+        length_cm: body length L (feet distance with no actuation).
+        rho0_g_per_cm: linear mass density along the arclength.
+        a_max_cm: maximal actuation amplitude (the paper's a-bar).
+        mu_high_g_per_cm_s, mu_low_g_per_cm_s: viscous friction per unit projected contact
+            length (force = mu * velocity * length), for the high- and low-friction state.
+        f_gnd_cm: height below which a body point counts as touching the ground.
+        c_min_cm: minimum foot contact length (the paper's c-bar_min).
+        friction_rule: how a foot picks mu_high or mu_low (see docs/model.md):
+            "contact-length" (paper sec. IV: a foot whose contact was corrected up to c_min
+            slides on its low-friction element) or "tangent-angle" (paper sec. II: the foot
+            tangent angle against the critical DFM angle).
+        dfm_critical_angle_deg: psi*, used by the "tangent-angle" rule.
+        gain_left, gain_right: actuation amplitude A per unit of normalised command (duty)
+            on each side, so A = gain * command; used when a board signal drives the model.
+    """
+
+    alpha: float = 2.0
+    beta: float = 2.3
+    sigma_min_cm: float = 6.636
+    length_cm: float = 8.9
+    rho0_g_per_cm: float = 4.8
+    a_max_cm: float = 0.75
+    mu_high_g_per_cm_s: float = 40.0
+    mu_low_g_per_cm_s: float = 10.0
+    f_gnd_cm: float = 0.05
+    c_min_cm: float = 0.2
+    friction_rule: str = "contact-length"
+    dfm_critical_angle_deg: float = 53.13010235415598
+    gain_left: float = 0.75
+    gain_right: float = 0.75
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if f.type in ("float", float):
+                if isinstance(v, bool) or not isinstance(v, (int, float)):
+                    raise ParameterError(f"{f.name} must be a number, got {v!r}")
+                if not math.isfinite(v):
+                    raise ParameterError(f"{f.name} must be finite, got {v!r}")
+                object.__setattr__(self, f.name, float(v))
+        if self.alpha <= 1.0 or self.beta <= 1.0:
+            raise ParameterError(
+                f"alpha and beta must both be > 1 (got alpha={self.alpha}, beta={self.beta}): "
+                "with an exponent <= 1 the beta bump does not return to the ground at its end "
+                "and its arclength is infinite or undefined"
+            )
+        if self.sigma_min_cm <= 0:
+            raise ParameterError(f"sigma_min_cm must be > 0, got {self.sigma_min_cm}")
+        if not self.sigma_min_cm < self.length_cm:
+            raise ParameterError(
+                f"length_cm ({self.length_cm}) must exceed sigma_min_cm ({self.sigma_min_cm})"
+            )
+        for name in ("rho0_g_per_cm", "a_max_cm", "mu_high_g_per_cm_s", "mu_low_g_per_cm_s",
+                     "gain_left", "gain_right"):
+            if getattr(self, name) <= 0:
+                raise ParameterError(f"{name} must be > 0, got {getattr(self, name)}")
+        if self.mu_low_g_per_cm_s > self.mu_high_g_per_cm_s:
+            raise ParameterError(
+                f"mu_low_g_per_cm_s ({self.mu_low_g_per_cm_s}) exceeds mu_high_g_per_cm_s "
+                f"({self.mu_high_g_per_cm_s})"
+            )
+        if self.f_gnd_cm < 0 or self.c_min_cm < 0:
+            raise ParameterError("f_gnd_cm and c_min_cm must be >= 0")
+        if self.c_min_cm >= 0.5 * (self.length_cm - self.sigma_min_cm) + self.sigma_min_cm / 2:
+            raise ParameterError(f"c_min_cm ({self.c_min_cm}) is longer than half the body")
+        if self.friction_rule not in FRICTION_RULES:
+            raise ParameterError(
+                f"friction_rule must be one of {FRICTION_RULES}, got {self.friction_rule!r}"
+            )
+        if not 0.0 < self.dfm_critical_angle_deg < 90.0:
+            raise ParameterError("dfm_critical_angle_deg must lie in (0, 90)")
+
+    # -- derived quantities -------------------------------------------------------------
+    @property
+    def mass_g(self) -> float:
+        """Total mass: the arclength constraint fixes it at rho0 * L for every shape."""
+        return self.rho0_g_per_cm * self.length_cm
+
+    @property
+    def max_stretch_cm(self) -> float:
+        """L - sigma_min: the largest possible feet offset Delta-lambda (at A = 0)."""
+        return self.length_cm - self.sigma_min_cm
+
+    def replace(self, **changes: Any) -> RobotParams:
+        return dataclasses.replace(self, **changes)
+
+    def as_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    def cache_key(self) -> str:
+        """A stable text of the shape-defining fields (friction does not change the shape)."""
+        keys = ("alpha", "beta", "sigma_min_cm", "length_cm")
+        return json.dumps({k: repr(getattr(self, k)) for k in keys}, sort_keys=True)
+
+    # -- TOML ---------------------------------------------------------------------------
+    @classmethod
+    def from_toml(cls, path: str | Path) -> RobotParams:
+        path = Path(path)
+        try:
+            data = tomllib.loads(path.read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            raise ParameterError(f"calibration file not found: {path}") from None
+        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+            raise ParameterError(f"{path} is not valid TOML: {exc}") from None
+        table = data.get("robot", data)
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(table) - known)
+        if unknown:
+            raise ParameterError(
+                f"{path}: unknown parameter(s) {unknown}; known: {sorted(known)}"
+            )
+        try:
+            return cls(**table)
+        except ParameterError as exc:
+            raise ParameterError(f"{path}: {exc}") from None
+
+    def to_toml(self, path: str | Path, comment: str = "") -> None:
+        lines = [f"# {c}" for c in comment.splitlines()] + ["[robot]"]
+        for key, value in self.as_dict().items():
+            text = json.dumps(value) if isinstance(value, str) else repr(value)
+            lines.append(f"{key} = {text}")
+        Path(path).write_text("\n".join(lines) + "\n", encoding="utf-8")
+
+
+def load_params(path: str | Path | None = None) -> RobotParams:
+    """Load a calibration TOML, or the paper's robot (the defaults) when no path is given."""
+    if path is None:
+        return RobotParams()
+    return RobotParams.from_toml(path)

@@ -1,0 +1,46 @@
+"""Tanh-sinh (double-exponential) quadrature on [0, 1], with both node complements exact.
+
+The shape integrands have algebraic endpoint singularities (the beta bump's slope behaves like
+x**(alpha-2) and (1-x)**(beta-2), unbounded when an exponent is below 2). Tanh-sinh converges
+exponentially for such integrands, and a fixed rule is vectorised over many shapes at once.
+Nodes are returned as the distance fraction from each end of the interval, each computed without
+cancellation, so integrands can form their singular factors from the small distance directly.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class UnitRule:
+    """A quadrature rule on [0, 1]: sum(weight * g(x)), x = from_left = 1 - from_right."""
+
+    from_left: np.ndarray
+    from_right: np.ndarray
+    weight: np.ndarray
+
+
+@lru_cache(maxsize=8)
+def tanh_sinh(step: float = 1.0 / 12.0, tiny: float = 1e-290) -> UnitRule:
+    """The tanh-sinh rule with step `step`, truncated where a node comes within `tiny` of an end.
+
+    x(t) = 1 / (1 + exp(-2 u)), u = pi/2 sinh(t): from_left = 1/(1+exp(-2u)),
+    from_right = 1/(1+exp(2u)), dx/dt = pi/2 cosh(t) / (2 cosh(u)**2).
+    """
+    t_max = np.arcsinh(np.log(1.0 / tiny) / np.pi)  # where exp(-2u) ~ tiny
+    k = np.arange(-int(np.ceil(t_max / step)), int(np.ceil(t_max / step)) + 1)
+    t = k * step
+    u = 0.5 * np.pi * np.sinh(t)
+    with np.errstate(over="ignore"):  # exp overflows to inf at the far ends: node dropped
+        from_left = 1.0 / (1.0 + np.exp(-2.0 * u))
+        from_right = 1.0 / (1.0 + np.exp(2.0 * u))
+        weight = step * 0.5 * np.pi * np.cosh(t) / (2.0 * np.cosh(u) ** 2)
+    keep = (from_left > tiny) & (from_right > tiny)
+    arrays = [np.ascontiguousarray(a[keep]) for a in (from_left, from_right, weight)]
+    for arr in arrays:
+        arr.setflags(write=False)
+    return UnitRule(*arrays)
