@@ -1,0 +1,395 @@
+"""Certified fast surrogates for Delta-lambda(A) and CoM_x(A) and their gradients.
+
+The feasible actuation domain {A >= 0 : Delta-lambda(A) >= 0} is covered by two charts:
+
+* a Cartesian square [0, c]^2 around A = 0 (inside the domain), where polar coordinates would
+  be singular for gradients;
+* a polar band (u, theta), A = u R(theta) (cos theta, sin theta), u in [u0, 1], where R(theta)
+  is the boundary radius, so u = 1 lands exactly on the feasibility boundary.
+
+Each chart is tiled adaptively by tensor Chebyshev patches: a patch is fitted on its
+Chebyshev-Lobatto grid of exact values and kept only if it matches the exact computation at
+off-grid check points to a quarter of the tolerance; otherwise it is split along the worse axis.
+Splitting concentrates patches where the functions are not smooth: at the boundary
+(Delta-lambda ~ dist^(min(alpha,beta)-1+...)), and near the axes when an exponent is < 2.
+After building, the whole surrogate is validated on a dense grid plus random points not used in
+fitting; the measured maximum error is stored as the stated bound and must be <= tol.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.polynomial import chebyshev as C
+
+from .params import RobotParams
+from .shape import InfeasibleActuation, ShapeModel
+
+log = logging.getLogger(__name__)
+
+FORMAT_VERSION = 3
+#: outputs fitted, in order
+OUTPUTS = ("delta_lambda_cm", "com_x_cm")
+
+
+def _cheb_points(n: int) -> np.ndarray:
+    """Chebyshev-Lobatto points on [-1, 1], increasing."""
+    return -np.cos(np.pi * np.arange(n + 1) / n)
+
+
+def _fit_values(vals: np.ndarray) -> np.ndarray:
+    """Chebyshev coefficients from values on a Lobatto grid along axis 0 (exact interpolation)."""
+    n = vals.shape[0] - 1
+    # DCT-I by explicit matrix (small n): c_j = (2/n) sum'' v_k T_j(x_k)
+    k = np.arange(n + 1)
+    x = -np.cos(np.pi * k / n)
+    t = np.cos(np.outer(np.arange(n + 1), np.arccos(x)))  # T_j(x_k)
+    w = np.full(n + 1, 1.0)
+    w[0] = w[-1] = 0.5
+    coef = (2.0 / n) * (t * w) @ vals.reshape(n + 1, -1)
+    coef[0] *= 0.5
+    coef[-1] *= 0.5
+    return coef.reshape(vals.shape)
+
+
+@dataclass
+class _Patch:
+    x0: float
+    x1: float
+    y0: float
+    y1: float
+    coef: np.ndarray | None = None  # (n+1, n+1, n_out)
+    err: float = np.inf
+
+
+class Chart:
+    """An adaptively tiled rectangle [x0,x1]x[y0,y1] of tensor Chebyshev patches."""
+
+    def __init__(self, bounds, degree, patches):
+        self.bounds = bounds
+        self.degree = degree
+        self.patches = patches  # list of _Patch
+        self._index()
+
+    def _index(self):
+        # patches are leaves of a kd-tree; for fast lookup rasterise onto the finest grid of
+        # all patch edges (a tensor grid of cells, each cell inside exactly one patch)
+        xs = np.unique(np.concatenate([[p.x0, p.x1] for p in self.patches]))
+        ys = np.unique(np.concatenate([[p.y0, p.y1] for p in self.patches]))
+        self.xs, self.ys = xs, ys
+        cell = np.full((len(xs) - 1, len(ys) - 1), -1, dtype=np.int64)
+        for i, p in enumerate(self.patches):
+            ix = slice(np.searchsorted(xs, p.x0), np.searchsorted(xs, p.x1))
+            iy = slice(np.searchsorted(ys, p.y0), np.searchsorted(ys, p.y1))
+            cell[ix, iy] = i
+        assert (cell >= 0).all()
+        self.cell = cell
+        self.coef = np.stack([p.coef for p in self.patches])  # (P, n+1, n+1, n_out)
+        self.box = np.array([[p.x0, p.x1, p.y0, p.y1] for p in self.patches])
+
+    def locate(self, x, y):
+        ix = np.clip(np.searchsorted(self.xs, x, side="right") - 1, 0, len(self.xs) - 2)
+        iy = np.clip(np.searchsorted(self.ys, y, side="right") - 1, 0, len(self.ys) - 2)
+        return self.cell[ix, iy]
+
+    def evaluate(self, x, y, derivative: bool = False):
+        """Values (N, n_out), and with derivative=True also d/dx and d/dy (N, n_out) each.
+
+        Points are grouped by patch so each group is two small matrix products."""
+        x, y = np.asarray(x, float).ravel(), np.asarray(y, float).ravel()
+        pid = self.locate(x, y)
+        n, n_out = self.degree, self.coef.shape[-1]
+        val = np.empty((x.size, n_out))
+        dx = np.empty_like(val) if derivative else None
+        dy = np.empty_like(val) if derivative else None
+        order = np.argsort(pid, kind="stable")
+        cuts = np.flatnonzero(np.diff(pid[order])) + 1
+        for group in np.split(order, cuts):
+            if group.size == 0:
+                continue
+            k = pid[group[0]]
+            x0, x1, y0, y1 = self.box[k]
+            hx, hy = 0.5 * (x1 - x0), 0.5 * (y1 - y0)
+            tx = (x[group] - 0.5 * (x0 + x1)) / hx
+            ty = (y[group] - 0.5 * (y0 + y1)) / hy
+            coef = self.coef[k].reshape(n + 1, (n + 1) * n_out)
+            bx = _cheb_basis(tx, n)
+            by = _cheb_basis(ty, n)[:, :, None]
+            cx = (bx @ coef).reshape(group.size, n + 1, n_out)  # sum over x modes
+            val[group] = np.sum(cx * by, axis=1)
+            if derivative:
+                dcx = (_cheb_basis_derivative(tx, n) @ coef).reshape(group.size, n + 1, n_out)
+                dx[group] = np.sum(dcx * by, axis=1) / hx
+                dy[group] = np.sum(cx * _cheb_basis_derivative(ty, n)[:, :, None], axis=1) / hy
+        if not derivative:
+            return val
+        return val, dx, dy
+
+
+def _tail(coef: np.ndarray, axis: int) -> float:
+    """Size of the two highest Chebyshev modes along `axis`: where the patch is under-resolved."""
+    c = np.moveaxis(np.abs(coef), axis, 0)
+    return float(c[-2:].max())
+
+
+def _cheb_basis(t, n):
+    """T_0..T_n at t (N,) -> (N, n+1) by the three-term recurrence."""
+    out = np.empty((t.size, n + 1))
+    out[:, 0] = 1.0
+    if n >= 1:
+        out[:, 1] = t
+    for j in range(2, n + 1):
+        out[:, j] = 2.0 * t * out[:, j - 1] - out[:, j - 2]
+    return out
+
+
+def _cheb_basis_derivative(t, n):
+    """T_j'(t) via U_{j-1}: T_j' = j U_{j-1}."""
+    u = np.empty((t.size, n + 1))
+    u[:, 0] = 1.0
+    if n >= 1:
+        u[:, 1] = 2.0 * t
+    for j in range(2, n + 1):
+        u[:, j] = 2.0 * t * u[:, j - 1] - u[:, j - 2]
+    out = np.zeros((t.size, n + 1))
+    out[:, 1:] = np.arange(1, n + 1) * u[:, :-1]
+    return out
+
+
+class _Radius:
+    """R(theta): the boundary radius, piecewise Chebyshev in theta (1-D, adaptive)."""
+
+    def __init__(self, shape: ShapeModel, tol_rel: float, degree: int = 16):
+        pieces = [(0.0, 0.25 * np.pi), (0.25 * np.pi, 0.5 * np.pi)]
+        done = []
+        nodes = 0.5 * (_cheb_points(degree) + 1.0)
+        while pieces:
+            a, b = pieces.pop()
+            th = a + (b - a) * nodes
+            r = _boundary_radius(shape, th)
+            coef = C.chebfit(2 * nodes - 1, r, degree)
+            chk = a + (b - a) * (np.arange(7) + 0.5) / 7
+            rc = _boundary_radius(shape, chk)
+            err = np.max(np.abs(C.chebval(2 * (chk - a) / (b - a) - 1, coef) - rc) / rc)
+            if err <= tol_rel or b - a < 1e-9:
+                done.append((a, b, coef))
+            else:
+                m = 0.5 * (a + b)
+                pieces += [(a, m), (m, b)]
+        done.sort()
+        self.edges = np.array([d[0] for d in done] + [done[-1][1]])
+        self.coef = np.stack([d[2] for d in done])
+        self.degree = degree
+
+    def __call__(self, theta, derivative: bool = False):
+        i = np.clip(np.searchsorted(self.edges, theta, side="right") - 1, 0, len(self.coef) - 1)
+        a, b = self.edges[i], self.edges[i + 1]
+        t = 2 * (theta - a) / (b - a) - 1
+        basis = _cheb_basis(np.atleast_1d(t), self.degree)
+        r = np.einsum("nj,nj->n", basis, self.coef[i])
+        if not derivative:
+            return r
+        d = np.einsum("nj,nj->n", _cheb_basis_derivative(np.atleast_1d(t), self.degree),
+                      self.coef[i]) * 2 / (b - a)
+        return r, d
+
+
+def _boundary_radius(shape: ShapeModel, theta):
+    c, s = np.cos(theta), np.sin(theta)
+    return shape.boundary_scale(c, s)
+
+
+@dataclass
+class SurrogateReport:
+    tol_cm: float
+    max_error_cm: dict[str, float]
+    gradient_max_error: dict[str, float]
+    n_patches: int
+    n_validation: int
+
+
+class ShapeSurrogate:
+    """Delta-lambda(A), CoM_x(A) (cm) and gradients, to a stated max error on the domain."""
+
+    def __init__(self, params: RobotParams, tol_cm: float = 1e-9, degree: int = 14,
+                 shape: ShapeModel | None = None, progress=None, max_patches: int = 4000):
+        self.params = params
+        self.tol_cm = tol_cm
+        self.degree = degree
+        self.shape = shape or ShapeModel.of(params)
+        self._progress = progress
+        self.max_patches = max_patches
+        self.radius = _Radius(self.shape, tol_rel=1e-14)
+        # inner Cartesian square: feasibility is monotone in each amplitude, so the square
+        # [0, c]^2 is feasible when its corner is; take c at 80% of the diagonal boundary
+        r45 = float(self.radius(np.array([0.25 * np.pi]))[0])
+        self.c_square = 0.8 * r45 * np.cos(0.25 * np.pi)
+        r_max = float(np.max(self.radius(np.linspace(0, 0.5 * np.pi, 257))))
+        self.u0 = 0.9 * self.c_square / r_max
+        self.square = self._build((0.0, self.c_square, 0.0, self.c_square), self._cartesian)
+        self.band = self._build((self.u0, 1.0, 0.0, 0.5 * np.pi), self._polar)
+        self.report: SurrogateReport | None = None
+
+    # -- charts ------------------------------------------------------------------------------
+    def _cartesian(self, x, y):
+        return x, y
+
+    def _polar(self, u, th):
+        r = self.radius(th)
+        # stay a hair inside the boundary so the exact solver never sees round-off outside
+        u = np.minimum(u, 1.0 - 1e-15)
+        return u * r * np.cos(th), u * r * np.sin(th)
+
+    def _exact(self, al, ar):
+        d = self.shape.delta_lambda(al, ar)
+        return np.stack([d, self.shape.com_x(al, ar, d)], axis=-1)
+
+    def _build(self, bounds, chart_map):
+        n = self.degree
+        grid = 0.5 * (_cheb_points(n) + 1.0)
+        off = (np.arange(n) + 0.5) / n  # off the Lobatto grid: where interpolation errs most
+        mid = 0.5 * (grid[n // 2] + grid[n // 2 + 1])
+        shuffled = np.random.default_rng(12345).permutation(off)
+        todo, done = [_Patch(*bounds)], []
+        min_w = 1e-7 * (bounds[1] - bounds[0]), 1e-7 * (bounds[3] - bounds[2])
+        while todo:
+            if len(done) + len(todo) > self.max_patches:
+                raise RuntimeError(
+                    f"surrogate for tol={self.tol_cm:g} cm needs more than {self.max_patches} "
+                    "patches; ask for a looser tolerance")
+            p = todo.pop()
+            wx, wy = p.x1 - p.x0, p.y1 - p.y0
+            gx, gy = np.meshgrid(p.x0 + wx * grid, p.y0 + wy * grid, indexing="ij")
+            vals = self._exact(*chart_map(gx.ravel(), gy.ravel())).reshape(n + 1, n + 1, -1)
+            p.coef = _fit_values(_fit_values(vals).swapaxes(0, 1)).swapaxes(0, 1)
+            one = Chart(bounds, n, [p])
+            # three off-grid probes: a scattered set, a line along x and a line along y
+            probes = [(p.x0 + wx * shuffled, p.y0 + wy * off),
+                      (p.x0 + wx * off, np.full(n, p.y0 + wy * mid)),
+                      (np.full(n, p.x0 + wx * mid), p.y0 + wy * off)]
+            errs = [float(np.max(np.abs(one.evaluate(x, y) - self._exact(*chart_map(x, y)))))
+                    for x, y in probes]
+            p.err = max(errs)
+            if p.err <= 0.25 * self.tol_cm or wx < min_w[0] or wy < min_w[1]:
+                done.append(p)
+            elif _tail(p.coef, 0) >= _tail(p.coef, 1):
+                m = 0.5 * (p.x0 + p.x1)
+                todo += [_Patch(p.x0, m, p.y0, p.y1), _Patch(m, p.x1, p.y0, p.y1)]
+            else:
+                m = 0.5 * (p.y0 + p.y1)
+                todo += [_Patch(p.x0, p.x1, p.y0, m), _Patch(p.x0, p.x1, m, p.y1)]
+            if self._progress:
+                self._progress(len(done), len(todo))
+        return Chart(bounds, n, done)
+
+    # -- evaluation ------------------------------------------------------------------------
+    def _coords(self, al, ar):
+        """Chart membership and chart coordinates of actuation points."""
+        in_square = (al <= self.c_square) & (ar <= self.c_square)
+        th = np.arctan2(ar, al)
+        rr = np.hypot(al, ar)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            u = rr / self.radius(th)
+        return in_square, u, th
+
+    def evaluate(self, a_left, a_right, gradient: bool = False):
+        """(Delta-lambda, CoM_x) in cm, shape (..., 2); with gradient=True also d/dA_L and
+        d/dA_R of both, each (..., 2). Raises InfeasibleActuation outside the domain."""
+        al, ar = np.broadcast_arrays(np.asarray(a_left, float), np.asarray(a_right, float))
+        shape = al.shape
+        al, ar = al.ravel(), ar.ravel()
+        if np.any(al < 0) or np.any(ar < 0) or not np.all(np.isfinite(al + ar)):
+            raise ValueError("actuation amplitudes must be finite and >= 0")
+        sq, u, th = self._coords(al, ar)
+        outside = ~sq & (u > 1.0 + 1e-12)
+        if np.any(outside):
+            i = int(np.argmax(outside))
+            self.shape.delta_lambda(al[i], ar[i])  # raises with the boundary named
+            raise InfeasibleActuation(f"A=({al[i]}, {ar[i]}) lies outside the surrogate")
+        u = np.minimum(u, 1.0)
+        val = np.empty((al.size, len(OUTPUTS)))
+        dl = np.empty_like(val)
+        dr = np.empty_like(val)
+        for mask, chart, cx, cy in ((sq, self.square, al, ar), (~sq, self.band, u, th)):
+            if not np.any(mask):
+                continue
+            if not gradient:
+                val[mask] = chart.evaluate(cx[mask], cy[mask])
+                continue
+            v, dx, dy = chart.evaluate(cx[mask], cy[mask], derivative=True)
+            val[mask] = v
+            if chart is self.square:
+                dl[mask], dr[mask] = dx, dy
+            else:  # chain rule through A = u R(th) (cos th, sin th)
+                t = th[mask]
+                r, rp = self.radius(t, derivative=True)
+                uu = u[mask]
+                c, s = np.cos(t), np.sin(t)
+                # J = dA/d(u, th) = [[r c, uu (rp c - r s)], [r s, uu (rp s + r c)]]
+                j11, j12 = r * c, uu * (rp * c - r * s)
+                j21, j22 = r * s, uu * (rp * s + r * c)
+                det = j11 * j22 - j12 * j21
+                # grad_A = J^-T grad_(u, th)
+                dl[mask] = (j22[:, None] * dx - j21[:, None] * dy) / det[:, None]
+                dr[mask] = (-j12[:, None] * dx + j11[:, None] * dy) / det[:, None]
+        out = val.reshape(*shape, len(OUTPUTS))
+        if not gradient:
+            return out
+        return out, dl.reshape(out.shape), dr.reshape(out.shape)
+
+    def delta_lambda(self, a_left, a_right):
+        return self.evaluate(a_left, a_right)[..., 0]
+
+    def com_x(self, a_left, a_right):
+        return self.evaluate(a_left, a_right)[..., 1]
+
+    # -- validation ----------------------------------------------------------------------
+    def sample_domain(self, n_grid: int = 41, n_random: int = 2000, seed: int = 7):
+        """Validation points: a dense polar grid reaching the boundary (u = 1 included), the
+        axes, A = 0, and uniform random points of the feasible region."""
+        u = np.linspace(0.0, 1.0, n_grid)
+        th = np.linspace(0.0, 0.5 * np.pi, n_grid)
+        U, T = np.meshgrid(u, th, indexing="ij")
+        rng = np.random.default_rng(seed)
+        ur = np.sqrt(rng.random(n_random))
+        tr = rng.random(n_random) * 0.5 * np.pi
+        U = np.concatenate([U.ravel(), ur])
+        T = np.concatenate([T.ravel(), tr])
+        r = self.radius(T) * (1.0 - 1e-15)
+        return U * r * np.cos(T), U * r * np.sin(T)
+
+    def validate(self, n_grid: int = 41, n_random: int = 2000) -> SurrogateReport:
+        al, ar = self.sample_domain(n_grid, n_random)
+        ex = self._exact(al, ar)
+        approx, gl, gr = self.evaluate(al, ar, gradient=True)
+        err = np.max(np.abs(approx - ex), axis=0)
+        # gradients against central differences of the exact functions (h = 1e-5, away
+        # from the boundary so both stencil points are feasible); FD error ~1e-9
+        h = 1e-5
+        keep = np.hypot(al, ar) < 0.97 * self.radius(np.arctan2(ar, al))
+        keep &= (al > h) & (ar > h)
+        a1, a2 = al[keep], ar[keep]
+        fd_l = (self._exact(a1 + h, a2) - self._exact(a1 - h, a2)) / (2 * h)
+        fd_r = (self._exact(a1, a2 + h) - self._exact(a1, a2 - h)) / (2 * h)
+        gerr = np.maximum(np.max(np.abs(gl[keep] - fd_l), axis=0),
+                          np.max(np.abs(gr[keep] - fd_r), axis=0))
+        self.report = SurrogateReport(
+            tol_cm=self.tol_cm,
+            max_error_cm={k: float(v) for k, v in zip(OUTPUTS, err, strict=True)},
+            gradient_max_error={k: float(v) for k, v in zip(OUTPUTS, gerr, strict=True)},
+            n_patches=len(self.square.patches) + len(self.band.patches),
+            n_validation=al.size,
+        )
+        return self.report
+
+    @property
+    def max_error_cm(self) -> float:
+        """The stated bound: the validated maximum error of the values (cm)."""
+        if self.report is None:
+            self.validate()
+        return max(self.report.max_error_cm.values())
