@@ -25,6 +25,7 @@ from scipy.special import beta as beta_fn
 
 from .params import RobotParams
 from .quadrature import UnitRule, tanh_sinh
+from .roots import bracketed_root
 
 #: Absolute tolerance (cm) of the Delta-lambda root and of the feasibility test.
 ROOT_TOL_CM = 1e-14
@@ -222,7 +223,7 @@ class ShapeModel:
         while np.any(grow := g(hi) < 0):
             lo = np.where(grow, hi, lo)
             hi = np.where(grow, 2.0 * hi, hi)
-        out[nz] = _bracketed_root(g, lo, hi, -self.params.max_stretch_cm, g(hi), xtol=1e-15)
+        out[nz] = bracketed_root(g, lo, hi, -self.params.max_stretch_cm, g(hi), xtol=1e-15)
         return out
 
     # -- Delta-lambda ------------------------------------------------------------------------
@@ -256,7 +257,7 @@ class ShapeModel:
 
         top = np.full_like(al, p.max_stretch_cm)
         g_top = base + p.max_stretch_cm + self.overlap_excess(al, ar, top)
-        root = _bracketed_root(g, np.zeros_like(al), top, np.minimum(g0, 0.0), g_top,
+        root = bracketed_root(g, np.zeros_like(al), top, np.minimum(g0, 0.0), g_top,
                                xtol=ROOT_TOL_CM)
         root = np.where(g0 >= 0, 0.0, root)
         return root.reshape(shape)
@@ -312,43 +313,3 @@ def _auto_model(params: RobotParams) -> ShapeModel:
         if max(np.max(np.abs(di - dn)), np.max(np.abs(ci - cn))) <= 2 * ROOT_TOL_CM:
             return model_i
     return finest
-
-
-def _bracketed_root(fun, lo, hi, f_lo, f_hi, xtol: float, max_iter: int = 200) -> np.ndarray:
-    """Vectorised Anderson-Bjorck regula falsi on brackets with f(lo) <= 0 <= f(hi).
-
-    `fun(x, idx)` evaluates the elements `idx` at `x` (same length). Converges superlinearly
-    for smooth f and never leaves the bracket; stops per element when the bracket is narrower
-    than xtol or |f| < xtol / 4.
-    """
-    lo, hi = np.array(lo, dtype=float), np.array(hi, dtype=float)
-    f_lo = np.broadcast_to(np.asarray(f_lo, dtype=float), lo.shape).copy()
-    f_hi = np.broadcast_to(np.asarray(f_hi, dtype=float), lo.shape).copy()
-    x = np.where(f_lo >= 0, lo, hi)
-    side = np.zeros(lo.shape, dtype=int)
-    idx = np.flatnonzero((hi - lo > xtol) & (f_lo < 0) & (f_hi > 0))
-    for _ in range(max_iter):
-        if idx.size == 0:
-            return x
-        a, b, fa, fb = lo[idx], hi[idx], f_lo[idx], f_hi[idx]
-        xn = b - fb * (b - a) / (fb - fa)
-        bad = ~((xn > a) & (xn < b))  # secant on or outside the ends: bisect
-        xn[bad] = 0.5 * (a + b)[bad]
-        fn = np.asarray(fun(xn, idx), dtype=float)
-        x[idx] = xn
-        pos, neg = fn > 0, fn < 0
-        sd = side[idx]
-        # Anderson-Bjorck: when the same end is replaced twice, scale the other end's value
-        with np.errstate(divide="ignore", invalid="ignore"):
-            m = np.where(pos, 1.0 - fn / fb, 1.0 - fn / fa)
-        m = np.where((m > 0) & np.isfinite(m), m, 0.5)
-        fa = np.where(pos & (sd == 1), fa * m, fa)
-        fb = np.where(neg & (sd == -1), fb * m, fb)
-        lo[idx] = np.where(neg, xn, a)
-        f_lo[idx] = np.where(neg, fn, fa)
-        hi[idx] = np.where(pos, xn, b)
-        f_hi[idx] = np.where(pos, fn, fb)
-        side[idx] = np.where(pos, 1, np.where(neg, -1, sd))
-        keep = (np.abs(fn) > 0.25 * xtol) & (hi[idx] - lo[idx] > xtol)
-        idx = idx[keep]
-    raise RuntimeError("root bracketing did not converge; please report this input")
