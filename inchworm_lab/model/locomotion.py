@@ -36,7 +36,7 @@ from .contact import friction
 from .gait import Gait, Leg
 from .params import RobotParams
 from .shape import ShapeModel
-from .surrogate import ShapeSurrogate
+from .surrogate import ShapeSurrogate, load_surrogate
 
 GL_NODES = 16
 SWITCH_TOL = 1e-12
@@ -61,9 +61,11 @@ class Locomotion:
     """Solvers for one robot: shape quantities from the certified surrogate, friction from
     the exact contact computation on the surrogate's Delta-lambda."""
 
-    def __init__(self, params: RobotParams, surrogate: ShapeSurrogate | None = None):
+    def __init__(self, params: RobotParams, surrogate: ShapeSurrogate | None = None,
+                 gl_nodes: int = GL_NODES):
         self.params = params
-        self.surrogate = surrogate or ShapeSurrogate(params)
+        self.gl_nodes = gl_nodes
+        self.surrogate = surrogate or load_surrogate(params)
         self.shape: ShapeModel = self.surrogate.shape
 
     # -- shape-space fields ------------------------------------------------------------------
@@ -88,18 +90,15 @@ class Locomotion:
         s = np.linspace(0.0, 1.0, SAMPLES_PER_LEG)
         sig = self._signature(*leg.at(s))
         k = np.flatnonzero(sig[1:] != sig[:-1])
-        lo, hi = s[k], s[k + 1]
+        lo, hi, sig_lo, sig_hi = s[k], s[k + 1], sig[k], sig[k + 1]
         probes = np.arange(1, 16) / 16.0
         while lo.size and np.max(hi - lo) > SWITCH_TOL:
             pts = lo[:, None] + (hi - lo)[:, None] * probes[None, :]
             sig_pts = self._signature(*leg.at(pts.ravel())).reshape(pts.shape)
-            # the signatures at the bracket ends are known from the previous round
-            sig_lo = self._signature(*leg.at(lo))
-            sig_hi = self._signature(*leg.at(hi))
             grid = np.concatenate([lo[:, None], pts, hi[:, None]], axis=1)
             sg = np.concatenate([sig_lo[:, None], sig_pts, sig_hi[:, None]], axis=1)
             r, c = np.nonzero(sg[:, 1:] != sg[:, :-1])
-            lo, hi = grid[r, c], grid[r, c + 1]
+            lo, hi, sig_lo, sig_hi = grid[r, c], grid[r, c + 1], sg[r, c], sg[r, c + 1]
         return np.unique(0.5 * (lo + hi))
 
     def _signature(self, al, ar):
@@ -110,10 +109,11 @@ class Locomotion:
         edges = np.concatenate([[0.0], self.switch_points(leg), [1.0]])
         return [(a, b) for a, b in zip(edges[:-1], edges[1:], strict=True) if b > a]
 
-    def _leg_integral(self, leg: Leg, integrand, n: int = GL_NODES):
+    def _leg_integral(self, leg: Leg, integrand):
         """int_0^1 integrand(s) ds over a leg: Gauss-Legendre in tau on each smooth piece,
         s = a + (b - a) smoothstep(tau), which makes the square-root behaviour of contact
         lengths at a lift-off switch smooth. Returns (value, |value - value with n/2 nodes|)."""
+        n = self.gl_nodes
         x, w = legendre.leggauss(n)
         xh, wh = legendre.leggauss(n // 2)
         tau = 0.5 * (np.concatenate([x, xh]) + 1.0)
@@ -310,3 +310,40 @@ def _clenshaw(z: float, c: list[float]) -> float:
     for cj in reversed(c[1:]):
         b1, b2 = z2 * b1 - b2 + cj, b1
     return z * b1 - b2 + c[0]
+
+
+@dataclass(frozen=True)
+class SolverChoice:
+    solver: str
+    time_constant_s: float
+    shortest_phase_s: float
+    qs_error_estimate_cm: float
+    reason: str
+
+
+def choose_solver(loc: Locomotion, gait: Gait, tol_cm: float, qs: LocomotionResult
+                  ) -> SolverChoice:
+    """Quasi-static when inertia cannot matter at `tol_cm`: the slowest momentum decay
+    tau = m / min c over the gait, against its shortest timed phase T. The quasi-static error
+    is first order in tau / T (dynamic result tends to QS linearly in m), estimated as
+    (tau / T) * |displacement| + the path-quadrature error; steps always need the dynamic
+    model when tau is not negligible, since an impulse relaxes with the post-step damping."""
+    legs = gait.legs()
+    timed = [leg.t1_s - leg.t0_s for leg in legs
+             if not leg.is_step and np.any(np.subtract(leg.a1, leg.a0))]
+    shortest = min(timed) if timed else gait.duration_s
+    s = np.linspace(0, 1, 9)
+    c_min = np.inf
+    for leg in legs:
+        al, ar = leg.at(s)
+        c_min = min(c_min, float(np.min(loc.fields(al, ar)[3].damping_g_per_s)))
+    tau = loc.params.mass_g / c_min
+    disp = abs(qs.displacement_per_cycle_cm[0]) if qs.displacement_per_cycle_cm else 0.0
+    has_step = any(leg.is_step for leg in legs)
+    estimate = (tau / shortest) * max(disp, loc.params.max_stretch_cm) + qs.estimated_error_cm
+    if estimate <= tol_cm and not (has_step and tau / shortest > 1e-3):
+        return SolverChoice("quasi-static", tau, shortest, estimate,
+                            f"tau = m/c = {tau:.3g} s << shortest phase {shortest:.3g} s")
+    return SolverChoice("dynamic", tau, shortest, estimate,
+                        f"tau = m/c = {tau:.3g} s is not negligible against the shortest "
+                        f"phase {shortest:.3g} s (quasi-static error ~{estimate:.2g} cm)")

@@ -393,3 +393,88 @@ class ShapeSurrogate:
         if self.report is None:
             self.validate()
         return max(self.report.max_error_cm.values())
+
+
+# -- disk cache -------------------------------------------------------------------------------
+def cache_dir() -> Path:
+    """$INCHWORM_LAB_CACHE, else $XDG_CACHE_HOME/inchworm-lab, else ~/.cache/inchworm-lab."""
+    env = os.environ.get("INCHWORM_LAB_CACHE")
+    if env:
+        return Path(env)
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "inchworm-lab"
+
+
+def _cache_path(params: RobotParams, tol_cm: float, degree: int) -> Path:
+    key = f"{FORMAT_VERSION}|{params.cache_key()}|{tol_cm!r}|{degree}"
+    digest = hashlib.sha256(key.encode()).hexdigest()[:16]
+    return cache_dir() / f"surrogate-{digest}.npz"
+
+
+def _save(sur: ShapeSurrogate, path: Path) -> None:
+    rep = sur.report
+    arrays = {
+        "meta": np.array([sur.tol_cm, sur.degree, sur.c_square, sur.u0]),
+        "radius_edges": sur.radius.edges, "radius_coef": sur.radius.coef,
+        "report": np.array([rep.max_error_cm[k] for k in OUTPUTS]
+                           + [rep.gradient_max_error[k] for k in OUTPUTS]
+                           + [rep.n_validation]),
+    }
+    for name, chart in (("square", sur.square), ("band", sur.band)):
+        arrays[f"{name}_bounds"] = np.array(chart.bounds)
+        arrays[f"{name}_box"] = chart.box
+        arrays[f"{name}_coef"] = chart.coef
+        arrays[f"{name}_err"] = np.array([p.err for p in chart.patches])
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(f".tmp{os.getpid()}.npz")
+    np.savez(tmp, **arrays)
+    os.replace(tmp, path)  # atomic: a crash never leaves a half-written cache file
+
+
+def _load(params: RobotParams, path: Path, shape: ShapeModel) -> ShapeSurrogate:
+    with np.load(path) as z:
+        sur = object.__new__(ShapeSurrogate)
+        tol, degree, c_square, u0 = z["meta"]
+        sur.params, sur.tol_cm, sur.degree = params, float(tol), int(degree)
+        sur.shape, sur._progress, sur.max_patches = shape, None, 0
+        sur.c_square, sur.u0 = float(c_square), float(u0)
+        rad = object.__new__(_Radius)
+        rad.edges, rad.coef = z["radius_edges"], z["radius_coef"]
+        rad.degree = rad.coef.shape[1] - 1
+        sur.radius = rad
+        for name in ("square", "band"):
+            patches = [_Patch(*b, coef=c, err=float(e)) for b, c, e in
+                       zip(z[f"{name}_box"], z[f"{name}_coef"], z[f"{name}_err"], strict=True)]
+            setattr(sur, name, Chart(tuple(z[f"{name}_bounds"]), sur.degree, patches))
+        r = z["report"]
+        n = len(OUTPUTS)
+        sur.report = SurrogateReport(sur.tol_cm, dict(zip(OUTPUTS, map(float, r[:n]))),
+                                     dict(zip(OUTPUTS, map(float, r[n:2 * n]))),
+                                     len(sur.square.patches) + len(sur.band.patches),
+                                     int(r[-1]))
+    return sur
+
+
+def load_surrogate(params: RobotParams, tol_cm: float = 1e-9, degree: int = 14,
+                   use_cache: bool = True, progress=None) -> ShapeSurrogate:
+    """The surrogate for `params` at `tol_cm`, from the disk cache when present; a new one is
+    built, validated (its measured bound must be <= tol_cm) and cached."""
+    shape = ShapeModel.of(params)
+    path = _cache_path(params, tol_cm, degree)
+    if use_cache and path.exists():
+        try:
+            return _load(params, path, shape)
+        except (OSError, KeyError, ValueError) as exc:
+            log.warning("ignoring unreadable surrogate cache %s: %s", path, exc)
+    sur = ShapeSurrogate(params, tol_cm, degree, shape=shape, progress=progress)
+    rep = sur.validate()
+    worst = max(rep.max_error_cm.values())
+    if worst > tol_cm:
+        raise RuntimeError(f"surrogate validation failed: max error {worst:.3g} cm exceeds the "
+                           f"requested {tol_cm:.3g} cm; please report this parameter set")
+    if use_cache:
+        try:
+            _save(sur, path)
+        except OSError as exc:
+            log.warning("could not write surrogate cache %s: %s", path, exc)
+    return sur

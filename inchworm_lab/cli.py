@@ -1,0 +1,285 @@
+"""The inchworm-lab command line: `inchworm-lab COMMAND --help` explains each command."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__
+from .model.gait import GaitError, Trapezoid
+from .model.params import ParameterError, RobotParams, load_params
+from .model.shape import InfeasibleActuation
+
+log = logging.getLogger("inchworm_lab")
+
+CM_TO_MM = 10.0
+
+
+class CliError(Exception):
+    """A user error: printed without a traceback, exit status 2."""
+
+
+# -- helpers -----------------------------------------------------------------------------------
+def _add_common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--calibration", metavar="FILE", type=Path, default=None,
+                   help="robot parameter TOML (default: the paper's robot, "
+                        "calibration/paper-robot.toml)")
+    p.add_argument("--json", action="store_true", help="print machine-readable JSON only")
+    p.add_argument("--quiet", action="store_true", help="no progress output on stderr")
+
+
+def _add_gait(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("gait (the paper's asymmetric trapezoid, Fig. 6b)")
+    d = Trapezoid()
+    g.add_argument("--actuation-time", type=float, default=d.actuation_time_s, metavar="S",
+                   help=f"seconds each SMA is on (default {d.actuation_time_s})")
+    g.add_argument("--rise-time", type=float, default=d.rise_time_s, metavar="S",
+                   help=f"ramp-on time (default {d.rise_time_s})")
+    g.add_argument("--phase-shift", type=float, default=d.phase_shift_s, metavar="S",
+                   help=f"delay of the second side (default {d.phase_shift_s})")
+    g.add_argument("--period", type=float, default=d.period_s, metavar="S",
+                   help=f"gait period (default {d.period_s})")
+    g.add_argument("--amplitude", type=float, default=None, metavar="A",
+                   help="actuation amplitude A, in the paper's units (default: the "
+                        "calibration's a_max_cm, 0.75 for the paper's robot)")
+    g.add_argument("--fall-time", type=float, default=d.fall_time_s, metavar="S",
+                   help="deactivation time; 0 is the paper's step (default 0)")
+    g.add_argument("--direction", choices=("forward", "reverse"), default="forward",
+                   help="forward leads with the left SMA; reverse swaps the phase order")
+
+
+def _gait(args, params: RobotParams):
+    amp = params.a_max_cm if args.amplitude is None else args.amplitude
+    return Trapezoid(args.actuation_time, args.rise_time, args.phase_shift, args.period, amp,
+                     args.fall_time, 1 if args.direction == "forward" else -1)
+
+
+def _emit(args, data: dict, text: str) -> None:
+    if args.json:
+        print(json.dumps(data, indent=2, default=_json_default))
+    else:
+        print(text)
+
+
+def _json_default(o):
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    raise TypeError(type(o))
+
+
+def _params(args) -> RobotParams:
+    return load_params(args.calibration)
+
+
+# -- shape -------------------------------------------------------------------------------------
+def cmd_shape(args) -> int:
+    from .model.contact import find_contacts, friction
+    from .model.shape import ShapeModel
+
+    params = _params(args)
+    model = ShapeModel.of(params)
+    al, ar = args.a_left, args.a_right
+    d = float(model.delta_lambda(al, ar))
+    com = float(model.com_x(al, ar, d))
+    s_end = params.sigma_min_cm + d
+    con = find_contacts(model, al, ar, d, params.f_gnd_cm)
+    fr = friction(params, model, al, ar, d)
+    segs = con.segments(0)
+    out_segs = []
+    for i, (a, b) in enumerate(segs):
+        if i == 0:
+            low, length = bool(fr.left_low[0]), float(fr.left_len_cm[0])
+            where = "left foot" if len(segs) > 1 else "whole body"
+        elif i == len(segs) - 1:
+            low, length, where = bool(fr.right_low[0]), float(fr.right_len_cm[0]), "right foot"
+        else:
+            low, length, where = False, b - a, "interior"
+        out_segs.append({
+            "start_mm": a * CM_TO_MM, "end_mm": b * CM_TO_MM, "where": where,
+            "length_used_mm": length * CM_TO_MM,
+            "friction": "low" if low else "high",
+            "mu_g_per_cm_s": params.mu_low_g_per_cm_s if low else params.mu_high_g_per_cm_s,
+        })
+    sig = np.linspace(0.0, s_end, args.points)
+    height = model.height(sig, al, ar, d)
+    bound = float(model.boundary_scale(al, ar)[0]) if (al or ar) else math.inf
+    data = {
+        "a_left": al, "a_right": ar,
+        "delta_lambda_mm": d * CM_TO_MM,
+        "feet_distance_mm": s_end * CM_TO_MM,
+        "com_x_mm": com * CM_TO_MM,
+        "mass_g": params.mass_g,
+        "feasible_scale": bound,
+        "contact_segments": out_segs,
+        "curve_mm": np.stack([sig, height], axis=1) * CM_TO_MM,
+    }
+    text = (f"A = ({al:g}, {ar:g}): feet distance {s_end * CM_TO_MM:.6f} mm "
+            f"(delta-lambda {d * CM_TO_MM:.6f} mm), CoM_x {com * CM_TO_MM:.6f} mm\n"
+            f"feasible up to {bound:.6g} x this actuation\n"
+            + "\n".join(f"  contact {s['where']:>10}: {s['start_mm']:8.3f} - {s['end_mm']:8.3f} "
+                        f"mm, friction {s['friction']}" for s in out_segs))
+    _emit(args, data, text)
+    return 0
+
+
+# -- simulate ----------------------------------------------------------------------------------
+def _surrogate_tol_cm(tol_mm: float) -> float:
+    """Surrogate resolution from the requested displacement tolerance: 1/100 of it, on a
+    decade grid (so caches are reused), within [1e-11, 1e-6] cm."""
+    tol_cm = tol_mm / CM_TO_MM / 100.0
+    return float(min(1e-6, max(1e-11, 10.0 ** math.floor(math.log10(tol_cm)))))
+
+
+def cmd_simulate(args) -> int:
+    from .model.locomotion import Locomotion, choose_solver
+    from .model.surrogate import load_surrogate
+
+    params = _params(args)
+    if args.sensitivity:
+        from .model.sensitivity import run_sensitivity
+        return run_sensitivity(args, params, _gait(args, params).gait(), _emit)
+    gait = _gait(args, params).gait()
+    sur = load_surrogate(params, _surrogate_tol_cm(args.tol))
+    loc = Locomotion(params, sur)
+    qs = loc.quasi_static(gait, args.cycles, samples_per_leg=8 if args.plot else 0)
+    choice = choose_solver(loc, gait, args.tol / CM_TO_MM, qs)
+    solver = choice.solver if args.solver == "auto" else args.solver
+    if solver == "quasi-static":
+        res = qs
+    else:
+        res = loc.dynamic(gait, args.cycles, rtol=args.rtol)
+    per_cycle_mm = [v * CM_TO_MM for v in res.displacement_per_cycle_cm]
+    data = {
+        "solver": res.solver,
+        "solver_requested": args.solver,
+        "solver_reason": choice.reason,
+        "time_constant_s": choice.time_constant_s,
+        "displacement_per_cycle_mm": per_cycle_mm,
+        "displacement_per_cycle_body_lengths": [v / (params.length_cm * CM_TO_MM)
+                                                for v in per_cycle_mm],
+        "quasi_static_displacement_per_cycle_mm": qs.displacement_per_cycle_cm[0] * CM_TO_MM,
+        "estimated_error_mm": res.estimated_error_cm * CM_TO_MM,
+        "surrogate_tol_mm": sur.tol_cm * CM_TO_MM,
+        "surrogate_max_error_mm": sur.max_error_cm * CM_TO_MM,
+        "gait": vars(_gait(args, params)),
+        "cycles": args.cycles,
+        "calibration": params.as_dict(),
+    }
+    if args.plot:
+        _plot_simulation(res, args.plot, params)
+        data["plot"] = str(args.plot)
+    text = (f"solver: {res.solver} ({'auto: ' if args.solver == 'auto' else ''}"
+            f"{choice.reason})\n"
+            f"displacement per cycle: "
+            + ", ".join(f"{v:.6f} mm" for v in per_cycle_mm)
+            + f"  ({per_cycle_mm[-1] / (params.length_cm * CM_TO_MM) * 100:.3f}% of the body "
+              f"length)\nestimated error: {res.estimated_error_cm * CM_TO_MM:.2g} mm "
+              f"(surrogate tolerance {sur.tol_cm * CM_TO_MM:.0e} mm)")
+    _emit(args, data, text)
+    return 0
+
+
+def _plot_simulation(res, path: Path, params: RobotParams) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax1, ax2) = plt.subplots(2, 1, sharex=True, figsize=(8, 5.5))
+    ax1.plot(res.t_s, res.a_left, color="tab:red", label="$A^L$")
+    ax1.plot(res.t_s, res.a_right, color="tab:blue", label="$A^R$")
+    ax1.set_ylabel("actuation A")
+    ax1.legend(loc="upper right")
+    ax1.set_title(f"{res.solver} simulation, {np.mean(res.displacement_per_cycle_cm) * 10:.2f}"
+                  f" mm per cycle")
+    ax2.plot(res.t_s, res.foot_x_cm * CM_TO_MM, color="k")
+    ax2.set_xlabel("time (s)")
+    ax2.set_ylabel("left foot x (mm)")
+    ax2.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+# -- bench -------------------------------------------------------------------------------------
+def cmd_bench(args) -> int:
+    from .bench import run_model_bench
+    return run_model_bench(args, _params(args), _emit)
+
+
+# -- entry point -------------------------------------------------------------------------------
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog="inchworm-lab",
+        description="Run, film, model and replay SMA inchworm locomotion experiments. "
+                    "All lengths printed in mm; the model's units are documented in "
+                    "docs/model.md.")
+    ap.add_argument("--version", action="version", version=f"inchworm-lab {__version__}")
+    ap.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
+    sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    p = sub.add_parser("shape", help="the body shape, feet offset, CoM and contacts at one A",
+                       description="Solve the arclength constraint for actuation A = "
+                                   "(A_L, A_R) (paper eqs. 1-6, 11, 12) and report the shape.")
+    p.add_argument("--a-left", type=float, required=True, metavar="X",
+                   help="left actuation amplitude A_L (paper units; 0.75 is the paper's max)")
+    p.add_argument("--a-right", type=float, required=True, metavar="Y",
+                   help="right actuation amplitude A_R")
+    p.add_argument("--points", type=int, default=101, help="curve samples in the output")
+    _add_common(p)
+    p.set_defaults(func=cmd_shape)
+
+    p = sub.add_parser("simulate", help="predict displacement per gait cycle",
+                       description="Simulate the robot under a trapezoid gait with the "
+                                   "shape-centric model (quasi-static line integral or "
+                                   "body-frame dynamics).")
+    _add_gait(p)
+    p.add_argument("--cycles", type=int, default=3, help="gait cycles (default 3)")
+    p.add_argument("--solver", choices=("auto", "quasi-static", "dynamic"), default="auto",
+                   help="auto picks quasi-static only where inertia is negligible at --tol")
+    p.add_argument("--tol", type=float, default=1e-6, metavar="MM",
+                   help="requested displacement accuracy in mm (default 1e-6); sets the "
+                        "surrogate resolution and the solver choice")
+    p.add_argument("--rtol", type=float, default=1e-8, help="ODE relative tolerance")
+    p.add_argument("--plot", type=Path, default=None, metavar="PNG",
+                   help="save A(t) and the left-foot position (like the paper's Fig. 9)")
+    p.add_argument("--sensitivity", action="store_true",
+                   help="displacement per cycle over a grid of the paper's unstated "
+                        "parameters (f_GND, c_min, friction rule, mu units)")
+    _add_common(p)
+    p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser("bench", help="speed against error benchmarks",
+                       description="Benchmarks that print speed and error side by side. "
+                                   "Run with OMP_NUM_THREADS=1 for one-core numbers.")
+    p.add_argument("target", choices=("model",), help="what to benchmark")
+    p.add_argument("--quick", action="store_true", help="fewer repetitions (for CI)")
+    _add_common(p)
+    p.set_defaults(func=cmd_bench)
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = build_parser()
+    args = ap.parse_args(argv)
+    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING,
+                        format="%(levelname)s %(name)s: %(message)s")
+    try:
+        return args.func(args)
+    except (ParameterError, GaitError, InfeasibleActuation, CliError, ValueError) as exc:
+        print(f"inchworm-lab {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
