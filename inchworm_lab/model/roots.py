@@ -10,20 +10,23 @@ def bracketed_root(fun, lo, hi, f_lo, f_hi, xtol: float, max_iter: int = 200) ->
 
     `fun(x, idx)` evaluates the elements `idx` at `x` (same length). Converges superlinearly
     for smooth f and never leaves the bracket; stops per element when the bracket is narrower
-    than xtol or |f| < xtol / 4.
+    than xtol (or 4 ulps of x) or |f| < xtol / 4. Where a step fails to halve the bracket (a stalled end, or
+    a residual at round-off noise) the next step bisects, so the bracket at least halves every
+    two steps and the loop always terminates.
     """
     lo, hi = np.array(lo, dtype=float), np.array(hi, dtype=float)
     f_lo = np.broadcast_to(np.asarray(f_lo, dtype=float), lo.shape).copy()
     f_hi = np.broadcast_to(np.asarray(f_hi, dtype=float), lo.shape).copy()
     x = np.where(f_lo >= 0, lo, hi)
     side = np.zeros(lo.shape, dtype=int)
+    slow = np.zeros(lo.shape, dtype=bool)
     idx = np.flatnonzero((hi - lo > xtol) & (f_lo < 0) & (f_hi > 0))
     for _ in range(max_iter):
         if idx.size == 0:
             return x
         a, b, fa, fb = lo[idx], hi[idx], f_lo[idx], f_hi[idx]
         xn = b - fb * (b - a) / (fb - fa)
-        bad = ~((xn > a) & (xn < b))  # secant on or outside the ends: bisect
+        bad = ~((xn > a) & (xn < b)) | slow[idx]  # outside the bracket, or stalled: bisect
         xn[bad] = 0.5 * (a + b)[bad]
         fn = np.asarray(fun(xn, idx), dtype=float)
         x[idx] = xn
@@ -40,6 +43,8 @@ def bracketed_root(fun, lo, hi, f_lo, f_hi, xtol: float, max_iter: int = 200) ->
         hi[idx] = np.where(pos, xn, b)
         f_hi[idx] = np.where(pos, fn, fb)
         side[idx] = np.where(pos, 1, np.where(neg, -1, sd))
-        keep = (np.abs(fn) > 0.25 * xtol) & (hi[idx] - lo[idx] > xtol)
+        slow[idx] = (hi[idx] - lo[idx]) > 0.5 * (b - a)
+        width_tol = xtol + 4.0 * np.finfo(float).eps * np.abs(xn)  # never below a few ulps
+        keep = (np.abs(fn) > 0.25 * xtol) & (hi[idx] - lo[idx] > width_tol)
         idx = idx[keep]
     raise RuntimeError("root bracketing did not converge; please report this input")

@@ -1,0 +1,52 @@
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).parent))  # for mp_reference
+
+from inchworm_lab.model.params import RobotParams  # noqa: E402
+from inchworm_lab.model.shape import ShapeModel  # noqa: E402
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _isolated_cache(tmp_path_factory):
+    """Surrogates built by the tests go to a per-session cache, never the user's."""
+    path = tmp_path_factory.mktemp("cache")
+    old = os.environ.get("INCHWORM_LAB_CACHE")
+    os.environ["INCHWORM_LAB_CACHE"] = str(path)
+    yield path
+    if old is None:
+        os.environ.pop("INCHWORM_LAB_CACHE", None)
+    else:
+        os.environ["INCHWORM_LAB_CACHE"] = old
+
+
+@pytest.fixture(autouse=True)
+def _numpy_errors_raise():
+    with np.errstate(divide="raise", over="raise", invalid="raise", under="ignore"):
+        yield
+
+
+@pytest.fixture(scope="session")
+def paper():
+    return RobotParams()
+
+
+@pytest.fixture(scope="session")
+def model(paper):
+    return ShapeModel.of(paper)
+
+
+@pytest.fixture(scope="session")
+def surrogate(paper, _isolated_cache):
+    from inchworm_lab.model.surrogate import load_surrogate
+    return load_surrogate(paper, 1e-9)
+
+
+@pytest.fixture(scope="session")
+def locomotion(paper, surrogate):
+    from inchworm_lab.model.locomotion import Locomotion
+    return Locomotion(paper, surrogate)
