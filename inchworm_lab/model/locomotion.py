@@ -213,6 +213,8 @@ class Locomotion:
             per_cycle.append(x_out[-1] - cyc_start)
             cyc_start = x_out[-1]
         t_arr = np.array(t_out)
+        # LSODA's local error control: about rtol of the distance the CoM travelled
+        err += 10.0 * rtol * float(np.sum(np.abs(np.diff(x_out)))) + 1e-3 * rtol
         res = LocomotionResult("dynamic", t_arr, np.array(x_out), per_cycle, err,
                                *gait.at(t_arr))
         res.notes.append(f"mass {m:g} g, LSODA rtol {rtol:g}")

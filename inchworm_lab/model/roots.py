@@ -10,9 +10,9 @@ def bracketed_root(fun, lo, hi, f_lo, f_hi, xtol: float, max_iter: int = 200) ->
 
     `fun(x, idx)` evaluates the elements `idx` at `x` (same length). Converges superlinearly
     for smooth f and never leaves the bracket; stops per element when the bracket is narrower
-    than xtol (or 4 ulps of x) or |f| < xtol / 4. Where a step fails to halve the bracket (a stalled end, or
-    a residual at round-off noise) the next step bisects, so the bracket at least halves every
-    two steps and the loop always terminates.
+    than xtol (or 4 ulps of x) or |f| < xtol / 4. Where a step fails to halve the bracket (a
+    stalled end, or a residual at round-off noise) the next step bisects, so the bracket at
+    least halves every two steps and the loop always terminates.
     """
     lo, hi = np.array(lo, dtype=float), np.array(hi, dtype=float)
     f_lo = np.broadcast_to(np.asarray(f_lo, dtype=float), lo.shape).copy()

@@ -292,7 +292,8 @@ def _bump_slope(p: RobotParams, x: np.ndarray, xc: np.ndarray) -> np.ndarray:
 
 def _auto_model(params: RobotParams) -> ShapeModel:
     """The coarsest tanh-sinh step whose Delta-lambda and CoM_x agree with the next finer
-    step to 2e-14 cm (the root tolerance) at probe shapes spread over the feasible domain (incl. the boundary)."""
+    step to 2e-14 cm (the root tolerance) at probe shapes spread over the feasible domain,
+    the boundary included."""
     steps = (1 / 6, 1 / 8, 1 / 12, 1 / 16, 1 / 24, 1 / 32, 1 / 48)
     models = [ShapeModel._with_rule(params, tanh_sinh(h)) for h in steps]
     finest = models[-1]

@@ -448,8 +448,10 @@ def _load(params: RobotParams, path: Path, shape: ShapeModel) -> ShapeSurrogate:
             setattr(sur, name, Chart(tuple(z[f"{name}_bounds"]), sur.degree, patches))
         r = z["report"]
         n = len(OUTPUTS)
-        sur.report = SurrogateReport(sur.tol_cm, dict(zip(OUTPUTS, map(float, r[:n]))),
-                                     dict(zip(OUTPUTS, map(float, r[n:2 * n]))),
+        sur.report = SurrogateReport(sur.tol_cm,
+                                     {k: float(v) for k, v in zip(OUTPUTS, r[:n], strict=True)},
+                                     {k: float(v) for k, v in
+                                      zip(OUTPUTS, r[n:2 * n], strict=True)},
                                      len(sur.square.patches) + len(sur.band.patches),
                                      int(r[-1]))
     return sur
