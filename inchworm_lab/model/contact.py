@@ -35,10 +35,17 @@ GRID = 48  # samples of f per shape before critical points are inserted
 
 @dataclass(frozen=True)
 class Contacts:
-    """Contact crossings of N shapes: `cross[n]` sorted crossing abscissae (cm)."""
+    """Contact crossings of N shapes, flat: `roots` sorted by (owner, abscissa, cm), with
+    `start[n]:start[n+1]` the crossings of shape n."""
 
     s_end: np.ndarray  # (N,) S = sigma_min + Delta-lambda
-    cross: list[np.ndarray]
+    roots: np.ndarray
+    owner: np.ndarray
+    start: np.ndarray  # (N + 1,)
+
+    @property
+    def cross(self) -> list[np.ndarray]:
+        return [self.roots[a:b] for a, b in zip(self.start[:-1], self.start[1:], strict=True)]
 
     def segments(self, n: int) -> list[tuple[float, float]]:
         c = self.cross[n]
@@ -115,9 +122,9 @@ def find_contacts(shape: ShapeModel, a_left, a_right, delta, f_gnd_cm: float) ->
         roots = np.where(fa == 0, a, roots)
     else:
         roots = np.empty(0)
-    split = np.searchsorted(cross_own, np.arange(n + 1))
-    cross = [roots[split[i]:split[i + 1]] for i in range(n)]
-    return Contacts(s_end, cross)
+    # crossings come sorted by owner (lexsort above), and by abscissa within an owner
+    start = np.searchsorted(cross_own, np.arange(n + 1))
+    return Contacts(s_end, roots, cross_own, start)
 
 
 @dataclass(frozen=True)
@@ -158,17 +165,19 @@ def friction(params: RobotParams, shape: ShapeModel, a_left, a_right, delta) -> 
     n = al.size
     s_end = con.s_end
     mu_hi, mu_lo, cmin = params.mu_high_g_per_cm_s, params.mu_low_g_per_cm_s, params.c_min_cm
-    m = np.array([c.size for c in con.cross])
-    first = np.array([c[0] if c.size else np.nan for c in con.cross])
-    last = np.array([c[-1] if c.size else np.nan for c in con.cross])
-    # interior segments: (c1, c2), (c3, c4), ... between the foot segments
-    int_len = np.zeros(n)
-    int_mom = np.zeros(n)
-    for i in np.flatnonzero(m > 2):
-        c = con.cross[i][1:-1]
-        a, b = c[0::2], c[1::2]
-        int_len[i] = np.sum(b - a)
-        int_mom[i] = np.sum(b * b - a * a) / (2.0 * s_end[i])
+    x, own, start = con.roots, con.owner, con.start
+    m = np.diff(start)
+    has = m > 0
+    first = np.where(has, x[np.minimum(start[:-1], max(x.size - 1, 0))] if x.size else 0, np.nan)
+    last = np.where(has, x[np.maximum(start[1:] - 1, 0)] if x.size else 0, np.nan)
+    # interior segments (c1, c2), (c3, c4), ... between the foot segments: by crossing rank
+    rank = np.arange(x.size) - start[own]
+    m_own = m[own]
+    opens = (rank % 2 == 1) & (rank <= m_own - 3)
+    closes = (rank % 2 == 0) & (rank >= 2) & (rank <= m_own - 2)
+    sign = closes.astype(float) - opens.astype(float)
+    int_len = np.bincount(own, sign * x, minlength=n)
+    int_mom = np.bincount(own, sign * x * x, minlength=n) / (2.0 * s_end)
     spanning = m == 0
     raw_l = np.where(spanning, s_end, first)
     raw_r = np.where(spanning, 0.0, s_end - last)
@@ -188,7 +197,7 @@ def friction(params: RobotParams, shape: ShapeModel, a_left, a_right, delta) -> 
     mu_r = np.where(low_r, mu_lo, mu_hi)
     c = mu_l * len_l + mu_r * len_r + mu_hi * int_len
     k = mu_r * len_r + mu_hi * int_mom + np.where(spanning, mu_hi * 0.5 * s_end, 0.0)
-    sm = params.sigma_min_cm
-    below = np.array([np.sum(x < d[i]) + 64 * np.sum(x < sm) for i, x in enumerate(con.cross)])
+    below = np.bincount(own, (x < d[own]) + 64.0 * (x < params.sigma_min_cm),
+                        minlength=n).astype(np.int64)
     return Friction(c, k, len_l, len_r, low_l, low_r, m,
                     (raw_l < cmin) & ~spanning, (raw_r < cmin) & ~spanning, below)

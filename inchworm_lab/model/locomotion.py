@@ -79,85 +79,127 @@ class Locomotion:
         return dlam, g_dl, g_com, fr
 
     def switch_points(self, leg: Leg) -> np.ndarray:
-        """Leg fractions where the friction law changes branch (sorted, in (0, 1)).
+        """Leg fractions where the friction law changes branch (sorted, in (0, 1))."""
+        return self.switch_points_many([leg])[0]
 
-        Multisection: every bracket whose end signatures differ is probed at 15 interior
-        points per round (all brackets in one batch); each neighbouring probe pair that
-        differs becomes a bracket of the next round, so close or repeated switches are all
-        kept. Switches closer together than 1/(16 * SAMPLES_PER_LEG) of the leg *and* of
-        equal signature on both sides can hide each other; that is the stated resolution.
+    def switch_points_many(self, legs: list[Leg]) -> list[np.ndarray]:
+        """Switch points of several legs, searched together in one batch per round.
+
+        Multisection: every bracket whose end signatures differ is probed at 7 interior
+        points per round; each neighbouring probe pair that differs becomes a bracket of the
+        next round, so close or repeated switches are all kept. Two switches closer than
+        1/(SAMPLES_PER_LEG - 1) of a leg with equal signatures on both outer sides can hide
+        each other: that is the stated resolution of the initial scan.
         """
-        s = np.linspace(0.0, 1.0, SAMPLES_PER_LEG)
-        sig = self._signature(*leg.at(s))
-        k = np.flatnonzero(sig[1:] != sig[:-1])
-        lo, hi, sig_lo, sig_hi = s[k], s[k + 1], sig[k], sig[k + 1]
-        probes = np.arange(1, 16) / 16.0
+        if not legs:
+            return []
+        a0 = np.array([leg.a0 for leg in legs])
+        da = np.array([leg.a1 for leg in legs]) - a0
+
+        def sig(leg_idx, s):
+            a = a0[leg_idx] + s[..., None] * da[leg_idx]
+            return self._signature(a[..., 0].ravel(), a[..., 1].ravel()).reshape(s.shape)
+
+        n_legs = len(legs)
+        s = np.broadcast_to(np.linspace(0.0, 1.0, SAMPLES_PER_LEG), (n_legs, SAMPLES_PER_LEG))
+        rows = np.repeat(np.arange(n_legs)[:, None], SAMPLES_PER_LEG, axis=1)
+        g = sig(rows, s)
+        r, c = np.nonzero(g[:, 1:] != g[:, :-1])
+        owner, lo, hi, sig_lo, sig_hi = r, s[r, c], s[r, c + 1], g[r, c], g[r, c + 1]
+        probes = np.arange(1, 8) / 8.0
         while lo.size and np.max(hi - lo) > SWITCH_TOL:
             pts = lo[:, None] + (hi - lo)[:, None] * probes[None, :]
-            sig_pts = self._signature(*leg.at(pts.ravel())).reshape(pts.shape)
+            sig_pts = sig(np.repeat(owner[:, None], probes.size, axis=1), pts)
             grid = np.concatenate([lo[:, None], pts, hi[:, None]], axis=1)
             sg = np.concatenate([sig_lo[:, None], sig_pts, sig_hi[:, None]], axis=1)
             r, c = np.nonzero(sg[:, 1:] != sg[:, :-1])
-            lo, hi, sig_lo, sig_hi = grid[r, c], grid[r, c + 1], sg[r, c], sg[r, c + 1]
-        return np.unique(0.5 * (lo + hi))
+            owner, lo, hi = owner[r], grid[r, c], grid[r, c + 1]
+            sig_lo, sig_hi = sg[r, c], sg[r, c + 1]
+        mids = 0.5 * (lo + hi)
+        return [np.unique(mids[owner == i]) for i in range(n_legs)]
 
     def _signature(self, al, ar):
         dlam = self.surrogate.delta_lambda(al, ar)
         return friction(self.params, self.shape, al, ar, dlam).signature
 
-    def _pieces(self, leg: Leg) -> list[tuple[float, float]]:
-        edges = np.concatenate([[0.0], self.switch_points(leg), [1.0]])
-        return [(a, b) for a, b in zip(edges[:-1], edges[1:], strict=True) if b > a]
+    def _pieces_many(self, legs: list[Leg]) -> list[list[tuple[float, float]]]:
+        out = []
+        for sw in self.switch_points_many(legs):
+            edges = np.concatenate([[0.0], sw, [1.0]])
+            out.append([(a, b) for a, b in zip(edges[:-1], edges[1:], strict=True) if b > a])
+        return out
 
-    def _leg_integral(self, leg: Leg, integrand):
-        """int_0^1 integrand(s) ds over a leg: Gauss-Legendre in tau on each smooth piece,
+    def _legs_integral(self, legs: list[Leg], integrand) -> list[tuple[float, float]]:
+        """int_0^1 integrand ds along each leg: Gauss-Legendre in tau on each smooth piece,
         s = a + (b - a) smoothstep(tau), which makes the square-root behaviour of contact
-        lengths at a lift-off switch smooth. Returns (value, |value - value with n/2 nodes|)."""
+        lengths at a lift-off switch smooth. All nodes of all legs go to `integrand(a_left,
+        a_right, leg_index)` in one batch. Returns per leg (value, |value - value with half
+        the nodes|)."""
+        if not legs:
+            return []
         n = self.gl_nodes
         x, w = legendre.leggauss(n)
         xh, wh = legendre.leggauss(n // 2)
         tau = 0.5 * (np.concatenate([x, xh]) + 1.0)
         wt = 0.5 * np.concatenate([w, wh]) * _smoothstep_slope(tau)
-        total, coarse = 0.0, 0.0
-        for a, b in self._pieces(leg):
-            vals = integrand(a + (b - a) * _smoothstep(tau)) * wt * (b - a)
-            total += float(np.sum(vals[:n]))
-            coarse += float(np.sum(vals[n:]))
-        return total, abs(total - coarse)
+        leg_of, s_all, w_all = [], [], []
+        for i, pieces in enumerate(self._pieces_many(legs)):
+            for a, b in pieces:
+                s_all.append(a + (b - a) * _smoothstep(tau))
+                w_all.append(wt * (b - a))
+                leg_of.append(np.full(tau.size, i))
+        s_all, w_all, leg_of = (np.concatenate(v) for v in (s_all, w_all, leg_of))
+        fine = np.tile(np.arange(tau.size) < n, s_all.size // tau.size)
+        a0 = np.array([leg.a0 for leg in legs])
+        da = np.array([leg.a1 for leg in legs]) - a0
+        a = a0[leg_of] + s_all[:, None] * da[leg_of]
+        vals = integrand(a[:, 0], a[:, 1], leg_of) * w_all
+        hi = np.bincount(leg_of[fine], vals[fine], minlength=len(legs))
+        lo = np.bincount(leg_of[~fine], vals[~fine], minlength=len(legs))
+        return [(float(h), float(abs(h - c))) for h, c in zip(hi, lo, strict=True)]
 
     # -- quasi-static ------------------------------------------------------------------------
-    def qs_leg(self, leg: Leg) -> tuple[float, float]:
-        """Foot displacement over one leg with inertia neglected, and its error estimate."""
-        da = np.subtract(leg.a1, leg.a0)
-        if not np.any(da):
-            return 0.0, 0.0
+    def qs_legs(self, legs: list[Leg]) -> list[tuple[float, float]]:
+        """Foot displacement over each leg with inertia neglected, and its error estimate:
+        the line integral -int K grad(Delta-lambda) . dA, K = k / c."""
+        moving = [leg for leg in legs if np.any(np.subtract(leg.a1, leg.a0))]
+        da = np.array([np.subtract(leg.a1, leg.a0) for leg in moving]).reshape(-1, 2)
 
-        def integrand(s):
-            al, ar = leg.at(s)
+        def integrand(al, ar, i):
             _, g_dl, _, fr = self.fields(al, ar)
-            return -fr.quasi_static_ratio * (g_dl @ da)
+            return -fr.quasi_static_ratio * np.einsum("ij,ij->i", g_dl, da[i])
 
-        return self._leg_integral(leg, integrand)
+        res = iter(self._legs_integral(moving, integrand))
+        return [next(res) if np.any(np.subtract(leg.a1, leg.a0)) else (0.0, 0.0)
+                for leg in legs]
+
+    def qs_leg(self, leg: Leg) -> tuple[float, float]:
+        return self.qs_legs([leg])[0]
 
     def quasi_static(self, gait: Gait, cycles: int = 1, samples_per_leg: int = 0
                      ) -> LocomotionResult:
         legs = gait.legs()
-        per_leg = [self.qs_leg(leg) for leg in legs]
+        per_leg = self.qs_legs(legs)
         cycle = sum(v for v, _ in per_leg)
         err = sum(e for _, e in per_leg) + self._surrogate_error(gait)
+        # the foot inside each timed leg (for plots): displacement over sub-legs from its start
+        subs = []
+        for leg in legs:
+            moves = not leg.is_step and bool(np.any(np.subtract(leg.a1, leg.a0)))
+            fracs = np.arange(1, samples_per_leg) / samples_per_leg if moves else []
+            subs.append([Leg(leg.t0_s, leg.t0_s + f * (leg.t1_s - leg.t0_s), leg.a0,
+                             tuple(float(v) for v in leg.at(f))) for f in fracs])
+        sub_dx = iter(self.qs_legs([sub for row in subs for sub in row]))
+        inner = [[(sub.t1_s, next(sub_dx)[0]) for sub in row] for row in subs]
         t, x = [float(gait.t_s[0])], [0.0]
         x_now = 0.0
         span = gait.period_s or gait.duration_s
         for k in range(cycles):
             off = k * span
-            for leg, (dx, _) in zip(legs, per_leg, strict=True):
-                moves = not leg.is_step and bool(np.any(np.subtract(leg.a1, leg.a0)))
-                for j in range(1, samples_per_leg if moves else 0):
-                    frac = j / samples_per_leg
-                    a_mid = tuple(float(v) for v in leg.at(frac))
-                    sub = Leg(leg.t0_s, leg.t0_s + frac * (leg.t1_s - leg.t0_s), leg.a0, a_mid)
-                    t.append(off + sub.t1_s)
-                    x.append(x_now + self.qs_leg(sub)[0])
+            for leg, (dx, _), row in zip(legs, per_leg, inner, strict=True):
+                for t_sub, dx_sub in row:
+                    t.append(off + t_sub)
+                    x.append(x_now + dx_sub)
                 x_now += dx
                 t.append(off + leg.t1_s)
                 x.append(x_now)
@@ -166,16 +208,16 @@ class Locomotion:
                                 *gait.at(t_arr))
 
     # -- dynamic -------------------------------------------------------------------------------
-    def step_impulse(self, leg: Leg) -> tuple[float, float]:
-        """m * (jump of Omega) across an instantaneous leg, and its error estimate."""
-        da = np.subtract(leg.a1, leg.a0)
+    def step_impulses(self, legs: list[Leg]) -> list[tuple[float, float]]:
+        """m * (jump of Omega) across each instantaneous leg, and its error estimate."""
+        da = np.array([np.subtract(leg.a1, leg.a0) for leg in legs]).reshape(-1, 2)
 
-        def integrand(s):
-            al, ar = leg.at(s)
+        def integrand(al, ar, i):
             _, g_dl, g_com, fr = self.fields(al, ar)
-            return fr.damping_g_per_s * (g_com @ da) - fr.coupling_g_per_s * (g_dl @ da)
+            return (fr.damping_g_per_s * np.einsum("ij,ij->i", g_com, da[i])
+                    - fr.coupling_g_per_s * np.einsum("ij,ij->i", g_dl, da[i]))
 
-        return self._leg_integral(leg, integrand)
+        return self._legs_integral(legs, integrand)
 
     def dynamic(self, gait: Gait, cycles: int = 1, rtol: float = 1e-8, mass_g: float | None = None,
                 cheb_nodes: int = 24, samples_per_piece: int = 8) -> LocomotionResult:
@@ -190,7 +232,7 @@ class Locomotion:
         err = self._surrogate_error(gait) * cycles
         cyc_start, per_cycle = 0.0, []
         nodes = np.cos(np.pi * (np.arange(cheb_nodes) + 0.5) / cheb_nodes)  # Chebyshev-Gauss
-        plans = [self._leg_plan(leg, m, nodes) for leg in legs]
+        plans = self._leg_plans(legs, nodes)
         for k in range(cycles):
             off = k * span
             for leg, plan in zip(legs, plans, strict=True):
@@ -220,26 +262,37 @@ class Locomotion:
         res.notes.append(f"mass {m:g} g, LSODA rtol {rtol:g}")
         return res
 
-    def _leg_plan(self, leg: Leg, m: float, nodes: np.ndarray):
-        """For a step: (m dOmega, error). For a timed leg: per smooth piece the Chebyshev
-        coefficients in local time of c(t), q(t) = k dDl/dt and g(t) = grad CoM . dA/dt."""
-        if leg.is_step:
-            return self.step_impulse(leg)
-        da = np.subtract(leg.a1, leg.a0)
-        dur = leg.t1_s - leg.t0_s
-        rate = da / dur
-        pieces = []
-        deg = nodes.size - 1
-        for a, b in self._pieces(leg):
-            # interpolate in tau, s = a + (b - a) smoothstep(tau): smooth at lift-off switches
-            s = a + (b - a) * _smoothstep(0.5 * (nodes + 1.0))
-            al, ar = leg.at(s)
-            _, g_dl, g_com, fr = self.fields(al, ar)
-            vals = np.stack([fr.damping_g_per_s, fr.coupling_g_per_s * (g_dl @ rate),
-                             g_com @ rate], axis=1)
-            coef = _chop(C.chebfit(nodes, vals, deg))
-            pieces.append((leg.t0_s + a * dur, leg.t0_s + b * dur, coef))
-        return pieces
+    def _leg_plans(self, legs: list[Leg], nodes: np.ndarray):
+        """Per leg: for a step, (m dOmega, error); for a timed leg, per smooth piece the
+        Chebyshev coefficients in tau of c(t), q(t) = k dDl/dt and g(t) = grad CoM . dA/dt,
+        t = t0 + (t1 - t0) smoothstep(tau) (smooth at lift-off switches). All pieces' nodes
+        are evaluated in one batch."""
+        steps = [leg for leg in legs if leg.is_step]
+        impulses = iter(self.step_impulses(steps))
+        timed = [leg for leg in legs if not leg.is_step]
+        rows = [(i, a, b) for i, pieces in enumerate(self._pieces_many(timed))
+                for a, b in pieces]
+        plans: list[list] = [[] for _ in timed]
+        if rows:
+            tau_nodes = _smoothstep(0.5 * (nodes + 1.0))
+            k = np.repeat([i for i, _, _ in rows], nodes.size)
+            s = np.concatenate([a + (b - a) * tau_nodes for _, a, b in rows])
+            a0 = np.array([leg.a0 for leg in timed])
+            da = np.array([leg.a1 for leg in timed]) - a0
+            dur = np.array([leg.t1_s - leg.t0_s for leg in timed])
+            a = a0[k] + s[:, None] * da[k]
+            _, g_dl, g_com, fr = self.fields(a[:, 0], a[:, 1])
+            rate = da[k] / dur[k, None]
+            vals = np.stack([fr.damping_g_per_s,
+                             fr.coupling_g_per_s * np.einsum("ij,ij->i", g_dl, rate),
+                             np.einsum("ij,ij->i", g_com, rate)], axis=1)
+            vals = vals.reshape(len(rows), nodes.size, 3)
+            for j, (i, a_, b_) in enumerate(rows):
+                leg = timed[i]
+                coef = _chop(C.chebfit(nodes, vals[j], nodes.size - 1))
+                plans[i].append((leg.t0_s + a_ * dur[i], leg.t0_s + b_ * dur[i], coef))
+        timed_plans = iter(plans)
+        return [next(impulses) if leg.is_step else next(timed_plans) for leg in legs]
 
     @staticmethod
     def _integrate_piece(t0, t1, coef, m, y0, rtol, samples):
