@@ -118,14 +118,14 @@ class Chart:
             tx = (x[group] - 0.5 * (x0 + x1)) / hx
             ty = (y[group] - 0.5 * (y0 + y1)) / hy
             coef = self.coef[k].reshape(n + 1, (n + 1) * n_out)
-            bx = _cheb_basis(tx, n)
-            by = _cheb_basis(ty, n)[:, :, None]
-            cx = (bx @ coef).reshape(group.size, n + 1, n_out)  # sum over x modes
-            val[group] = np.sum(cx * by, axis=1)
+            bx = _cheb_basis(tx, n)  # (n+1, m), contiguous rows
+            by = _cheb_basis(ty, n)
+            cx = (bx.T @ coef).reshape(group.size, n + 1, n_out)  # summed over x modes
+            val[group] = np.einsum("mjo,jm->mo", cx, by)
             if derivative:
-                dcx = (_cheb_basis_derivative(tx, n) @ coef).reshape(group.size, n + 1, n_out)
-                dx[group] = np.sum(dcx * by, axis=1) / hx
-                dy[group] = np.sum(cx * _cheb_basis_derivative(ty, n)[:, :, None], axis=1) / hy
+                dcx = (_cheb_basis_derivative(tx, n).T @ coef).reshape(group.size, n + 1, n_out)
+                dx[group] = np.einsum("mjo,jm->mo", dcx, by) / hx
+                dy[group] = np.einsum("mjo,jm->mo", cx, _cheb_basis_derivative(ty, n)) / hy
         if not derivative:
             return val
         return val, dx, dy
@@ -138,26 +138,32 @@ def _tail(coef: np.ndarray, axis: int) -> float:
 
 
 def _cheb_basis(t, n):
-    """T_0..T_n at t (N,) -> (N, n+1) by the three-term recurrence."""
-    out = np.empty((t.size, n + 1))
-    out[:, 0] = 1.0
+    """T_0..T_n at t (N,) -> (n+1, N), rows contiguous, by the three-term recurrence."""
+    out = np.empty((n + 1, t.size))
+    out[0] = 1.0
     if n >= 1:
-        out[:, 1] = t
+        out[1] = t
+    t2 = 2.0 * t
     for j in range(2, n + 1):
-        out[:, j] = 2.0 * t * out[:, j - 1] - out[:, j - 2]
+        np.multiply(t2, out[j - 1], out=out[j])
+        out[j] -= out[j - 2]
     return out
 
 
 def _cheb_basis_derivative(t, n):
-    """T_j'(t) via U_{j-1}: T_j' = j U_{j-1}."""
-    u = np.empty((t.size, n + 1))
-    u[:, 0] = 1.0
-    if n >= 1:
-        u[:, 1] = 2.0 * t
-    for j in range(2, n + 1):
-        u[:, j] = 2.0 * t * u[:, j - 1] - u[:, j - 2]
-    out = np.zeros((t.size, n + 1))
-    out[:, 1:] = np.arange(1, n + 1) * u[:, :-1]
+    """T_j'(t) = j U_{j-1}(t) -> (n+1, N)."""
+    out = np.zeros((n + 1, t.size))
+    if n < 1:
+        return out
+    u = out[1:]  # u[j] = U_j, scaled by j + 1 at the end
+    u[0] = 1.0
+    t2 = 2.0 * t
+    if n >= 2:
+        u[1] = t2
+    for j in range(2, n):
+        np.multiply(t2, u[j - 1], out=u[j])
+        u[j] -= u[j - 2]
+    u *= np.arange(1, n + 1)[:, None]
     return out
 
 
@@ -191,10 +197,10 @@ class _Radius:
         a, b = self.edges[i], self.edges[i + 1]
         t = 2 * (theta - a) / (b - a) - 1
         basis = _cheb_basis(np.atleast_1d(t), self.degree)
-        r = np.einsum("nj,nj->n", basis, self.coef[i])
+        r = np.einsum("jn,nj->n", basis, self.coef[i])
         if not derivative:
             return r
-        d = np.einsum("nj,nj->n", _cheb_basis_derivative(np.atleast_1d(t), self.degree),
+        d = np.einsum("jn,nj->n", _cheb_basis_derivative(np.atleast_1d(t), self.degree),
                       self.coef[i]) * 2 / (b - a)
         return r, d
 
