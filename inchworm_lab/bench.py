@@ -48,7 +48,7 @@ def model_rows(params: RobotParams, quick: bool = False) -> list[dict]:
     rep = 3 if quick else 7
     rng = np.random.default_rng(0)
     model = ShapeModel.of(params)
-    fine = ShapeModel._with_rule(params, tanh_sinh(0.5 * _step_of(model)))
+    fine = ShapeModel._with_rule(params, tanh_sinh(0.5 * model.rule.step))
     sur = load_surrogate(params, 1e-9)
     rows = []
 
@@ -111,14 +111,6 @@ def model_rows(params: RobotParams, quick: bool = False) -> list[dict]:
     row("sweep", "quasi-static, amplitude sweep", f"{amps.size} gaits", dt / amps.size, "gait",
         float("nan"), "-")
     return rows
-
-
-def _step_of(model: ShapeModel) -> float:
-    """Recover the tanh-sinh step of a model's rule from its node count."""
-    for h in (1 / 6, 1 / 8, 1 / 12, 1 / 16, 1 / 24, 1 / 32, 1 / 48):
-        if tanh_sinh(h).weight.size == model.rule.weight.size:
-            return h
-    return 1 / 48
 
 
 def run_model_bench(args, params: RobotParams, emit) -> int:

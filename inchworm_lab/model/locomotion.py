@@ -173,9 +173,6 @@ class Locomotion:
         return [next(res) if np.any(np.subtract(leg.a1, leg.a0)) else (0.0, 0.0)
                 for leg in legs]
 
-    def qs_leg(self, leg: Leg) -> tuple[float, float]:
-        return self.qs_legs([leg])[0]
-
     def quasi_static(self, gait: Gait, cycles: int = 1, samples_per_leg: int = 0
                      ) -> LocomotionResult:
         legs = gait.legs()
@@ -237,9 +234,9 @@ class Locomotion:
             off = k * span
             for leg, plan in zip(legs, plans, strict=True):
                 if leg.is_step:
-                    jump, e = plan
+                    jump, e, c_after = plan
                     omega += jump / m
-                    err += abs(e) / max(self._min_damping(leg), 1e-300)
+                    err += abs(e) / max(c_after, 1e-300)  # an impulse error dJ moves X by dJ/c
                     com_after = float(self.surrogate.com_x(*leg.a1))
                     t_out.append(off + leg.t1_s)
                     x_out.append(x_com - com_after)
@@ -263,12 +260,15 @@ class Locomotion:
         return res
 
     def _leg_plans(self, legs: list[Leg], nodes: np.ndarray):
-        """Per leg: for a step, (m dOmega, error); for a timed leg, per smooth piece the
-        Chebyshev coefficients in tau of c(t), q(t) = k dDl/dt and g(t) = grad CoM . dA/dt,
-        t = t0 + (t1 - t0) smoothstep(tau) (smooth at lift-off switches). All pieces' nodes
-        are evaluated in one batch."""
+        """Per leg: for a step, (m dOmega, its error, the damping after it); for a timed
+        leg, per smooth piece the Chebyshev coefficients in tau of c(t), q(t) = k dDl/dt and
+        g(t) = grad CoM . dA/dt, where t = t0 + (t1 - t0) smoothstep(tau) (smooth at lift-off
+        switches). All pieces' nodes are evaluated in one batch."""
         steps = [leg for leg in legs if leg.is_step]
-        impulses = iter(self.step_impulses(steps))
+        ends = np.array([leg.a1 for leg in steps]).reshape(-1, 2)
+        c_after = self.fields(ends[:, 0], ends[:, 1])[3].damping_g_per_s if steps else []
+        impulses = iter((j, e, c) for (j, e), c in
+                        zip(self.step_impulses(steps), c_after, strict=True))
         timed = [leg for leg in legs if not leg.is_step]
         rows = [(i, a, b) for i, pieces in enumerate(self._pieces_many(timed))
                 for a, b in pieces]
@@ -323,10 +323,6 @@ class Locomotion:
             raise RuntimeError(f"dynamic integration failed on [{t0}, {t1}] s: "
                                f"{info['message']}")
         return t_eval, ys
-
-    def _min_damping(self, leg: Leg) -> float:
-        """Smallest damping c at the end of a step: an impulse error dJ moves X by dJ / c."""
-        return float(self.fields(*leg.at(np.array([1.0])))[3].damping_g_per_s[0])
 
     def _surrogate_error(self, gait: Gait) -> float:
         """Displacement error from the surrogate's gradient error along the path."""
@@ -388,10 +384,8 @@ def choose_solver(loc: Locomotion, gait: Gait, tol_cm: float, qs: LocomotionResu
              if not leg.is_step and np.any(np.subtract(leg.a1, leg.a0))]
     shortest = min(timed) if timed else gait.duration_s
     s = np.linspace(0, 1, 9)
-    c_min = np.inf
-    for leg in legs:
-        al, ar = leg.at(s)
-        c_min = min(c_min, float(np.min(loc.fields(al, ar)[3].damping_g_per_s)))
+    a = np.concatenate([np.stack(leg.at(s), axis=1) for leg in legs])
+    c_min = float(np.min(loc.fields(a[:, 0], a[:, 1])[3].damping_g_per_s))
     tau = loc.params.mass_g / c_min
     disp = abs(qs.displacement_per_cycle_cm[0]) if qs.displacement_per_cycle_cm else 0.0
     has_step = any(leg.is_step for leg in legs)

@@ -22,6 +22,7 @@ class UnitRule:
     from_left: np.ndarray
     from_right: np.ndarray
     weight: np.ndarray
+    step: float
 
 
 @lru_cache(maxsize=8)
@@ -43,4 +44,4 @@ def tanh_sinh(step: float = 1.0 / 12.0, tiny: float = 1e-290) -> UnitRule:
     arrays = [np.ascontiguousarray(a[keep]) for a in (from_left, from_right, weight)]
     for arr in arrays:
         arr.setflags(write=False)
-    return UnitRule(*arrays)
+    return UnitRule(*arrays, step=step)

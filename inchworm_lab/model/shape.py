@@ -102,33 +102,34 @@ class ShapeModel:
         """db/dx = x**(a-2) (1-x)**(b-2) ((a-1)(1-x) - (b-1) x) / B, xc = 1 - x exact."""
         return _bump_slope(self.params, x, xc)
 
-    def height(self, sigma: np.ndarray, a_left, a_right, delta) -> np.ndarray:
-        """f(sigma; A) (cm) for shapes broadcast against sigma (eq. 6)."""
+    def _bump_coords(self, sigma, a_left, a_right, delta):
+        """Each bump's coordinate x and 1 - x at sigma (clipped to [0, 1]), its support mask,
+        and the amplitudes, all broadcast together."""
         sm = self.params.sigma_min_cm
         sigma = np.asarray(sigma, dtype=float)
         al, ar, d = (np.asarray(v, dtype=float) for v in (a_left, a_right, delta))
         s_end = sm + d
-        in_l = (sigma >= 0) & (sigma <= sm)
-        in_r = (sigma >= d) & (sigma <= s_end)
-        xl = np.clip(sigma / sm, 0.0, 1.0)
-        xr = np.clip((s_end - sigma) / sm, 0.0, 1.0)
-        fl = np.where(in_l, al * self.bump(xl, np.clip((sm - sigma) / sm, 0, 1)), 0.0)
-        fr = np.where(in_r, ar * self.bump(xr, np.clip((sigma - d) / sm, 0, 1)), 0.0)
-        return fl + fr
+        left = (np.clip(sigma / sm, 0, 1), np.clip((sm - sigma) / sm, 0, 1),
+                (sigma >= 0) & (sigma <= sm))
+        right = (np.clip((s_end - sigma) / sm, 0, 1), np.clip((sigma - d) / sm, 0, 1),
+                 (sigma >= d) & (sigma <= s_end))
+        return al, ar, left, right
+
+    def height(self, sigma: np.ndarray, a_left, a_right, delta) -> np.ndarray:
+        """f(sigma; A) (cm) for shapes broadcast against sigma (eq. 6)."""
+        al, ar, (xl, xlc, in_l), (xr, xrc, in_r) = self._bump_coords(sigma, a_left, a_right,
+                                                                      delta)
+        return (np.where(in_l, al * self.bump(xl, xlc), 0.0)
+                + np.where(in_r, ar * self.bump(xr, xrc), 0.0))
 
     def slope(self, sigma: np.ndarray, a_left, a_right, delta) -> np.ndarray:
         """f'(sigma; A) for shapes broadcast against sigma (inf where a slope is unbounded)."""
-        sm = self.params.sigma_min_cm
-        sigma = np.asarray(sigma, dtype=float)
-        al, ar, d = (np.asarray(v, dtype=float) for v in (a_left, a_right, delta))
-        s_end = sm + d
-        in_l = (sigma >= 0) & (sigma <= sm)
-        in_r = (sigma >= d) & (sigma <= s_end)
-        gl = self.bump_slope(np.clip(sigma / sm, 0, 1), np.clip((sm - sigma) / sm, 0, 1))
-        gr = self.bump_slope(np.clip((s_end - sigma) / sm, 0, 1), np.clip((sigma - d) / sm, 0, 1))
+        al, ar, (xl, xlc, in_l), (xr, xrc, in_r) = self._bump_coords(sigma, a_left, a_right,
+                                                                      delta)
+        gl, gr = self.bump_slope(xl, xlc), self.bump_slope(xr, xrc)
         with np.errstate(invalid="ignore"):
             return (np.where(in_l & (al > 0), al * gl, 0.0)
-                    - np.where(in_r & (ar > 0), ar * gr, 0.0)) / sm
+                    - np.where(in_r & (ar > 0), ar * gr, 0.0)) / self.params.sigma_min_cm
 
     # -- arclength excess ----------------------------------------------------------------
     def single_excess(self, a, moment: bool = False):
