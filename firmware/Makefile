@@ -1,4 +1,5 @@
 # make test : the portable core and its unit tests on the host (warnings are errors, ASan+UBSan)
+# make fil  : the core on a pseudo-terminal (firmware in the loop for the driver tests)
 # make size : the core cross-compiled for the XIAO's Cortex-M0+, flash/RAM against its limits
 CXX ?= g++
 ARM_CXX ?= arm-none-eabi-g++
@@ -12,6 +13,12 @@ FLASH_LIMIT := 253952
 RAM_LIMIT := 32768
 
 .PHONY: test size fil clean
+
+fil: $(BUILD)/fil
+
+$(BUILD)/fil: $(CORE) core/*.h fil/main.cpp | $(BUILD)
+	$(CXX) -std=c++17 -O2 $(WARN) $(CORE) fil/main.cpp -o $@
+
 test: $(BUILD)/test_core
 	./$(BUILD)/test_core test/protocol_vectors.txt $(FUZZ_FRAMES)
 
