@@ -50,3 +50,42 @@ def surrogate(paper, _isolated_cache):
 def locomotion(paper, surrogate):
     from inchworm_lab.model.locomotion import Locomotion
     return Locomotion(paper, surrogate)
+
+
+def pytest_addoption(parser):
+    parser.addoption("--port", action="append", default=None,
+                     help="board URL(s) for the driver suite (default: sim:// and the "
+                          "firmware-in-the-loop pty); e.g. --port /dev/ttyACM0")
+
+
+FIRMWARE = Path(__file__).resolve().parents[1] / "firmware"
+
+
+@pytest.fixture(scope="session")
+def fil_port():
+    """Build and start the firmware-in-the-loop executable; yields its pty path."""
+    import shutil
+    import subprocess
+    if shutil.which("g++") is None or shutil.which("make") is None:
+        pytest.skip("g++/make not installed: firmware-in-the-loop unavailable")
+    subprocess.run(["make", "-s", "-C", str(FIRMWARE), "fil"], check=True)
+    proc = subprocess.Popen([str(FIRMWARE / "build" / "fil")], stdin=subprocess.PIPE,
+                            stdout=subprocess.PIPE, text=True)
+    path = proc.stdout.readline().strip()
+    yield path
+    proc.stdin.close()  # the firmware-in-the-loop exits when its stdin closes
+    proc.wait(timeout=5)
+    proc.stdout.close()
+
+
+def pytest_generate_tests(metafunc):
+    if "board_url" in metafunc.fixturenames:
+        ports = metafunc.config.getoption("port") or ["sim://", "fil"]
+        metafunc.parametrize("board_url", ports, indirect=True)
+
+
+@pytest.fixture
+def board_url(request):
+    if request.param == "fil":
+        return request.getfixturevalue("fil_port")
+    return request.param

@@ -166,7 +166,8 @@ void BoardCore::telemetry(uint32_t now_us, uint32_t phase_ms) {
 void BoardCore::tick(uint32_t now_us) {
   uint32_t phase_ms = 0;
   if (state_ == kRunning) {
-    if (now_us - last_host_us_ > uint32_t(limits_.heartbeat_ms) * 1000u) {
+    // signed: a frame stamped just after the last tick must not look 71 minutes old
+    if (int32_t(now_us - last_host_us_) > int32_t(limits_.heartbeat_ms) * 1000) {
       raise(kFaultHeartbeat, now_us);
     } else {
       uint32_t elapsed_ms = (now_us - start_us_) / 1000u;

@@ -65,7 +65,7 @@ int main() {
     }
     uint8_t buf[256];
     ssize_t n = read(g_fd, buf, sizeof(buf));
-    for (ssize_t i = 0; i < n; ++i) board.on_byte(buf[i], now_us());
+    for (ssize_t i = 0; i < n; ++i) board.on_byte(buf[i], last);  // board time of the last tick
     uint32_t now = now_us();
     while (now - last >= 1000u) {  // 1 kHz ticks on the monotonic clock, catching up if late
       last += 1000u;

@@ -12,7 +12,7 @@ from inchworm_lab.board.protocol import Msg, Packet, encode, make
 OUT = Path(__file__).with_name("protocol_vectors.txt")
 
 lines = [
-    "# Shared protocol test vectors (docs/protocol.md). Regenerate: python firmware/test/make_vectors.py",
+    "# Shared protocol vectors (docs/protocol.md); regenerate: firmware/test/make_vectors.py",
     "# crc <data hex> <crc16 hex>            known answers of CRC-16/CCITT-FALSE",
     "# cobs <raw hex> <encoded hex>           known COBS encodings (no delimiter)",
     "# ok <name> <type> <seq> <payload hex|-> <wire hex>   a valid frame and its packet",

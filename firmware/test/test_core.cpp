@@ -232,6 +232,13 @@ static void test_board() {
     b.tick(now);
   }
   CHECK(now - silent_from <= 201000 && (b.faults() & kFaultHeartbeat) && b.state() == kFaulted);
+  // a heartbeat stamped after the tick time (byte and tick clocks read separately) is fine
+  send(b, pkt(kClearFaults, 60), now);
+  send(b, start_packet(1, 61), now);
+  send(b, pkt(kHeartbeat, 62), now + 700);
+  b.tick(now + 1);
+  CHECK(b.state() == kRunning);
+  send(b, pkt(kStop, 63), now + 2);
   hal.replies();
 
   // ESTOP latches until cleared

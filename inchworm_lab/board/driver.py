@@ -1,0 +1,338 @@
+"""Host driver for the inchworm board over any pyserial URL (/dev/ttyACM0, COM5, sim://...).
+
+    with Board.open("sim://") as board:        # handshake; coils off again on any exit
+        board.set_gait(GaitCommand(...)); board.start(3)
+        board.wait_idle()
+
+A reader thread decodes every frame, stamps it with host monotonic ns beside the board's µs
+and fits the clock offset and drift; a heartbeat thread keeps the board's watchdog fed. Every
+error names the port.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+import serial
+
+from .protocol import AckError, FrameDecoder, Msg, Packet, describe_faults, encode, make
+
+log = logging.getLogger(__name__)
+
+
+def register_sim() -> None:
+    """Make `sim://` URLs open the simulated board (explicit, not an import side effect)."""
+    if "inchworm_lab.board" not in serial.protocol_handler_packages:
+        serial.protocol_handler_packages.append("inchworm_lab.board")
+
+
+class BoardError(RuntimeError):
+    """Something went wrong talking to the board; the message names the port."""
+
+
+@dataclass(frozen=True)
+class GaitCommand:
+    """The board's trapezoid (docs/protocol.md), integer ms and permille."""
+
+    rise_ms: int = 2000
+    on_ms: int = 4000
+    fall_ms: int = 0
+    phase_ms: int = 2000
+    period_ms: int = 12000
+    duty_permille: int = 750
+    direction: int = 1
+
+    @classmethod
+    def from_trapezoid(cls, trap, duty_permille: int) -> GaitCommand:
+        ms = lambda s: int(round(s * 1000))  # noqa: E731
+        return cls(ms(trap.rise_time_s), ms(trap.actuation_time_s), ms(trap.fall_time_s),
+                   ms(trap.phase_shift_s), ms(trap.period_s), duty_permille, trap.direction)
+
+
+@dataclass(frozen=True)
+class Telemetry:
+    host_ns: int
+    board_us: int  # unwrapped
+    cycle: int
+    phase_ms: int
+    duty_left: int
+    duty_right: int
+    leds: int
+    faults: int
+
+
+@dataclass(frozen=True)
+class LedEdge:
+    host_ns: int
+    board_us: int
+    led: int
+    level: int
+
+
+class ClockSync:
+    """Board µs against host ns: least-squares offset and drift over the recent samples. The
+    lower envelope is used (each sample's host stamp is late by the transport delay)."""
+
+    def __init__(self, keep: int = 2000) -> None:
+        self.samples: deque[tuple[int, int]] = deque(maxlen=keep)
+        self._last_raw = None
+        self._wraps = 0
+
+    def unwrap(self, raw_us: int) -> int:
+        if self._last_raw is not None and raw_us < self._last_raw - (1 << 31):
+            self._wraps += 1
+        self._last_raw = raw_us
+        return raw_us + (self._wraps << 32)
+
+    def add(self, board_us: int, host_ns: int) -> None:
+        self.samples.append((board_us, host_ns))
+
+    def fit(self) -> tuple[float, float]:
+        """(host_ns at board_us = 0, drift in ppm of the board clock against the host)."""
+        if len(self.samples) < 2:
+            raise BoardError("not enough telemetry to estimate the board clock")
+        b = np.array([s[0] for s in self.samples], dtype=float)
+        h = np.array([s[1] for s in self.samples], dtype=float)
+        slope, intercept = np.polyfit(b, h, 1)
+        resid = h - (slope * b + intercept)
+        intercept += resid.min()  # lower envelope: the least-delayed sample
+        return float(intercept), float((slope / 1000.0 - 1.0) * 1e6)
+
+    def to_host_ns(self, board_us: int) -> float:
+        intercept, ppm = self.fit()
+        return intercept + board_us * 1000.0 * (1 + ppm * 1e-6)
+
+
+class Board:
+    """One connected board. Use `Board.open(url)` (a context manager)."""
+
+    def __init__(self, port: serial.SerialBase, url: str, timeout_s: float, heartbeat_s: float):
+        self.port, self.url, self.timeout_s = port, url, timeout_s
+        self.decoder = FrameDecoder()
+        self.clock = ClockSync()
+        self.telemetry: deque[Telemetry] = deque(maxlen=100_000)
+        self.led_edges: deque[LedEdge] = deque(maxlen=100_000)
+        self.info: dict = {}
+        self._replies: dict[int, Packet] = {}
+        self._cond = threading.Condition()
+        self._seq = 0
+        self._stop = threading.Event()
+        self._failure: Exception | None = None
+        self._write_lock = threading.Lock()
+        self._reader = threading.Thread(target=self._read_loop, name=f"board-rx {url}",
+                                        daemon=True)
+        self._heartbeat_s = heartbeat_s
+        self._beater = threading.Thread(target=self._beat_loop, name=f"board-hb {url}",
+                                        daemon=True)
+
+    # -- lifecycle ---------------------------------------------------------------------------
+    @classmethod
+    def open(cls, url: str, timeout_s: float = 1.0, heartbeat_s: float | None = 0.05,
+             clear_reset: bool = True) -> Board:
+        """Open the port and handshake (the XIAO does not reset on open, so HELLO is retried
+        until it answers or `timeout_s` passes). `heartbeat_s=None` sends no heartbeats."""
+        register_sim()
+        try:
+            port = serial.serial_for_url(url, timeout=0.01, write_timeout=timeout_s)
+        except (serial.SerialException, ValueError) as exc:
+            raise BoardError(f"{url}: cannot open the port: {exc}") from None
+        board = cls(port, url, timeout_s, heartbeat_s or 0.0)
+        board._reader.start()
+        try:
+            board._handshake()
+            if clear_reset:
+                board.command(Msg.CLEAR_FAULTS)
+            board.command(Msg.STOP)
+            board.set_limits()  # a known, safe state whatever the last session left behind
+        except BaseException:
+            board.close()
+            raise
+        if heartbeat_s:
+            board._beater.start()
+        return board
+
+    def __enter__(self) -> Board:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Leave the coils off: STOP (and if that fails the board's own heartbeat timeout
+        turns them off within 250 ms), then stop the threads and close the port."""
+        if self._failure is None and self.port.is_open:
+            try:
+                self.command(Msg.STOP, timeout_s=0.5)
+            except BoardError as exc:
+                log.warning("%s: STOP on close failed (%s); the board's heartbeat timeout "
+                            "will switch the coils off", self.url, exc)
+        self._stop.set()
+        for t in (self._beater, self._reader):
+            if t.is_alive():
+                t.join(timeout=1.0)
+        try:
+            self.port.close()
+        except serial.SerialException:
+            pass
+
+    # -- threads -----------------------------------------------------------------------------
+    def _read_loop(self) -> None:
+        while not self._stop.is_set():
+            try:
+                data = self.port.read(256)
+            except (serial.SerialException, OSError, TypeError) as exc:
+                self._fail(BoardError(f"{self.url}: connection lost: {exc}"))
+                return
+            if not data:
+                continue
+            now = time.monotonic_ns()
+            for p in self.decoder.feed(data):
+                self._dispatch(p, now)
+
+    def _beat_loop(self) -> None:
+        while not self._stop.wait(self._heartbeat_s):
+            try:
+                self._send(make(Msg.HEARTBEAT, 0))
+            except BoardError:
+                return
+
+    def _fail(self, exc: Exception) -> None:
+        with self._cond:
+            self._failure = exc
+            self._cond.notify_all()
+
+    def _dispatch(self, p: Packet, now_ns: int) -> None:
+        if p.type == Msg.TELEMETRY:
+            t_us, cycle, phase, dl, dr, leds, faults = p.fields()
+            board_us = self.clock.unwrap(t_us)
+            self.clock.add(board_us, now_ns)
+            self.telemetry.append(Telemetry(now_ns, board_us, cycle, phase, dl, dr, leds, faults))
+        elif p.type == Msg.LED_EDGE:
+            t_us, led, level = p.fields()
+            self.led_edges.append(LedEdge(now_ns, self.clock.unwrap(t_us), led, level))
+        elif p.seq != 0:
+            with self._cond:
+                self._replies[p.seq] = p
+                self._cond.notify_all()
+
+    # -- commands ------------------------------------------------------------------------------
+    def _send(self, p: Packet) -> None:
+        if self._failure is not None:
+            raise self._failure
+        try:
+            with self._write_lock:
+                self.port.write(encode(p))
+        except (serial.SerialException, OSError) as exc:
+            self._fail(BoardError(f"{self.url}: write failed: {exc}"))
+            raise self._failure from None
+
+    def command(self, msg: Msg, *values, timeout_s: float | None = None) -> Packet:
+        """Send a command and wait for its reply (ACK or the command's own reply); raises
+        BoardError on a timeout, an error code, or a lost connection."""
+        with self._cond:
+            self._seq = self._seq % 255 + 1  # seq 0 is for unsolicited messages
+            seq = self._seq
+            self._replies.pop(seq, None)
+        self._send(make(msg, seq, *values))
+        deadline = time.monotonic() + (timeout_s or self.timeout_s)
+        with self._cond:
+            while seq not in self._replies:
+                if self._failure is not None:
+                    raise self._failure
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise BoardError(f"{self.url}: no reply to {msg.name} within "
+                                     f"{timeout_s or self.timeout_s:g} s")
+                self._cond.wait(left)
+            reply = self._replies.pop(seq)
+        if reply.type == Msg.ACK:
+            acked, err = reply.fields()
+            if err != AckError.OK:
+                why = (AckError(err).name.lower() if err in AckError._value2member_map_
+                       else f"error {err}")
+                raise BoardError(f"{self.url}: board refused {msg.name}: {why}")
+        return reply
+
+    def _handshake(self) -> None:
+        deadline = time.monotonic() + self.timeout_s
+        last = None
+        while time.monotonic() < deadline:
+            try:
+                reply = self.command(Msg.HELLO, timeout_s=min(0.2, self.timeout_s))
+            except BoardError as exc:
+                if self._failure is not None:
+                    raise
+                last = exc
+                continue
+            proto, major, minor, board_id, caps = reply.fields()
+            if proto != 1:
+                raise BoardError(f"{self.url}: board speaks protocol {proto}, this host 1")
+            self.info = {"port": self.url, "protocol": proto, "firmware": f"{major}.{minor}",
+                         "board_id": f"0x{board_id:06X}", "capabilities": caps}
+            return
+        raise BoardError(f"{self.url}: no answer to HELLO within {self.timeout_s:g} s "
+                         f"(is this an inchworm board? {last})")
+
+    def set_gait(self, gait: GaitCommand) -> None:
+        self.command(Msg.SET_GAIT, gait.rise_ms, gait.on_ms, gait.fall_ms, gait.phase_ms,
+                     gait.period_ms, gait.duty_permille, gait.direction)
+
+    def set_limits(self, duty_cap_permille: int = 800, max_on_ms: int = 6000,
+                   min_cool_ms: int = 2000, heartbeat_ms: int = 200) -> None:
+        self.command(Msg.SET_LIMITS, duty_cap_permille, max_on_ms, min_cool_ms, heartbeat_ms)
+
+    def start(self, cycles: int) -> None:
+        self.command(Msg.START, cycles)
+
+    def stop(self) -> None:
+        self.command(Msg.STOP)
+
+    def estop(self) -> None:
+        self.command(Msg.ESTOP)
+
+    def clear_faults(self) -> None:
+        self.command(Msg.CLEAR_FAULTS)
+
+    def ping(self) -> float:
+        """Round trip of a HEARTBEAT in seconds."""
+        t = time.perf_counter()
+        self.command(Msg.HEARTBEAT)
+        return time.perf_counter() - t
+
+    def status(self) -> dict:
+        state, faults, cycle, t_us, rx_errors = self.command(Msg.STATUS).fields()
+        return {"state": ("idle", "running", "fault")[state] if state < 3 else state,
+                "faults": describe_faults(faults), "fault_flags": faults, "cycle": cycle,
+                "board_time_us": t_us, "rx_errors": rx_errors,
+                "host_rx_errors": self.decoder.errors}
+
+    def wait_idle(self, timeout_s: float) -> dict:
+        """Poll STATUS until the board is no longer running; raises on a fault."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            st = self.status()
+            if st["state"] != "running":
+                if st["fault_flags"]:
+                    raise BoardError(f"{self.url}: board faulted: {', '.join(st['faults'])}")
+                return st
+            if time.monotonic() > deadline:
+                raise BoardError(f"{self.url}: still running after {timeout_s:g} s")
+            time.sleep(0.02)
+
+    def run_gait(self, gait: GaitCommand, cycles: int) -> dict:
+        self.set_gait(gait)
+        self.start(cycles)
+        return self.wait_idle(cycles * gait.period_ms / 1000.0 + 2.0)
+
+
+def telemetry_array(tel) -> np.ndarray:
+    """Telemetry as a structured array (for logging and plots)."""
+    dt = np.dtype([("host_ns", "i8"), ("board_us", "i8"), ("cycle", "i4"), ("phase_ms", "i4"),
+                   ("duty_left", "i2"), ("duty_right", "i2"), ("leds", "u1"), ("faults", "u2")])
+    return np.array([tuple(t.__dict__.values()) for t in tel], dtype=dt)
+

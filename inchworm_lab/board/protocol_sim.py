@@ -1,0 +1,174 @@
+"""pyserial URL handler for `sim://`: the simulated board behind the ordinary serial API.
+
+    sim://?seed=1&latency_ms=2&drop=0.001&garbage=0.001&reset_at_s=3&unplug_at_s=5&speed=1
+
+Registered explicitly by `inchworm_lab.board.driver.register_sim()` (pyserial looks up
+`protocol_<scheme>` in `serial.protocol_handler_packages`). Board time runs from the host's
+monotonic clock, times `speed`; the board is advanced in 1 ms ticks whenever the port is used.
+
+* latency_ms: delay before the board's bytes become readable
+* drop: probability that a byte sent to the board is lost (frames then fail their CRC)
+* garbage: probability per board frame that a random garbage burst precedes it
+* reset_at_s: the board resets (as on a brown-out) at this board time
+* unplug_at_s: from this board time on the port raises SerialException, as when unplugged
+"""
+
+from __future__ import annotations
+
+import random
+import threading
+import time
+import urllib.parse
+from collections import deque
+
+from serial.serialutil import PortNotOpenError, SerialBase, SerialException
+
+from .sim import SimBoardCore, SmaModel
+
+
+class Serial(SerialBase):
+    """A serial port whose other end is a SimBoardCore."""
+
+    def open(self) -> None:
+        if self._port is None:
+            raise SerialException("Port must be configured before it can be used.")
+        if self.is_open:
+            raise SerialException("Port is already open.")
+        opts = self.from_url(self._port)
+        self._rng = random.Random(opts["seed"])
+        self._opts = opts
+        self._lock = threading.RLock()
+        self.board = SimBoardCore()
+        self.sma = [SmaModel(), SmaModel()]
+        self._t0 = time.monotonic()
+        self._tick_us = 0
+        self._pending: deque[tuple[float, bytes]] = deque()
+        self._rx = bytearray()
+        self._reset_done = False
+        self.is_open = True
+
+    def from_url(self, url: str) -> dict:
+        parts = urllib.parse.urlsplit(url)
+        if parts.scheme != "sim":
+            raise SerialException(f"expected a sim:// URL, got {url!r}")
+        opts = {"seed": 0, "latency_ms": 0.0, "drop": 0.0, "garbage": 0.0,
+                "reset_at_s": None, "unplug_at_s": None, "speed": 1.0}
+        for key, values in urllib.parse.parse_qs(parts.query, strict_parsing=False).items():
+            if key not in opts:
+                raise SerialException(f"{url}: unknown option {key!r}; known: {sorted(opts)}")
+            try:
+                opts[key] = int(values[-1]) if key == "seed" else float(values[-1])
+            except ValueError:
+                raise SerialException(
+                    f"{url}: option {key}={values[-1]!r} is not a number") from None
+        return opts
+
+    def _reconfigure_port(self) -> None:
+        pass
+
+    def close(self) -> None:
+        self.is_open = False
+
+    # -- time -------------------------------------------------------------------------------
+    def board_time_us(self) -> int:
+        return int((time.monotonic() - self._t0) * 1e6 * self._opts["speed"])
+
+    def _advance(self) -> None:
+        if not self.is_open:
+            raise PortNotOpenError()
+        now = self.board_time_us()
+        unplug = self._opts["unplug_at_s"]
+        if unplug is not None and now >= unplug * 1e6:
+            raise SerialException(f"{self._port}: device disconnected (simulated unplug)")
+        reset = self._opts["reset_at_s"]
+        while self._tick_us + 1000 <= now:
+            self._tick_us += 1000
+            if reset is not None and not self._reset_done and self._tick_us >= reset * 1e6:
+                self._reset_done = True
+                self.board.begin(self._tick_us)
+            self.board.tick(self._tick_us)
+            for side in (0, 1):
+                self.sma[side].step(self.board.duty[side] / 1000.0, 1e-3 / self._opts["speed"])
+            self._flush_board()
+        ready = time.monotonic()
+        while self._pending and self._pending[0][0] <= ready:
+            self._rx += self._pending.popleft()[1]
+
+    def _flush_board(self) -> None:
+        if not self.board.out:
+            return
+        data = bytes(self.board.out)
+        self.board.out.clear()
+        if self._opts["garbage"] and self._rng.random() < self._opts["garbage"]:
+            data = self._rng.randbytes(self._rng.randrange(1, 12)) + b"\x00" + data
+        self._pending.append((time.monotonic() + self._opts["latency_ms"] / 1000.0, data))
+
+    def actuation(self) -> tuple[float, float]:
+        """The coils' actuation A (the simulated scene shows this shape)."""
+        with self._lock:
+            self._advance()
+            return self.sma[0].a, self.sma[1].a
+
+    # -- the serial API ----------------------------------------------------------------------
+    @property
+    def in_waiting(self) -> int:
+        with self._lock:
+            self._advance()
+            return len(self._rx)
+
+    def read(self, size: int = 1) -> bytes:
+        deadline = None if self._timeout is None else time.monotonic() + self._timeout
+        out = bytearray()
+        while len(out) < size:
+            with self._lock:
+                self._advance()
+                take = min(size - len(out), len(self._rx))
+                out += self._rx[:take]
+                del self._rx[:take]
+            if len(out) >= size or (deadline is not None and time.monotonic() >= deadline):
+                break
+            time.sleep(0.0005)
+        return bytes(out)
+
+    def write(self, data: bytes) -> int:
+        with self._lock:
+            self._advance()
+            drop = self._opts["drop"]
+            if drop:
+                data = bytes(b for b in data if self._rng.random() >= drop)
+            self.board.on_bytes(bytes(data), self.board_time_us())
+            self._flush_board()
+        return len(data)
+
+    def reset_input_buffer(self) -> None:
+        with self._lock:
+            self._rx.clear()
+            self._pending.clear()
+
+    def reset_output_buffer(self) -> None:
+        pass
+
+    @property
+    def cts(self) -> bool:
+        return True
+
+    @property
+    def dsr(self) -> bool:
+        return True
+
+    @property
+    def ri(self) -> bool:
+        return False
+
+    @property
+    def cd(self) -> bool:
+        return True
+
+    def _update_rts_state(self) -> None:
+        pass
+
+    def _update_dtr_state(self) -> None:
+        pass
+
+    def _update_break_state(self) -> None:
+        pass
