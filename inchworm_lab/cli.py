@@ -7,6 +7,7 @@ import json
 import logging
 import math
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -208,6 +209,62 @@ def _plot_simulation(res, path: Path, params: RobotParams) -> None:
     plt.close(fig)
 
 
+# -- board -------------------------------------------------------------------------------------
+def cmd_board(args) -> int:
+    from .board.driver import Board, BoardError, GaitCommand
+
+    params = _params(args)
+    try:
+        with Board.open(args.port, timeout_s=args.timeout) as board:
+            if args.action == "info":
+                data = dict(board.info)
+                text = "\n".join(f"{k}: {v}" for k, v in data.items())
+            elif args.action == "ping":
+                rtt = [board.ping() for _ in range(args.count)]
+                data = {"port": args.port, "rtt_ms": [r * 1e3 for r in rtt]}
+                text = (f"{args.port}: {len(rtt)} pings, round trip min "
+                        f"{min(rtt) * 1e3:.2f} / median {np.median(rtt) * 1e3:.2f} / max "
+                        f"{max(rtt) * 1e3:.2f} ms")
+            elif args.action == "status":
+                data = board.status()
+                text = "\n".join(f"{k}: {v}" for k, v in data.items())
+            elif args.action == "stop":
+                board.stop()
+                data = {"port": args.port, "stopped": True}
+                text = f"{args.port}: outputs off"
+            else:  # run-gait
+                # the board is driven in PWM duty; --amplitude (model units) does not apply
+                gait = GaitCommand.from_trapezoid(_gait(args, params), args.duty)
+                from .progress import Progress
+                bar = Progress(args.cycles, "gait cycles", enabled=not (args.quiet or args.json))
+                board.set_gait(gait)
+                board.start(args.cycles)
+                done = 0
+                deadline = args.cycles * gait.period_ms / 1000 + 5
+                t0 = time.monotonic()
+                while True:
+                    st = board.status()
+                    if st["cycle"] > done:
+                        bar.advance(st["cycle"] - done)
+                        done = st["cycle"]
+                    if st["state"] != "running":
+                        break
+                    if time.monotonic() - t0 > deadline:
+                        raise BoardError(f"{args.port}: gait did not finish in {deadline:g} s")
+                    time.sleep(0.05)
+                if st["fault_flags"]:
+                    raise BoardError(f"{args.port}: board faulted: {', '.join(st['faults'])}")
+                data = {"port": args.port, "gait": vars(gait), "status": st,
+                        "telemetry_samples": len(board.telemetry),
+                        "led_edges": len(board.led_edges)}
+                text = (f"{args.port}: {st['cycle']} cycles done, {len(board.telemetry)} "
+                        f"telemetry samples, {len(board.led_edges)} LED edges")
+    except BoardError as exc:
+        raise CliError(str(exc)) from None
+    _emit(args, data, text)
+    return 0
+
+
 # -- bench -------------------------------------------------------------------------------------
 def cmd_bench(args) -> int:
     from .bench import run_model_bench
@@ -255,6 +312,23 @@ def build_parser() -> argparse.ArgumentParser:
                         "parameters (f_GND, c_min, friction rule, mu units)")
     _add_common(p)
     p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser("board", help="talk to the SMA driver board (real or simulated)",
+                       description="Drive the board over any pyserial URL: /dev/ttyACM0, "
+                                   "COM5, or sim://[?options] for the built-in simulated "
+                                   "board. The coils are switched off on every exit.")
+    p.add_argument("action", choices=("info", "ping", "status", "run-gait", "stop"))
+    p.add_argument("--port", default="sim://", metavar="URL",
+                   help="serial port or URL (default sim://, the simulated board)")
+    p.add_argument("--timeout", type=float, default=1.0, help="reply timeout in s")
+    p.add_argument("--count", type=int, default=10, help="pings to send (ping)")
+    p.add_argument("--cycles", type=int, default=1, help="gait cycles (run-gait)")
+    p.add_argument("--duty", type=int, default=750, metavar="PERMILLE",
+                   help="PWM duty at full actuation, 0-1000 (run-gait; default 750); the "
+                        "board caps it at its duty limit (default 800)")
+    _add_gait(p)
+    _add_common(p)
+    p.set_defaults(func=cmd_board)
 
     p = sub.add_parser("bench", help="speed against error benchmarks",
                        description="Benchmarks that print speed and error side by side. "

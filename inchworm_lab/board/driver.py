@@ -184,7 +184,9 @@ class Board:
     def _read_loop(self) -> None:
         while not self._stop.is_set():
             try:
-                data = self.port.read(256)
+                data = self.port.read(1)  # blocks up to the port timeout for the first byte
+                if data:
+                    data += self.port.read(self.port.in_waiting)
             except (serial.SerialException, OSError, TypeError) as exc:
                 self._fail(BoardError(f"{self.url}: connection lost: {exc}"))
                 return
