@@ -265,6 +265,36 @@ def cmd_board(args) -> int:
     return 0
 
 
+# -- calibrate-camera --------------------------------------------------------------------------
+def cmd_calibrate_camera(args) -> int:
+    from .camera.calibration import CalibrationError, calibrate
+    from .progress import Progress
+
+    try:
+        cols, rows = (int(v) for v in args.board.lower().split("x"))
+    except ValueError:
+        raise CliError(f"--board must look like 6x9 (inner corners), got {args.board!r}") from None
+    bar = Progress(len(args.images), "views", enabled=not (args.quiet or args.json))
+    try:
+        cal = calibrate(args.images, (cols, rows), args.square_mm, args.plane_view, bar)
+    except CalibrationError as exc:
+        raise CliError(str(exc)) from None
+    cal.to_toml(args.output)
+    data = cal.as_dict()
+    data["output"] = str(args.output)
+    scale = cal.mm_per_px()
+    text = (f"{'PASSED' if cal.passed else 'FAILED'}: reprojection RMS {cal.rms_px:.4f} px over "
+            f"{len(cal.views_used)} views ({len(cal.views_rejected)} rejected)\n"
+            f"fx {cal.camera_matrix[0, 0]:.2f} fy {cal.camera_matrix[1, 1]:.2f} "
+            f"cx {cal.camera_matrix[0, 2]:.2f} cy {cal.camera_matrix[1, 2]:.2f} px\n"
+            + (f"locomotion plane: {scale:.5f} mm/px at the image centre\n" if scale else
+               "locomotion plane scale unknown (no --plane-view)\n")
+            + "".join(f"  rejected {k}: {v}\n" for k, v in cal.views_rejected.items())
+            + f"written to {args.output}")
+    _emit(args, data, text)
+    return 0 if cal.passed else 1
+
+
 # -- bench -------------------------------------------------------------------------------------
 def cmd_bench(args) -> int:
     from .bench import run_model_bench
@@ -329,6 +359,19 @@ def build_parser() -> argparse.ArgumentParser:
     _add_gait(p)
     _add_common(p)
     p.set_defaults(func=cmd_board)
+
+    p = sub.add_parser("calibrate-camera", help="camera intrinsics from checkerboard views",
+                       description="Calibrate the camera from checkerboard images (OpenCV), "
+                                   "reject unreadable, board-less and outlier views, apply a "
+                                   "quality gate (exit status 1 when it fails) and write TOML.")
+    p.add_argument("images", nargs="+", help="checkerboard images")
+    p.add_argument("--board", default="6x9", help="inner corners COLSxROWS (default 6x9)")
+    p.add_argument("--square-mm", type=float, required=True, help="checker square size, mm")
+    p.add_argument("--plane-view", default=None, metavar="IMAGE",
+                   help="a view with the board lying in the locomotion plane: gives px -> mm")
+    p.add_argument("--output", type=Path, default=Path("calibration/camera.toml"))
+    _add_common(p)
+    p.set_defaults(func=cmd_calibrate_camera)
 
     p = sub.add_parser("bench", help="speed against error benchmarks",
                        description="Benchmarks that print speed and error side by side. "

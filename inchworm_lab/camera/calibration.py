@@ -1,0 +1,189 @@
+"""Camera calibration from checkerboard views (OpenCV), with a quality gate and the pixel-to-mm
+mapping of the locomotion plane.
+
+Intrinsics do not depend on the square size; the plane mapping does, and comes from one view of
+a board lying in the locomotion plane (`plane_view`): a homography from undistorted pixels to
+mm in that plane. Without it the metric scale is reported as unknown, never guessed.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+MAX_RMS_PX = 0.5        # quality gate: overall reprojection RMS
+MAX_VIEW_RMS_PX = 1.0   # a view above this (or 3x the median) is rejected as an outlier
+MIN_VIEWS = 5
+
+
+class CalibrationError(ValueError):
+    """Calibration impossible with the given views; says why."""
+
+
+@dataclass
+class CameraCalibration:
+    image_size: tuple[int, int]            # (width, height) px
+    camera_matrix: np.ndarray              # 3x3
+    dist_coeffs: np.ndarray                # OpenCV order k1 k2 p1 p2 k3
+    rms_px: float
+    per_view_rms_px: dict[str, float]
+    views_used: list[str]
+    views_rejected: dict[str, str]         # file -> reason
+    board: tuple[int, int]
+    square_mm: float
+    plane_homography: np.ndarray | None = None  # undistorted px -> mm in the locomotion plane
+    plane_view: str | None = None
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def passed(self) -> bool:
+        return (self.rms_px <= MAX_RMS_PX and len(self.views_used) >= MIN_VIEWS
+                and max(self.per_view_rms_px.values()) <= MAX_VIEW_RMS_PX)
+
+    def as_dict(self) -> dict:
+        return {
+            "passed": self.passed, "rms_px": self.rms_px,
+            "camera_matrix": self.camera_matrix.tolist(),
+            "dist_coeffs": self.dist_coeffs.ravel().tolist(),
+            "image_size": list(self.image_size), "board": list(self.board),
+            "square_mm": self.square_mm, "views_used": self.views_used,
+            "views_rejected": self.views_rejected, "per_view_rms_px": self.per_view_rms_px,
+            "plane_homography": None if self.plane_homography is None
+            else self.plane_homography.tolist(),
+            "plane_view": self.plane_view,
+            "mm_per_px_at_centre": self.mm_per_px(),
+            "notes": self.notes,
+        }
+
+    def mm_per_px(self) -> float | None:
+        """Scale of the locomotion plane at the image centre (None when unknown)."""
+        if self.plane_homography is None:
+            return None
+        c = np.array([[self.image_size[0] / 2, self.image_size[1] / 2]])
+        pts = np.array([c[0], c[0] + [1.0, 0.0]])
+        mm = cv2.perspectiveTransform(pts[None], self.plane_homography)[0]
+        return float(np.linalg.norm(mm[1] - mm[0]))
+
+    def pixels_to_plane_mm(self, px: np.ndarray) -> np.ndarray:
+        """Distorted image pixels (N, 2) -> mm in the locomotion plane."""
+        if self.plane_homography is None:
+            raise CalibrationError("this calibration has no locomotion-plane view: the "
+                                   "metric scale is unknown (calibrate with --plane-view)")
+        und = cv2.undistortPoints(np.asarray(px, np.float64).reshape(-1, 1, 2),
+                                  self.camera_matrix, self.dist_coeffs, P=self.camera_matrix)
+        return cv2.perspectiveTransform(und, self.plane_homography).reshape(-1, 2)
+
+    # -- TOML -----------------------------------------------------------------------------
+    def to_toml(self, path: str | Path) -> None:
+        d = self.as_dict()
+        lines = ["# Camera calibration written by inchworm-lab calibrate-camera", "[camera]"]
+        for key in ("passed", "rms_px", "image_size", "board", "square_mm", "camera_matrix",
+                    "dist_coeffs", "views_used", "plane_view", "plane_homography"):
+            v = d[key]
+            if v is None:
+                continue
+            lines.append(f"{key} = {json.dumps(v)}")
+        lines.append("[camera.views_rejected]")
+        lines += [f"{json.dumps(k)} = {json.dumps(v)}" for k, v in self.views_rejected.items()]
+        lines.append("[camera.per_view_rms_px]")
+        lines += [f"{json.dumps(k)} = {v!r}" for k, v in self.per_view_rms_px.items()]
+        Path(path).write_text("\n".join(lines) + "\n", encoding="utf-8")
+
+    @classmethod
+    def from_toml(cls, path: str | Path) -> CameraCalibration:
+        import tomllib
+        try:
+            c = tomllib.loads(Path(path).read_text(encoding="utf-8"))["camera"]
+            h = c.get("plane_homography")
+            return cls(tuple(c["image_size"]), np.array(c["camera_matrix"], float),
+                       np.array(c["dist_coeffs"], float), float(c["rms_px"]),
+                       dict(c.get("per_view_rms_px", {})), list(c["views_used"]),
+                       dict(c.get("views_rejected", {})), tuple(c["board"]),
+                       float(c["square_mm"]), None if h is None else np.array(h, float),
+                       c.get("plane_view"))
+        except FileNotFoundError:
+            raise CalibrationError(f"camera calibration not found: {path}") from None
+        except (KeyError, ValueError, TypeError, tomllib.TOMLDecodeError) as exc:
+            raise CalibrationError(f"{path} is not a camera calibration: {exc}") from None
+
+
+def find_board(gray: np.ndarray, board: tuple[int, int]) -> np.ndarray | None:
+    """Sub-pixel inner corners (N, 2) of a checkerboard, or None when not found."""
+    ok, corners = cv2.findChessboardCornersSB(gray, board, flags=cv2.CALIB_CB_ACCURACY)
+    return corners.reshape(-1, 2).astype(np.float32) if ok else None
+
+
+def board_points(board: tuple[int, int], square_mm: float) -> np.ndarray:
+    cols, rows = board
+    obj = np.zeros((cols * rows, 3), np.float32)
+    obj[:, :2] = np.mgrid[0:cols, 0:rows].T.reshape(-1, 2) * square_mm
+    return obj
+
+
+def calibrate(images: list[str | Path], board: tuple[int, int], square_mm: float,
+              plane_view: str | Path | None = None, progress=None) -> CameraCalibration:
+    """Detect the board in every image, reject unreadable, board-less and outlier views, and
+    calibrate; see CameraCalibration.passed for the quality gate."""
+    if square_mm <= 0:
+        raise CalibrationError("--square-mm must be > 0")
+    obj = board_points(board, square_mm)
+    found: dict[str, np.ndarray] = {}
+    rejected: dict[str, str] = {}
+    size = None
+    for path in images:
+        name = str(path)
+        gray = cv2.imread(name, cv2.IMREAD_GRAYSCALE)
+        if progress:
+            progress.advance()
+        if gray is None:
+            rejected[name] = "not a readable image"
+            continue
+        if size is None:
+            size = gray.shape[::-1]
+        elif gray.shape[::-1] != size:
+            rejected[name] = f"size {gray.shape[::-1]} differs from {size}"
+            continue
+        corners = find_board(gray, board)
+        if corners is None:
+            rejected[name] = f"no {board[0]}x{board[1]} checkerboard found"
+            continue
+        found[name] = corners
+    while True:
+        if len(found) < MIN_VIEWS:
+            raise CalibrationError(
+                f"only {len(found)} usable views (need {MIN_VIEWS}); rejected: "
+                + "; ".join(f"{Path(k).name}: {v}" for k, v in rejected.items()))
+        names = list(found)
+        rms, k, d, rvecs, tvecs = cv2.calibrateCamera(
+            [obj] * len(names), [found[n] for n in names], size, None, None)
+        per_view = {}
+        for n, r, t in zip(names, rvecs, tvecs, strict=True):
+            proj, _ = cv2.projectPoints(obj, r, t, k, d)
+            per_view[n] = float(np.sqrt(np.mean(np.sum((proj.reshape(-1, 2) - found[n]) ** 2,
+                                                       axis=1))))
+        med = float(np.median(list(per_view.values())))
+        worst = max(per_view, key=per_view.get)
+        if per_view[worst] > max(MAX_VIEW_RMS_PX, 3 * med) and len(found) > MIN_VIEWS:
+            rejected[worst] = (f"outlier: reprojection RMS {per_view[worst]:.3f} px against "
+                               f"median {med:.3f} px")
+            del found[worst]
+            continue
+        break
+    cal = CameraCalibration(tuple(size), k, d, float(rms), per_view, names, rejected, board,
+                            square_mm)
+    if plane_view is not None:
+        gray = cv2.imread(str(plane_view), cv2.IMREAD_GRAYSCALE)
+        corners = None if gray is None else find_board(gray, board)
+        if corners is None:
+            raise CalibrationError(f"{plane_view}: no checkerboard found for the plane view")
+        und = cv2.undistortPoints(corners.reshape(-1, 1, 2).astype(np.float64), k, d, P=k)
+        h, _ = cv2.findHomography(und.reshape(-1, 2), obj[:, :2].astype(np.float64))
+        cal.plane_homography, cal.plane_view = h, str(plane_view)
+    else:
+        cal.notes.append("no --plane-view: the pixel-to-mm scale of the locomotion plane is "
+                         "unknown")
+    return cal
