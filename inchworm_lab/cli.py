@@ -295,6 +295,45 @@ def cmd_calibrate_camera(args) -> int:
     return 0 if cal.passed else 1
 
 
+# -- markers -----------------------------------------------------------------------------------
+def cmd_markers(args) -> int:
+    import cv2
+
+    from .camera.markers import MarkerSpec, detect, draw_overlay
+
+    spec = MarkerSpec.parse(args.color, count=args.count, min_area_px=args.min_area,
+                            max_area_px=args.max_area)
+    if args.overlay:
+        args.overlay.mkdir(parents=True, exist_ok=True)
+    data, lines, status = {}, [], 0
+    for path in args.images:
+        image = cv2.imread(str(path), cv2.IMREAD_COLOR)
+        name = Path(path).name
+        if image is None:
+            data[name] = {"error": "not a readable image", "markers_px": [], "rejected": []}
+            lines.append(f"{name}: not a readable image")
+            status = 1
+            continue
+        det = detect(image, spec)
+        entry = {"markers_px": det.centres_px.round(3).tolist(), "count": det.count,
+                 "area_px": det.areas_px.tolist(), "rejected": det.rejected}
+        if args.count is not None and det.count != args.count:
+            entry["warning"] = f"expected {args.count} markers, found {det.count}"
+            status = 1
+        if args.overlay:
+            out = args.overlay / (Path(path).stem + "-markers.png")
+            cv2.imwrite(str(out), draw_overlay(image, det))
+            entry["overlay"] = str(out)
+        data[name] = entry
+        lines.append(f"{name}: {det.count} markers"
+                     + (f" ({entry['warning']})" if "warning" in entry else "")
+                     + "".join(f"\n  ({x:.2f}, {y:.2f}) px" for x, y in det.centres_px)
+                     + "".join(f"\n  rejected at ({r['centre_px'][0]:.1f}, "
+                               f"{r['centre_px'][1]:.1f}): {r['reason']}" for r in det.rejected))
+    _emit(args, data, "\n".join(lines))
+    return status
+
+
 # -- bench -------------------------------------------------------------------------------------
 def cmd_bench(args) -> int:
     from .bench import run_model_bench
@@ -372,6 +411,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--output", type=Path, default=Path("calibration/camera.toml"))
     _add_common(p)
     p.set_defaults(func=cmd_calibrate_camera)
+
+    p = sub.add_parser("markers", help="detect markers on still images (tune colours)",
+                       description="Detect markers on stills, to tune the colour settings on "
+                                   "a lab's own images. Centres in px, OpenCV convention.")
+    p.add_argument("images", nargs="+", help="image files")
+    p.add_argument("--color", default="blue",
+                   help="blue, green, yellow, red, bright:N (grey threshold) or "
+                        "H,S,V-H,S,V (OpenCV HSV)")
+    p.add_argument("--count", type=int, default=None, help="expected markers per image")
+    p.add_argument("--min-area", type=int, default=6, help="smallest blob in px")
+    p.add_argument("--max-area", type=int, default=5000, help="largest blob in px")
+    p.add_argument("--overlay", type=Path, default=None, metavar="DIR",
+                   help="write annotated images here")
+    _add_common(p)
+    p.set_defaults(func=cmd_markers)
 
     p = sub.add_parser("bench", help="speed against error benchmarks",
                        description="Benchmarks that print speed and error side by side. "

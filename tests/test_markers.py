@@ -1,0 +1,78 @@
+"""Marker detection on the lab's real frame and on synthetic spots with exact truth."""
+
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from inchworm_lab.camera.markers import MarkerSpec, detect
+from inchworm_lab.cli import main
+
+FRAME = (Path(__file__).resolve().parents[2] / "shared" / "data" / "real" / "msoro-top-view"
+         / "frame-1080p.jpg")
+
+
+@pytest.mark.skipif(not FRAME.exists(), reason="shared/data/real not present")
+def test_real_frame_eight_blue_markers(tmp_path, capsys):
+    image = cv2.imread(str(FRAME))
+    det = detect(image, MarkerSpec.parse("blue"))
+    assert det.count == 8
+    c = det.centres_px
+    # all on the red central body, about 20 px apart in a 3x3 ring without the centre
+    assert np.all((c[:, 0] > 985) & (c[:, 0] < 1060) & (c[:, 1] > 550) & (c[:, 1] < 625))
+    d = np.linalg.norm(c[:, None] - c[None], axis=-1) + np.eye(8) * 1e9
+    assert 15 < d.min() and d.min(axis=1).max() < 30
+    # a spec learned from those centres finds the same markers
+    learned = MarkerSpec.learn(image, c, radius_px=2.0)
+    again = detect(image, learned)
+    assert again.count == 8 and np.max(np.abs(again.centres_px - c)) < 1.0
+    # the command: JSON per file name, overlay written
+    code = main(["markers", str(FRAME), "--count", "8", "--json", "--overlay", str(tmp_path)])
+    out = json.loads(capsys.readouterr().out)
+    assert code == 0 and len(out["frame-1080p.jpg"]["markers_px"]) == 8
+    assert Path(out["frame-1080p.jpg"]["overlay"]).exists()
+
+
+def _spots(truth, shape=(240, 320), sigma_px=1.6, peak=200.0, noise=2.0, seed=0):
+    """Gaussian spots at exact sub-pixel centres on a dark background, 8-bit with noise."""
+    rng = np.random.default_rng(seed)
+    yy, xx = np.mgrid[0:shape[0], 0:shape[1]].astype(float)
+    img = np.full(shape, 20.0)
+    for x, y in truth:
+        img += peak * np.exp(-((xx - x) ** 2 + (yy - y) ** 2) / (2 * sigma_px ** 2))
+    img += rng.normal(0, noise, shape)
+    return np.clip(np.round(img), 0, 255).astype(np.uint8)
+
+
+@pytest.mark.parametrize("noise", [2.0, 5.0])
+def test_synthetic_subpixel_accuracy(noise):
+    rng = np.random.default_rng(1)
+    truth = np.column_stack([np.linspace(30, 290, 7) + rng.uniform(-0.5, 0.5, 7),
+                             120 + rng.uniform(-20, 20, 7)])
+    det = detect(_spots(truth, noise=noise), MarkerSpec(brightness=90, count=7))
+    assert det.count == 7 and not det.rejected
+    err = np.linalg.norm(det.centres_px - truth, axis=1)
+    assert np.sqrt(np.mean(err ** 2)) < 0.1
+
+
+def test_roi_mode_reports_full_frame_coordinates():
+    truth = np.array([[100.3, 80.7], [200.6, 150.2]])
+    img = _spots(truth)
+    det = detect(img, MarkerSpec(brightness=90), roi=(180, 130, 50, 40))
+    assert det.count == 1 and np.allclose(det.centres_px[0], truth[1], atol=0.1)
+
+
+@pytest.mark.parametrize("value", [0, 255])
+def test_black_and_saturated_frames(value):
+    img = np.full((120, 160, 3), value, np.uint8)
+    det = detect(img, MarkerSpec.parse("blue"))
+    assert det.count == 0
+    bright = detect(img[..., 0], MarkerSpec(brightness=90))
+    assert bright.count == 0 or bright.rejected  # a saturated frame is one huge blob: rejected
+
+
+def test_bad_colour_spec_is_a_clear_error():
+    with pytest.raises(ValueError, match="use one of"):
+        MarkerSpec.parse("purple-ish")
