@@ -1,0 +1,68 @@
+"""The A(t) fit against synthetic markers with exact truth and against its Cramér-Rao bound."""
+
+import numpy as np
+import pytest
+
+from inchworm_lab.model.shape_fit import ShapeFitter
+
+
+@pytest.fixture(scope="module")
+def fitter(surrogate):
+    return ShapeFitter(surrogate)
+
+
+def test_marker_geometry_matches_exact_arclength(fitter, model):
+    """Markers at arclength fractions: consecutive chord lengths never exceed the arc, the
+    end markers are the feet, and the exact arclength between markers is L/6."""
+    al, ar = 0.6, 0.4
+    pts = fitter.body_points_mm(al, ar)
+    d = float(model.delta_lambda(al, ar))
+    assert np.allclose(pts[0], [0, 0], atol=1e-12)
+    assert pts[-1][0] == pytest.approx((6.636 + d) * 10, abs=1e-9) and abs(pts[-1][1]) < 1e-9
+    # exact arclength up to each marker's sigma, by the package's excess integrals on a fine rule
+    from scipy.integrate import quad
+    for k in range(1, 6):
+        sig = pts[k][0] / 10
+        arc = quad(lambda s: np.sqrt(1 + model.slope(s, al, ar, d) ** 2), 0, sig,
+                   points=[x for x in (d, 6.636) if x < sig], limit=200, epsabs=1e-12)[0]
+        assert arc * 10 == pytest.approx(8.9 * 10 * k / 6, abs=2e-4)
+
+
+def test_exact_markers_are_fitted_exactly(fitter):
+    truth = np.array([0.5, 0.3, 120.0, 40.0, 0.05])
+    meas = fitter.model_mm(truth)
+    res = fitter.fit(meas)
+    assert res.ok and res.residual_rms_mm < 1e-6
+    assert res.a_left == pytest.approx(0.5, abs=1e-6)
+    assert res.a_right == pytest.approx(0.3, abs=1e-6)
+
+
+def test_noise_attains_the_cramer_rao_bound(fitter):
+    rng = np.random.default_rng(5)
+    truth = np.array([0.6, 0.45, 100.0, 30.0, -0.02])
+    noise = 0.1  # mm
+    clean = fitter.model_mm(truth)
+    crb = fitter.cramer_rao(truth, noise)
+    errs = []
+    prev = None
+    for _ in range(150):
+        res = fitter.fit(clean + rng.normal(0, noise, clean.shape), guess=prev)
+        assert res.ok
+        errs.append([res.a_left - truth[0], res.a_right - truth[1]])
+        prev = res
+    rms = np.sqrt(np.mean(np.square(errs), axis=0))
+    bound = np.sqrt(np.diag(crb)[:2])
+    assert np.all(rms <= 1.5 * bound)
+    assert np.all(rms >= 0.5 * bound)  # the bound is real, not a loose cushion
+
+
+def test_missing_markers_are_predicted_and_flagged(fitter):
+    truth = np.array([0.4, 0.6, 50.0, 10.0, 0.0])
+    meas = fitter.model_mm(truth)
+    meas[3] = np.nan  # hidden by the tether
+    res = fitter.fit(meas)
+    assert res.ok and res.n_markers == 6
+    assert np.allclose(res.predicted_mm[3], fitter.model_mm(truth)[3], atol=1e-5)
+    meas[:5] = np.nan
+    bad = fitter.fit(meas)
+    assert not bad.ok and "only 2 markers" in bad.reason
