@@ -334,6 +334,101 @@ def cmd_markers(args) -> int:
     return status
 
 
+# -- synth / track -------------------------------------------------------------------------------
+def cmd_synth(args) -> int:
+    from .camera.scene import SceneStyle, synthesize
+    from .model.locomotion import Locomotion
+    from .model.surrogate import load_surrogate
+    from .progress import Progress
+
+    params = _params(args)
+    gait = _gait(args, params).gait()
+    n = int(round(args.cycles * gait.period_s * args.fps)) + 1
+    bar = Progress(n, "frames", enabled=not (args.quiet or args.json))
+    style = SceneStyle(noise=args.noise, blur_px=args.blur, tether_x_mm=args.tether_x)
+    truth = synthesize(args.out, Locomotion(params, load_surrogate(params)), gait, args.cycles,
+                       args.fps, style=style, seed=args.seed, progress=bar)
+    data = {"out": str(args.out), "frames": n, "fps": args.fps,
+            "displacement_per_cycle_mm": truth["displacement_per_cycle_mm"],
+            "leds_px": truth["leds_px"], "camera_calibration": str(args.out / "camera.toml")}
+    _emit(args, data, f"{n} frames written to {args.out} (truth.json, camera.toml beside them)")
+    return 0
+
+
+def cmd_track(args) -> int:
+    from .camera.calibration import CalibrationError, CameraCalibration
+    from .camera.markers import MarkerSpec
+    from .camera.sources import SourceError, count_frames, frames
+    from .camera.track import TrackConfig, Tracker, cycle_displacements, led_edges
+    from .model.shape_fit import ShapeFitter
+    from .model.surrogate import load_surrogate
+    from .progress import Progress
+
+    params = _params(args)
+    cal_path = args.camera_calibration or (Path(args.video) / "camera.toml")
+    try:
+        cal = CameraCalibration.from_toml(cal_path)
+    except CalibrationError as exc:
+        raise CliError(f"{exc} (give --camera-calibration)") from None
+    if cal.plane_homography is None:
+        raise CliError(f"{cal_path}: no locomotion-plane mapping; recalibrate with --plane-view")
+    leds = []
+    for text in args.leds or []:
+        try:
+            x, y, r = (float(v) for v in text.split(","))
+        except ValueError:
+            raise CliError(f"--leds takes X,Y,R in px, got {text!r}") from None
+        leds.append((x, y, r))
+    spec = MarkerSpec.parse(args.color, count=args.markers, max_area_px=args.max_area)
+    tracker = Tracker(ShapeFitter(load_surrogate(params)), cal,
+                      TrackConfig(spec, n_markers=args.markers, leds_px=tuple(leds)))
+    rows, t0 = [], time.perf_counter()
+    try:
+        total = count_frames(args.video)
+        bar = Progress(total or 1, "frames", enabled=not (args.quiet or args.json) and total > 0)
+        for t, img in frames(args.video, fps=args.fps):
+            rows.append(tracker.step(img, t))
+            bar.advance()
+    except SourceError as exc:
+        raise CliError(str(exc)) from None
+    elapsed = time.perf_counter() - t0
+    if not rows:
+        raise CliError(f"{args.video}: no frames")
+    t = np.array([r.t_s for r in rows])
+    al = np.array([r.fit.a_left for r in rows])
+    ar = np.array([r.fit.a_right for r in rows])
+    foot = np.array([r.fit.pose[0] if r.fit.ok else np.nan for r in rows])
+    missing = int(sum(r.missing.sum() for r in rows))
+    edges = led_edges(t, np.array([r.led_level[0] for r in rows]), 128.0) if leds else []
+    per_cycle = cycle_displacements(t, foot, edges)
+    data = {
+        "frames": len(rows), "fps_processed": len(rows) / elapsed,
+        "markers_missing": missing, "fits_failed": int(sum(not r.fit.ok for r in rows)),
+        "displacement_per_cycle_mm": per_cycle,
+        "a_left": _summary(al), "a_right": _summary(ar),
+        "led_edges_s": [e[0] for e in edges if e[1] == 1],
+        "foot_x_mm": {"first": float(foot[0]), "last": float(foot[-1])},
+    }
+    if args.csv:
+        with open(args.csv, "w", encoding="utf-8") as fh:
+            fh.write("t_s,a_left,a_right,foot_x_mm,residual_rms_mm,markers_seen,ok\n")
+            for r in rows:
+                fh.write(f"{r.t_s:.6f},{r.fit.a_left:.6f},{r.fit.a_right:.6f},{r.fit.pose[0]:.4f},"
+                         f"{r.fit.residual_rms_mm:.4f},{r.fit.n_markers},{int(r.fit.ok)}\n")
+    text = (f"{len(rows)} frames at {data['fps_processed']:.1f} fps, {missing} marker-frames "
+            f"missing, {data['fits_failed']} fits failed\n"
+            f"displacement per cycle: " + (", ".join(f"{v:.3f} mm" for v in per_cycle) or "-"))
+    _emit(args, data, text)
+    return 0
+
+
+def _summary(v: np.ndarray) -> dict:
+    ok = np.isfinite(v)
+    if not ok.any():
+        return {"mean": None, "min": None, "max": None}
+    return {"mean": float(v[ok].mean()), "min": float(v[ok].min()), "max": float(v[ok].max())}
+
+
 # -- bench -------------------------------------------------------------------------------------
 def cmd_bench(args) -> int:
     from .bench import run_model_bench
@@ -426,6 +521,38 @@ def build_parser() -> argparse.ArgumentParser:
                    help="write annotated images here")
     _add_common(p)
     p.set_defaults(func=cmd_markers)
+
+    p = sub.add_parser("synth", help="render a simulated camera scene of the robot",
+                       description="Render side-view frames of the simulated robot walking "
+                                   "the gait (PNG folder), with truth.json and camera.toml.")
+    p.add_argument("out", type=Path, help="output folder")
+    _add_gait(p)
+    p.add_argument("--cycles", type=int, default=1)
+    p.add_argument("--fps", type=float, default=10.0)
+    p.add_argument("--noise", type=float, default=2.0, help="8-bit noise sigma")
+    p.add_argument("--blur", type=float, default=0.0, help="Gaussian blur sigma, px")
+    p.add_argument("--tether-x", type=float, default=None, metavar="MM",
+                   help="draw a tether crossing the scene at this x (occludes markers)")
+    p.add_argument("--seed", type=int, default=0)
+    _add_common(p)
+    p.set_defaults(func=cmd_synth)
+
+    p = sub.add_parser("track", help="track markers and fit A(t) over a video",
+                       description="Track the body markers through a video or image folder, "
+                                   "fit the shape A(t) and the pose per frame, and report the "
+                                   "left-foot displacement per LED-marked gait cycle.")
+    p.add_argument("video", help="video file, image folder or camera index")
+    p.add_argument("--camera-calibration", type=Path, default=None,
+                   help="camera TOML with a plane mapping (default: camera.toml in the folder)")
+    p.add_argument("--fps", type=float, default=None, help="frame rate of an image folder")
+    p.add_argument("--markers", type=int, default=7, help="markers on the body")
+    p.add_argument("--color", default="bright:160", help="marker colour (see markers --help)")
+    p.add_argument("--max-area", type=int, default=400, help="largest marker blob, px")
+    p.add_argument("--leds", nargs="*", default=None, metavar="X,Y,R",
+                   help="sync LED discs in px, left then right")
+    p.add_argument("--csv", type=Path, default=None, help="per-frame fits as CSV")
+    _add_common(p)
+    p.set_defaults(func=cmd_track)
 
     p = sub.add_parser("bench", help="speed against error benchmarks",
                        description="Benchmarks that print speed and error side by side. "

@@ -1,0 +1,166 @@
+"""The simulated scene: side-view frames of the robot rendered from the shape model.
+
+A pinhole camera (with lens distortion) looks perpendicularly at the locomotion plane from
+`distance_mm`; world x runs along the ground, z up. The body is a thick curve of the beta
+shape, seven bright markers sit at fixed arclength fractions, two sync LEDs above the ground
+light with the coils, a tether crosses the scene. Rendering is supersampled (`ss` x) and
+area-averaged, so a marker's brightness centroid is the projection of its centre (the truth the
+tests use) to well under 0.05 px. Noise, blur, exposure drift and occlusion are seeded.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from ..model.shape_fit import ShapeFitter
+from .calibration import CameraCalibration
+
+
+@dataclass(frozen=True)
+class SceneCamera:
+    width: int = 640
+    height: int = 480
+    focal_px: float = 900.0
+    distance_mm: float = 300.0
+    dist_coeffs: tuple = (-0.03, 0.05, 0.0, 0.0, 0.0)
+    origin_px: tuple = (60.0, 330.0)  # where world (0, 0) appears (undistorted)
+
+    @property
+    def matrix(self) -> np.ndarray:
+        return np.array([[self.focal_px, 0, self.width / 2], [0, self.focal_px, self.height / 2],
+                         [0, 0, 1.0]])
+
+    def _tvec(self) -> np.ndarray:
+        ox, oy = self.origin_px
+        d, f = self.distance_mm, self.focal_px
+        return np.array([(ox - self.width / 2) * d / f, (oy - self.height / 2) * d / f, d])
+
+    def project(self, xz_mm: np.ndarray) -> np.ndarray:
+        """World points (N, 2) = (x, z) mm in the plane -> distorted pixels (N, 2)."""
+        p = np.asarray(xz_mm, float).reshape(-1, 2)
+        obj = np.column_stack([p[:, 0], -p[:, 1], np.zeros(len(p))])
+        px, _ = cv2.projectPoints(obj, np.zeros(3), self._tvec(), self.matrix,
+                                  np.array(self.dist_coeffs, float))
+        return px.reshape(-1, 2)
+
+    def calibration(self) -> CameraCalibration:
+        """The exact calibration of this camera, with its plane mapping (px -> x, z mm)."""
+        d, f = self.distance_mm, self.focal_px
+        t = self._tvec()
+        cx, cy = self.width / 2, self.height / 2
+        h = np.array([[d / f, 0, -cx * d / f - t[0]], [0, -d / f, cy * d / f + t[1]], [0, 0, 1]])
+        return CameraCalibration((self.width, self.height), self.matrix,
+                                 np.array(self.dist_coeffs, float), 0.0, {}, [], {}, (0, 0), 0.0,
+                                 h, "synthetic")
+
+
+@dataclass(frozen=True)
+class SceneStyle:
+    background: float = 25.0
+    body: float = 90.0
+    marker: float = 235.0
+    led_on: float = 250.0
+    body_thickness_mm: float = 3.0
+    marker_radius_mm: float = 1.2
+    led_xz_mm: tuple = ((-8.0, 25.0), (-4.0, 25.0))  # left, right LED
+    led_radius_mm: float = 1.0
+    tether_x_mm: float | None = None  # a dark vertical tether at this x (occludes markers)
+    noise: float = 2.0
+    blur_px: float = 0.0
+    exposure_drift: float = 0.0  # relative gain change per second
+    ss: int = 4
+
+
+def render(fitter: ShapeFitter, cam: SceneCamera, style: SceneStyle, a_left: float,
+           a_right: float, foot_x_mm: float, leds=(False, False), t_s: float = 0.0,
+           rng: np.random.Generator | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """One grey frame (uint8) and the true marker pixel positions (7, 2)."""
+    ss = style.ss
+    w, h = cam.width * ss, cam.height * ss
+    img = np.full((h, w), style.background, np.float32)
+    sig = np.linspace(0, 1, 200)
+    d = float(fitter.sur.delta_lambda(a_left, a_right))
+    s_end = fitter.params.sigma_min_cm + d
+    body = np.column_stack([sig * s_end * 10 + foot_x_mm,
+                            fitter.shape.height(sig * s_end, a_left, a_right, d) * 10])
+    scale_px = cam.focal_px / cam.distance_mm * ss  # px per mm on the plane (supersampled)
+
+    def px(pts):
+        # INTER_AREA by ss maps supersampled u to (u - (ss - 1) / 2) / ss: draw at
+        # P ss + (ss - 1) / 2 so that the frame shows P; 4 fractional bits (shift=4)
+        u = cam.project(pts) * ss + 0.5 * (ss - 1)
+        return np.round(u * 16).astype(np.int32)
+
+    cv2.polylines(img, [px(body)], False, style.body, int(style.body_thickness_mm * scale_px),
+                  cv2.LINE_AA, shift=4)
+    ground = px(np.array([[-1e3, -style.body_thickness_mm / 2],
+                          [1e3, -style.body_thickness_mm / 2]]))
+    cv2.line(img, tuple(int(v) for v in ground[0]), tuple(int(v) for v in ground[1]),
+             style.body * 0.6, ss, cv2.LINE_AA, shift=4)  # the ground line
+    markers_mm = fitter.body_points_mm(a_left, a_right) + [foot_x_mm, 0.0]
+    truth = cam.project(markers_mm)
+    r = int(round(style.marker_radius_mm * scale_px * 16))
+    for p in px(markers_mm):
+        cv2.circle(img, tuple(int(v) for v in p), r, style.marker, -1, cv2.LINE_AA, shift=4)
+    for on, xz in zip(leds, style.led_xz_mm, strict=True):
+        if on:
+            c = px(np.array([xz]))[0]
+            cv2.circle(img, tuple(int(v) for v in c), int(style.led_radius_mm * scale_px * 16),
+                       style.led_on, -1, cv2.LINE_AA, shift=4)
+    if style.tether_x_mm is not None:
+        top = px(np.array([[style.tether_x_mm, 40.0]]))[0]
+        bottom = px(np.array([[style.tether_x_mm + 2.0, 0.0]]))[0]
+        cv2.line(img, tuple(int(v) for v in top), tuple(int(v) for v in bottom),
+                 style.background, int(2.0 * scale_px), cv2.LINE_AA, shift=4)
+    img = cv2.resize(img, (cam.width, cam.height), interpolation=cv2.INTER_AREA)
+    if style.blur_px > 0:
+        img = cv2.GaussianBlur(img, (0, 0), style.blur_px)
+    img *= 1.0 + style.exposure_drift * t_s
+    if style.noise > 0:
+        rng = rng or np.random.default_rng(0)
+        img += rng.normal(0, style.noise, img.shape).astype(np.float32)
+    return np.clip(np.round(img), 0, 255).astype(np.uint8), truth
+
+
+def synthesize(out_dir, locomotion, gait, cycles: int = 1, fps: float = 10.0,
+               cam: SceneCamera | None = None, style: SceneStyle | None = None,
+               seed: int = 0, x_start_mm: float = 15.0, progress=None) -> dict:
+    """Render a scene of the robot walking `cycles` gait cycles into `out_dir` (PNG frames,
+    lossless), with `truth.json` (A(t), foot x(t), marker px, LED states) and `camera.toml`
+    (the scene camera's exact calibration). The motion comes from the dynamic model."""
+    import json
+    from pathlib import Path
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    cam, style = cam or SceneCamera(), style or SceneStyle()
+    fitter = ShapeFitter(locomotion.surrogate)
+    sim = locomotion.dynamic(gait, cycles, samples_per_piece=40)
+    period = gait.period_s or gait.duration_s
+    t = np.arange(int(round(cycles * period * fps)) + 1) / fps
+    al, ar = gait.at(t)
+    foot = np.interp(t, sim.t_s, sim.foot_x_cm) * 10.0 + x_start_mm
+    rng = np.random.default_rng(seed)
+    truth = {"t_s": t.tolist(), "a_left": al.tolist(), "a_right": ar.tolist(),
+             "foot_x_mm": foot.tolist(), "markers_px": [], "leds": [],
+             "displacement_per_cycle_mm": [v * 10 for v in sim.displacement_per_cycle_cm]}
+    for i, ti in enumerate(t):
+        leds = (bool(al[i] > 0), bool(ar[i] > 0))
+        img, px = render(fitter, cam, style, float(al[i]), float(ar[i]), float(foot[i]), leds,
+                         float(ti), rng)
+        cv2.imwrite(str(out / f"frame{i:05d}.png"), img)
+        truth["markers_px"].append(px.tolist())
+        truth["leds"].append(leds)
+        if progress:
+            progress.advance()
+    scale = cam.focal_px / cam.distance_mm
+    led_px = [[*cam.project(np.array([xz]))[0].tolist(), style.led_radius_mm * scale]
+              for xz in style.led_xz_mm]
+    truth["leds_px"] = led_px
+    truth["fps"] = fps
+    (out / "truth.json").write_text(json.dumps(truth))
+    cam.calibration().to_toml(out / "camera.toml")
+    return truth

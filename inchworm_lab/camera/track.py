@@ -1,0 +1,142 @@
+"""Tracking: markers with identity frame to frame, LED states, and the A(t) fit per frame.
+
+Identity is the order along the body: a frame with all markers orders them by x; a frame
+with some missing assigns detections to each marker's last position (or its model prediction)
+by minimum-cost matching with a gate, so a marker not seen is reported missing, never invented;
+its position is then predicted from the shape fit and flagged as predicted.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from ..model.shape_fit import FitResult, ShapeFitter
+from .calibration import CameraCalibration
+from .markers import MarkerSpec, detect
+
+
+@dataclass
+class TrackConfig:
+    spec: MarkerSpec
+    n_markers: int = 7
+    gate_px: float = 12.0
+    roi_margin_px: int = 25
+    leds_px: tuple = ()             # ((x, y, r), ...) LED discs, left then right
+    led_threshold: float = 128.0
+
+
+@dataclass
+class FrameResult:
+    t_s: float
+    markers_px: np.ndarray          # (K, 2), NaN where not seen
+    missing: np.ndarray             # (K,) bool
+    fit: FitResult
+    led_level: np.ndarray           # mean brightness in each LED disc
+    notes: list[str] = field(default_factory=list)
+
+
+class Tracker:
+    def __init__(self, fitter: ShapeFitter, calibration: CameraCalibration, config: TrackConfig):
+        self.fitter, self.cal, self.cfg = fitter, calibration, config
+        self.last_px: np.ndarray | None = None
+        self.last_fit: FitResult | None = None
+        self._led_masks: list[np.ndarray] = []
+
+    def _leds(self, frame: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """LED mean levels, and the frame with the LED discs blanked for marker detection."""
+        if not self.cfg.leds_px:
+            return np.zeros(0), frame
+        if not self._led_masks or self._led_masks[0].shape != frame.shape[:2]:
+            self._led_masks = []
+            for x, y, r in self.cfg.leds_px:
+                m = np.zeros(frame.shape[:2], np.uint8)
+                cv2.circle(m, (int(round(x)), int(round(y))), int(round(r)), 1, -1)
+                self._led_masks.append(m.astype(bool))
+        levels = np.array([float(frame[m].mean()) for m in self._led_masks])
+        clean = frame.copy()
+        for m in self._led_masks:
+            clean[m] = 0
+        return levels, clean
+
+    def step(self, frame: np.ndarray, t_s: float) -> FrameResult:
+        k = self.cfg.n_markers
+        levels, clean = self._leds(frame)
+        roi = None
+        if self.last_px is not None and np.all(np.isfinite(self.last_px)):
+            lo = np.floor(self.last_px.min(axis=0)) - self.cfg.roi_margin_px
+            hi = np.ceil(self.last_px.max(axis=0)) + self.cfg.roi_margin_px
+            roi = (int(lo[0]), int(lo[1]), int(hi[0] - lo[0]), int(hi[1] - lo[1]))
+        det = detect(clean, self.cfg.spec, roi=roi)
+        if roi is not None and det.count < k:  # lost something: look at the whole frame
+            det = detect(clean, self.cfg.spec)
+        px = np.full((k, 2), np.nan)
+        notes = []
+        if det.count == k:
+            # all seen: the order along x is the order along the body (a side view of the
+            # inchworm never folds back in x), valid even across an instantaneous step
+            px = det.centres_px[np.argsort(det.centres_px[:, 0])]
+        elif self.last_px is None:
+            notes.append(f"{det.count} of {k} markers before the first complete frame")
+        else:
+            ref = self.last_px.copy()
+            if self.last_fit is not None and self.last_fit.ok:
+                pred = self._predicted_px(self.last_fit)
+                ref = np.where(np.isfinite(ref), ref, pred)
+            if det.count:
+                cost = np.linalg.norm(ref[:, None] - det.centres_px[None], axis=-1)
+                cost = np.where(np.isfinite(cost), cost, 1e6)
+                rows, cols = linear_sum_assignment(cost)
+                for r, c in zip(rows, cols, strict=True):
+                    if cost[r, c] <= self.cfg.gate_px:
+                        px[r] = det.centres_px[c]
+                extra = det.count - int(np.sum(np.isfinite(px[:, 0])))
+                if extra > 0:
+                    notes.append(f"{extra} detections outside the gate ignored")
+        missing = ~np.isfinite(px[:, 0])
+        mm = np.full((k, 2), np.nan)
+        if np.any(~missing):
+            mm[~missing] = self.cal.pixels_to_plane_mm(px[~missing])
+        fit = self.fitter.fit(mm, guess=self.last_fit)
+        if fit.ok:
+            self.last_fit = fit
+            if np.all(~missing):
+                self.last_px = px
+            elif self.last_px is not None:
+                self.last_px = np.where(missing[:, None], self.last_px, px)
+        return FrameResult(t_s, px, missing, fit, levels, notes)
+
+    def _predicted_px(self, fit: FitResult) -> np.ndarray:
+        """Marker pixels predicted by a fit (plane mm -> distorted px)."""
+        h_inv = np.linalg.inv(self.cal.plane_homography)
+        und = cv2.perspectiveTransform(fit.predicted_mm.reshape(-1, 1, 2), h_inv).reshape(-1, 2)
+        k, d = self.cal.camera_matrix, self.cal.dist_coeffs.ravel()
+        norm = (und - k[:2, 2]) / [k[0, 0], k[1, 1]]
+        obj = np.column_stack([norm, np.ones(len(norm))])
+        pts, _ = cv2.projectPoints(obj, np.zeros(3), np.zeros(3), k, d)
+        return pts.reshape(-1, 2)
+
+
+def led_edges(t_s: np.ndarray, level: np.ndarray, threshold: float) -> list[tuple[float, int]]:
+    """(time, new state) of each LED edge, timed between frames by linear interpolation of the
+    disc's mean brightness through the threshold (sub-frame timing)."""
+    on = level > threshold
+    out = []
+    for i in np.flatnonzero(on[1:] != on[:-1]):
+        a, b = level[i], level[i + 1]
+        frac = (threshold - a) / (b - a) if b != a else 0.5
+        out.append((float(t_s[i] + frac * (t_s[i + 1] - t_s[i])), int(on[i + 1])))
+    return out
+
+
+def cycle_displacements(t_s: np.ndarray, foot_x: np.ndarray, edges) -> list[float]:
+    """Foot displacement between consecutive rising edges of the left LED (cycle starts)."""
+    starts = [t for t, s in edges if s == 1]
+    ok = np.isfinite(foot_x)
+    if len(starts) < 2 or ok.sum() < 2:
+        return []
+    x = np.interp(starts, t_s[ok], foot_x[ok])
+    return [float(v) for v in np.diff(x)]

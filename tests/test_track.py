@@ -1,0 +1,80 @@
+"""End to end on the simulated scene: synth -> track -> A(t) and displacement vs truth."""
+
+import json
+import shutil
+
+import cv2
+import numpy as np
+import pytest
+
+from inchworm_lab.cli import main
+
+
+def _leds(truth):
+    return [",".join(f"{v:.3f}" for v in led) for led in truth["leds_px"]]
+
+
+@pytest.fixture(scope="module")
+def scene(tmp_path_factory):
+    out = tmp_path_factory.mktemp("scene")
+    assert main(["synth", str(out), "--cycles", "2", "--fps", "6", "--quiet", "--json"]) == 0
+    return out, json.loads((out / "truth.json").read_text())
+
+
+def _track(capsys, folder, truth, *extra):
+    csv = folder.parent / (folder.name + ".csv")
+    capsys.readouterr()
+    code = main(["track", str(folder), "--fps", str(truth["fps"]), "--leds", *_leds(truth),
+                 "--csv", str(csv), "--json", "--quiet", *extra])
+    out = json.loads(capsys.readouterr().out)
+    return code, out, np.genfromtxt(csv, delimiter=",", names=True)
+
+
+def test_track_recovers_shape_and_displacement(scene, capsys):
+    folder, truth = scene
+    code, out, rows = _track(capsys, folder, truth)
+    assert code == 0 and out["frames"] == len(truth["t_s"])
+    assert out["markers_missing"] == 0 and out["fits_failed"] == 0
+    a_err = np.sqrt(np.mean((rows["a_left"] - truth["a_left"]) ** 2))
+    assert a_err < 3e-3
+    foot_err = np.max(np.abs(rows["foot_x_mm"] - truth["foot_x_mm"]))
+    assert foot_err < 0.05
+    # cycles between LED-marked starts: the first complete cycle, against the model
+    assert len(out["displacement_per_cycle_mm"]) == 1
+    assert out["displacement_per_cycle_mm"][0] == pytest.approx(
+        truth["displacement_per_cycle_mm"][0], abs=0.05)
+    assert out["led_edges_s"][0] == pytest.approx(0.0, abs=1 / truth["fps"])
+
+
+def test_occluding_tether_is_reported_not_invented(tmp_path, capsys):
+    folder = tmp_path / "tether"
+    # the tether sits over the body's middle for the whole clip
+    assert main(["synth", str(folder), "--cycles", "1", "--fps", "4", "--tether-x", "45",
+                 "--quiet", "--json"]) == 0
+    truth = json.loads((folder / "truth.json").read_text())
+    code, out, rows = _track(capsys, folder, truth)
+    assert code == 0 and out["markers_missing"] > 0
+    ok = rows["ok"] == 1
+    assert ok.mean() > 0.9
+    err = np.abs(rows["a_left"][ok] - np.array(truth["a_left"])[ok])
+    assert np.max(err) < 0.02
+
+
+def test_black_and_duplicated_frames_do_not_crash(scene, tmp_path, capsys):
+    folder, truth = scene
+    bad = tmp_path / "bad"
+    shutil.copytree(folder, bad)
+    frames = sorted(bad.glob("frame*.png"))
+    cv2.imwrite(str(frames[5]), np.zeros((480, 640), np.uint8))          # black
+    cv2.imwrite(str(frames[6]), np.full((480, 640), 255, np.uint8))      # saturated
+    shutil.copy(frames[9], frames[10])                                    # duplicated
+    code, out, rows = _track(capsys, bad, truth)
+    assert code == 0 and out["frames"] == len(frames)
+    assert rows["ok"][5] == 0 and rows["ok"][6] == 0  # flagged, not invented
+    assert out["fits_failed"] == 2
+
+
+def test_unreadable_source_is_a_clear_error(capsys, tmp_path):
+    code = main(["track", str(tmp_path / "nothing.avi"), "--camera-calibration",
+                 str(tmp_path / "none.toml")])
+    assert code == 2 and "camera calibration not found" in capsys.readouterr().err
