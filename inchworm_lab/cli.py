@@ -431,6 +431,9 @@ def _summary(v: np.ndarray) -> dict:
 
 # -- bench -------------------------------------------------------------------------------------
 def cmd_bench(args) -> int:
+    if args.target == "track":
+        from .bench_track import run_track_bench
+        return run_track_bench(args, _emit)
     from .bench import run_model_bench
     return run_model_bench(args, _params(args), _emit)
 
@@ -557,7 +560,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("bench", help="speed against error benchmarks",
                        description="Benchmarks that print speed and error side by side. "
                                    "Run with OMP_NUM_THREADS=1 for one-core numbers.")
-    p.add_argument("target", choices=("model",), help="what to benchmark")
+    p.add_argument("target", choices=("model", "track"), help="what to benchmark")
     p.add_argument("--quick", action="store_true", help="fewer repetitions (for CI)")
     _add_common(p)
     p.set_defaults(func=cmd_bench)

@@ -76,8 +76,10 @@ class SceneStyle:
 
 def render(fitter: ShapeFitter, cam: SceneCamera, style: SceneStyle, a_left: float,
            a_right: float, foot_x_mm: float, leds=(False, False), t_s: float = 0.0,
-           rng: np.random.Generator | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """One grey frame (uint8) and the true marker pixel positions (7, 2)."""
+           rng: np.random.Generator | None = None, as_float: bool = False
+           ) -> tuple[np.ndarray, np.ndarray]:
+    """One grey frame (uint8; float32 before noise and quantisation with as_float) and the true
+    marker pixel positions (7, 2)."""
     ss = style.ss
     w, h = cam.width * ss, cam.height * ss
     img = np.full((h, w), style.background, np.float32)
@@ -119,6 +121,8 @@ def render(fitter: ShapeFitter, cam: SceneCamera, style: SceneStyle, a_left: flo
     if style.blur_px > 0:
         img = cv2.GaussianBlur(img, (0, 0), style.blur_px)
     img *= 1.0 + style.exposure_drift * t_s
+    if as_float:
+        return img, truth
     if style.noise > 0:
         rng = rng or np.random.default_rng(0)
         img += rng.normal(0, style.noise, img.shape).astype(np.float32)
