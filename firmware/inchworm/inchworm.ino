@@ -12,7 +12,8 @@ constexpr int kLedPin[2] = {8, 9};   // D8 left LED, D9 right LED (through 330 o
 
 struct XiaoHal : iw::Hal {
   void set_duty(int side, uint16_t permille) override {
-    // 10-bit PWM at the core's default ~1.8 kHz on TCC pins
+    // 10-bit PWM on TCC pins at the core's analogWrite carrier frequency (not verified on
+    // hardware here); the duty itself is recomputed every 1 ms by BoardCore::tick
     analogWrite(kPwmPin[side], (uint32_t(permille) * 1023u + 500u) / 1000u);
   }
   void set_led(int led, bool on) override { digitalWrite(kLedPin[led], on ? HIGH : LOW); }
