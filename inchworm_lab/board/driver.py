@@ -20,7 +20,18 @@ from dataclasses import dataclass
 import numpy as np
 import serial
 
-from .protocol import AckError, FrameDecoder, Msg, Packet, describe_faults, encode, make
+from .protocol import (
+    AckError,
+    FrameDecoder,
+    GaitCommand,
+    Msg,
+    Packet,
+    describe_faults,
+    encode,
+    make,
+)
+
+__all__ = ["Board", "BoardError", "ClockSync", "GaitCommand", "register_sim"]
 
 log = logging.getLogger(__name__)
 
@@ -33,25 +44,6 @@ def register_sim() -> None:
 
 class BoardError(RuntimeError):
     """Something went wrong talking to the board; the message names the port."""
-
-
-@dataclass(frozen=True)
-class GaitCommand:
-    """The board's trapezoid (docs/protocol.md), integer ms and permille."""
-
-    rise_ms: int = 2000
-    on_ms: int = 4000
-    fall_ms: int = 0
-    phase_ms: int = 2000
-    period_ms: int = 12000
-    duty_permille: int = 750
-    direction: int = 1
-
-    @classmethod
-    def from_trapezoid(cls, trap, duty_permille: int) -> GaitCommand:
-        ms = lambda s: int(round(s * 1000))  # noqa: E731
-        return cls(ms(trap.rise_time_s), ms(trap.actuation_time_s), ms(trap.fall_time_s),
-                   ms(trap.phase_shift_s), ms(trap.period_s), duty_permille, trap.direction)
 
 
 @dataclass(frozen=True)
@@ -281,8 +273,7 @@ class Board:
                          f"(is this an inchworm board? {last})")
 
     def set_gait(self, gait: GaitCommand) -> None:
-        self.command(Msg.SET_GAIT, gait.rise_ms, gait.on_ms, gait.fall_ms, gait.phase_ms,
-                     gait.period_ms, gait.duty_permille, gait.direction)
+        self.command(Msg.SET_GAIT, *gait.values())
 
     def set_limits(self, duty_cap_permille: int = 800, max_on_ms: int = 6000,
                    min_cool_ms: int = 2000, heartbeat_ms: int = 200) -> None:

@@ -67,6 +67,37 @@ LAYOUT = {
 }
 
 
+@dataclass(frozen=True)
+class GaitCommand:
+    """The board's trapezoid as SET_GAIT carries it (docs/protocol.md): integer ms, permille."""
+
+    rise_ms: int = 2000
+    on_ms: int = 4000
+    fall_ms: int = 0
+    phase_ms: int = 2000
+    period_ms: int = 12000
+    duty_permille: int = 750
+    direction: int = 1
+
+    def valid(self) -> bool:
+        """The constraints the board enforces (it answers BAD_VALUE otherwise)."""
+        return (0 < self.rise_ms <= self.on_ms and self.period_ms > 0
+                and self.duty_permille <= 1000 and self.direction in (1, -1)
+                and self.phase_ms + self.on_ms + self.fall_ms <= self.period_ms)
+
+    def values(self) -> tuple:
+        return (self.rise_ms, self.on_ms, self.fall_ms, self.phase_ms, self.period_ms,
+                self.duty_permille, self.direction)
+
+    @classmethod
+    def from_trapezoid(cls, trap, duty_permille: int) -> GaitCommand:
+        """From a model Trapezoid (seconds) at a given duty."""
+        def ms(s: float) -> int:
+            return int(round(s * 1000))
+        return cls(ms(trap.rise_time_s), ms(trap.actuation_time_s), ms(trap.fall_time_s),
+                   ms(trap.phase_shift_s), ms(trap.period_s), duty_permille, trap.direction)
+
+
 def crc16(data: bytes) -> int:
     """CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF); crc16(b'123456789') == 0x29B1."""
     crc = 0xFFFF

@@ -13,7 +13,16 @@ import math
 import struct
 from dataclasses import dataclass, field
 
-from .protocol import PROTOCOL_VERSION, AckError, Fault, FrameDecoder, Msg, Packet, encode
+from .protocol import (
+    PROTOCOL_VERSION,
+    AckError,
+    Fault,
+    FrameDecoder,
+    GaitCommand,
+    Msg,
+    Packet,
+    encode,
+)
 
 FW_VERSION = (0, 1)
 CAPABILITIES = 0x000F
@@ -27,36 +36,24 @@ class Limits:
     heartbeat_ms: int = 200
 
 
-@dataclass
-class GaitSpec:
-    rise_ms: int = 2000
-    on_ms: int = 4000
-    fall_ms: int = 0
-    phase_ms: int = 2000
-    period_ms: int = 12000
-    duty_permille: int = 750
-    direction: int = 1
+def trapezoid_duty(g: GaitCommand, t: int) -> int:
+    """One side's duty (permille) t ms after it starts, integer-rounded as the firmware."""
+    a = g.duty_permille
+    if t < g.rise_ms:
+        return (a * t + g.rise_ms // 2) // g.rise_ms
+    if t < g.on_ms:
+        return a
+    if t < g.on_ms + g.fall_ms:
+        return (a * (g.on_ms + g.fall_ms - t) + g.fall_ms // 2) // g.fall_ms
+    return 0
 
-    def valid(self) -> bool:
-        return (0 < self.rise_ms <= self.on_ms and self.period_ms > 0
-                and self.duty_permille <= 1000 and self.direction in (1, -1)
-                and self.phase_ms + self.on_ms + self.fall_ms <= self.period_ms)
 
-    def trapezoid(self, t: int) -> int:
-        a = self.duty_permille
-        if t < self.rise_ms:
-            return (a * t + self.rise_ms // 2) // self.rise_ms
-        if t < self.on_ms:
-            return a
-        if t < self.on_ms + self.fall_ms:
-            return (a * (self.on_ms + self.fall_ms - t) + self.fall_ms // 2) // self.fall_ms
-        return 0
-
-    def duty(self, t_ms: int, side: int) -> int:
-        leads = (side == 0) == (self.direction == 1)
-        if leads:
-            return self.trapezoid(t_ms)
-        return 0 if t_ms < self.phase_ms else self.trapezoid(t_ms - self.phase_ms)
+def gait_duty(g: GaitCommand, t_ms: int, side: int) -> int:
+    """Duty of `side` (0 left, 1 right) t_ms into the cycle; direction -1 leads right."""
+    leads = (side == 0) == (g.direction == 1)
+    if leads:
+        return trapezoid_duty(g, t_ms)
+    return 0 if t_ms < g.phase_ms else trapezoid_duty(g, t_ms - g.phase_ms)
 
 
 IDLE, RUNNING, FAULTED = 0, 1, 2
@@ -74,7 +71,7 @@ class SimBoardCore:
         self.begin(0)
 
     def begin(self, now_us: int) -> None:
-        self.gait, self.limits = GaitSpec(), Limits()
+        self.gait, self.limits = GaitCommand(), Limits()
         self.state, self.faults = IDLE, int(Fault.RESET)
         self.duty, self.led = [0, 0], [False, False]
         self.on_since, self.off_since, self.ever_on = [0, 0], [0, 0], [False, False]
@@ -137,7 +134,7 @@ class SimBoardCore:
                 return self.ack(p, AckError.BAD_LENGTH)
             if self.state == RUNNING:
                 return self.ack(p, AckError.BUSY)
-            g = GaitSpec(*struct.unpack("<IIIIIHb", p.payload))
+            g = GaitCommand(*struct.unpack("<IIIIIHb", p.payload))
             if not g.valid():
                 return self.ack(p, AckError.BAD_VALUE)
             self.gait = g
@@ -210,7 +207,7 @@ class SimBoardCore:
                     self.cycle = cyc
                     phase_ms = elapsed_ms % self.gait.period_ms
                     for s in (0, 1):
-                        want = min(self.gait.duty(phase_ms, s), lim.duty_cap_permille)
+                        want = min(gait_duty(self.gait, phase_ms, s), lim.duty_cap_permille)
                         cooling = (self.duty[s] == 0 and self.ever_on[s]
                                    and now_us - self.off_since[s] < lim.min_cool_ms * 1000)
                         self.set_output(s, 0 if cooling else want, now_us)
