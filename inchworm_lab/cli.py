@@ -359,6 +359,7 @@ def cmd_track(args) -> int:
     from .camera.calibration import CalibrationError, CameraCalibration
     from .camera.markers import MarkerSpec
     from .camera.sources import SourceError, count_frames, frames
+    from .camera.sync import frame_timing, match_edges
     from .camera.track import TrackConfig, Tracker, cycle_displacements, led_edges
     from .model.shape_fit import ShapeFitter
     from .model.surrogate import load_surrogate
@@ -383,10 +384,14 @@ def cmd_track(args) -> int:
     tracker = Tracker(ShapeFitter(load_surrogate(params)), cal,
                       TrackConfig(spec, n_markers=args.markers, leds_px=tuple(leds)))
     rows, t0 = [], time.perf_counter()
+    duplicated, prev = [], None
     try:
         total = count_frames(args.video)
         bar = Progress(total or 1, "frames", enabled=not (args.quiet or args.json) and total > 0)
         for t, img in frames(args.video, fps=args.fps):
+            if prev is not None and np.array_equal(img, prev):
+                duplicated.append(len(rows))
+            prev = img
             rows.append(tracker.step(img, t))
             bar.advance()
     except SourceError as exc:
@@ -401,6 +406,18 @@ def cmd_track(args) -> int:
     missing = int(sum(r.missing.sum() for r in rows))
     edges = led_edges(t, np.array([r.led_level[0] for r in rows]), 128.0) if leds else []
     per_cycle = cycle_displacements(t, foot, edges)
+    timing = frame_timing(t)
+    sync = None
+    if args.board_edges:
+        import json as _json
+        try:
+            board_us = _json.loads(Path(args.board_edges).read_text())
+            tm = match_edges([e[0] for e in edges if e[1] == 1],
+                             np.asarray(board_us, float) / 1e6)
+        except (OSError, ValueError) as exc:
+            raise CliError(f"{args.board_edges}: {exc}") from None
+        sync = {"scale": tm.scale, "offset_s": tm.offset_s, "drift_ppm": tm.drift_ppm,
+                "matched_edges": tm.matched, "residual_rms_s": tm.residual_rms_s}
     data = {
         "frames": len(rows), "fps_processed": len(rows) / elapsed,
         "markers_missing": missing, "fits_failed": int(sum(not r.fit.ok for r in rows)),
@@ -408,6 +425,9 @@ def cmd_track(args) -> int:
         "a_left": _summary(al), "a_right": _summary(ar),
         "led_edges_s": [e[0] for e in edges if e[1] == 1],
         "foot_x_mm": {"first": float(foot[0]), "last": float(foot[-1])},
+        "dropped_frames": timing.dropped,
+        "duplicated_frames": sorted(set(duplicated) | set(timing.duplicated)),
+        "video_to_board_time": sync,
     }
     if args.csv:
         with open(args.csv, "w", encoding="utf-8") as fh:
@@ -554,6 +574,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--leds", nargs="*", default=None, metavar="X,Y,R",
                    help="sync LED discs in px, left then right")
     p.add_argument("--csv", type=Path, default=None, help="per-frame fits as CSV")
+    p.add_argument("--board-edges", type=Path, default=None, metavar="JSON",
+                   help="the board's left-LED rising edges (a JSON list of board µs) to map "
+                        "video time to board time")
     _add_common(p)
     p.set_defaults(func=cmd_track)
 

@@ -44,6 +44,18 @@ def test_track_recovers_shape_and_displacement(scene, capsys):
     assert out["displacement_per_cycle_mm"][0] == pytest.approx(
         truth["displacement_per_cycle_mm"][0], abs=0.05)
     assert out["led_edges_s"][0] == pytest.approx(0.0, abs=1 / truth["fps"])
+    assert out["dropped_frames"] == 0 and out["duplicated_frames"] == []
+
+
+def test_video_time_mapped_to_board_time(scene, capsys, tmp_path):
+    folder, truth = scene
+    # the board saw its left LED rise at t = 0 and 12 s of its own clock, 5 s after the video
+    edges = tmp_path / "edges.json"
+    edges.write_text(json.dumps([5_000_000, 17_000_000]))
+    code, out, _ = _track(capsys, folder, truth, "--board-edges", str(edges))
+    sync = out["video_to_board_time"]
+    assert code == 0 and sync["matched_edges"] == 2
+    assert sync["offset_s"] == pytest.approx(5.0, abs=1 / truth["fps"])
 
 
 def test_occluding_tether_is_reported_not_invented(tmp_path, capsys):
@@ -72,6 +84,7 @@ def test_black_and_duplicated_frames_do_not_crash(scene, tmp_path, capsys):
     assert code == 0 and out["frames"] == len(frames)
     assert rows["ok"][5] == 0 and rows["ok"][6] == 0  # flagged, not invented
     assert out["fits_failed"] == 2
+    assert out["duplicated_frames"] == [10]
 
 
 def test_unreadable_source_is_a_clear_error(capsys, tmp_path):
