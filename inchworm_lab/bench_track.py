@@ -136,6 +136,44 @@ def track_rows(quick: bool = False) -> list[dict]:
     return rows
 
 
+def decode_vs_track(quick: bool = False) -> dict:
+    """A 1080p MJPG video of the simulated scene; the bare decode rate and the offline track
+    rate over the same file, in the same run."""
+    import tempfile
+    from pathlib import Path
+
+    from .camera.sources import frames
+    from .camera.track import TrackConfig, Tracker
+
+    params = RobotParams()
+    fitter = ShapeFitter(load_surrogate(params))
+    cam = SceneCamera(1920, 1080, 2700.0, origin_px=(192.0, 745.0))
+    n = 30 if quick else 90
+    with tempfile.TemporaryDirectory() as tmp:
+        path = str(Path(tmp) / "scene.avi")
+        writer = cv2.VideoWriter(path, cv2.VideoWriter_fourcc(*"MJPG"), 30.0, (1920, 1080),
+                                 False)
+        if not writer.isOpened():
+            return {"error": "this OpenCV build cannot write MJPG video"}
+        rng = np.random.default_rng(3)
+        for i in range(n):
+            a = 0.35 + 0.3 * np.sin(i / 9.0)
+            img, _ = render(fitter, cam, SceneStyle(noise=2.0), a, 0.7 - a, 20.0 + i * 0.05,
+                            rng=rng)
+            writer.write(img)
+        writer.release()
+        t0 = time.perf_counter()
+        count = sum(1 for _ in frames(path))
+        decode = count / (time.perf_counter() - t0)
+        tracker = Tracker(fitter, cam.calibration(),
+                          TrackConfig(MarkerSpec(brightness=160, max_area_px=4000)))
+        t0 = time.perf_counter()
+        ok = sum(tracker.step(img, t).fit.ok for t, img in frames(path))
+        track = count / (time.perf_counter() - t0)
+    return {"frames": count, "decode_fps": decode, "track_fps": track, "fits_ok": int(ok),
+            "ratio": track / decode}
+
+
 def _roi(truth: np.ndarray, margin: int = 20):
     lo = np.floor(truth.min(axis=0)) - margin
     hi = np.ceil(truth.max(axis=0)) + margin
@@ -150,6 +188,7 @@ def _trackpy(im, diameter):
 
 def run_track_bench(args, emit) -> int:
     rows = track_rows(args.quick)
+    dec = decode_vs_track(args.quick)
     lines = [f"{'size':<10} {'noise':>5} {'method':<30} {'ms/frame':>9} {'RMS px':>8} "
              f"{'max px':>7} {'miss':>5} {'FP':>4} {'CRB px':>7} {'RMS/CRB':>8}"]
     for r in rows[:-1]:
@@ -161,5 +200,11 @@ def run_track_bench(args, emit) -> int:
     lines.append(f"A fit: {a['ms_per_frame'] * 1e3:.0f} us/frame, RMS error in A "
                  f"{a['a_rms'][0]:.2e} / {a['a_rms'][1]:.2e} = {a['rms_px']:.2f}x its "
                  f"Cramér-Rao bound ({a['a_crb'][0]:.2e} / {a['a_crb'][1]:.2e}) at 0.1 mm noise")
-    emit(args, {"rows": rows}, "\n".join(lines))
+    if "error" in dec:
+        lines.append(f"track vs decode: {dec['error']}")
+    else:
+        lines.append(f"offline track of a 1080p MJPG video: {dec['track_fps']:.1f} fps against a "
+                     f"bare decode rate of {dec['decode_fps']:.1f} fps ({100 * dec['ratio']:.0f}%),"
+                     f" {dec['fits_ok']}/{dec['frames']} fits ok")
+    emit(args, {"rows": rows, "decode_vs_track": dec}, "\n".join(lines))
     return 0

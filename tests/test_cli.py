@@ -96,3 +96,16 @@ def test_board_commands_against_the_simulated_board(capsys):
 def test_board_unreachable_port_is_a_clear_error(capsys):
     code, _, err = run(capsys, "board", "status", "--port", "/dev/no-such-board")
     assert code == 2 and "/dev/no-such-board: cannot open the port" in err
+
+
+@pytest.mark.parametrize("target", ["model", "track"])
+def test_bench_runs_and_reports_errors_beside_times(capsys, target):
+    code, out, _ = run(capsys, "bench", target, "--quick", "--json")
+    d = json.loads(out)
+    assert code == 0 and d["rows"]
+    for r in d["rows"]:
+        assert r[next(k for k in ("time_s", "ms_per_frame") if k in r)] > 0
+    if target == "track":
+        ours = [r for r in d["rows"] if r["method"].startswith("ours")]
+        assert all(r["misses"] == 0 and r["false_positives"] == 0 for r in ours)
+        assert d["decode_vs_track"]["fits_ok"] == d["decode_vs_track"]["frames"]
