@@ -347,7 +347,7 @@ def cmd_synth(args) -> int:
     bar = Progress(n, "frames", enabled=not (args.quiet or args.json))
     style = SceneStyle(noise=args.noise, blur_px=args.blur, tether_x_mm=args.tether_x)
     truth = synthesize(args.out, Locomotion(params, load_surrogate(params)), gait, args.cycles,
-                       args.fps, style=style, seed=args.seed, progress=bar)
+                       args.fps, style=style, seed=args.seed, progress=bar, sma=args.sma)
     data = {"out": str(args.out), "frames": n, "fps": args.fps,
             "displacement_per_cycle_mm": truth["displacement_per_cycle_mm"],
             "leds_px": truth["leds_px"], "camera_calibration": str(args.out / "camera.toml")}
@@ -557,6 +557,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--tether-x", type=float, default=None, metavar="MM",
                    help="draw a tether crossing the scene at this x (occludes markers)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--sma", action="store_true",
+                   help="shape follows the SMA thermal model's lagged actuation (as the real "
+                        "coils do, paper Fig. 8) instead of the command")
     _add_common(p)
     p.set_defaults(func=cmd_synth)
 

@@ -91,3 +91,19 @@ def test_unreadable_source_is_a_clear_error(capsys, tmp_path):
     code = main(["track", str(tmp_path / "nothing.avi"), "--camera-calibration",
                  str(tmp_path / "none.toml")])
     assert code == 2 and "camera calibration not found" in capsys.readouterr().err
+
+
+def test_sma_lagged_scene_is_tracked(tmp_path, capsys):
+    """The coils' thermal lag (simulated board's SMA model) drives the rendered shape: the
+    fitted A trails the command but is recovered against the lagged truth."""
+    folder = tmp_path / "sma"
+    assert main(["synth", str(folder), "--cycles", "1", "--fps", "5", "--sma", "--quiet",
+                 "--json"]) == 0
+    truth = json.loads((folder / "truth.json").read_text())
+    assert truth["sma_lag"]
+    cmd_at_2s = 0.75  # the command reaches full amplitude at the end of the 2 s ramp
+    i2 = int(2.0 * truth["fps"])
+    assert truth["a_left"][i2] < cmd_at_2s - 0.05  # the coil lags its command
+    code, out, rows = _track(capsys, folder, truth)
+    assert code == 0 and out["fits_failed"] == 0
+    assert np.sqrt(np.mean((rows["a_left"] - truth["a_left"]) ** 2)) < 3e-3

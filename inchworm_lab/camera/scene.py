@@ -129,12 +129,33 @@ def render(fitter: ShapeFitter, cam: SceneCamera, style: SceneStyle, a_left: flo
     return np.clip(np.round(img), 0, 255).astype(np.uint8), truth
 
 
+def sma_actuation(gait, cycles: int, a_max: float, dt_s: float = 1e-3):
+    """The actuation the coils really reach under the gait's command: each side's command
+    (normalised by a_max, as a PWM duty) through the simulated board's SMA thermal model
+    (fast heating, slow cooling, saturation). Returns a sampled Gait over `cycles`."""
+    from ..board.sim import SmaModel
+    from ..model.gait import Gait
+
+    period = gait.period_s or gait.duration_s
+    t = np.arange(int(round(cycles * period / dt_s)) + 1) * dt_s
+    cl, cr = gait.at(t)
+    out = []
+    for cmd in (cl, cr):
+        sma = SmaModel(a_sat=a_max)
+        out.append(np.array([sma.step(min(c / a_max, 1.0), dt_s) for c in cmd]))
+    keep = np.arange(0, t.size, 20)  # 20 ms knots: the lag is smooth on that scale
+    return Gait.from_samples(t[keep], out[0][keep], out[1][keep], name="sma-lagged")
+
+
 def synthesize(out_dir, locomotion, gait, cycles: int = 1, fps: float = 10.0,
                cam: SceneCamera | None = None, style: SceneStyle | None = None,
-               seed: int = 0, x_start_mm: float = 15.0, progress=None) -> dict:
+               seed: int = 0, x_start_mm: float = 15.0, progress=None,
+               sma: bool = False) -> dict:
     """Render a scene of the robot walking `cycles` gait cycles into `out_dir` (PNG frames,
     lossless), with `truth.json` (A(t), foot x(t), marker px, LED states) and `camera.toml`
-    (the scene camera's exact calibration). The motion comes from the dynamic model."""
+    (the scene camera's exact calibration). The motion comes from the dynamic model; with
+    `sma` the shape follows the SMA-lagged actuation instead of the command (paper Fig. 8),
+    while the LEDs still mark the command."""
     import json
     from pathlib import Path
 
@@ -142,17 +163,24 @@ def synthesize(out_dir, locomotion, gait, cycles: int = 1, fps: float = 10.0,
     out.mkdir(parents=True, exist_ok=True)
     cam, style = cam or SceneCamera(), style or SceneStyle()
     fitter = ShapeFitter(locomotion.surrogate)
-    sim = locomotion.dynamic(gait, cycles, samples_per_piece=40)
     period = gait.period_s or gait.duration_s
+    shape_gait = sma_actuation(gait, cycles, locomotion.params.a_max_cm) if sma else gait
+    sim = locomotion.dynamic(shape_gait, 1 if sma else cycles, samples_per_piece=40 if not sma
+                             else 4)
     t = np.arange(int(round(cycles * period * fps)) + 1) / fps
-    al, ar = gait.at(t)
+    cmd_l, cmd_r = gait.at(t)
+    al, ar = shape_gait.at(t)
     foot = np.interp(t, sim.t_s, sim.foot_x_cm) * 10.0 + x_start_mm
     rng = np.random.default_rng(seed)
     truth = {"t_s": t.tolist(), "a_left": al.tolist(), "a_right": ar.tolist(),
              "foot_x_mm": foot.tolist(), "markers_px": [], "leds": [],
-             "displacement_per_cycle_mm": [v * 10 for v in sim.displacement_per_cycle_cm]}
+             # per cycle from the foot at the cycle boundaries (the lagged gait is one sampled
+             # stretch, not a repeated cycle)
+             "displacement_per_cycle_mm": np.diff(np.interp(
+                 np.arange(cycles + 1) * period, sim.t_s, sim.foot_x_cm) * 10).tolist(),
+             "sma_lag": sma}
     for i, ti in enumerate(t):
-        leds = (bool(al[i] > 0), bool(ar[i] > 0))
+        leds = (bool(cmd_l[i] > 0), bool(cmd_r[i] > 0))
         img, px = render(fitter, cam, style, float(al[i]), float(ar[i]), float(foot[i]), leds,
                          float(ti), rng)
         cv2.imwrite(str(out / f"frame{i:05d}.png"), img)
