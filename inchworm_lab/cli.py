@@ -409,9 +409,8 @@ def cmd_track(args) -> int:
     timing = frame_timing(t)
     sync = None
     if args.board_edges:
-        import json as _json
         try:
-            board_us = _json.loads(Path(args.board_edges).read_text())
+            board_us = json.loads(Path(args.board_edges).read_text())
             tm = match_edges([e[0] for e in edges if e[1] == 1],
                              np.asarray(board_us, float) / 1e6)
         except (OSError, ValueError) as exc:

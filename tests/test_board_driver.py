@@ -34,6 +34,11 @@ def test_run_gait_and_telemetry(board_url):
         assert abs((off - on) / 1000 - 199) <= 1
         intercept, ppm = b.clock.fit()
         assert abs(ppm) < 20_000  # a short window: the fit is coarse but sane
+        # board time -> host time: each telemetry sample arrived no earlier than the map says
+        # (lower envelope) and within a few ms of it
+        for t in list(b.telemetry)[-5:]:
+            lag_ms = (t.host_ns - b.clock.to_host_ns(t.board_us)) / 1e6
+            assert -1.0 <= lag_ms <= 50.0
 
 
 def test_invalid_gait_is_refused_clearly(board_url):

@@ -321,11 +321,3 @@ class Board:
         self.set_gait(gait)
         self.start(cycles)
         return self.wait_idle(cycles * gait.period_ms / 1000.0 + 2.0)
-
-
-def telemetry_array(tel) -> np.ndarray:
-    """Telemetry as a structured array (for logging and plots)."""
-    dt = np.dtype([("host_ns", "i8"), ("board_us", "i8"), ("cycle", "i4"), ("phase_ms", "i4"),
-                   ("duty_left", "i2"), ("duty_right", "i2"), ("leds", "u1"), ("faults", "u2")])
-    return np.array([tuple(t.__dict__.values()) for t in tel], dtype=dt)
-

@@ -35,12 +35,6 @@ class Leg:
         return (self.a0[0] + s * (self.a1[0] - self.a0[0]),
                 self.a0[1] + s * (self.a1[1] - self.a0[1]))
 
-    @property
-    def rate(self) -> tuple[float, float]:
-        """dA/dt on the leg (A units per second); undefined for steps."""
-        dt = self.t1_s - self.t0_s
-        return ((self.a1[0] - self.a0[0]) / dt, (self.a1[1] - self.a0[1]) / dt)
-
 
 @dataclass(frozen=True)
 class Gait:

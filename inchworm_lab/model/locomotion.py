@@ -17,7 +17,7 @@ so that in free space (p = 0) the world CoM stays put. Straight-line ad* = 0, so
   exact impulsive limit: X_com is continuous and m dOmega = int (c grad CoM - k grad Dl) . dA.
 
 c(A) and k(A) are smooth between friction switches; switches along each leg are located by
-bisection to 1e-12 of the leg, and every smooth piece is integrated by Gauss-Legendre (the
+multisection to 1e-12 of the leg, and every smooth piece is integrated by Gauss-Legendre (the
 quasi-static integral and the step impulses) or by Chebyshev interpolation of c and k in time
 (dynamic), each with an error estimate from a second, coarser rule.
 """
@@ -78,12 +78,9 @@ class Locomotion:
         g_com = np.stack([gl[..., 1], gr[..., 1]], axis=-1)
         return dlam, g_dl, g_com, fr
 
-    def switch_points(self, leg: Leg) -> np.ndarray:
-        """Leg fractions where the friction law changes branch (sorted, in (0, 1))."""
-        return self.switch_points_many([leg])[0]
-
     def switch_points_many(self, legs: list[Leg]) -> list[np.ndarray]:
-        """Switch points of several legs, searched together in one batch per round.
+        """Leg fractions (sorted, in (0, 1)) where the friction law changes branch, for
+        several legs searched together in one batch per round.
 
         Multisection: every bracket whose end signatures differ is probed at 7 interior
         points per round; each neighbouring probe pair that differs becomes a bracket of the
