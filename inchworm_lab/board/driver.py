@@ -180,7 +180,7 @@ class Board:
                 if data:
                     data += self.port.read(self.port.in_waiting)
             except (serial.SerialException, OSError, TypeError) as exc:
-                self._fail(BoardError(f"{self.url}: connection lost: {exc}"))
+                self._fail(BoardError(f"{self.url}: connection lost while reading: {exc}"))
                 return
             if not data:
                 continue
@@ -197,7 +197,8 @@ class Board:
 
     def _fail(self, exc: Exception) -> None:
         with self._cond:
-            self._failure = exc
+            if self._failure is None:  # the first failure is the cause; keep it
+                self._failure = exc
             self._cond.notify_all()
 
     def _dispatch(self, p: Packet, now_ns: int) -> None:
@@ -222,7 +223,7 @@ class Board:
             with self._write_lock:
                 self.port.write(encode(p))
         except (serial.SerialException, OSError) as exc:
-            self._fail(BoardError(f"{self.url}: write failed: {exc}"))
+            self._fail(BoardError(f"{self.url}: connection lost while writing: {exc}"))
             raise self._failure from None
 
     def command(self, msg: Msg, *values, timeout_s: float | None = None) -> Packet:
