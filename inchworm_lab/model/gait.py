@@ -29,6 +29,11 @@ class Leg:
     def is_step(self) -> bool:
         return self.t1_s == self.t0_s
 
+    @property
+    def moves(self) -> bool:
+        """Whether the shape changes along the leg (a hold does not)."""
+        return tuple(self.a0) != tuple(self.a1)
+
     def at(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """A at the leg fraction s in [0, 1]."""
         s = np.asarray(s, dtype=float)

@@ -24,7 +24,7 @@ quasi-static integral and the step impulses) or by Chebyshev interpolation of c 
 
 from __future__ import annotations
 
-import math
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -32,15 +32,18 @@ from numpy.polynomial import chebyshev as C
 from numpy.polynomial import legendre
 from scipy.integrate import odeint
 
-from .contact import friction
+from . import kernels
+from .contact import friction, kernel_consts
 from .gait import Gait, Leg
 from .params import RobotParams
 from .shape import ShapeModel
 from .surrogate import ShapeSurrogate, load_surrogate
 
-GL_NODES = 16
+GL_NODES = 10
 SWITCH_TOL = 1e-12
 SAMPLES_PER_LEG = 17
+#: columns of Locomotion.leg_fields
+F_GRAD_DL, F_GRAD_COM, F_DAMPING, F_COUPLING, F_DELTA_LAMBDA, F_COM = range(6)
 
 
 @dataclass
@@ -79,45 +82,25 @@ class Locomotion:
         return dlam, g_dl, g_com, fr
 
     def switch_points_many(self, legs: list[Leg]) -> list[np.ndarray]:
-        """Leg fractions (sorted, in (0, 1)) where the friction law changes branch, for
-        several legs searched together in one batch per round.
-
-        Multisection: every bracket whose end signatures differ is probed at 7 interior
-        points per round; each neighbouring probe pair that differs becomes a bracket of the
-        next round, so close or repeated switches are all kept. Two switches closer than
-        1/(SAMPLES_PER_LEG - 1) of a leg with equal signatures on both outer sides can hide
-        each other: that is the stated resolution of the initial scan.
-        """
+        """Leg fractions (sorted, in (0, 1)) where the friction law changes branch, located to
+        SWITCH_TOL of the leg (kernels.switch_points: a scan at SAMPLES_PER_LEG points, then
+        root finding on the continuous quantity behind each change, or bisection). Two
+        switches closer than 1/(SAMPLES_PER_LEG - 1) of a leg with equal signatures on both
+        outer sides can hide each other: that is the stated resolution of the scan."""
         if not legs:
             return []
-        a0 = np.array([leg.a0 for leg in legs])
-        da = np.array([leg.a1 for leg in legs]) - a0
+        a0, a1 = _leg_ends(legs)
+        out, count = kernels.switch_points(self._kernel_surrogate, self._consts, a0, a1,
+                                           SAMPLES_PER_LEG, SWITCH_TOL)
+        return [np.unique(out[i, :count[i]]) for i in range(len(legs))]
 
-        def sig(leg_idx, s):
-            a = a0[leg_idx] + s[..., None] * da[leg_idx]
-            return self._signature(a[..., 0].ravel(), a[..., 1].ravel()).reshape(s.shape)
+    @property
+    def _kernel_surrogate(self):
+        return self.surrogate.kernel_data
 
-        n_legs = len(legs)
-        s = np.broadcast_to(np.linspace(0.0, 1.0, SAMPLES_PER_LEG), (n_legs, SAMPLES_PER_LEG))
-        rows = np.repeat(np.arange(n_legs)[:, None], SAMPLES_PER_LEG, axis=1)
-        g = sig(rows, s)
-        r, c = np.nonzero(g[:, 1:] != g[:, :-1])
-        owner, lo, hi, sig_lo, sig_hi = r, s[r, c], s[r, c + 1], g[r, c], g[r, c + 1]
-        probes = np.arange(1, 8) / 8.0
-        while lo.size and np.max(hi - lo) > SWITCH_TOL:
-            pts = lo[:, None] + (hi - lo)[:, None] * probes[None, :]
-            sig_pts = sig(np.repeat(owner[:, None], probes.size, axis=1), pts)
-            grid = np.concatenate([lo[:, None], pts, hi[:, None]], axis=1)
-            sg = np.concatenate([sig_lo[:, None], sig_pts, sig_hi[:, None]], axis=1)
-            r, c = np.nonzero(sg[:, 1:] != sg[:, :-1])
-            owner, lo, hi = owner[r], grid[r, c], grid[r, c + 1]
-            sig_lo, sig_hi = sg[r, c], sg[r, c + 1]
-        mids = 0.5 * (lo + hi)
-        return [np.unique(mids[owner == i]) for i in range(n_legs)]
-
-    def _signature(self, al, ar):
-        dlam = self.surrogate.delta_lambda(al, ar)
-        return friction(self.params, self.shape, al, ar, dlam).signature
+    @property
+    def _consts(self):
+        return kernel_consts(self.params, self.shape)
 
     def _pieces_many(self, legs: list[Leg]) -> list[list[tuple[float, float]]]:
         out = []
@@ -126,31 +109,40 @@ class Locomotion:
             out.append([(a, b) for a, b in zip(edges[:-1], edges[1:], strict=True) if b > a])
         return out
 
-    def _legs_integral(self, legs: list[Leg], integrand) -> list[tuple[float, float]]:
+    def leg_fields(self, legs: list[Leg], leg_of: np.ndarray, s: np.ndarray,
+                   piece: np.ndarray | None = None, with_com: bool = True) -> np.ndarray:
+        """At fraction s[i] of leg legs[leg_of[i]]: columns grad Delta-lambda . dA,
+        grad CoM_x . dA (dA = the leg's a1 - a0), damping c, coupling k, Delta-lambda, CoM_x.
+        Runs of equal `piece` (points in order along one switch-free stretch of a leg) share
+        their contact topology, so each point tracks the previous point's contact ends. The
+        CoM columns are NaN unless with_com."""
+        a0, a1 = _leg_ends(legs)
+        piece = np.arange(s.size) if piece is None else piece
+        return kernels.leg_fields(self._kernel_surrogate, self._consts, a0, a1 - a0,
+                                  np.ascontiguousarray(leg_of, dtype=np.int64),
+                                  np.ascontiguousarray(s, dtype=float),
+                                  np.ascontiguousarray(piece, dtype=np.int64), with_com)
+
+    def _legs_integral(self, legs: list[Leg], integrand, with_com: bool
+                       ) -> list[tuple[float, float]]:
         """int_0^1 integrand ds along each leg: Gauss-Legendre in tau on each smooth piece,
         s = a + (b - a) smoothstep(tau), which makes the square-root behaviour of contact
-        lengths at a lift-off switch smooth. All nodes of all legs go to `integrand(a_left,
-        a_right, leg_index)` in one batch. Returns per leg (value, |value - value with half
+        lengths at a lift-off switch smooth. `integrand(F)` maps leg_fields rows F of all nodes
+        of all legs (one batch) to values. Returns per leg (value, |value - value with half
         the nodes|)."""
         if not legs:
             return []
         n = self.gl_nodes
-        x, w = legendre.leggauss(n)
-        xh, wh = legendre.leggauss(n // 2)
-        tau = 0.5 * (np.concatenate([x, xh]) + 1.0)
-        wt = 0.5 * np.concatenate([w, wh]) * _smoothstep_slope(tau)
-        leg_of, s_all, w_all = [], [], []
-        for i, pieces in enumerate(self._pieces_many(legs)):
-            for a, b in pieces:
-                s_all.append(a + (b - a) * _smoothstep(tau))
-                w_all.append(wt * (b - a))
-                leg_of.append(np.full(tau.size, i))
-        s_all, w_all, leg_of = (np.concatenate(v) for v in (s_all, w_all, leg_of))
-        fine = np.tile(np.arange(tau.size) < n, s_all.size // tau.size)
-        a0 = np.array([leg.a0 for leg in legs])
-        da = np.array([leg.a1 for leg in legs]) - a0
-        a = a0[leg_of] + s_all[:, None] * da[leg_of]
-        vals = integrand(a[:, 0], a[:, 1], leg_of) * w_all
+        tau, wt, is_fine = _embedded_rule(n)
+        pieces = [(i, a, b) for i, p in enumerate(self._pieces_many(legs)) for a, b in p]
+        lo = np.array([a for _, a, _ in pieces])
+        width = np.array([b - a for _, a, b in pieces])
+        leg_of = np.repeat([i for i, _, _ in pieces], tau.size)
+        piece = np.repeat(np.arange(len(pieces)), tau.size)
+        s_all = (lo[:, None] + width[:, None] * _smoothstep(tau)[None, :]).ravel()
+        w_all = (width[:, None] * wt[None, :]).ravel()
+        fine = np.tile(is_fine, len(pieces))
+        vals = integrand(self.leg_fields(legs, leg_of, s_all, piece, with_com)) * w_all
         hi = np.bincount(leg_of[fine], vals[fine], minlength=len(legs))
         lo = np.bincount(leg_of[~fine], vals[~fine], minlength=len(legs))
         return [(float(h), float(abs(h - c))) for h, c in zip(hi, lo, strict=True)]
@@ -159,16 +151,11 @@ class Locomotion:
     def qs_legs(self, legs: list[Leg]) -> list[tuple[float, float]]:
         """Foot displacement over each leg with inertia neglected, and its error estimate:
         the line integral -int K grad(Delta-lambda) . dA, K = k / c."""
-        moving = [leg for leg in legs if np.any(np.subtract(leg.a1, leg.a0))]
-        da = np.array([np.subtract(leg.a1, leg.a0) for leg in moving]).reshape(-1, 2)
+        def integrand(f):
+            return -f[:, F_COUPLING] / f[:, F_DAMPING] * f[:, F_GRAD_DL]
 
-        def integrand(al, ar, i):
-            _, g_dl, _, fr = self.fields(al, ar)
-            return -fr.quasi_static_ratio * np.einsum("ij,ij->i", g_dl, da[i])
-
-        res = iter(self._legs_integral(moving, integrand))
-        return [next(res) if np.any(np.subtract(leg.a1, leg.a0)) else (0.0, 0.0)
-                for leg in legs]
+        res = iter(self._legs_integral([leg for leg in legs if leg.moves], integrand, False))
+        return [next(res) if leg.moves else (0.0, 0.0) for leg in legs]
 
     def quasi_static(self, gait: Gait, cycles: int = 1, samples_per_leg: int = 0
                      ) -> LocomotionResult:
@@ -179,7 +166,7 @@ class Locomotion:
         # the foot inside each timed leg (for plots): displacement over sub-legs from its start
         subs = []
         for leg in legs:
-            moves = not leg.is_step and bool(np.any(np.subtract(leg.a1, leg.a0)))
+            moves = not leg.is_step and leg.moves
             fracs = np.arange(1, samples_per_leg) / samples_per_leg if moves else []
             subs.append([Leg(leg.t0_s, leg.t0_s + f * (leg.t1_s - leg.t0_s), leg.a0,
                              tuple(float(v) for v in leg.at(f))) for f in fracs])
@@ -204,14 +191,10 @@ class Locomotion:
     # -- dynamic -------------------------------------------------------------------------------
     def step_impulses(self, legs: list[Leg]) -> list[tuple[float, float]]:
         """m * (jump of Omega) across each instantaneous leg, and its error estimate."""
-        da = np.array([np.subtract(leg.a1, leg.a0) for leg in legs]).reshape(-1, 2)
+        def integrand(f):
+            return f[:, F_DAMPING] * f[:, F_GRAD_COM] - f[:, F_COUPLING] * f[:, F_GRAD_DL]
 
-        def integrand(al, ar, i):
-            _, g_dl, g_com, fr = self.fields(al, ar)
-            return (fr.damping_g_per_s * np.einsum("ij,ij->i", g_com, da[i])
-                    - fr.coupling_g_per_s * np.einsum("ij,ij->i", g_dl, da[i]))
-
-        return self._legs_integral(legs, integrand)
+        return self._legs_integral(legs, integrand, True)
 
     def dynamic(self, gait: Gait, cycles: int = 1, rtol: float = 1e-8, mass_g: float | None = None,
                 cheb_nodes: int = 24, samples_per_piece: int = 8) -> LocomotionResult:
@@ -272,22 +255,19 @@ class Locomotion:
         plans: list[list] = [[] for _ in timed]
         if rows:
             tau_nodes = _smoothstep(0.5 * (nodes + 1.0))
-            k = np.repeat([i for i, _, _ in rows], nodes.size)
+            leg_of = np.repeat([i for i, _, _ in rows], nodes.size)
+            piece = np.repeat(np.arange(len(rows)), nodes.size)
             s = np.concatenate([a + (b - a) * tau_nodes for _, a, b in rows])
-            a0 = np.array([leg.a0 for leg in timed])
-            da = np.array([leg.a1 for leg in timed]) - a0
-            dur = np.array([leg.t1_s - leg.t0_s for leg in timed])
-            a = a0[k] + s[:, None] * da[k]
-            _, g_dl, g_com, fr = self.fields(a[:, 0], a[:, 1])
-            rate = da[k] / dur[k, None]
-            vals = np.stack([fr.damping_g_per_s,
-                             fr.coupling_g_per_s * np.einsum("ij,ij->i", g_dl, rate),
-                             np.einsum("ij,ij->i", g_com, rate)], axis=1)
+            dur = np.array([leg.t1_s - leg.t0_s for leg in timed])[leg_of]
+            f = self.leg_fields(timed, leg_of, s, piece)
+            vals = np.stack([f[:, F_DAMPING], f[:, F_COUPLING] * f[:, F_GRAD_DL] / dur,
+                             f[:, F_GRAD_COM] / dur], axis=1)
             vals = vals.reshape(len(rows), nodes.size, 3)
             for j, (i, a_, b_) in enumerate(rows):
                 leg = timed[i]
+                t_len = leg.t1_s - leg.t0_s
                 coef = _chop(C.chebfit(nodes, vals[j], nodes.size - 1))
-                plans[i].append((leg.t0_s + a_ * dur[i], leg.t0_s + b_ * dur[i], coef))
+                plans[i].append((leg.t0_s + a_ * t_len, leg.t0_s + b_ * t_len, coef))
         timed_plans = iter(plans)
         return [next(impulses) if leg.is_step else next(timed_plans) for leg in legs]
 
@@ -296,25 +276,11 @@ class Locomotion:
         """LSODA (scipy's odeint: switches to BDF when the problem is stiff, which it is for
         small m) on one smooth piece, with the analytic Jacobian. `coef` holds the Chebyshev
         coefficients in tau (t = t0 + (t1 - t0) smoothstep(tau)) of c, q and g."""
-        cols = [list(map(float, coef[:, j])) for j in range(3)]
-        dur = t1 - t0
-
-        def coeffs(t):
-            u = min(max((t - t0) / dur, 0.0), 1.0)
-            z = 2.0 * _smoothstep_inverse(u) - 1.0
-            return [_clenshaw(z, c) for c in cols]
-
-        def rhs(y, t):
-            c, q, g = coeffs(t)
-            return [y[1], (-c * (y[1] - g) - q) / m]
-
-        def jac(y, t):
-            u = min(max((t - t0) / dur, 0.0), 1.0)
-            c = _clenshaw(2.0 * _smoothstep_inverse(u) - 1.0, cols[0])
-            return [[0.0, 1.0], [0.0, -c / m]]
-
+        coef = np.ascontiguousarray(coef, dtype=float)
+        args = (float(t0), float(t1 - t0), coef, float(m))
         t_eval = np.linspace(t0, t1, samples + 1)
-        ys, info = odeint(rhs, list(y0), t_eval, Dfun=jac, rtol=rtol, atol=rtol * 1e-3,
+        ys, info = odeint(kernels.piece_rhs, np.array(y0, dtype=float), t_eval, args=args,
+                          Dfun=kernels.piece_jac, rtol=rtol, atol=rtol * 1e-3,
                           full_output=True, mxstep=100000)
         if info["message"] != "Integration successful.":
             raise RuntimeError(f"dynamic integration failed on [{t0}, {t1}] s: "
@@ -328,17 +294,32 @@ class Locomotion:
         return path * rep.gradient_max_error["delta_lambda_cm"]
 
 
+@functools.cache
+def _embedded_rule(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Gauss-Legendre with n and n // 2 nodes on [0, 1] in tau, weights times the smoothstep
+    slope, sorted by tau (in order along a piece, for contact tracking), and which nodes
+    belong to the n-node rule."""
+    x, w = legendre.leggauss(n)
+    xh, wh = legendre.leggauss(n // 2)
+    tau = 0.5 * (np.concatenate([x, xh]) + 1.0)
+    wt = 0.5 * np.concatenate([w, wh]) * _smoothstep_slope(tau)
+    is_fine = np.arange(tau.size) < n
+    order = np.argsort(tau, kind="stable")
+    return tau[order], wt[order], is_fine[order]
+
+
+def _leg_ends(legs: list[Leg]) -> tuple[np.ndarray, np.ndarray]:
+    a0 = np.ascontiguousarray([leg.a0 for leg in legs], dtype=float).reshape(-1, 2)
+    a1 = np.ascontiguousarray([leg.a1 for leg in legs], dtype=float).reshape(-1, 2)
+    return a0, a1
+
+
 def _smoothstep(tau):
     return tau * tau * (3.0 - 2.0 * tau)
 
 
 def _smoothstep_slope(tau):
     return 6.0 * tau * (1.0 - tau)
-
-
-def _smoothstep_inverse(u: float) -> float:
-    """tau in [0, 1] with smoothstep(tau) = u (the middle root of the cubic)."""
-    return 0.5 - math.sin(math.asin(1.0 - 2.0 * u) / 3.0)
 
 
 def _chop(coef: np.ndarray, rel: float = 1e-15) -> np.ndarray:
@@ -349,15 +330,6 @@ def _chop(coef: np.ndarray, rel: float = 1e-15) -> np.ndarray:
     while keep > 1 and small[keep - 1]:
         keep -= 1
     return coef[:keep]
-
-
-def _clenshaw(z: float, c: list[float]) -> float:
-    """sum_j c_j T_j(z) by Clenshaw's recurrence, on plain floats (fast for one point)."""
-    b1 = b2 = 0.0
-    z2 = 2.0 * z
-    for cj in reversed(c[1:]):
-        b1, b2 = z2 * b1 - b2 + cj, b1
-    return z * b1 - b2 + c[0]
 
 
 @dataclass(frozen=True)

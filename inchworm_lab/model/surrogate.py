@@ -131,6 +131,19 @@ class Chart:
         return val, dx, dy
 
 
+    @property
+    def kernel_data(self):
+        """(xs, ys, cell, box, coef (P, n_out, n+1, n+1)) as kernels.chart_point reads them."""
+        if getattr(self, "_kernel_data", None) is None:
+            self._kernel_data = (
+                np.ascontiguousarray(self.xs, dtype=float),
+                np.ascontiguousarray(self.ys, dtype=float),
+                np.ascontiguousarray(self.cell, dtype=np.int64),
+                np.ascontiguousarray(self.box, dtype=float),
+                np.ascontiguousarray(self.coef.transpose(0, 3, 1, 2), dtype=float))
+        return self._kernel_data
+
+
 def _tail(coef: np.ndarray, axis: int) -> float:
     """Size of the two highest Chebyshev modes along `axis`: where the patch is under-resolved."""
     c = np.moveaxis(np.abs(coef), axis, 0)
@@ -347,6 +360,17 @@ class ShapeSurrogate:
         if not gradient:
             return out
         return out, dl.reshape(out.shape), dr.reshape(out.shape)
+
+    @property
+    def kernel_data(self):
+        """The surrogate as compiled loops read it (kernels.surrogate_point evaluates one
+        point; this class's own evaluate groups a batch by patch into matrix products)."""
+        if getattr(self, "_kernel_data", None) is None:
+            self._kernel_data = (float(self.c_square), *self.square.kernel_data,
+                                 *self.band.kernel_data,
+                                 np.ascontiguousarray(self.radius.edges, dtype=float),
+                                 np.ascontiguousarray(self.radius.coef, dtype=float))
+        return self._kernel_data
 
     def delta_lambda(self, a_left, a_right):
         return self.evaluate(a_left, a_right)[..., 0]

@@ -1,0 +1,809 @@
+"""Compiled (numba) per-shape kernels for the hot loops: the contact set and its friction.
+
+The contact search and the friction reduction are a few hundred scalar operations per shape
+with data-dependent branches (grid scan, critical points, root refinement); in numpy they cost
+a few ms of dispatch per call whatever the batch size, which put a quasi-static gait cycle at
+50 ms. Here each shape is one compiled loop. The algorithm is the one described in contact.py;
+its Python side only packs the parameters and unpacks the results.
+
+`consts` (float64 array, see `contact.kernel_consts`):
+    0 sigma_min, 1 alpha, 2 beta, 3 1/B(alpha, beta), 4 f_GND, 5 mu_high, 6 mu_low, 7 c_min,
+    8 rule (0 contact-length, 1 tangent-angle), 9 critical tangent angle (rad)
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+GRID = 48  # grid cells over [0, S]: the sample spacing where the two bumps overlap
+#: most crossings a shape can have: one per neighbouring pair of samples and critical points
+MAX_CROSS = 2 * (GRID + 5) + 2
+XTOL = 1e-13
+#: critical points of f only split [0, S] into monotone pieces and give the highest point:
+#: an error dx there changes a height by f'' dx^2 / 2 < 1e-15 cm
+CRIT_XTOL = 1e-8
+EPS = np.finfo(float).eps
+
+SM, ALPHA, BETA, NORM, FGND, MU_HI, MU_LO, CMIN, RULE, PSI = range(10)
+
+
+@njit(cache=True, inline="always")
+def _bump_hg(x, xc, k):
+    """b(x) and db/dx with xc = 1 - x exact, from one exp of the shared power
+    x**(alpha-2) xc**(beta-2) (an exponent of exactly 0 skips its log)."""
+    ea, eb = k[ALPHA] - 2.0, k[BETA] - 2.0
+    e = 0.0
+    if ea != 0.0:
+        e += ea * (math.log(x) if x > 0.0 else -math.inf)
+    if eb != 0.0:
+        e += eb * (math.log(xc) if xc > 0.0 else -math.inf)
+    w = k[NORM] * math.exp(e)  # inf at an end whose exponent is negative
+    g = w * ((k[ALPHA] - 1.0) * xc - (k[BETA] - 1.0) * x)
+    h = 0.0 if (x == 0.0 or xc == 0.0) else w * x * xc  # alpha, beta > 1: b = 0 at its ends
+    return h, g
+
+
+@njit(cache=True, inline="always")
+def _clip01(v):
+    return min(max(v, 0.0), 1.0)
+
+
+@njit(cache=True)
+def height_slope(s, al, ar, d, k):
+    """f(s) and f'(s) of one shape (as ShapeModel.height and .slope; the slope is +-inf
+    where it is unbounded)."""
+    sm = k[SM]
+    s_end = sm + d
+    h = 0.0
+    g = 0.0
+    if 0.0 <= s <= sm and al > 0.0:
+        hb, gb = _bump_hg(_clip01(s / sm), _clip01((sm - s) / sm), k)
+        h += al * hb
+        g += al * gb
+    if d <= s <= s_end and ar > 0.0:
+        hb, gb = _bump_hg(_clip01((s_end - s) / sm), _clip01((s - d) / sm), k)
+        h += ar * hb
+        g -= ar * gb
+    return h, g / sm
+
+
+@njit(cache=True)
+def height(s, al, ar, d, k):
+    return height_slope(s, al, ar, d, k)[0]
+
+
+@njit(cache=True)
+def slope(s, al, ar, d, k):
+    return height_slope(s, al, ar, d, k)[1]
+
+
+@njit(cache=True)
+def _critical_point(a, b, fa, fb, al, ar, d, k, flip, xtol):
+    """Root of f' (negated when flip) on [a, b] with fa <= 0 <= fb: Anderson-Bjorck regula
+    falsi (scalar roots.bracketed_root: bisects after three steps that fail to halve the
+    bracket)."""
+    x = a if fa >= 0 else b
+    if not (b - a > xtol and fa < 0 and fb > 0):
+        return x
+    side, slow = 0, 0
+    for _ in range(200):
+        xn = b - fb * (b - a) / (fb - fa)
+        if not (a < xn < b) or slow >= 3:
+            xn = 0.5 * (a + b)
+        fn = slope(xn, al, ar, d, k)
+        if flip:
+            fn = -fn
+        x = xn
+        w = b - a
+        if fn > 0:
+            m = 1.0 - fn / fb
+            if side == 1:
+                fa *= m if (m > 0 and math.isfinite(m)) else 0.5
+            b, fb, side = xn, fn, 1
+        elif fn < 0:
+            m = 1.0 - fn / fa
+            if side == -1:
+                fb *= m if (m > 0 and math.isfinite(m)) else 0.5
+            a, fa, side = xn, fn, -1
+        slow = slow + 1 if b - a > 0.5 * w else 0
+        if abs(fn) <= 0.25 * xtol or b - a <= xtol + 4.0 * EPS * abs(xn):
+            return x
+    raise RuntimeError("contact root bracketing did not converge")
+
+
+@njit(cache=True)
+def _finite_slope(v):
+    if math.isfinite(v):
+        return v
+    return 1e300 if v > 0 else (-1e300 if v < 0 else v)
+
+
+@njit(cache=True)
+def _newton_cross(a, b, fa, fb, sgn, al, ar, d, k):
+    """Root of phi = sgn (f - f_GND) on [a, b] with phi(a) < 0 < phi(b), phi monotone there
+    (no critical point inside): Newton from the regula-falsi point, bisecting any step that
+    leaves the bracket or fails to halve it; stops at a Newton step below XTOL / 10 or a
+    bracket of XTOL (cm)."""
+    fg = k[FGND]
+    x = b - fb * (b - a) / (fb - fa)
+    if not (a < x < b):
+        x = 0.5 * (a + b)
+    slow = 0
+    for _ in range(200):
+        h, g = height_slope(x, al, ar, d, k)
+        f, fp = sgn * (h - fg), sgn * g
+        w = b - a
+        if f > 0:
+            b = x
+        elif f < 0:
+            a = x
+        else:
+            return x
+        if b - a <= XTOL + 4.0 * EPS * abs(x):
+            return x
+        slow = slow + 1 if b - a > 0.5 * w else 0
+        xn = x - f / fp if (math.isfinite(fp) and fp != 0.0) else 0.5 * (a + b)
+        if abs(xn - x) <= 0.1 * XTOL:  # a converged Newton step
+            return min(max(xn, a), b)
+        if not (a < xn < b) or slow >= 3:
+            xn = 0.5 * (a + b)
+            slow = 0
+        x = xn
+    raise RuntimeError("contact root bracketing did not converge")
+
+
+@njit(cache=True)
+def contacts_one(al, ar, d, k, out, info):
+    """Crossings of f = f_GND of one shape into `out` (ascending); returns their number.
+
+    f is sampled so that it is monotone between samples (see below) except where f' changes
+    sign between two samples of the overlap grid: that critical point is found and becomes a
+    sample, so no excursion above or below f_GND between samples is missed (a grazing bump or
+    dip is found as long as its crossings are not within one grid cell of a second critical
+    point). Each sign change of f - f_GND is refined to 1e-13 cm. info[0] receives
+    max(f) - f_GND over the samples and critical points: the body's highest point, which
+    passes 0 where the body lifts off the ground. One streaming pass, no allocation.
+    """
+    fg = k[FGND]
+    sm = k[SM]
+    s_end = sm + d
+    # Samples, so that f is monotone between them up to critical points that show as sign
+    # changes of f': where one bump alone shapes f (left of Delta-lambda, right of sigma_min,
+    # or everywhere when the other amplitude is 0) f is that bump, monotone on either side
+    # of its mode x* = (alpha-1)/(alpha+beta-2): the samples are the region's ends and the
+    # mode. Where both bumps overlap, [Delta-lambda, sigma_min], a grid of spacing S / GRID.
+    e1, e2 = min(d, sm), max(d, sm)
+    both = al > 0.0 and ar > 0.0 and d < sm
+    mode = (k[ALPHA] - 1.0) / (k[ALPHA] + k[BETA] - 2.0) * sm
+    m_l = mode if (al > 0.0 and (not both or mode < d)) else -1.0
+    m_r = s_end - mode if (ar > 0.0 and (not both or s_end - mode > sm)) else -1.0
+    h_grid = s_end / GRID
+    j_grid = math.ceil(d / h_grid) if both else GRID + 1
+    x_prev = 0.0
+    h0, g0 = height_slope(0.0, al, ar, d, k)
+    h_prev = h0 - fg
+    sl_prev = _finite_slope(g0)
+    hmax = h_prev
+    m = 0
+    while x_prev < s_end:
+        x = s_end
+        for e in (e1, e2):
+            if x_prev < e < x:
+                x = e
+        is_mode = False
+        for e in (m_l, m_r):
+            if x_prev < e < x:
+                x, is_mode = e, True
+        while j_grid * h_grid <= x_prev:
+            j_grid += 1
+        xg = j_grid * h_grid
+        if both and d < xg < sm and xg < x:
+            x, is_mode = xg, False
+        h1, g1 = height_slope(x, al, ar, d, k)
+        h1 -= fg
+        sl = 0.0 if is_mode else _finite_slope(g1)
+        # a critical point between the samples becomes a sample of its own
+        n_sub = 1
+        xc = 0.0
+        hc = 0.0
+        if (sl_prev > 0 and sl < 0) or (sl_prev < 0 and sl > 0):
+            flip = sl_prev > 0  # the root finder wants f(lo) <= 0 <= f(hi)
+            fa, fb = (-sl_prev, -sl) if flip else (sl_prev, sl)
+            xc = _critical_point(x_prev, x, fa, fb, al, ar, d, k, flip, CRIT_XTOL)
+            hc = height(xc, al, ar, d, k) - fg
+            hmax = max(hmax, hc)
+            n_sub = 2
+        for q in range(n_sub):
+            if n_sub == 1:
+                xs0, hs0, xs1, hs1 = x_prev, h_prev, x, h1
+            elif q == 0:
+                xs0, hs0, xs1, hs1 = x_prev, h_prev, xc, hc
+            else:
+                xs0, hs0, xs1, hs1 = xc, hc, x, h1
+            if (hs0 > 0) != (hs1 > 0):
+                rising = hs0 <= 0  # from contact (h <= 0) to lifted
+                if rising and hs0 == 0.0:  # f = f_GND exactly at a sample: it is the end
+                    out[m] = xs0
+                elif not rising and hs1 == 0.0:
+                    out[m] = xs1
+                elif rising:
+                    out[m] = _newton_cross(xs0, xs1, hs0, hs1, 1.0, al, ar, d, k)
+                else:
+                    out[m] = _newton_cross(xs0, xs1, -hs0, -hs1, -1.0, al, ar, d, k)
+                m += 1
+        hmax = max(hmax, h1)
+        x_prev, h_prev, sl_prev = x, h1, sl
+    info[0] = hmax
+    return m
+
+
+@njit(cache=True)
+def contacts_many(al, ar, d, k):
+    """Crossings of N shapes: (N, MAX_CROSS) array and the count per shape."""
+    n = al.size
+    roots = np.empty((n, MAX_CROSS))
+    count = np.empty(n, dtype=np.int64)
+    info = np.empty(1)
+    for i in range(n):
+        count[i] = contacts_one(al[i], ar[i], d[i], k, roots[i], info)
+    return roots, count
+
+
+#: columns of a friction row (friction_one)
+(F_DAMP, F_COUP, F_LEN_L, F_LEN_R, F_LOW_L, F_LOW_R, F_NCROSS, F_CLAMP_L, F_CLAMP_R, F_BELOW,
+ F_RAW_L, F_RAW_R, F_PSI_L, F_PSI_R, F_HMAX, F_SIG) = range(16)
+N_ROW = 16
+
+
+@njit(cache=True)
+def friction_one(al, ar, d, k, buf, out):
+    """Friction of one shape into out[0:N_ROW] (see the F_ columns): damping c, coupling k,
+    left and right contact lengths, left_low, right_low, crossings, left clamped, right clamped,
+    crossings below the bump ends (see contact.Friction), then the continuous quantities whose
+    sign changes flip those flags: the raw foot contact lengths, the foot tangent angles (rad;
+    tangent-angle rule only), the body's highest point above f_GND, and the signature. The
+    crossings are left in buf."""
+    m = contacts_one(al, ar, d, k, buf, out[F_HMAX:])
+    _friction_of_crossings(al, ar, d, k, buf, m, out)
+
+
+@njit(cache=True)
+def _track_root(x0, rising, lo_lim, hi_lim, al, ar, d, k):
+    """The crossing of f = f_GND near x0 (a crossing of a nearby shape) with f rising (or
+    falling) through it, inside [lo_lim, hi_lim], by safeguarded Newton: Newton steps until
+    the root is bracketed, then Newton inside the bracket, bisecting any step that leaves it,
+    to the tolerance of _newton_cross. NaN when that fails (an unbounded slope, a step leaving the
+    limits): the caller then does the full search."""
+    sgn = 1.0 if rising else -1.0
+    fg = k[FGND]
+    x = min(max(x0, lo_lim), hi_lim)
+    h, g = height_slope(x, al, ar, d, k)
+    f, fp = sgn * (h - fg), sgn * g
+    a = b = math.nan  # the last points with f < 0 and f > 0
+    for _ in range(60):
+        if f == 0.0:
+            return x
+        if f < 0.0:
+            a = x
+        else:
+            b = x
+        if not math.isnan(a) and not math.isnan(b):
+            lo, hi = min(a, b), max(a, b)
+            if abs(f) <= 0.25 * XTOL or hi - lo <= XTOL + 4.0 * EPS * abs(x):
+                return x
+        if not (math.isfinite(fp) and fp > 0.0):
+            if math.isnan(a) or math.isnan(b):
+                return math.nan
+            xn = 0.5 * (a + b)
+        else:
+            xn = x - f / fp
+            if not math.isnan(a) and not math.isnan(b):
+                if not (min(a, b) < xn < max(a, b)):
+                    xn = 0.5 * (a + b)
+            elif not (lo_lim <= xn <= hi_lim):
+                return math.nan
+        if xn == x:
+            return x
+        x = xn
+        h, g = height_slope(x, al, ar, d, k)
+        f, fp = sgn * (h - fg), sgn * g
+    return math.nan
+
+
+@njit(cache=True)
+def friction_tracked(al, ar, d, k, prev, m, buf, out):
+    """friction_one for a shape whose m crossings lie near prev[:m] (a neighbouring shape of
+    the same contact topology): each crossing is tracked by Newton instead of searched for.
+    Falls back to the full search when tracking fails or the crossings come out of order.
+    out[F_HMAX] is not computed (NaN)."""
+    s_end = k[SM] + d
+    lo = 0.0
+    for r in range(m):
+        x = _track_root(prev[r], r % 2 == 0, lo, s_end, al, ar, d, k)
+        if math.isnan(x) or x < lo:
+            friction_one(al, ar, d, k, buf, out)
+            return
+        buf[r] = x
+        lo = x
+    out[F_HMAX] = math.nan
+    _friction_of_crossings(al, ar, d, k, buf, m, out)
+
+
+@njit(cache=True)
+def _friction_of_crossings(al, ar, d, k, buf, m, out):
+    sm = k[SM]
+    s_end = sm + d
+    mu_hi, mu_lo, cmin = k[MU_HI], k[MU_LO], k[CMIN]
+    spanning = m == 0
+    int_len = 0.0
+    int_mom = 0.0
+    below = 0
+    for r in range(m):
+        x = buf[r]
+        if r % 2 == 1 and r <= m - 3:  # opens an interior segment
+            int_len -= x
+            int_mom -= x * x
+        elif r % 2 == 0 and 2 <= r <= m - 2:  # closes one
+            int_len += x
+            int_mom += x * x
+        below += (x < d) + 64 * (x < sm)
+    int_mom /= 2.0 * s_end
+    raw_l = s_end if spanning else buf[0]
+    raw_r = 0.0 if spanning else s_end - buf[m - 1]
+    psi_l = psi_r = 0.0
+    if k[RULE] == 0.0:
+        low_l = raw_l < cmin and not spanning
+        low_r = raw_r < cmin and not spanning
+    else:  # tangent-angle: the foot's tangent angle against the DFM's critical angle
+        psi_l = math.atan(abs(slope(0.0, al, ar, d, k)))
+        psi_r = math.atan(abs(slope(s_end, al, ar, d, k)))
+        low_l = psi_l > k[PSI] and not spanning
+        low_r = psi_r > k[PSI] and not spanning
+    len_l = s_end if spanning else max(raw_l, cmin)
+    len_r = 0.0 if spanning else max(raw_r, cmin)
+    mu_l = mu_lo if low_l else mu_hi
+    mu_r = mu_lo if low_r else mu_hi
+    out[F_DAMP] = mu_l * len_l + mu_r * len_r + mu_hi * int_len
+    out[F_COUP] = mu_r * len_r + mu_hi * int_mom + (mu_hi * 0.5 * s_end if spanning else 0.0)
+    out[F_LEN_L] = len_l
+    out[F_LEN_R] = len_r
+    out[F_LOW_L] = low_l
+    out[F_LOW_R] = low_r
+    out[F_NCROSS] = m
+    out[F_CLAMP_L] = raw_l < cmin and not spanning
+    out[F_CLAMP_R] = raw_r < cmin and not spanning
+    out[F_BELOW] = below
+    out[F_RAW_L] = raw_l
+    out[F_RAW_R] = raw_r
+    out[F_PSI_L] = psi_l
+    out[F_PSI_R] = psi_r
+    # an integer that changes exactly where c(A), k(A) stop being smooth: a foot's friction
+    # branch, its c_min clamp, the number of crossings, or a crossing passing a bump end
+    out[F_SIG] = (m * 16 + 8 * low_l + 4 * low_r + 2 * out[F_CLAMP_L] + out[F_CLAMP_R]
+                  + 256 * below)
+
+
+@njit(cache=True)
+def friction_many(al, ar, d, k):
+    n = al.size
+    out = np.empty((n, N_ROW))
+    buf = np.empty(MAX_CROSS)
+    for i in range(n):
+        friction_one(al[i], ar[i], d[i], k, buf, out[i])
+    return out
+
+
+# -- dynamic right-hand side ------------------------------------------------------------------
+@njit(cache=True)
+def _smoothstep_inverse(u):
+    """tau in [0, 1] with tau^2 (3 - 2 tau) = u (the middle root of the cubic)."""
+    return 0.5 - math.sin(math.asin(1.0 - 2.0 * u) / 3.0)
+
+
+@njit(cache=True)
+def _piece_coeffs(t, t0, dur, coef):
+    """c, q, g at time t from their Chebyshev coefficients in tau, t = t0 + dur smoothstep(tau)
+    (coef: (n, 3)), by Clenshaw's recurrence."""
+    u = min(max((t - t0) / dur, 0.0), 1.0)
+    z = 2.0 * _smoothstep_inverse(u) - 1.0
+    z2 = 2.0 * z
+    out = np.empty(3)
+    n = coef.shape[0]
+    for j in range(3):
+        b1 = 0.0
+        b2 = 0.0
+        for i in range(n - 1, 0, -1):
+            b1, b2 = z2 * b1 - b2 + coef[i, j], b1
+        out[j] = z * b1 - b2 + coef[0, j]
+    return out
+
+
+@njit(cache=True)
+def piece_rhs(y, t, t0, dur, coef, m):
+    """(X_com, Omega)' = (Omega, (-c (Omega - g) - q) / m) on one smooth piece."""
+    c, q, g = _piece_coeffs(t, t0, dur, coef)
+    out = np.empty(2)
+    out[0] = y[1]
+    out[1] = (-c * (y[1] - g) - q) / m
+    return out
+
+
+@njit(cache=True)
+def piece_jac(y, t, t0, dur, coef, m):
+    c = _piece_coeffs(t, t0, dur, coef)[0]
+    out = np.zeros((2, 2))
+    out[0, 1] = 1.0
+    out[1, 1] = -c / m
+    return out
+
+
+# -- Chebyshev surrogate (surrogate.py) -------------------------------------------------------
+# Array views (w[0], out[2:4]) cost a reference count each in compiled code; the
+# surrogate kernels below index the work and output arrays directly instead.
+@njit(cache=True, inline="always")
+def _cheb(t, n, w, rt, rd):
+    """T_0..T_n at t into w[rt] and their derivatives T_j' = j U_{j-1} into w[rd]."""
+    w[rt, 0] = 1.0
+    w[rd, 0] = 0.0
+    if n >= 1:
+        w[rt, 1] = t
+        w[rd, 1] = 1.0
+    u_prev, u_cur = 1.0, 2.0 * t  # U_0, U_1
+    for j in range(2, n + 1):
+        w[rt, j] = 2.0 * t * w[rt, j - 1] - w[rt, j - 2]
+        w[rd, j] = j * u_cur
+        u_prev, u_cur = u_cur, 2.0 * t * u_cur - u_prev
+
+
+@njit(cache=True, inline="always")
+def _cell(edges, v):
+    i = np.searchsorted(edges, v, side="right") - 1
+    return min(max(i, 0), edges.size - 2)
+
+
+#: work rows of chart_point
+TX, DTX, TY, DTY, ACC, DACC = range(6)
+
+
+@njit(cache=True)
+def chart_point(xs, ys, cell, box, coef, x, y, deriv, n_out, out, w):
+    """A tensor-Chebyshev chart with two outputs (surrogate.Chart.kernel_data; coef
+    (P, 2, n+1, n+1)) at (x, y): values into out[0:2] and with `deriv` d/dx into out[2:4] and
+    d/dy into out[4:6], for the first n_out outputs; w is a work array (6, >= degree + 1)."""
+    p = cell[_cell(xs, x), _cell(ys, y)]
+    x0, x1, y0, y1 = box[p, 0], box[p, 1], box[p, 2], box[p, 3]
+    hx, hy = 0.5 * (x1 - x0), 0.5 * (y1 - y0)
+    n = coef.shape[2] - 1
+    _cheb((x - 0.5 * (x0 + x1)) / hx, n, w, TX, DTX)
+    _cheb((y - 0.5 * (y0 + y1)) / hy, n, w, TY, DTY)
+    for o in range(n_out):
+        # contract x first into n + 1 independent accumulators (no serial add chain)
+        for j in range(n + 1):
+            w[ACC, j] = 0.0
+            w[DACC, j] = 0.0
+        for i in range(n + 1):
+            ti = w[TX, i]
+            for j in range(n + 1):
+                w[ACC, j] += ti * coef[p, o, i, j]
+        v = 0.0
+        for j in range(n + 1):
+            v += w[ACC, j] * w[TY, j]
+        out[o] = v
+        if not deriv:
+            continue
+        for i in range(n + 1):
+            ti = w[DTX, i]
+            for j in range(n + 1):
+                w[DACC, j] += ti * coef[p, o, i, j]
+        vx = 0.0
+        vy = 0.0
+        for j in range(n + 1):
+            vx += w[DACC, j] * w[TY, j]
+            vy += w[ACC, j] * w[DTY, j]
+        out[2 + o] = vx / hx
+        out[4 + o] = vy / hy
+
+
+@njit(cache=True)
+def radius_point(edges, rcoef, th, w):
+    """R(theta) and R'(theta) of the piecewise-Chebyshev boundary radius (w: work rows 0, 1)."""
+    i = _cell(edges, th)
+    a, b = edges[i], edges[i + 1]
+    n = rcoef.shape[1] - 1
+    _cheb(2.0 * (th - a) / (b - a) - 1.0, n, w, 0, 1)
+    r = 0.0
+    dr = 0.0
+    for j in range(n + 1):
+        r += rcoef[i, j] * w[0, j]
+        dr += rcoef[i, j] * w[1, j]
+    return r, dr * 2.0 / (b - a)
+
+
+@njit(cache=True, inline="always")
+def surrogate_point(S, al, ar, deriv, n_out, out, w):
+    """The shape surrogate at (A_L, A_R) into out[0:6] = (Delta-lambda, CoM_x, their d/dA_L,
+    their d/dA_R), of the first n_out outputs (1: Delta-lambda only), derivatives if `deriv`.
+    S = surrogate.ShapeSurrogate.kernel_data; w: a work array of shape (6, n) with n > both
+    the charts' and the radius's degree (`surrogate_work`)."""
+    (c_square, sq_xs, sq_ys, sq_cell, sq_box, sq_coef,
+     bd_xs, bd_ys, bd_cell, bd_box, bd_coef, r_edges, r_coef) = S
+    if al <= c_square and ar <= c_square:
+        chart_point(sq_xs, sq_ys, sq_cell, sq_box, sq_coef, al, ar, deriv, n_out, out, w)
+        return
+    th = math.atan2(ar, al)
+    r, rp = radius_point(r_edges, r_coef, th, w)
+    u = min(math.hypot(al, ar) / r, 1.0)
+    # d/du into out[2:4] and d/dth into out[4:6], then the chain rule through
+    # A = u R(th) (cos th, sin th)
+    chart_point(bd_xs, bd_ys, bd_cell, bd_box, bd_coef, u, th, deriv, n_out, out, w)
+    if not deriv:
+        return
+    c, s = math.cos(th), math.sin(th)
+    j11, j12 = r * c, u * (rp * c - r * s)
+    j21, j22 = r * s, u * (rp * s + r * c)
+    det = j11 * j22 - j12 * j21
+    for o in range(n_out):  # grad_A = J^-T grad_(u, th)
+        du, dth = out[2 + o], out[4 + o]
+        out[2 + o] = (j22 * du - j21 * dth) / det
+        out[4 + o] = (-j12 * du + j11 * dth) / det
+
+
+@njit(cache=True)
+def surrogate_work(S):
+    return np.empty((6, max(S[5].shape[2], S[10].shape[2], S[12].shape[1])))
+
+
+@njit(cache=True)
+def surrogate_many(S, al, ar, deriv):
+    out = np.empty((al.size, 6))
+    w = surrogate_work(S)
+    for k in range(al.size):
+        surrogate_point(S, al[k], ar[k], deriv, 2, out[k], w)
+    return out
+
+
+# -- shape-space fields along gait legs (locomotion.py) --------------------------------------
+@njit(cache=True, inline="always")
+def _shape_at(S, k, a0l, a0r, dal, dar, s, deriv, sur, w, buf, row):
+    """Surrogate (into sur) and friction row (into row) at fraction s of the leg
+    a0 + s da."""
+    al = max(a0l + s * dal, 0.0)
+    ar = max(a0r + s * dar, 0.0)
+    surrogate_point(S, al, ar, deriv, 1, sur, w)
+    friction_one(al, ar, sur[0], k, buf, row)
+
+
+#: events whose sign change along a leg flips a signature bit, with the rows they come from
+N_EVENTS = 9
+
+
+@njit(cache=True)
+def _events(row, d, k, ev):
+    """Continuous functions along a leg whose zeros are the friction switches: 0, 1 the raw
+    foot contact lengths against c_min; 2, 3 the foot tangent angles against the critical
+    angle; 4 the body's highest point (lift-off: the crossings go from none to some); 5-8 the
+    first and last crossings against the bump ends. 0-3 and 5-8 are continuous while the
+    number of crossings is fixed; 4 is continuous everywhere (the maximum over all critical
+    points and ends)."""
+    ev[0] = row[F_RAW_L] - k[CMIN]
+    ev[1] = row[F_RAW_R] - k[CMIN]
+    ev[2] = row[F_PSI_L] - k[PSI]
+    ev[3] = row[F_PSI_R] - k[PSI]
+    ev[4] = row[F_HMAX]
+    sm = k[SM]
+    s_end = sm + d
+    first = s_end - row[F_RAW_R] if row[F_NCROSS] == 0 else row[F_RAW_L]
+    last = s_end - row[F_RAW_R]
+    ev[5] = first - d
+    ev[6] = last - sm
+    ev[7] = first - sm
+    ev[8] = last - d
+
+
+@njit(cache=True)
+def _pick_event(ev_lo, ev_hi, m_lo, m_hi, rule):
+    """The one event that changes sign over a bracket and is continuous on it, or -1."""
+    pick = -1
+    for e in range(N_EVENTS):
+        if (ev_lo[e] > 0) == (ev_hi[e] > 0):
+            continue
+        if e == 4:
+            ok = (m_lo == 0) != (m_hi == 0)
+        elif (e == 2 or e == 3) and rule == 0.0:
+            ok = False
+        else:
+            ok = m_lo == m_hi and m_lo > 0
+        if ok:
+            if pick >= 0:
+                return -1  # two events: bisect until they separate
+            pick = e
+    return pick
+
+
+@njit(cache=True)
+def switch_points(S, k, a0, a1, n_scan, tol):
+    """Leg fractions in (0, 1) where the friction law changes branch (the signature of
+    friction_one changes), for each leg a0[i] -> a1[i]; returns (L, max) and counts.
+
+    The leg is scanned at n_scan points; every bracket whose end signatures differ is
+    narrowed to width `tol`: by Anderson-Bjorck on the one continuous event that changes sign
+    over it (_events), checked at the root +- tol/2, or else by bisection, which keeps both
+    halves when both still differ, so close or repeated switches are all found. Two switches
+    closer than 1/(n_scan - 1) of a leg with equal signatures on both outer sides can hide
+    each other: that is the stated resolution of the scan.
+    """
+    n_legs = a0.shape[0]
+    max_sw = 64
+    out = np.empty((n_legs, max_sw))
+    count = np.zeros(n_legs, dtype=np.int64)
+    w = surrogate_work(S)
+    sur = np.empty(6)
+    buf = np.empty(MAX_CROSS)
+    row = np.empty(N_ROW)
+    max_stack = 256
+    st_s = np.empty((max_stack, 2))
+    st_sig = np.empty((max_stack, 2), dtype=np.int64)
+    st_m = np.empty((max_stack, 2), dtype=np.int64)
+    st_ev = np.empty((max_stack, 2, N_EVENTS))
+    st_ab = np.zeros(max_stack, dtype=np.bool_)  # came from a root-finding split
+    scan_sig = np.empty(n_scan, dtype=np.int64)
+    scan_m = np.empty(n_scan, dtype=np.int64)
+    scan_ev = np.empty((n_scan, N_EVENTS))
+    ev = np.empty(N_EVENTS)
+    ev_a = np.empty(N_EVENTS)
+    ev_b = np.empty(N_EVENTS)
+    pts_s = np.empty(4)
+    pts_sig = np.empty(4, dtype=np.int64)
+    pts_m = np.empty(4, dtype=np.int64)
+    pts_ev = np.empty((4, N_EVENTS))
+    for li in range(n_legs):
+        a0l, a0r = a0[li, 0], a0[li, 1]
+        dal, dar = a1[li, 0] - a0l, a1[li, 1] - a0r
+        if dal == 0.0 and dar == 0.0:
+            continue
+        for j in range(n_scan):
+            _shape_at(S, k, a0l, a0r, dal, dar, j / (n_scan - 1), False, sur, w, buf, row)
+            scan_sig[j] = int(row[F_SIG])
+            scan_m[j] = int(row[F_NCROSS])
+            _events(row, sur[0], k, scan_ev[j])
+        top = 0
+        for j in range(n_scan - 1, 0, -1):  # pushed in reverse: popped in order
+            if scan_sig[j - 1] != scan_sig[j]:
+                st_s[top, 0], st_s[top, 1] = (j - 1) / (n_scan - 1), j / (n_scan - 1)
+                st_sig[top, 0], st_sig[top, 1] = scan_sig[j - 1], scan_sig[j]
+                st_m[top, 0], st_m[top, 1] = scan_m[j - 1], scan_m[j]
+                st_ev[top, 0] = scan_ev[j - 1]
+                st_ev[top, 1] = scan_ev[j]
+                st_ab[top] = False
+                top += 1
+        while top > 0:
+            top -= 1
+            lo, hi = st_s[top, 0], st_s[top, 1]
+            sig_lo, sig_hi = st_sig[top, 0], st_sig[top, 1]
+            m_lo, m_hi = st_m[top, 0], st_m[top, 1]
+            ev_a[:] = st_ev[top, 0]
+            ev_b[:] = st_ev[top, 1]
+            if hi - lo <= tol:
+                if count[li] < max_sw:
+                    out[li, count[li]] = 0.5 * (lo + hi)
+                    count[li] += 1
+                continue
+            # root finding once per bracket; what it leaves unresolved is bisected
+            e = -1 if st_ab[top] else _pick_event(ev_a, ev_b, m_lo, m_hi, k[RULE])
+            probes = 1
+            p0 = 0.5 * (lo + hi)
+            if e >= 0:
+                # Anderson-Bjorck on event e, oriented increasing; stop at a step < tol / 4
+                sgn = 1.0 if ev_b[e] > 0 else -1.0
+                a, b = lo, hi
+                fa, fb = sgn * ev_a[e], sgn * ev_b[e]
+                side, slow = 0, 0
+                x = p0
+                ok = True
+                tracked = False  # buf holds the crossings of the last probe, of m_lo of them
+                for _ in range(100):
+                    xn = b - fb * (b - a) / (fb - fa)
+                    if not (a < xn < b) or slow >= 3:
+                        xn = 0.5 * (a + b)
+                    if tracked:  # same topology as the last probe: track its crossings
+                        al_x = max(a0l + xn * dal, 0.0)
+                        ar_x = max(a0r + xn * dar, 0.0)
+                        surrogate_point(S, al_x, ar_x, False, 1, sur, w)
+                        friction_tracked(al_x, ar_x, sur[0], k, buf, m_lo, buf, row)
+                    else:
+                        _shape_at(S, k, a0l, a0r, dal, dar, xn, False, sur, w, buf, row)
+                    tracked = e != 4 and int(row[F_NCROSS]) == m_lo
+                    if e != 4 and int(row[F_NCROSS]) != m_lo:
+                        ok = False  # the event is not continuous here: bisect at xn
+                        x = xn
+                        break
+                    _events(row, sur[0], k, ev)
+                    fn = sgn * ev[e]
+                    step = abs(xn - x)
+                    x = xn
+                    width = b - a
+                    if fn > 0:
+                        mm = 1.0 - fn / fb
+                        if side == 1:
+                            fa *= mm if (mm > 0 and math.isfinite(mm)) else 0.5
+                        b, fb, side = xn, fn, 1
+                    elif fn < 0:
+                        mm = 1.0 - fn / fa
+                        if side == -1:
+                            fb *= mm if (mm > 0 and math.isfinite(mm)) else 0.5
+                        a, fa, side = xn, fn, -1
+                    else:
+                        break
+                    slow = slow + 1 if b - a > 0.5 * width else 0
+                    if b - a <= tol or step < 0.25 * tol:
+                        break
+                if ok:
+                    # the switch is near x: check both sides, keep what differs
+                    probes = 2
+                    p0 = max(lo, x - 0.4 * tol)
+                    p1 = min(hi, x + 0.4 * tol)
+                else:
+                    p0 = x
+            # split [lo, hi] at the probes; push the sub-brackets whose ends still differ
+            pts_s[0], pts_sig[0], pts_m[0] = lo, sig_lo, m_lo
+            pts_ev[0] = ev_a
+            for q in range(probes):
+                sq = p0 if q == 0 else p1
+                _shape_at(S, k, a0l, a0r, dal, dar, sq, False, sur, w, buf, row)
+                pts_s[q + 1], pts_sig[q + 1] = sq, int(row[F_SIG])
+                pts_m[q + 1] = int(row[F_NCROSS])
+                _events(row, sur[0], k, pts_ev[q + 1])
+            last = probes + 1
+            pts_s[last], pts_sig[last], pts_m[last] = hi, sig_hi, m_hi
+            pts_ev[last] = ev_b
+            for q in range(last - 1, -1, -1):  # pushed in reverse: popped left to right
+                if pts_sig[q] != pts_sig[q + 1] and pts_s[q + 1] > pts_s[q]:
+                    if top >= max_stack:
+                        raise RuntimeError("switch search: too many friction switches")
+                    st_s[top, 0], st_s[top, 1] = pts_s[q], pts_s[q + 1]
+                    st_sig[top, 0], st_sig[top, 1] = pts_sig[q], pts_sig[q + 1]
+                    st_m[top, 0], st_m[top, 1] = pts_m[q], pts_m[q + 1]
+                    st_ev[top, 0] = pts_ev[q]
+                    st_ev[top, 1] = pts_ev[q + 1]
+                    st_ab[top] = e >= 0 and probes == 2
+                    top += 1
+    return out, count
+
+
+@njit(cache=True)
+def leg_fields(S, k, a0, da, owner, s, piece, with_com):
+    """At fraction s[i] of leg owner[i] (a0 + s da): (N, 6) rows of grad Delta-lambda . da,
+    grad CoM_x . da, damping c, coupling k, Delta-lambda and CoM_x (the CoM columns NaN
+    unless with_com). Consecutive points of the
+    same `piece` (a stretch of leg without friction switches, points in order along it) track
+    the contact crossings of the previous point instead of searching for them afresh."""
+    n = s.size
+    out = np.empty((n, 6))
+    w = surrogate_work(S)
+    sur = np.empty(6)
+    buf = np.empty(MAX_CROSS)
+    row = np.empty(N_ROW)
+    n_out = 2 if with_com else 1
+    sur[:] = math.nan
+    m = 0
+    for i in range(n):
+        o = owner[i]
+        dal, dar = da[o, 0], da[o, 1]
+        al = max(a0[o, 0] + s[i] * dal, 0.0)
+        ar = max(a0[o, 1] + s[i] * dar, 0.0)
+        surrogate_point(S, al, ar, True, n_out, sur, w)
+        if i > 0 and piece[i] == piece[i - 1]:
+            friction_tracked(al, ar, sur[0], k, buf, m, buf, row)
+        else:
+            friction_one(al, ar, sur[0], k, buf, row)
+        m = int(row[F_NCROSS])
+        out[i, 0] = sur[2] * dal + sur[4] * dar
+        out[i, 1] = sur[3] * dal + sur[5] * dar
+        out[i, 2] = row[F_DAMP]
+        out[i, 3] = row[F_COUP]
+        out[i, 4] = sur[0]
+        out[i, 5] = sur[1]
+    return out
