@@ -96,13 +96,15 @@ def model_rows(params: RobotParams, quick: bool = False) -> list[dict]:
     qs_ref = Locomotion(params, sur, gl_nodes=64).quasi_static(gait).displacement_per_cycle_cm[0]
     t = _best(lambda: loc.quasi_static(gait), max(2, rep // 2))
     qs = loc.quasi_static(gait).displacement_per_cycle_cm[0]
-    row("cycle", "quasi-static line integral", "16 Gauss nodes per piece", t, "cycle",
-        abs(qs - qs_ref), "64 Gauss nodes")
-    ref = loc.dynamic(gait, 2, rtol=1e-11, cheb_nodes=48).displacement_per_cycle_cm[-1]
-    t = _best(lambda: loc.dynamic(gait, 3, rtol=1e-8), max(2, rep // 3)) / 3
-    dyn = loc.dynamic(gait, 2, rtol=1e-8).displacement_per_cycle_cm[-1]
-    row("cycle", "dynamic (LSODA)", "rtol 1e-8, 3 cycles incl. set-up", t, "cycle",
-        abs(dyn - ref), "rtol 1e-11, 48 Chebyshev nodes")
+    row("cycle", "quasi-static line integral", f"{loc.gl_nodes} Gauss nodes per piece", t,
+        "cycle", abs(qs - qs_ref), "64 Gauss nodes")
+    ref = loc.dynamic(gait, 2, rtol=1e-11, cheb_nodes=48).displacement_per_cycle_cm
+    for n in (1, 3):
+        t = _best(lambda n=n: loc.dynamic(gait, n, rtol=1e-8), max(2, rep // 2)) / n
+        dyn = loc.dynamic(gait, n, rtol=1e-8).displacement_per_cycle_cm
+        row("cycle", "dynamic (LSODA)", f"rtol 1e-8, {n} cycle{'s' * (n > 1)} incl. set-up",
+            t, "cycle", abs(dyn[min(n, 2) - 1] - ref[min(n, 2) - 1]),
+            "rtol 1e-11, 48 Chebyshev nodes")
     amps = np.linspace(0.3, 1.0, 6 if quick else 20) * params.a_max_cm
     t0 = time.perf_counter()
     for a in amps:
