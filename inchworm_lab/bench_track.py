@@ -121,6 +121,7 @@ def track_rows(quick: bool = False) -> list[dict]:
     truth = np.array([0.6, 0.45, 100.0, 30.0, -0.02])
     clean = fitter.model_mm(truth)
     prev = fitter.fit(clean)
+    prev = fitter.fit(clean + rng.normal(0, 0.1, clean.shape), guess=prev)  # loads the kernel
     errs, n = [], 40 if quick else 150
     t0 = time.perf_counter()
     for _ in range(n):

@@ -25,7 +25,7 @@ def test_marker_geometry_matches_exact_arclength(fitter, model):
         sig = pts[k][0] / 10
         arc = quad(lambda s: np.sqrt(1 + model.slope(s, al, ar, d) ** 2), 0, sig,
                    points=[x for x in (d, 6.636) if x < sig], limit=200, epsabs=1e-12)[0]
-        assert arc * 10 == pytest.approx(8.9 * 10 * k / 6, abs=2e-4)
+        assert arc == pytest.approx(8.9 * k / 6, abs=1e-6)
 
 
 def test_exact_markers_are_fitted_exactly(fitter):
@@ -66,3 +66,43 @@ def test_missing_markers_are_predicted_and_flagged(fitter):
     meas[:5] = np.nan
     bad = fitter.fit(meas)
     assert not bad.ok and "only 2 markers" in bad.reason
+
+
+def test_marker_surrogate_meets_its_bound(fitter):
+    """The fit's marker model (certified surrogate) against the reference marker positions at
+    points of its own seed, boundary included."""
+    from inchworm_lab.model.shape_fit import MARKER_TOL_CM
+    sur = fitter.markers
+    al, ar = sur.sample_domain(n_grid=23, n_random=400, seed=11)
+    ref = fitter.body_points_many(al, ar) / 10.0
+    k = len(fitter.fractions)
+    v = sur.evaluate(al, ar)
+    err = np.max(np.abs(np.stack([v[:, :k], v[:, k:]], axis=-1) - ref))
+    assert err <= MARKER_TOL_CM
+
+
+def test_compiled_warm_fit_finds_the_least_squares_optimum(fitter):
+    """The compiled Levenberg-Marquardt from a nearby guess and scipy's least_squares from a
+    cold start reach the same minimum of the same residuals."""
+    rng = np.random.default_rng(8)
+    truth = np.array([0.55, 0.35, 80.0, 20.0, 0.03])
+    meas = fitter.model_mm(truth) + rng.normal(0, 0.1, (7, 2))
+    cold = fitter.fit(meas)
+    guess = fitter.fit(fitter.model_mm(truth + [0.02, -0.02, 0.5, -0.5, 0.01]))
+    warm = fitter.fit(meas, guess=guess)
+    assert cold.ok and warm.ok
+    np.testing.assert_allclose([warm.a_left, warm.a_right, *warm.pose],
+                               [cold.a_left, cold.a_right, *cold.pose], atol=1e-6)
+    assert warm.residual_rms_mm == pytest.approx(cold.residual_rms_mm, rel=1e-6)
+    np.testing.assert_allclose(warm.covariance, cold.covariance, rtol=1e-3, atol=1e-12)
+
+
+def test_warm_fit_from_an_infeasible_guess_falls_back(fitter):
+    truth = np.array([0.4, 0.3, 60.0, 15.0, 0.0])
+    meas = fitter.model_mm(truth)
+    bad = fitter.fit(meas)
+    bad = type(bad)(5.0, 5.0, bad.pose, bad.covariance, bad.residual_rms_mm, bad.n_markers,
+                    bad.predicted_mm, True)
+    assert fitter._fit_warm(meas, np.ones(7, bool), np.array([5.0, 5.0, *bad.pose])) is None
+    res = fitter.fit(meas, guess=bad)
+    assert res.ok and res.a_left == pytest.approx(0.4, abs=1e-6)

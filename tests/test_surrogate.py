@@ -45,8 +45,8 @@ def test_cache_round_trip(paper, surrogate, _isolated_cache):
 
 
 def test_corrupt_cache_is_rebuilt(paper, _isolated_cache):
-    from inchworm_lab.model.surrogate import _cache_path
-    path = _cache_path(paper, 1e-6, 14)
+    from inchworm_lab.model.surrogate import ShapeSurrogate, _cache_path
+    path = _cache_path(ShapeSurrogate, paper, 1e-6, 14)
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_bytes(b"not an npz")
     sur = load_surrogate(paper, 1e-6)

@@ -470,13 +470,14 @@ TX, DTX, TY, DTY, ACC, DACC = range(6)
 
 @njit(cache=True)
 def chart_point(xs, ys, cell, box, coef, x, y, deriv, n_out, out, w):
-    """A tensor-Chebyshev chart with two outputs (surrogate.Chart.kernel_data; coef
-    (P, 2, n+1, n+1)) at (x, y): values into out[0:2] and with `deriv` d/dx into out[2:4] and
-    d/dy into out[4:6], for the first n_out outputs; w is a work array (6, >= degree + 1)."""
+    """A tensor-Chebyshev chart (surrogate.Chart.kernel_data; coef (P, m, n+1, n+1)) at
+    (x, y): values into out[0:m] and with `deriv` d/dx into out[m:2m] and d/dy into
+    out[2m:3m], for the first n_out outputs; w is a work array (6, >= degree + 1)."""
     p = cell[_cell(xs, x), _cell(ys, y)]
     x0, x1, y0, y1 = box[p, 0], box[p, 1], box[p, 2], box[p, 3]
     hx, hy = 0.5 * (x1 - x0), 0.5 * (y1 - y0)
     n = coef.shape[2] - 1
+    m = coef.shape[1]
     _cheb((x - 0.5 * (x0 + x1)) / hx, n, w, TX, DTX)
     _cheb((y - 0.5 * (y0 + y1)) / hy, n, w, TY, DTY)
     for o in range(n_out):
@@ -503,8 +504,8 @@ def chart_point(xs, ys, cell, box, coef, x, y, deriv, n_out, out, w):
         for j in range(n + 1):
             vx += w[DACC, j] * w[TY, j]
             vy += w[ACC, j] * w[DTY, j]
-        out[2 + o] = vx / hx
-        out[4 + o] = vy / hy
+        out[m + o] = vx / hx
+        out[2 * m + o] = vy / hy
 
 
 @njit(cache=True)
@@ -524,10 +525,11 @@ def radius_point(edges, rcoef, th, w):
 
 @njit(cache=True, inline="always")
 def surrogate_point(S, al, ar, deriv, n_out, out, w):
-    """The shape surrogate at (A_L, A_R) into out[0:6] = (Delta-lambda, CoM_x, their d/dA_L,
-    their d/dA_R), of the first n_out outputs (1: Delta-lambda only), derivatives if `deriv`.
-    S = surrogate.ShapeSurrogate.kernel_data; w: a work array of shape (6, n) with n > both
-    the charts' and the radius's degree (`surrogate_work`)."""
+    """A surrogate (surrogate.ShapeSurrogate.kernel_data) at (A_L, A_R): its m outputs into
+    out[0:m], with `deriv` their d/dA_L into out[m:2m] and d/dA_R into out[2m:3m], for the first
+    n_out outputs (for the shape surrogate m = 2: Delta-lambda, CoM_x; n_out = 1 is
+    Delta-lambda only); w: a work array of shape (6, n) with n > both the charts' and the
+    radius's degree (`surrogate_work`)."""
     (c_square, sq_xs, sq_ys, sq_cell, sq_box, sq_coef,
      bd_xs, bd_ys, bd_cell, bd_box, bd_coef, r_edges, r_coef) = S
     if al <= c_square and ar <= c_square:
@@ -536,7 +538,7 @@ def surrogate_point(S, al, ar, deriv, n_out, out, w):
     th = math.atan2(ar, al)
     r, rp = radius_point(r_edges, r_coef, th, w)
     u = min(math.hypot(al, ar) / r, 1.0)
-    # d/du into out[2:4] and d/dth into out[4:6], then the chain rule through
+    # d/du into out[m:2m] and d/dth into out[2m:3m], then the chain rule through
     # A = u R(th) (cos th, sin th)
     chart_point(bd_xs, bd_ys, bd_cell, bd_box, bd_coef, u, th, deriv, n_out, out, w)
     if not deriv:
@@ -545,10 +547,11 @@ def surrogate_point(S, al, ar, deriv, n_out, out, w):
     j11, j12 = r * c, u * (rp * c - r * s)
     j21, j22 = r * s, u * (rp * s + r * c)
     det = j11 * j22 - j12 * j21
+    m = bd_coef.shape[1]
     for o in range(n_out):  # grad_A = J^-T grad_(u, th)
-        du, dth = out[2 + o], out[4 + o]
-        out[2 + o] = (j22 * du - j21 * dth) / det
-        out[4 + o] = (-j12 * du + j11 * dth) / det
+        du, dth = out[m + o], out[2 * m + o]
+        out[m + o] = (j22 * du - j21 * dth) / det
+        out[2 * m + o] = (-j12 * du + j11 * dth) / det
 
 
 @njit(cache=True)
@@ -807,3 +810,107 @@ def leg_fields(S, k, a0, da, owner, s, piece, with_com):
         out[i, 4] = sur[0]
         out[i, 5] = sur[1]
     return out
+
+
+# -- the A(t) fit (shape_fit.py) ----------------------------------------------------------
+@njit(cache=True)
+def surrogate_feasible(S, al, ar):
+    """Whether (A_L, A_R) lies in the surrogate's domain (the feasible region)."""
+    if al < 0.0 or ar < 0.0:
+        return False
+    if al <= S[0] and ar <= S[0]:
+        return True
+    w = np.empty((2, S[12].shape[1]))
+    r, _ = radius_point(S[11], S[12], math.atan2(ar, al), w)
+    return math.hypot(al, ar) <= r * (1.0 + 1e-12)
+
+
+@njit(cache=True)
+def _marker_model(S, p, meas, seen, w, sur, model, jac, res):
+    """Model markers (K, 2) in mm at p = (A_L, A_R, x0, y0, theta), the Jacobian rows of the
+    seen markers (2n, 5) and their residuals (2n,); returns the cost sum(res^2), or -1 where
+    p is outside the feasible region. S: a MarkerSurrogate's kernel_data (outputs x_0..x_K-1,
+    y_0..y_K-1 in cm, body frame)."""
+    if not surrogate_feasible(S, p[0], p[1]):
+        return -1.0
+    n_k = meas.shape[0]
+    m = 2 * n_k
+    surrogate_point(S, p[0], p[1], True, m, sur, w)
+    c, s = math.cos(p[4]), math.sin(p[4])
+    row = 0
+    cost = 0.0
+    for k in range(n_k):
+        bx, by = 10.0 * sur[k], 10.0 * sur[n_k + k]
+        model[k, 0] = bx * c - by * s + p[2]
+        model[k, 1] = bx * s + by * c + p[3]
+        if not seen[k]:
+            continue
+        for a in range(2):  # d/dA_L, d/dA_R
+            dbx, dby = 10.0 * sur[(a + 1) * m + k], 10.0 * sur[(a + 1) * m + n_k + k]
+            jac[row, a] = dbx * c - dby * s
+            jac[row + 1, a] = dbx * s + dby * c
+        jac[row, 2], jac[row, 3], jac[row, 4] = 1.0, 0.0, -bx * s - by * c
+        jac[row + 1, 2], jac[row + 1, 3], jac[row + 1, 4] = 0.0, 1.0, bx * c - by * s
+        res[row] = model[k, 0] - meas[k, 0]
+        res[row + 1] = model[k, 1] - meas[k, 1]
+        cost += res[row] ** 2 + res[row + 1] ** 2
+        row += 2
+    return cost
+
+
+@njit(cache=True)
+def marker_fit(S, meas, seen, p, max_iter, model, jtj):
+    """Levenberg-Marquardt for p = (A_L, A_R, x0, y0, theta) from the given p (updated in
+    place) to the seen markers meas (K, 2) mm; steps that leave the feasible region count as
+    failed. Fills model (K, 2) and jtj (5, 5) at the solution; returns (converged, cost)."""
+    n = 0
+    for k in range(seen.size):
+        n += seen[k]
+    w = surrogate_work(S)
+    sur = np.empty(3 * 2 * meas.shape[0])
+    jac = np.empty((2 * n, 5))
+    res = np.empty(2 * n)
+    jac_q = np.empty((2 * n, 5))
+    res_q = np.empty(2 * n)
+    model_q = np.empty_like(model)
+    cost = _marker_model(S, p, meas, seen, w, sur, model, jac, res)
+    if cost < 0:
+        return False, cost
+    lam = 1e-3
+    q = np.empty(5)
+    converged = False
+    for _ in range(max_iter):
+        a = jac.T @ jac
+        g = jac.T @ res
+        for i in range(5):
+            a[i, i] += lam * (a[i, i] + 1e-12)
+        step = np.linalg.solve(a, -g)
+        # converged when the next step is negligible (judged before trying it, since at the
+        # minimum round-off can make any step look like a loss)
+        small = True
+        for i in range(5):
+            if abs(step[i]) > 1e-10 + 1e-8 * abs(p[i]):
+                small = False
+        if small:
+            converged = True
+            break
+        for i in range(5):
+            q[i] = p[i] + step[i]
+        q[0] = max(q[0], 0.0)
+        q[1] = max(q[1], 0.0)
+        cost_q = _marker_model(S, q, meas, seen, w, sur, model_q, jac_q, res_q)
+        if 0.0 <= cost_q <= cost:
+            done = cost - cost_q <= 1e-12 * cost
+            p[:] = q
+            model[:] = model_q
+            jac[:] = jac_q
+            res[:] = res_q
+            cost = cost_q
+            lam = max(lam / 10.0, 1e-9)
+            if done:
+                converged = True
+                break
+        else:
+            lam *= 10.0
+    jtj[:] = jac.T @ jac
+    return converged, cost

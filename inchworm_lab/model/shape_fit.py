@@ -6,14 +6,18 @@ equally spaced from foot to foot). A marker at arclength s = u L lies at (sigma(
 in the left-foot frame, where sigma(s) inverts the cumulative arclength; the frame is placed in
 the image plane (mm) by a rotation theta and a translation (x0, y0). Unknowns
 p = (A_L, A_R, x0, y0, theta), solved by scipy.optimize.least_squares (bounded A >= 0) from a
-cold start, and by Levenberg-Marquardt steps from the previous frame's solution when there is
-one (analytic pose Jacobian, forward differences for A; it falls back to least_squares if it
-does not converge). The covariance (J^T J)^-1 s^2 is also the Cramér-Rao bound
-for isotropic Gaussian marker noise of variance s^2, which the tests check the fit attains.
+cold start, and by a compiled Levenberg-Marquardt loop from the previous frame's solution
+when there is one (kernels.marker_fit; it falls back to least_squares if it does not
+converge). The covariance (J^T J)^-1 s^2 is also the Cramér-Rao bound for isotropic Gaussian
+marker noise of variance s^2, which the tests check the fit attains.
 
-Cumulative arclength: trapezoid rule of sqrt(1 + f'^2) on GRID points of [0, S] (the slope is
-bounded for alpha, beta >= 2); its error for the paper robot is < 2e-5 mm at marker positions
-(tests compare against the exact arclength), far below marker noise.
+Reference marker positions (`body_points_many`, `marker_body_points_cm`): Simpson's rule of
+sqrt(1 + f'^2) on GRID points graded towards the bump ends, inverted by cubic Hermite
+interpolation; against the exact arclength (scipy quad) the arclength at each marker is within
+1e-7 cm (tested at 1e-6). The fit evaluates them, and their derivatives in A, through a
+MarkerSurrogate: Chebyshev patches over the feasible domain like the shape surrogate, validated
+against the reference to MARKER_TOL_CM = 2e-5 cm (2e-4 mm), 500x below 0.1 mm of marker
+noise.
 """
 
 from __future__ import annotations
@@ -21,12 +25,98 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.integrate import cumulative_simpson
 from scipy.optimize import least_squares
 
+from . import kernels
 from .shape import InfeasibleActuation
-from .surrogate import ShapeSurrogate
+from .surrogate import ShapeSurrogate, load_or_build
 
-GRID = 801
+GRID = 401
+MARKER_TOL_CM = 2e-5
+MARKER_DEGREE = 10
+
+
+def marker_body_points_cm(sur: ShapeSurrogate, fractions: np.ndarray, a_left, a_right
+                          ) -> np.ndarray:
+    """Reference marker positions (M, K, 2), cm, left-foot body frame, for M shapes.
+
+    Cumulative arclength by Simpson's rule on GRID points, a fixed number in each of
+    [0, Delta-lambda], [Delta-lambda, sigma_min] and [sigma_min, S] and graded towards their
+    ends (the bump ends, where f' ~ x**(beta-2) is not smooth, so the result is smooth in A),
+    inverted at the markers' arclengths by cubic Hermite interpolation (d sigma / ds =
+    1 / sqrt(1 + f'^2) at the nodes)."""
+    shape, params = sur.shape, sur.params
+    al, ar = np.asarray(a_left, float).ravel(), np.asarray(a_right, float).ravel()
+    d = sur.delta_lambda(al, ar)
+    sm = params.sigma_min_cm
+    s_end = sm + d
+    lo, mid = np.minimum(d, sm), np.maximum(d, sm)
+    # nodes graded towards each bump end, where f' ~ x**(beta-2) has an unbounded derivative:
+    # on each of [0, lo], [lo, mid], [mid, S], sigma = a + (b - a) g(u), g = smoothstep, and
+    # the cumulative Simpson rule in u of sqrt(1 + f'^2) g'(u) (g' = 0 at the part's ends)
+    sigs, cums = [], []
+    offset = np.zeros((len(al), 1))
+    for i, (a, b, n) in enumerate(((0.0, lo, GRID // 4), (lo, mid, GRID // 2),
+                                   (mid, s_end, GRID - GRID // 4 - GRID // 2 + 2))):
+        u = np.linspace(0.0, 1.0, n)
+        a = np.broadcast_to(np.asarray(a, float), al.shape)[:, None]
+        width = b[:, None] - a
+        sig_p = a + width * (u * u * (3.0 - 2.0 * u))
+        slope = shape.slope(sig_p, al[:, None], ar[:, None], d[:, None])
+        g = np.sqrt(1.0 + slope * slope) * width * (6.0 * u * (1.0 - u))
+        cum_p = offset + cumulative_simpson(g, dx=1.0 / (n - 1), axis=1, initial=0.0)
+        offset = cum_p[:, -1:]
+        keep = slice(0 if i == 0 else 1, None)  # shared end nodes once
+        sigs.append(sig_p[:, keep])
+        cums.append(cum_p[:, keep])
+    sig = np.concatenate(sigs, axis=1)
+    cum = np.concatenate(cums, axis=1)
+    slope = shape.slope(sig, al[:, None], ar[:, None], d[:, None])
+    ds = np.sqrt(1.0 + slope * slope)
+    scale = params.length_cm / cum[:, -1:]  # the rule's small error, spread to end at L
+    cum *= scale
+    target = fractions[None, :] * params.length_cm
+    j = np.clip((cum[:, None, :] <= target[:, :, None]).sum(axis=2) - 1, 0, sig.shape[1] - 2)
+    rows = np.arange(len(al))[:, None]
+    c0, c1 = cum[rows, j], cum[rows, j + 1]
+    s0, s1 = sig[rows, j], sig[rows, j + 1]
+    w = c1 - c0
+    m0, m1 = 1.0 / (ds[rows, j] * scale), 1.0 / (ds[rows, j + 1] * scale)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        t = np.where(w > 0, (target - c0) / w, 0.0)
+    t2, t3 = t * t, t * t * t
+    sig_k = ((2 * t3 - 3 * t2 + 1) * s0 + (t3 - 2 * t2 + t) * w * m0
+             + (-2 * t3 + 3 * t2) * s1 + (t3 - t2) * w * m1)
+    f_k = shape.height(sig_k, al[:, None], ar[:, None], d[:, None])
+    return np.stack([sig_k, f_k], axis=-1)
+
+
+class MarkerSurrogate(ShapeSurrogate):
+    """The markers' body-frame positions x_k(A), y_k(A) (cm) and their gradients, certified
+    against marker_body_points_cm over the feasible domain (outputs x_0.., then y_0..)."""
+
+    def __init__(self, params, tol_cm=MARKER_TOL_CM, degree=MARKER_DEGREE, *, base, fractions,
+                 shape=None, progress=None):
+        self.base = base
+        self.fractions = np.asarray(fractions, float)
+        super().__init__(params, tol_cm, degree, shape=shape or base.shape, progress=progress)
+
+    @property
+    def outputs(self) -> tuple[str, ...]:
+        k = len(self.fractions)
+        return tuple(f"x{i}_cm" for i in range(k)) + tuple(f"y{i}_cm" for i in range(k))
+
+    def _exact(self, al, ar):
+        pts = marker_body_points_cm(self.base, self.fractions, al, ar)
+        return np.concatenate([pts[..., 0], pts[..., 1]], axis=-1)
+
+
+def load_marker_surrogate(base: ShapeSurrogate, fractions, progress=None) -> MarkerSurrogate:
+    fr = np.asarray(fractions, float)
+    return load_or_build(MarkerSurrogate, base.params, MARKER_TOL_CM, MARKER_DEGREE,
+                         progress=progress, tag=f"{GRID}|{fr.tolist()!r}", base=base,
+                         fractions=fr, shape=base.shape)
 
 
 @dataclass(frozen=True)
@@ -56,29 +146,23 @@ class ShapeFitter:
         self.fractions = (np.linspace(0.0, 1.0, 7) if fractions is None
                           else np.asarray(fractions, float))
         self.max_rms_mm = max_rms_mm
+        self.markers = load_marker_surrogate(surrogate, self.fractions)
 
     def body_points_mm(self, a_left: float, a_right: float) -> np.ndarray:
         """Marker positions (K, 2) in the left-foot body frame, mm."""
         return self.body_points_many(np.array([a_left]), np.array([a_right]))[0]
 
     def body_points_many(self, a_left: np.ndarray, a_right: np.ndarray) -> np.ndarray:
-        """Marker positions (M, K, 2) for M shapes at once (one surrogate call)."""
-        al, ar = np.asarray(a_left, float), np.asarray(a_right, float)
-        d = self.sur.delta_lambda(al, ar)
-        s_end = self.params.sigma_min_cm + d
-        sig = s_end[:, None] * np.linspace(0.0, 1.0, GRID)[None, :]
-        slope = self.shape.slope(sig, al[:, None], ar[:, None], d[:, None])
-        ds = np.sqrt(1.0 + slope * slope)
-        seg = 0.5 * (ds[:, 1:] + ds[:, :-1]) * np.diff(sig, axis=1)
-        cum = np.concatenate([np.zeros((len(al), 1)), np.cumsum(seg, axis=1)], axis=1)
-        cum *= self.params.length_cm / cum[:, -1:]  # the rule's small error, spread to end at L
-        s = self.fractions * self.params.length_cm
-        sig_k = np.stack([np.interp(s, cum[m], sig[m]) for m in range(len(al))])
-        f_k = self.shape.height(sig_k, al[:, None], ar[:, None], d[:, None])
-        return np.stack([sig_k, f_k], axis=-1) * 10.0
+        """Reference marker positions (M, K, 2) for M shapes (the truth a simulated scene
+        renders; the fit uses their certified surrogate, `model_mm`)."""
+        return marker_body_points_cm(self.sur, self.fractions, a_left, a_right) * 10.0
 
     def model_mm(self, p: np.ndarray) -> np.ndarray:
-        pts = self.body_points_mm(p[0], p[1])
+        """Model marker positions (K, 2) in the image plane, mm, at p = (A_L, A_R, x0, y0,
+        theta), from the marker surrogate."""
+        k = len(self.fractions)
+        v = self.markers.evaluate(p[0], p[1]) * 10.0
+        pts = np.stack([v[:k], v[k:]], axis=-1)
         c, s = np.cos(p[4]), np.sin(p[4])
         return pts @ np.array([[c, s], [-s, c]]) + p[2:4]
 
@@ -89,13 +173,16 @@ class ShapeFitter:
         n = int(seen.sum())
         if n < 3:
             return self._failed(f"only {n} markers seen (need 3)", guess)
+        p0 = None
         if guess is not None and guess.ok:
             fast = self._fit_warm(meas, seen, np.array([guess.a_left, guess.a_right,
                                                         *guess.pose]))
             if fast is not None:
                 return fast
-            p0 = np.array([guess.a_left, guess.a_right, *guess.pose])
-        else:
+            if kernels.surrogate_feasible(self.markers.kernel_data, guess.a_left,
+                                          guess.a_right):
+                p0 = np.array([guess.a_left, guess.a_right, *guess.pose])
+        if p0 is None:  # no usable guess: the flat body along the first and last markers
             first = meas[seen][0] - self.body_points_mm(0, 0)[np.flatnonzero(seen)[0]]
             v = meas[seen][-1] - meas[seen][0]
             p0 = np.array([0.2 * self.params.a_max_cm, 0.2 * self.params.a_max_cm,
@@ -123,66 +210,30 @@ class ShapeFitter:
                          cov, rms, n, self.model_mm(p), ok,
                          "" if ok else f"residual RMS {rms:.3g} mm above {self.max_rms_mm}")
 
-    def _jacobian(self, p: np.ndarray, seen: np.ndarray):
-        """Model markers at p and the Jacobian of the seen ones (2n x 5): forward differences
-        for the two shape columns, analytic for the pose (translation, rotation)."""
-        h = 1e-6 * np.maximum(1.0, np.abs(p[:2]))
-        bodies = self.body_points_many(np.array([p[0], p[0] + h[0], p[0]]),
-                                       np.array([p[1], p[1], p[1] + h[1]]))
-        body = bodies[0]
-        c, s = np.cos(p[4]), np.sin(p[4])
-        rot = np.array([[c, s], [-s, c]])
-        model = body @ rot + p[2:4]
-        cols = [(((bodies[1 + i] - body) @ rot)[seen] / h[i]).ravel() for i in (0, 1)]
-        n = int(seen.sum())
-        tx = np.tile([1.0, 0.0], n)
-        ty = np.tile([0.0, 1.0], n)
-        drot = np.array([[-s, c], [-c, -s]])
-        cols += [tx, ty, (body[seen] @ drot).ravel()]
-        return model, np.column_stack(cols)
-
     def _fit_warm(self, meas: np.ndarray, seen: np.ndarray, p: np.ndarray,
                   max_iter: int = 12) -> FitResult | None:
-        """Levenberg-Marquardt from the previous frame's solution; None to fall back to the
-        global least_squares (no convergence, or A leaving the feasible region)."""
+        """Levenberg-Marquardt from the previous frame's solution (compiled,
+        kernels.marker_fit); None to fall back to the global least_squares (no convergence,
+        or A leaving the feasible region)."""
         n = int(seen.sum())
-        lam = 1e-3
-        try:
-            model, jac = self._jacobian(p, seen)
-            r = (model[seen] - meas[seen]).ravel()
-            cost = float(r @ r)
-            for _ in range(max_iter):
-                jtj = jac.T @ jac
-                g = jac.T @ r
-                step = np.linalg.solve(jtj + lam * np.diag(np.diag(jtj) + 1e-12), -g)
-                # converged when the next step is negligible (judged before trying it, since
-                # at the minimum round-off can make any step look like a loss)
-                if np.all(np.abs(step) <= 1e-10 + 1e-8 * np.abs(p)):
-                    break
-                q = p + step
-                q[:2] = np.maximum(q[:2], 0.0)
-                m_q, jac_q = self._jacobian(q, seen)
-                r_q = (m_q[seen] - meas[seen]).ravel()
-                cost_q = float(r_q @ r_q)
-                if cost_q <= cost:
-                    done = cost - cost_q <= 1e-12 * cost
-                    p, model, jac, r, cost = q, m_q, jac_q, r_q, cost_q
-                    lam = max(lam / 10, 1e-9)
-                    if done:
-                        break
-                else:
-                    lam *= 10
-            else:
-                return None
-        except (InfeasibleActuation, np.linalg.LinAlgError):
+        p = np.array(p, dtype=float)
+        model = np.empty((len(self.fractions), 2))
+        jtj = np.empty((5, 5))
+        ok, cost = kernels.marker_fit(self.markers.kernel_data,
+                                      np.where(seen[:, None], meas, 0.0), seen, p, max_iter,
+                                      model, jtj)
+        if not ok:
             return None
         dof = max(2 * n - 5, 1)
-        cov = np.linalg.pinv(jac.T @ jac) * cost / dof
+        try:
+            cov = np.linalg.inv(jtj) * (cost / dof)
+        except np.linalg.LinAlgError:
+            cov = np.linalg.pinv(jtj) * (cost / dof)
         rms = float(np.sqrt(cost / (2 * n)))
-        ok = rms <= self.max_rms_mm
+        good = rms <= self.max_rms_mm
         return FitResult(float(p[0]), float(p[1]), (float(p[2]), float(p[3]), float(p[4])),
-                         cov, rms, n, self.model_mm(p) if not np.all(seen) else model, ok,
-                         "" if ok else f"residual RMS {rms:.3g} mm above {self.max_rms_mm}")
+                         cov, rms, n, model, good,
+                         "" if good else f"residual RMS {rms:.3g} mm above {self.max_rms_mm}")
 
     def _failed(self, reason: str, guess: FitResult | None) -> FitResult:
         k = len(self.fractions)

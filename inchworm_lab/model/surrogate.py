@@ -32,7 +32,7 @@ from .shape import InfeasibleActuation, ShapeModel
 
 log = logging.getLogger(__name__)
 
-FORMAT_VERSION = 3
+FORMAT_VERSION = 4
 #: outputs fitted, in order
 OUTPUTS = ("delta_lambda_cm", "com_x_cm")
 
@@ -233,7 +233,12 @@ class SurrogateReport:
 
 
 class ShapeSurrogate:
-    """Delta-lambda(A), CoM_x(A) (cm) and gradients, to a stated max error on the domain."""
+    """Delta-lambda(A), CoM_x(A) (cm) and gradients, to a stated max error on the domain.
+
+    Subclasses approximate other smooth functions of A on the same domain by overriding
+    `outputs` and `_exact` (shape_fit.MarkerSurrogate: the markers' body-frame positions)."""
+
+    outputs: tuple[str, ...] = OUTPUTS
 
     def __init__(self, params: RobotParams, tol_cm: float = 1e-9, degree: int = 14,
                  shape: ShapeModel | None = None, progress=None, max_patches: int = 4000):
@@ -331,7 +336,7 @@ class ShapeSurrogate:
             self.shape.delta_lambda(al[i], ar[i])  # raises with the boundary named
             raise InfeasibleActuation(f"A=({al[i]}, {ar[i]}) lies outside the surrogate")
         u = np.minimum(u, 1.0)
-        val = np.empty((al.size, len(OUTPUTS)))
+        val = np.empty((al.size, len(self.outputs)))
         dl = np.empty_like(val)
         dr = np.empty_like(val)
         for mask, chart, cx, cy in ((sq, self.square, al, ar), (~sq, self.band, u, th)):
@@ -356,7 +361,7 @@ class ShapeSurrogate:
                 # grad_A = J^-T grad_(u, th)
                 dl[mask] = (j22[:, None] * dx - j21[:, None] * dy) / det[:, None]
                 dr[mask] = (-j12[:, None] * dx + j11[:, None] * dy) / det[:, None]
-        out = val.reshape(*shape, len(OUTPUTS))
+        out = val.reshape(*shape, len(self.outputs))
         if not gradient:
             return out
         return out, dl.reshape(out.shape), dr.reshape(out.shape)
@@ -410,8 +415,8 @@ class ShapeSurrogate:
                           np.max(np.abs(gr[keep] - fd_r), axis=0))
         self.report = SurrogateReport(
             tol_cm=self.tol_cm,
-            max_error_cm={k: float(v) for k, v in zip(OUTPUTS, err, strict=True)},
-            gradient_max_error={k: float(v) for k, v in zip(OUTPUTS, gerr, strict=True)},
+            max_error_cm={k: float(v) for k, v in zip(self.outputs, err, strict=True)},
+            gradient_max_error={k: float(v) for k, v in zip(self.outputs, gerr, strict=True)},
             n_patches=len(self.square.patches) + len(self.band.patches),
             n_validation=al.size,
         )
@@ -435,8 +440,8 @@ def cache_dir() -> Path:
     return Path(base) / "inchworm-lab"
 
 
-def _cache_path(params: RobotParams, tol_cm: float, degree: int) -> Path:
-    key = f"{FORMAT_VERSION}|{params.cache_key()}|{tol_cm!r}|{degree}"
+def _cache_path(cls, params: RobotParams, tol_cm: float, degree: int, tag: str = "") -> Path:
+    key = f"{FORMAT_VERSION}|{cls.__name__}|{params.cache_key()}|{tol_cm!r}|{degree}|{tag}"
     digest = hashlib.sha256(key.encode()).hexdigest()[:16]
     return cache_dir() / f"surrogate-{digest}.npz"
 
@@ -445,9 +450,10 @@ def _save(sur: ShapeSurrogate, path: Path) -> None:
     rep = sur.report
     arrays = {
         "meta": np.array([sur.tol_cm, sur.degree, sur.c_square, sur.u0]),
+        "outputs": np.array(sur.outputs),
         "radius_edges": sur.radius.edges, "radius_coef": sur.radius.coef,
-        "report": np.array([rep.max_error_cm[k] for k in OUTPUTS]
-                           + [rep.gradient_max_error[k] for k in OUTPUTS]
+        "report": np.array([rep.max_error_cm[k] for k in sur.outputs]
+                           + [rep.gradient_max_error[k] for k in sur.outputs]
                            + [rep.n_validation]),
     }
     for name, chart in (("square", sur.square), ("band", sur.band)):
@@ -461,13 +467,18 @@ def _save(sur: ShapeSurrogate, path: Path) -> None:
     os.replace(tmp, path)  # atomic: a crash never leaves a half-written cache file
 
 
-def _load(params: RobotParams, path: Path, shape: ShapeModel) -> ShapeSurrogate:
+def _load(cls, params: RobotParams, path: Path, shape: ShapeModel, **attrs) -> ShapeSurrogate:
     with np.load(path) as z:
-        sur = object.__new__(ShapeSurrogate)
+        sur = object.__new__(cls)
         tol, degree, c_square, u0 = z["meta"]
         sur.params, sur.tol_cm, sur.degree = params, float(tol), int(degree)
         sur.shape, sur._progress, sur.max_patches = shape, None, 0
         sur.c_square, sur.u0 = float(c_square), float(u0)
+        for k, v in attrs.items():
+            setattr(sur, k, v)
+        names = tuple(str(v) for v in z["outputs"])
+        if names != tuple(sur.outputs):
+            raise ValueError(f"cached outputs {names} are not {tuple(sur.outputs)}")
         rad = object.__new__(_Radius)
         rad.edges, rad.coef = z["radius_edges"], z["radius_coef"]
         rad.degree = rad.coef.shape[1] - 1
@@ -477,11 +488,11 @@ def _load(params: RobotParams, path: Path, shape: ShapeModel) -> ShapeSurrogate:
                        zip(z[f"{name}_box"], z[f"{name}_coef"], z[f"{name}_err"], strict=True)]
             setattr(sur, name, Chart(tuple(z[f"{name}_bounds"]), sur.degree, patches))
         r = z["report"]
-        n = len(OUTPUTS)
+        n = len(names)
         sur.report = SurrogateReport(sur.tol_cm,
-                                     {k: float(v) for k, v in zip(OUTPUTS, r[:n], strict=True)},
+                                     {k: float(v) for k, v in zip(names, r[:n], strict=True)},
                                      {k: float(v) for k, v in
-                                      zip(OUTPUTS, r[n:2 * n], strict=True)},
+                                      zip(names, r[n:2 * n], strict=True)},
                                      len(sur.square.patches) + len(sur.band.patches),
                                      int(r[-1]))
     return sur
@@ -492,13 +503,23 @@ def load_surrogate(params: RobotParams, tol_cm: float = 1e-9, degree: int = 14,
     """The surrogate for `params` at `tol_cm`, from the disk cache when present; a new one is
     built, validated (its measured bound must be <= tol_cm) and cached."""
     shape = ShapeModel.of(params)
-    path = _cache_path(params, tol_cm, degree)
+    return load_or_build(ShapeSurrogate, params, tol_cm, degree, use_cache, progress,
+                         shape=shape)
+
+
+def load_or_build(cls, params: RobotParams, tol_cm: float, degree: int, use_cache: bool = True,
+                  progress=None, tag: str = "", **attrs):
+    """A surrogate of class `cls` (constructor cls(params, tol_cm, degree, progress=...,
+    **attrs)) from the disk cache under `tag`, or built, validated and cached."""
+    path = _cache_path(cls, params, tol_cm, degree, tag)
     if use_cache and path.exists():
         try:
-            return _load(params, path, shape)
+            rest = {k: v for k, v in attrs.items() if k != "shape"}
+            return _load(cls, params, path, attrs.get("shape") or ShapeModel.of(params),
+                         **rest)
         except (OSError, KeyError, ValueError) as exc:
             log.warning("ignoring unreadable surrogate cache %s: %s", path, exc)
-    sur = ShapeSurrogate(params, tol_cm, degree, shape=shape, progress=progress)
+    sur = cls(params, tol_cm, degree, progress=progress, **attrs)
     rep = sur.validate()
     worst = max(rep.max_error_cm.values())
     if worst > tol_cm:
