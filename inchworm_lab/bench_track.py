@@ -14,7 +14,7 @@ import time
 import cv2
 import numpy as np
 
-from .camera.markers import MarkerSpec, detect
+from .camera.markers import MarkerSpec, detect, detect_windows
 from .camera.scene import SceneCamera, SceneStyle, render
 from .model.params import RobotParams
 from .model.shape_fit import ShapeFitter
@@ -72,6 +72,7 @@ def track_rows(quick: bool = False) -> list[dict]:
         spec = MarkerSpec(brightness=160, max_area_px=int(400 * (focal / 900) ** 2),
                           min_area_px=6)
         marker_area = np.pi * (1.2 * focal / 300) ** 2
+        half = int(np.ceil(1.2 * focal / 300)) + 6  # marker radius + the tracker's margin
         blob = _blob_detector(marker_area)
         mm_per_px = cam.distance_mm / cam.focal_px
         for noise in (2.0, 5.0, 10.0):
@@ -88,7 +89,10 @@ def track_rows(quick: bool = False) -> list[dict]:
                            for (a, f), t in zip(states[:2], truths[:2], strict=True)])
             methods = {
                 "ours, full frame": lambda im, t, s=spec: detect(im, s).centres_px,
-                "ours, model ROI": lambda im, t, s=spec: detect(im, s, roi=_roi(t)).centres_px,
+                # windows around a prediction 1 px off the truth (a warm-started track's
+                # prediction from the previous frame errs by about that)
+                "ours, model ROI": lambda im, t, s=spec, h=half: detect_windows(
+                    im, s, t + _prediction_error(t), h)[0],
                 "OpenCV SimpleBlobDetector": lambda im, t, b=blob: np.array(
                     [k.pt for k in b.detect(im)]).reshape(-1, 2),
             }
@@ -175,10 +179,10 @@ def decode_vs_track(quick: bool = False) -> dict:
             "ratio": track / decode}
 
 
-def _roi(truth: np.ndarray, margin: int = 20):
-    lo = np.floor(truth.min(axis=0)) - margin
-    hi = np.ceil(truth.max(axis=0)) + margin
-    return int(lo[0]), int(lo[1]), int(hi[0] - lo[0]), int(hi[1] - lo[1])
+def _prediction_error(truth: np.ndarray) -> np.ndarray:
+    """A fixed 1 px offset in a direction that differs per marker."""
+    ang = np.arange(len(truth)) * 2.4
+    return np.column_stack([np.cos(ang), np.sin(ang)])
 
 
 def _trackpy(im, diameter):

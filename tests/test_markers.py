@@ -7,7 +7,7 @@ import cv2
 import numpy as np
 import pytest
 
-from inchworm_lab.camera.markers import MarkerSpec, detect
+from inchworm_lab.camera.markers import MarkerSpec, detect, detect_windows
 from inchworm_lab.cli import main
 
 FRAME = (Path(__file__).resolve().parents[2] / "shared" / "data" / "real" / "msoro-top-view"
@@ -76,3 +76,41 @@ def test_black_and_saturated_frames(value):
 def test_bad_colour_spec_is_a_clear_error():
     with pytest.raises(ValueError, match="use one of"):
         MarkerSpec.parse("purple-ish")
+
+
+def test_window_mode_equals_the_full_search():
+    """Per-marker windows around predictions give detect's centroids, in prediction order;
+    a marker whose blob is cut by its window, or absent, is reported not found."""
+    rng = np.random.default_rng(4)
+    truth = np.column_stack([np.linspace(30, 290, 7), 120 + rng.uniform(-20, 20, 7)])
+    img = _spots(truth, noise=3.0)
+    spec = MarkerSpec(brightness=90)
+    full = detect(img, spec).centres_px
+    pred = truth + rng.uniform(-1.5, 1.5, truth.shape)
+    px, found = detect_windows(img, spec, pred[::-1], half_px=8)
+    assert found.all()
+    np.testing.assert_allclose(px[::-1], full, atol=1e-9)
+    # the vectorised numpy path (taken for colour or blanked windows) agrees with the
+    # compiled grey one
+    far = ((1e4, 1e4, 1.0),)
+    px2, found2 = detect_windows(img[..., None].repeat(3, axis=2), spec, pred[::-1],
+                                 half_px=8, blank=far)
+    assert found2.all()
+    np.testing.assert_allclose(px2, px, atol=1e-9)
+    # a prediction 6 px off: the spot touches its 8-px window's edge -> not found
+    off = pred.copy()
+    off[2, 0] += 6.0
+    px, found = detect_windows(img, spec, off, half_px=8)
+    assert not found[2] and np.isnan(px[2]).all() and found[[0, 1, 3, 4, 5, 6]].all()
+    # a window over empty background, and one over the image border
+    px, found = detect_windows(img, spec, np.array([[160.0, 20.0], [2.0, 2.0]]), half_px=8)
+    assert not found.any()
+    # a blanked disc (an LED) hides the marker under it
+    px, found = detect_windows(img, spec, pred, half_px=8, blank=((*truth[3], 6.0),))
+    assert not found[3] and found[[0, 1, 2, 4, 5, 6]].all()
+
+
+def test_blanked_discs_are_not_markers():
+    truth = np.array([[100.3, 80.7], [200.6, 150.2]])
+    det = detect(_spots(truth), MarkerSpec(brightness=90), blank=((200.6, 150.2, 7.0),))
+    assert det.count == 1 and np.allclose(det.centres_px[0], truth[0], atol=0.1)

@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
+from numba import njit
 
 #: named HSV ranges (OpenCV: H in 0..179, S and V in 0..255); red wraps around H = 0
 PRESETS: dict[str, list[tuple[tuple[int, int, int], tuple[int, int, int]]]] = {
@@ -99,9 +100,24 @@ def _weights(box: np.ndarray, spec: MarkerSpec) -> np.ndarray:
     return hsv[..., 1].astype(np.float32) * hsv[..., 2].astype(np.float32) / 255.0
 
 
-def detect(image: np.ndarray, spec: MarkerSpec, roi: tuple[int, int, int, int] | None = None
-           ) -> Detection:
-    """Markers in `image` (BGR or grey), optionally only inside roi = (x, y, w, h)."""
+def _blank(image: np.ndarray, x0: int, y0: int, discs) -> np.ndarray:
+    """`image` (a view at offset x0, y0) with the discs (x, y, r) that touch it set to 0, on a
+    copy only when one does (LED discs are not markers)."""
+    h, w = image.shape[:2]
+    hit = [(x - x0, y - y0, r) for x, y, r in discs
+           if -r <= x - x0 < w + r and -r <= y - y0 < h + r]
+    if not hit:
+        return image
+    image = image.copy()
+    for x, y, r in hit:
+        cv2.circle(image, (int(round(x)), int(round(y))), int(round(r)), 0, -1)
+    return image
+
+
+def detect(image: np.ndarray, spec: MarkerSpec, roi: tuple[int, int, int, int] | None = None,
+           blank: tuple = ()) -> Detection:
+    """Markers in `image` (BGR or grey), optionally only inside roi = (x, y, w, h); `blank`
+    discs (x, y, r), e.g. the sync LEDs, are ignored."""
     if image is None or image.size == 0:
         raise ValueError("empty image")
     x0 = y0 = 0
@@ -109,18 +125,23 @@ def detect(image: np.ndarray, spec: MarkerSpec, roi: tuple[int, int, int, int] |
         x0, y0, w, h = (int(v) for v in roi)
         x0, y0 = max(x0, 0), max(y0, 0)
         image = image[y0:y0 + h, x0:x0 + w]
+    image = _blank(image, x0, y0, blank)
     mask = candidate_mask(image, spec)
     # external contours: ~25x faster than connectedComponentsWithStats here; each blob's
     # pixels are its filled contour (a hole inside a blob counts as part of it)
     contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    boxes = [cv2.boundingRect(cnt) for cnt in contours]
     centres, areas, rejected = [], [], []
-    for cnt in contours:
-        x, y, w, h = cv2.boundingRect(cnt)
+    for i, (cnt, (x, y, w, h)) in enumerate(zip(contours, boxes, strict=True)):
         box = (slice(y, y + h), slice(x, x + w))
-        sel = np.zeros((h, w), np.uint8)
-        cv2.drawContours(sel, [cnt], -1, 1, -1, offset=(-x, -y))
-        sel &= mask[box]
-        area = int(sel.sum())
+        sel = mask[box]
+        if any(j != i and x < bx + bw and bx < x + w and y < by + bh and by < y + h
+               for j, (bx, by, bw, bh) in enumerate(boxes)):
+            # another blob reaches into this box: keep this blob's own pixels only
+            own = np.zeros((h, w), np.uint8)
+            cv2.drawContours(own, [cnt], -1, 1, -1, offset=(-x, -y))
+            sel = sel & own
+        area = cv2.countNonZero(sel)
         elong = max(w, h) / max(min(w, h), 1)
         reason = None
         if area < spec.min_area_px:
@@ -131,11 +152,9 @@ def detect(image: np.ndarray, spec: MarkerSpec, roi: tuple[int, int, int, int] |
             reason = f"elongated ({elong:.1f} > {spec.max_elongation})"
         if reason and area < 2:
             continue  # single noisy pixels are not worth listing
-        wts = _weights(image[box], spec) * sel
-        total = float(wts.sum())
-        if total > 0:
-            cx = float(wts.sum(axis=0) @ np.arange(x, x + w)) / total + x0
-            cy = float(wts.sum(axis=1) @ np.arange(y, y + h)) / total + y0
+        m = cv2.moments(_weights(image[box], spec) * sel)
+        if m["m00"] > 0:
+            cx, cy = m["m10"] / m["m00"] + x + x0, m["m01"] / m["m00"] + y + y0
         else:
             cx, cy = x + (w - 1) / 2 + x0, y + (h - 1) / 2 + y0
         if reason:
@@ -146,6 +165,101 @@ def detect(image: np.ndarray, spec: MarkerSpec, roi: tuple[int, int, int, int] |
     c = np.array(centres, float).reshape(-1, 2)
     order = np.lexsort((c[:, 1], c[:, 0])) if c.size else np.arange(0)
     return Detection(c[order], np.array(areas, float)[order], rejected)
+
+
+def detect_windows(image: np.ndarray, spec: MarkerSpec, predicted_px: np.ndarray,
+                   half_px: int, blank: tuple = ()) -> tuple[np.ndarray, np.ndarray]:
+    """The model-predicted region-of-interest mode: each marker looked for only in a
+    (2 half + 1)^2 window around its predicted centre, all windows in one vectorised pass.
+
+    Returns centres (K, 2), in the predictions' order, and a (K,) bool `found`. A marker is not
+    found (its row NaN) when its window holds fewer than min_area_px candidate pixels, or when
+    candidate pixels touch the window's edge (the marker may be cut off, or a neighbour
+    reaches in): the caller then falls back to `detect` on a larger region. Same
+    intensity-weighted centroid as `detect`.
+    """
+    pred = np.asarray(predicted_px, float).reshape(-1, 2)
+    k = len(pred)
+    out = np.full((k, 2), np.nan)
+    h_img, w_img = image.shape[:2]
+    corner = np.round(pred).astype(int) - half_px
+    size = 2 * half_px + 1
+    # only the discs that reach into some window matter
+    blank = tuple((x, y, r) for x, y, r in blank
+                  if np.any((corner[:, 0] - r <= x) & (x < corner[:, 0] + size + r)
+                            & (corner[:, 1] - r <= y) & (y < corner[:, 1] + size + r)))
+    if image.ndim == 2 and not blank and image.dtype == np.uint8:  # grey: one compiled pass
+        thr = 128 if spec.brightness is None else spec.brightness
+        found = _windows_grey(image, np.ascontiguousarray(corner, dtype=np.int64), size, thr,
+                              spec.min_area_px, spec.max_area_px, out)
+        return out, found
+    inside = ((corner[:, 0] >= 0) & (corner[:, 1] >= 0) & (corner[:, 0] + size <= w_img)
+              & (corner[:, 1] + size <= h_img))
+    if not inside.any():
+        return out, np.zeros(k, bool)
+    c = corner[inside]
+    r = np.arange(size)
+    ys = c[:, 1, None, None] + r[None, :, None]
+    xs = c[:, 0, None, None] + r[None, None, :]
+    win = image[ys, xs]  # (n, size, size) or (n, size, size, 3)
+    if blank:
+        win = win.copy()
+        for x, y, rad in blank:
+            win[((xs - x) ** 2 + (ys - y) ** 2) <= rad * rad] = 0
+    mask = candidate_mask(win.reshape(-1, size, *win.shape[3:]) if win.ndim == 4 else
+                          win.reshape(-1, size), spec).reshape(win.shape[:3]).astype(bool)
+    wts = _weights(win.reshape(-1, size, *win.shape[3:]) if win.ndim == 4 else
+                   win.reshape(-1, size), spec).reshape(win.shape[:3]) * mask
+    area = mask.sum(axis=(1, 2))
+    edge = (mask[:, 0].any(axis=1) | mask[:, -1].any(axis=1) | mask[:, :, 0].any(axis=1)
+            | mask[:, :, -1].any(axis=1))
+    total = wts.sum(axis=(1, 2))
+    good = (area >= spec.min_area_px) & (area <= spec.max_area_px) & ~edge & (total > 0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cx = (wts.sum(axis=1) @ r) / total + c[:, 0]
+        cy = (wts.sum(axis=2) @ r) / total + c[:, 1]
+    idx = np.flatnonzero(inside)[good]
+    out[idx, 0], out[idx, 1] = cx[good], cy[good]
+    found = np.zeros(k, bool)
+    found[idx] = True
+    return out, found
+
+
+@njit(cache=True)
+def _windows_grey(image, corner, size, thr, min_area, max_area, out):
+    """detect_windows for a grey uint8 image and a brightness threshold, one loop per window:
+    mask = pixel >= thr, weight = (pixel - thr / 2) on the mask; rows of out are filled for
+    the markers found."""
+    k = corner.shape[0]
+    found = np.zeros(k, dtype=np.bool_)
+    h_img, w_img = image.shape
+    half_thr = 0.5 * thr
+    for i in range(k):
+        x0, y0 = corner[i, 0], corner[i, 1]
+        if x0 < 0 or y0 < 0 or x0 + size > w_img or y0 + size > h_img:
+            continue
+        area = 0
+        edge = False
+        tw = 0.0
+        sx = 0.0
+        sy = 0.0
+        for r in range(size):
+            for c in range(size):
+                v = image[y0 + r, x0 + c]
+                if v >= thr:
+                    area += 1
+                    if r == 0 or c == 0 or r == size - 1 or c == size - 1:
+                        edge = True
+                    wv = v - half_thr
+                    tw += wv
+                    sx += wv * c
+                    sy += wv * r
+        if edge or area < min_area or area > max_area or tw <= 0.0:
+            continue
+        out[i, 0] = sx / tw + x0
+        out[i, 1] = sy / tw + y0
+        found[i] = True
+    return found
 
 
 def draw_overlay(image: np.ndarray, det: Detection) -> np.ndarray:

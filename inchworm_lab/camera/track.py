@@ -16,7 +16,7 @@ from scipy.optimize import linear_sum_assignment
 
 from ..model.shape_fit import FitResult, ShapeFitter
 from .calibration import CameraCalibration
-from .markers import MarkerSpec, detect
+from .markers import MarkerSpec, detect, detect_windows
 
 
 @dataclass
@@ -25,6 +25,8 @@ class TrackConfig:
     n_markers: int = 7
     gate_px: float = 12.0
     roi_margin_px: int = 25
+    #: per-marker windows (the model-ROI mode): half size = marker radius + this margin
+    window_margin_px: int = 6
     leds_px: tuple = ()             # ((x, y, r), ...) LED discs, left then right
     led_threshold: float = 128.0
 
@@ -44,44 +46,62 @@ class Tracker:
         self.fitter, self.cal, self.cfg = fitter, calibration, config
         self.last_px: np.ndarray | None = None
         self.last_fit: FitResult | None = None
-        self._led_masks: list[np.ndarray] = []
+        self._radius_px = 0.0  # the markers' radius from their last detected areas
+        self._led_boxes: list = []
 
-    def _leds(self, frame: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """LED mean levels, and the frame with the LED discs blanked for marker detection."""
+    def _leds(self, frame: np.ndarray) -> np.ndarray:
+        """Mean brightness in each LED disc (from the disc's bounding box only)."""
         if not self.cfg.leds_px:
-            return np.zeros(0), frame
-        if not self._led_masks or self._led_masks[0].shape != frame.shape[:2]:
-            self._led_masks = []
+            return np.zeros(0)
+        if not self._led_boxes or self._led_boxes[0][0] != frame.shape[:2]:
+            self._led_boxes = []
             for x, y, r in self.cfg.leds_px:
-                m = np.zeros(frame.shape[:2], np.uint8)
-                cv2.circle(m, (int(round(x)), int(round(y))), int(round(r)), 1, -1)
-                self._led_masks.append(m.astype(bool))
-        levels = np.array([float(frame[m].mean()) for m in self._led_masks])
-        clean = frame.copy()
-        for m in self._led_masks:
-            clean[m] = 0
-        return levels, clean
+                x0, y0 = max(int(np.floor(x - r)), 0), max(int(np.floor(y - r)), 0)
+                x1, y1 = int(np.ceil(x + r)) + 1, int(np.ceil(y + r)) + 1
+                yy, xx = np.mgrid[y0:y1, x0:x1]
+                disc = (xx - x) ** 2 + (yy - y) ** 2 <= r * r
+                self._led_boxes.append((frame.shape[:2], (slice(y0, y1), slice(x0, x1)),
+                                        disc))
+        return np.array([float(frame[box][disc[:frame[box].shape[0], :frame[box].shape[1]]]
+                               .mean()) for _, box, disc in self._led_boxes])
+
+    def _detect(self, frame: np.ndarray) -> tuple[np.ndarray | None, object]:
+        """Markers in identity order from per-marker windows around the last positions when
+        all are found there; else a Detection from the markers' bounding box, or the whole
+        frame when that misses some."""
+        k, blank = self.cfg.n_markers, self.cfg.leds_px
+        if self.last_px is None or not np.all(np.isfinite(self.last_px)):
+            return None, detect(frame, self.cfg.spec, blank=blank)
+        if self._radius_px > 0:
+            half = int(np.ceil(self._radius_px)) + self.cfg.window_margin_px
+            px, found = detect_windows(frame, self.cfg.spec, self.last_px, half, blank=blank)
+            if found.all() and np.min(np.diff(px[:, 0])) > 1.0:
+                return px, None
+        lo = np.floor(self.last_px.min(axis=0)) - self.cfg.roi_margin_px
+        hi = np.ceil(self.last_px.max(axis=0)) + self.cfg.roi_margin_px
+        roi = (int(lo[0]), int(lo[1]), int(hi[0] - lo[0]), int(hi[1] - lo[1]))
+        det = detect(frame, self.cfg.spec, roi=roi, blank=blank)
+        if det.count < k:  # lost something: look at the whole frame
+            det = detect(frame, self.cfg.spec, blank=blank)
+        return None, det
 
     def step(self, frame: np.ndarray, t_s: float) -> FrameResult:
         k = self.cfg.n_markers
-        levels, clean = self._leds(frame)
-        roi = None
-        if self.last_px is not None and np.all(np.isfinite(self.last_px)):
-            lo = np.floor(self.last_px.min(axis=0)) - self.cfg.roi_margin_px
-            hi = np.ceil(self.last_px.max(axis=0)) + self.cfg.roi_margin_px
-            roi = (int(lo[0]), int(lo[1]), int(hi[0] - lo[0]), int(hi[1] - lo[1]))
-        det = detect(clean, self.cfg.spec, roi=roi)
-        if roi is not None and det.count < k:  # lost something: look at the whole frame
-            det = detect(clean, self.cfg.spec)
-        px = np.full((k, 2), np.nan)
+        levels = self._leds(frame)
+        px, det = self._detect(frame)
         notes = []
-        if det.count == k:
+        if px is not None:
+            pass  # found in their own windows: identity from the prediction
+        elif det.count == k:
             # all seen: the order along x is the order along the body (a side view of the
             # inchworm never folds back in x), valid even across an instantaneous step
             px = det.centres_px[np.argsort(det.centres_px[:, 0])]
+            self._radius_px = float(np.sqrt(np.max(det.areas_px) / np.pi))
         elif self.last_px is None:
+            px = np.full((k, 2), np.nan)
             notes.append(f"{det.count} of {k} markers before the first complete frame")
         else:
+            px = np.full((k, 2), np.nan)
             ref = self.last_px.copy()
             if self.last_fit is not None and self.last_fit.ok:
                 pred = self._predicted_px(self.last_fit)
