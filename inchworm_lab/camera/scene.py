@@ -103,9 +103,12 @@ def render(fitter: ShapeFitter, cam: SceneCamera, style: SceneStyle, a_left: flo
     cv2.line(img, tuple(int(v) for v in ground[0]), tuple(int(v) for v in ground[1]),
              style.body * 0.6, ss, cv2.LINE_AA, shift=4)  # the ground line
     markers_mm = fitter.body_points_mm(a_left, a_right) + [foot_x_mm, 0.0]
-    truth = cam.project(markers_mm)
+    drawn = px(markers_mm)
+    # the truth is the centre of each disc as drawn (fixed point, 1/64 px), not the projection
+    # it was rounded from
+    truth = (drawn / 16.0 - 0.5 * (ss - 1)) / ss
     r = int(round(style.marker_radius_mm * scale_px * 16))
-    for p in px(markers_mm):
+    for p in drawn:
         cv2.circle(img, tuple(int(v) for v in p), r, style.marker, -1, cv2.LINE_AA, shift=4)
     for on, xz in zip(leds, style.led_xz_mm, strict=True):
         if on:
