@@ -80,6 +80,35 @@ def slope(s, al, ar, d, k):
     return height_slope(s, al, ar, d, k)[1]
 
 
+@njit(cache=True, inline="always")
+def _ab_point(a, b, fa, fb, slow):
+    """The next Anderson-Bjorck point on [a, b] (f(a) < 0 < f(b)): regula falsi, or the
+    midpoint when that leaves the bracket or after three steps that did not halve it."""
+    xn = b - fb * (b - a) / (fb - fa)
+    if not (a < xn < b) or slow >= 3:
+        xn = 0.5 * (a + b)
+    return xn
+
+
+@njit(cache=True, inline="always")
+def _ab_update(a, b, fa, fb, side, slow, xn, fn):
+    """The bracket after f(xn) = fn: the end of fn's sign moves to xn; when the same end
+    moves twice in a row the other end's value is scaled (Anderson-Bjorck)."""
+    w = b - a
+    if fn > 0:
+        m = 1.0 - fn / fb
+        if side == 1:
+            fa *= m if (m > 0 and math.isfinite(m)) else 0.5
+        b, fb, side = xn, fn, 1
+    elif fn < 0:
+        m = 1.0 - fn / fa
+        if side == -1:
+            fb *= m if (m > 0 and math.isfinite(m)) else 0.5
+        a, fa, side = xn, fn, -1
+    slow = slow + 1 if b - a > 0.5 * w else 0
+    return a, b, fa, fb, side, slow
+
+
 @njit(cache=True)
 def _critical_point(a, b, fa, fb, al, ar, d, k, flip, xtol):
     """Root of f' (negated when flip) on [a, b] with fa <= 0 <= fb: Anderson-Bjorck regula
@@ -90,25 +119,12 @@ def _critical_point(a, b, fa, fb, al, ar, d, k, flip, xtol):
         return x
     side, slow = 0, 0
     for _ in range(200):
-        xn = b - fb * (b - a) / (fb - fa)
-        if not (a < xn < b) or slow >= 3:
-            xn = 0.5 * (a + b)
+        xn = _ab_point(a, b, fa, fb, slow)
         fn = slope(xn, al, ar, d, k)
         if flip:
             fn = -fn
         x = xn
-        w = b - a
-        if fn > 0:
-            m = 1.0 - fn / fb
-            if side == 1:
-                fa *= m if (m > 0 and math.isfinite(m)) else 0.5
-            b, fb, side = xn, fn, 1
-        elif fn < 0:
-            m = 1.0 - fn / fa
-            if side == -1:
-                fb *= m if (m > 0 and math.isfinite(m)) else 0.5
-            a, fa, side = xn, fn, -1
-        slow = slow + 1 if b - a > 0.5 * w else 0
+        a, b, fa, fb, side, slow = _ab_update(a, b, fa, fb, side, slow, xn, fn)
         if abs(fn) <= 0.25 * xtol or b - a <= xtol + 4.0 * EPS * abs(xn):
             return x
     raise RuntimeError("contact root bracketing did not converge")
@@ -708,9 +724,7 @@ def switch_points(S, k, a0, a1, n_scan, tol):
                 ok = True
                 tracked = False  # buf holds the crossings of the last probe, of m_lo of them
                 for _ in range(100):
-                    xn = b - fb * (b - a) / (fb - fa)
-                    if not (a < xn < b) or slow >= 3:
-                        xn = 0.5 * (a + b)
+                    xn = _ab_point(a, b, fa, fb, slow)
                     if tracked:  # same topology as the last probe: track its crossings
                         al_x = max(a0l + xn * dal, 0.0)
                         ar_x = max(a0r + xn * dar, 0.0)
@@ -727,20 +741,9 @@ def switch_points(S, k, a0, a1, n_scan, tol):
                     fn = sgn * ev[e]
                     step = abs(xn - x)
                     x = xn
-                    width = b - a
-                    if fn > 0:
-                        mm = 1.0 - fn / fb
-                        if side == 1:
-                            fa *= mm if (mm > 0 and math.isfinite(mm)) else 0.5
-                        b, fb, side = xn, fn, 1
-                    elif fn < 0:
-                        mm = 1.0 - fn / fa
-                        if side == -1:
-                            fb *= mm if (mm > 0 and math.isfinite(mm)) else 0.5
-                        a, fa, side = xn, fn, -1
-                    else:
+                    if fn == 0.0:
                         break
-                    slow = slow + 1 if b - a > 0.5 * width else 0
+                    a, b, fa, fb, side, slow = _ab_update(a, b, fa, fb, side, slow, xn, fn)
                     if b - a <= tol or step < 0.25 * tol:
                         break
                 if ok:
