@@ -143,7 +143,8 @@ def track_rows(quick: bool = False) -> list[dict]:
 
 def decode_vs_track(quick: bool = False) -> dict:
     """A 1080p MJPG video of the simulated scene; the bare decode rate and the offline track
-    rate over the same file, in the same run."""
+    rate over the same file, in the same run, each the best of three alternating passes
+    (after a tracker has run once, so that loading the compiled kernels is not counted)."""
     import tempfile
     from pathlib import Path
 
@@ -167,14 +168,22 @@ def decode_vs_track(quick: bool = False) -> dict:
                             rng=rng)
             writer.write(img)
         writer.release()
-        t0 = time.perf_counter()
-        count = sum(1 for _ in frames(path))
-        decode = count / (time.perf_counter() - t0)
-        tracker = Tracker(fitter, cam.calibration(),
-                          TrackConfig(MarkerSpec(brightness=160, max_area_px=4000)))
-        t0 = time.perf_counter()
-        ok = sum(tracker.step(img, t).fit.ok for t, img in frames(path))
-        track = count / (time.perf_counter() - t0)
+        config = TrackConfig(MarkerSpec(brightness=160, max_area_px=4000))
+        warm = Tracker(fitter, cam.calibration(), config)  # loads the compiled kernels once
+        for i, (t, img) in enumerate(frames(path)):
+            warm.step(img, t)  # the first frame searches and fits cold, the next warm
+            if i == 3:
+                break
+        # decode and track passes alternate; the best of three of each (the machine is shared)
+        decode = track = 0.0
+        for _ in range(3):
+            t0 = time.perf_counter()
+            count = sum(1 for _ in frames(path))
+            decode = max(decode, count / (time.perf_counter() - t0))
+            tracker = Tracker(fitter, cam.calibration(), config)
+            t0 = time.perf_counter()
+            ok = sum(tracker.step(img, t).fit.ok for t, img in frames(path))
+            track = max(track, count / (time.perf_counter() - t0))
     return {"frames": count, "decode_fps": decode, "track_fps": track, "fits_ok": int(ok),
             "ratio": track / decode}
 

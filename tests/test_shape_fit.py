@@ -81,19 +81,22 @@ def test_marker_surrogate_meets_its_bound(fitter):
     assert err <= MARKER_TOL_CM
 
 
-def test_compiled_warm_fit_finds_the_least_squares_optimum(fitter):
-    """The compiled Levenberg-Marquardt from a nearby guess and scipy's least_squares from a
-    cold start reach the same minimum of the same residuals."""
+def test_compiled_fit_finds_the_least_squares_optimum(fitter):
+    """The compiled Levenberg-Marquardt, from a cold start and from a nearby guess, and scipy's
+    least_squares on the same residuals reach the same minimum."""
+    from scipy.optimize import least_squares
     rng = np.random.default_rng(8)
     truth = np.array([0.55, 0.35, 80.0, 20.0, 0.03])
     meas = fitter.model_mm(truth) + rng.normal(0, 0.1, (7, 2))
+    ref = least_squares(lambda p: (fitter.model_mm(p) - meas).ravel(), truth, xtol=1e-12,
+                        ftol=1e-14, x_scale=[0.1, 0.1, 1.0, 1.0, 0.01])
     cold = fitter.fit(meas)
     guess = fitter.fit(fitter.model_mm(truth + [0.02, -0.02, 0.5, -0.5, 0.01]))
     warm = fitter.fit(meas, guess=guess)
-    assert cold.ok and warm.ok
-    np.testing.assert_allclose([warm.a_left, warm.a_right, *warm.pose],
-                               [cold.a_left, cold.a_right, *cold.pose], atol=1e-6)
-    assert warm.residual_rms_mm == pytest.approx(cold.residual_rms_mm, rel=1e-6)
+    for res in (cold, warm):
+        assert res.ok
+        np.testing.assert_allclose([res.a_left, res.a_right, *res.pose], ref.x, atol=1e-6)
+        assert res.residual_rms_mm == pytest.approx(np.sqrt(np.mean(ref.fun ** 2)), rel=1e-6)
     np.testing.assert_allclose(warm.covariance, cold.covariance, rtol=1e-3, atol=1e-12)
 
 

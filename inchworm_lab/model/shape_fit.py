@@ -5,11 +5,12 @@ Model: the markers sit at fixed arclength fractions u_k of the body (calibrated;
 equally spaced from foot to foot). A marker at arclength s = u L lies at (sigma(s), f(sigma(s)))
 in the left-foot frame, where sigma(s) inverts the cumulative arclength; the frame is placed in
 the image plane (mm) by a rotation theta and a translation (x0, y0). Unknowns
-p = (A_L, A_R, x0, y0, theta), solved by scipy.optimize.least_squares (bounded A >= 0) from a
-cold start, and by a compiled Levenberg-Marquardt loop from the previous frame's solution
-when there is one (kernels.marker_fit; it falls back to least_squares if it does not
-converge). The covariance (J^T J)^-1 s^2 is also the Cramér-Rao bound for isotropic Gaussian
-marker noise of variance s^2, which the tests check the fit attains.
+p = (A_L, A_R, x0, y0, theta), solved by a compiled Levenberg-Marquardt loop
+(kernels.marker_fit) from the previous frame's solution when there is one, else from a flat
+body laid along the first and last markers; when that does not converge, by
+scipy.optimize.least_squares (bounded A >= 0) from the same start. The covariance
+(J^T J)^-1 s^2 is also the Cramér-Rao bound for isotropic Gaussian marker noise of variance
+s^2, which the tests check the fit attains.
 
 Reference marker positions (`body_points_many`, `marker_body_points_cm`): Simpson's rule of
 sqrt(1 + f'^2) on GRID points graded towards the bump ends, inverted by cubic Hermite
@@ -187,6 +188,11 @@ class ShapeFitter:
             v = meas[seen][-1] - meas[seen][0]
             p0 = np.array([0.2 * self.params.a_max_cm, 0.2 * self.params.a_max_cm,
                            *first, np.arctan2(v[1], v[0])])
+            # the compiled Levenberg-Marquardt usually gets there from this start too; the
+            # bounded trust-region solver below is the fallback
+            fast = self._fit_warm(meas, seen, p0, max_iter=60)
+            if fast is not None and fast.ok:
+                return fast
         t_max = float(self.shape.boundary_scale(1.0, 1.0)[0]) * 2.0
 
         def resid(p):
@@ -212,9 +218,8 @@ class ShapeFitter:
 
     def _fit_warm(self, meas: np.ndarray, seen: np.ndarray, p: np.ndarray,
                   max_iter: int = 12) -> FitResult | None:
-        """Levenberg-Marquardt from the previous frame's solution (compiled,
-        kernels.marker_fit); None to fall back to the global least_squares (no convergence,
-        or A leaving the feasible region)."""
+        """Levenberg-Marquardt from p (compiled, kernels.marker_fit); None to fall back to
+        the bounded least_squares (no convergence, or A leaving the feasible region)."""
         n = int(seen.sum())
         p = np.array(p, dtype=float)
         model = np.empty((len(self.fractions), 2))
