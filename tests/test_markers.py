@@ -114,3 +114,29 @@ def test_blanked_discs_are_not_markers():
     truth = np.array([[100.3, 80.7], [200.6, 150.2]])
     det = detect(_spots(truth), MarkerSpec(brightness=90), blank=((200.6, 150.2, 7.0),))
     assert det.count == 1 and np.allclose(det.centres_px[0], truth[0], atol=0.1)
+
+
+def _exact_disc(cx, cy, r=4.0, ss=16, shape=(40, 40), fg=235.0, bg=25.0):
+    """A disc rendered by exact area sampling (16x16 subsamples per pixel), 8-bit."""
+    h, w = shape
+    yy, xx = (np.mgrid[0:h * ss, 0:w * ss] + 0.5) / ss - 0.5
+    img = np.where((xx - cx) ** 2 + (yy - cy) ** 2 <= r * r, fg, bg)
+    return np.clip(np.round(img.reshape(h, ss, w, ss).mean(axis=(1, 3))), 0, 255).astype(np.uint8)
+
+
+def test_background_subtracted_refinement_removes_threshold_bias():
+    """The thresholded centroid of an anti-aliased disc errs by ~0.07 px with the sub-pixel
+    phase; the background-subtracted refinement brings it under 0.03 px (both paths)."""
+    rng = np.random.default_rng(0)
+    errs, win_errs = [], []
+    for _ in range(30):
+        c = 20 + rng.uniform(-0.5, 0.5, 2)
+        img = _exact_disc(*c)
+        det = detect(img, MarkerSpec(brightness=160))
+        assert det.count == 1
+        errs.append(det.centres_px[0] - c)
+        px, found = detect_windows(img, MarkerSpec(brightness=160), c[None] + 0.7, half_px=9)
+        assert found[0]
+        win_errs.append(px[0] - c)
+    for e in (errs, win_errs):
+        assert np.sqrt(np.mean(np.sum(np.square(e), axis=1))) < 0.03

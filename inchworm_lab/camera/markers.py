@@ -6,6 +6,7 @@ of the top-left pixel at (0, 0)).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import cv2
@@ -89,6 +90,61 @@ def candidate_mask(image: np.ndarray, spec: MarkerSpec) -> np.ndarray:
     return (mask > 0).astype(np.uint8)
 
 
+def _intensity(box: np.ndarray, spec: MarkerSpec) -> np.ndarray:
+    """What a marker adds to: grey level for grey markers, saturation x value for colour."""
+    if spec.brightness is not None or box.ndim == 2:
+        gray = box if box.ndim == 2 else cv2.cvtColor(box, cv2.COLOR_BGR2GRAY)
+        return gray.astype(np.float32)
+    hsv = cv2.cvtColor(box, cv2.COLOR_BGR2HSV)
+    return hsv[..., 1].astype(np.float32) * hsv[..., 2].astype(np.float32) / 255.0
+
+
+#: refinement: window radius = blob radius + this, background ring this much wider (px)
+REFINE_PAD_PX, RING_PX = 0.5, 1.0
+
+
+@njit(cache=True)
+def _refine(img, cx, cy, r, iters):
+    """The centroid of (I - B)+ over the disc of radius r around (cx, cy), B the median of
+    the ring r < d <= r + RING_PX, re-centred `iters` times. The thresholded centroid leans
+    towards whichever side of the marker's anti-aliased edge is brighter (and loses the
+    edge's faint half to the threshold); subtracting the surround and keeping the whole edge
+    removes most of that. Unchanged where the ring leaves the image."""
+    h, w = img.shape[0], img.shape[1]
+    ro = r + RING_PX
+    ring = np.empty(int(4 * (ro + 2) * (ro + 2)) + 8)
+    for _ in range(iters):
+        x0, x1 = int(math.floor(cx - ro)), int(math.ceil(cx + ro))
+        y0, y1 = int(math.floor(cy - ro)), int(math.ceil(cy + ro))
+        if x0 < 0 or y0 < 0 or x1 >= w or y1 >= h:
+            return cx, cy
+        n = 0
+        for y in range(y0, y1 + 1):
+            for x in range(x0, x1 + 1):
+                d2 = (x - cx) ** 2 + (y - cy) ** 2
+                if r * r < d2 <= ro * ro:
+                    ring[n] = img[y, x]
+                    n += 1
+        if n == 0:
+            return cx, cy
+        b = np.median(ring[:n])
+        tw = 0.0
+        sx = 0.0
+        sy = 0.0
+        for y in range(y0, y1 + 1):
+            for x in range(x0, x1 + 1):
+                if (x - cx) ** 2 + (y - cy) ** 2 <= r * r:
+                    v = img[y, x] - b
+                    if v > 0:
+                        tw += v
+                        sx += v * x
+                        sy += v * y
+        if tw <= 0:
+            return cx, cy
+        cx, cy = sx / tw, sy / tw
+    return cx, cy
+
+
 def _weights(box: np.ndarray, spec: MarkerSpec) -> np.ndarray:
     """Centroid weights of one blob's box: brightness above half the threshold for grey
     markers, saturation x value for colour markers."""
@@ -160,11 +216,23 @@ def detect(image: np.ndarray, spec: MarkerSpec, roi: tuple[int, int, int, int] |
         if reason:
             rejected.append({"centre_px": [cx, cy], "area_px": area, "reason": reason})
             continue
+        cx, cy = _refine_in(image, spec, cx - x0, cy - y0, area)
+        cx, cy = cx + x0, cy + y0
         centres.append((cx, cy))
         areas.append(area)
     c = np.array(centres, float).reshape(-1, 2)
     order = np.lexsort((c[:, 1], c[:, 0])) if c.size else np.arange(0)
     return Detection(c[order], np.array(areas, float)[order], rejected)
+
+
+def _refine_in(image: np.ndarray, spec: MarkerSpec, cx: float, cy: float, area: float):
+    """_refine on the intensity of the region of `image` around (cx, cy) it reads."""
+    r = float(np.sqrt(area / np.pi)) + REFINE_PAD_PX
+    m = int(np.ceil(r + RING_PX)) + 3
+    x0, y0 = max(int(cx) - m, 0), max(int(cy) - m, 0)
+    region = _intensity(image[y0:int(cy) + m + 1, x0:int(cx) + m + 1], spec)
+    rx, ry = _refine(region, cx - x0, cy - y0, r, 3)
+    return rx + x0, ry + y0
 
 
 def detect_windows(image: np.ndarray, spec: MarkerSpec, predicted_px: np.ndarray,
@@ -219,6 +287,12 @@ def detect_windows(image: np.ndarray, spec: MarkerSpec, predicted_px: np.ndarray
         cx = (wts.sum(axis=1) @ r) / total + c[:, 0]
         cy = (wts.sum(axis=2) @ r) / total + c[:, 1]
     idx = np.flatnonzero(inside)[good]
+    inten = _intensity(win.reshape(-1, size, *win.shape[3:]) if win.ndim == 4 else
+                       win.reshape(-1, size), spec).reshape(win.shape[:3])
+    for j in np.flatnonzero(good):
+        r = float(np.sqrt(area[j] / np.pi)) + REFINE_PAD_PX
+        cx[j], cy[j] = (v + o for v, o in zip(
+            _refine(inten[j], cx[j] - c[j, 0], cy[j] - c[j, 1], r, 3), c[j], strict=True))
     out[idx, 0], out[idx, 1] = cx[good], cy[good]
     found = np.zeros(k, bool)
     found[idx] = True
@@ -256,8 +330,8 @@ def _windows_grey(image, corner, size, thr, min_area, max_area, out):
                     sy += wv * r
         if edge or area < min_area or area > max_area or tw <= 0.0:
             continue
-        out[i, 0] = sx / tw + x0
-        out[i, 1] = sy / tw + y0
+        r = math.sqrt(area / math.pi) + REFINE_PAD_PX
+        out[i, 0], out[i, 1] = _refine(image, sx / tw + x0, sy / tw + y0, r, 3)
         found[i] = True
     return found
 
