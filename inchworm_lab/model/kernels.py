@@ -1,10 +1,19 @@
-"""Compiled (numba) per-shape kernels for the hot loops: the contact set and its friction.
+"""Compiled (numba) per-shape kernels for the model's hot loops.
 
 The contact search and the friction reduction are a few hundred scalar operations per shape
 with data-dependent branches (grid scan, critical points, root refinement); in numpy they cost
 a few ms of dispatch per call whatever the batch size, which put a quasi-static gait cycle at
-50 ms. Here each shape is one compiled loop. The algorithm is the one described in contact.py;
-its Python side only packs the parameters and unpacks the results.
+50 ms. Here each shape is one compiled loop; the Python modules pack parameters and unpack
+results. In order:
+
+* the shape f, f' of one body (as shape.ShapeModel), the contact crossings and the friction
+  row of one shape (contact.py describes the algorithm), and tracking the crossings of a
+  neighbouring shape;
+* the dynamic ODE right-hand side on one smooth piece (locomotion.Locomotion.dynamic);
+* one point of a Chebyshev-patch surrogate (surrogate.py) and its feasibility test;
+* the friction-switch search along gait legs and the shape-space fields at quadrature nodes
+  (locomotion.py);
+* the warm Levenberg-Marquardt A(t) fit on the marker surrogate (shape_fit.py).
 
 `consts` (float64 array, see `contact.kernel_consts`):
     0 sigma_min, 1 alpha, 2 beta, 3 1/B(alpha, beta), 4 f_GND, 5 mu_high, 6 mu_low, 7 c_min,
