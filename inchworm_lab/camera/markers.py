@@ -99,8 +99,10 @@ def _intensity(box: np.ndarray, spec: MarkerSpec) -> np.ndarray:
     return hsv[..., 1].astype(np.float32) * hsv[..., 2].astype(np.float32) / 255.0
 
 
-#: refinement: window radius = blob radius + this, background ring this much wider (px)
+#: refinement: window radius = blob radius + this, background ring this much wider (px), and
+#: how many times it re-centres
 REFINE_PAD_PX, RING_PX = 0.5, 1.0
+REFINE_ITERS = 2
 
 
 @njit(cache=True)
@@ -216,22 +218,34 @@ def detect(image: np.ndarray, spec: MarkerSpec, roi: tuple[int, int, int, int] |
         if reason:
             rejected.append({"centre_px": [cx, cy], "area_px": area, "reason": reason})
             continue
-        cx, cy = _refine_in(image, spec, cx - x0, cy - y0, area)
-        cx, cy = cx + x0, cy + y0
-        centres.append((cx, cy))
+        centres.append((cx - x0, cy - y0))
         areas.append(area)
     c = np.array(centres, float).reshape(-1, 2)
+    radii = np.sqrt(np.array(areas, float) / np.pi) + REFINE_PAD_PX
+    if image.ndim == 2 and image.dtype == np.uint8:
+        _refine_many(image, c, radii)  # one compiled pass over all blobs
+    else:
+        for i in range(len(c)):
+            c[i] = _refine_in(image, spec, c[i, 0], c[i, 1], radii[i])
+    c += (x0, y0)
     order = np.lexsort((c[:, 1], c[:, 0])) if c.size else np.arange(0)
     return Detection(c[order], np.array(areas, float)[order], rejected)
 
 
-def _refine_in(image: np.ndarray, spec: MarkerSpec, cx: float, cy: float, area: float):
+@njit(cache=True)
+def _refine_many(image, centres, radii):
+    """_refine of each centre (in place) on a grey image."""
+    for i in range(centres.shape[0]):
+        x, y = _refine(image, centres[i, 0], centres[i, 1], radii[i], REFINE_ITERS)
+        centres[i, 0], centres[i, 1] = x, y
+
+
+def _refine_in(image: np.ndarray, spec: MarkerSpec, cx: float, cy: float, r: float):
     """_refine on the intensity of the region of `image` around (cx, cy) it reads."""
-    r = float(np.sqrt(area / np.pi)) + REFINE_PAD_PX
     m = int(np.ceil(r + RING_PX)) + 3
     x0, y0 = max(int(cx) - m, 0), max(int(cy) - m, 0)
     region = _intensity(image[y0:int(cy) + m + 1, x0:int(cx) + m + 1], spec)
-    rx, ry = _refine(region, cx - x0, cy - y0, r, 3)
+    rx, ry = _refine(region, cx - x0, cy - y0, r, REFINE_ITERS)
     return rx + x0, ry + y0
 
 
@@ -291,8 +305,8 @@ def detect_windows(image: np.ndarray, spec: MarkerSpec, predicted_px: np.ndarray
                        win.reshape(-1, size), spec).reshape(win.shape[:3])
     for j in np.flatnonzero(good):
         r = float(np.sqrt(area[j] / np.pi)) + REFINE_PAD_PX
-        cx[j], cy[j] = (v + o for v, o in zip(
-            _refine(inten[j], cx[j] - c[j, 0], cy[j] - c[j, 1], r, 3), c[j], strict=True))
+        x, y = _refine(inten[j], cx[j] - c[j, 0], cy[j] - c[j, 1], r, REFINE_ITERS)
+        cx[j], cy[j] = x + c[j, 0], y + c[j, 1]
     out[idx, 0], out[idx, 1] = cx[good], cy[good]
     found = np.zeros(k, bool)
     found[idx] = True
@@ -331,7 +345,7 @@ def _windows_grey(image, corner, size, thr, min_area, max_area, out):
         if edge or area < min_area or area > max_area or tw <= 0.0:
             continue
         r = math.sqrt(area / math.pi) + REFINE_PAD_PX
-        out[i, 0], out[i, 1] = _refine(image, sx / tw + x0, sy / tw + y0, r, 3)
+        out[i, 0], out[i, 1] = _refine(image, sx / tw + x0, sy / tw + y0, r, REFINE_ITERS)
         found[i] = True
     return found
 
