@@ -9,6 +9,7 @@ Fisher information sum((dI/dx)^2) / sigma^2 over a window around the marker.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import cv2
@@ -87,11 +88,15 @@ def track_rows(quick: bool = False) -> list[dict]:
                 states.append((a, foot))
             crb = np.mean([_crb(fitter, cam, style, a, f, t, noise, mm_per_px)
                            for (a, f), t in zip(states[:2], truths[:2], strict=True)])
+            fast = dataclasses.replace(spec, refine=False)
             methods = {
-                "ours, full frame": lambda im, t, s=spec: detect(im, s).centres_px,
+                "ours, full frame": lambda im, t, s=fast: detect(im, s).centres_px,
+                "ours, full frame, refined": lambda im, t, s=spec: detect(im, s).centres_px,
                 # windows around a prediction 1 px off the truth (a warm-started track's
                 # prediction from the previous frame errs by about that)
-                "ours, model ROI": lambda im, t, s=spec, h=half: detect_windows(
+                "ours, model ROI": lambda im, t, s=fast, h=half: detect_windows(
+                    im, s, t + _prediction_error(t), h)[0],
+                "ours, model ROI, refined": lambda im, t, s=spec, h=half: detect_windows(
                     im, s, t + _prediction_error(t), h)[0],
                 "OpenCV SimpleBlobDetector": lambda im, t, b=blob: np.array(
                     [k.pt for k in b.detect(im)]).reshape(-1, 2),

@@ -140,3 +140,7 @@ def test_background_subtracted_refinement_removes_threshold_bias():
         win_errs.append(px[0] - c)
     for e in (errs, win_errs):
         assert np.sqrt(np.mean(np.sum(np.square(e), axis=1))) < 0.03
+    # without it, the plain thresholded centroid
+    plain = [detect(_exact_disc(*c), MarkerSpec(brightness=160, refine=False)).centres_px[0] - c
+             for c in 20 + rng.uniform(-0.5, 0.5, (30, 2))]
+    assert np.sqrt(np.mean(np.sum(np.square(plain), axis=1))) > 0.04

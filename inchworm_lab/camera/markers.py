@@ -33,6 +33,9 @@ class MarkerSpec:
     max_area_px: int = 5000
     max_elongation: float = 4.0
     count: int | None = None
+    #: re-centre each blob on its background-subtracted intensity (_refine): 2-4x closer to
+    #: the noise limit on anti-aliased markers, at some cost in time
+    refine: bool = True
 
     @classmethod
     def parse(cls, text: str, **kw) -> MarkerSpec:
@@ -222,9 +225,9 @@ def detect(image: np.ndarray, spec: MarkerSpec, roi: tuple[int, int, int, int] |
         areas.append(area)
     c = np.array(centres, float).reshape(-1, 2)
     radii = np.sqrt(np.array(areas, float) / np.pi) + REFINE_PAD_PX
-    if image.ndim == 2 and image.dtype == np.uint8:
+    if spec.refine and image.ndim == 2 and image.dtype == np.uint8:
         _refine_many(image, c, radii)  # one compiled pass over all blobs
-    else:
+    elif spec.refine:
         for i in range(len(c)):
             c[i] = _refine_in(image, spec, c[i, 0], c[i, 1], radii[i])
     c += (x0, y0)
@@ -273,7 +276,7 @@ def detect_windows(image: np.ndarray, spec: MarkerSpec, predicted_px: np.ndarray
     if image.ndim == 2 and not blank and image.dtype == np.uint8:  # grey: one compiled pass
         thr = 128 if spec.brightness is None else spec.brightness
         found = _windows_grey(image, np.ascontiguousarray(corner, dtype=np.int64), size, thr,
-                              spec.min_area_px, spec.max_area_px, out)
+                              spec.min_area_px, spec.max_area_px, spec.refine, out)
         return out, found
     inside = ((corner[:, 0] >= 0) & (corner[:, 1] >= 0) & (corner[:, 0] + size <= w_img)
               & (corner[:, 1] + size <= h_img))
@@ -303,7 +306,7 @@ def detect_windows(image: np.ndarray, spec: MarkerSpec, predicted_px: np.ndarray
     idx = np.flatnonzero(inside)[good]
     inten = _intensity(win.reshape(-1, size, *win.shape[3:]) if win.ndim == 4 else
                        win.reshape(-1, size), spec).reshape(win.shape[:3])
-    for j in np.flatnonzero(good):
+    for j in np.flatnonzero(good) if spec.refine else ():
         r = float(np.sqrt(area[j] / np.pi)) + REFINE_PAD_PX
         x, y = _refine(inten[j], cx[j] - c[j, 0], cy[j] - c[j, 1], r, REFINE_ITERS)
         cx[j], cy[j] = x + c[j, 0], y + c[j, 1]
@@ -314,7 +317,7 @@ def detect_windows(image: np.ndarray, spec: MarkerSpec, predicted_px: np.ndarray
 
 
 @njit(cache=True)
-def _windows_grey(image, corner, size, thr, min_area, max_area, out):
+def _windows_grey(image, corner, size, thr, min_area, max_area, refine, out):
     """detect_windows for a grey uint8 image and a brightness threshold, one loop per window:
     mask = pixel >= thr, weight = (pixel - thr / 2) on the mask; rows of out are filled for
     the markers found."""
@@ -344,8 +347,10 @@ def _windows_grey(image, corner, size, thr, min_area, max_area, out):
                     sy += wv * r
         if edge or area < min_area or area > max_area or tw <= 0.0:
             continue
-        r = math.sqrt(area / math.pi) + REFINE_PAD_PX
-        out[i, 0], out[i, 1] = _refine(image, sx / tw + x0, sy / tw + y0, r, REFINE_ITERS)
+        out[i, 0], out[i, 1] = sx / tw + x0, sy / tw + y0
+        if refine:
+            r = math.sqrt(area / math.pi) + REFINE_PAD_PX
+            out[i, 0], out[i, 1] = _refine(image, out[i, 0], out[i, 1], r, REFINE_ITERS)
         found[i] = True
     return found
 
