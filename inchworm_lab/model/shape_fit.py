@@ -147,7 +147,15 @@ class ShapeFitter:
         self.fractions = (np.linspace(0.0, 1.0, 7) if fractions is None
                           else np.asarray(fractions, float))
         self.max_rms_mm = max_rms_mm
-        self.markers = load_marker_surrogate(surrogate, self.fractions)
+        self._markers: MarkerSurrogate | None = None
+
+    @property
+    def markers(self) -> MarkerSurrogate:
+        """The fit's marker model, loaded (or built and cached) on first use: a simulated
+        scene only renders the reference positions and never needs it."""
+        if self._markers is None:
+            self._markers = load_marker_surrogate(self.sur, self.fractions)
+        return self._markers
 
     def body_points_mm(self, a_left: float, a_right: float) -> np.ndarray:
         """Marker positions (K, 2) in the left-foot body frame, mm."""
