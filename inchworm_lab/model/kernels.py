@@ -147,13 +147,13 @@ def _finite_slope(v):
 
 
 @njit(cache=True)
-def _newton_cross(a, b, fa, fb, sgn, al, ar, d, k):
+def _newton_cross(a, b, fa, fb, sgn, al, ar, d, k, x_start=math.nan):
     """Root of phi = sgn (f - f_GND) on [a, b] with phi(a) < 0 < phi(b), phi monotone there
-    (no critical point inside): Newton from the regula-falsi point, bisecting any step that
-    leaves the bracket or fails to halve it; stops at a Newton step below XTOL / 10 or a
-    bracket of XTOL (cm)."""
+    (no critical point inside): Newton from x_start (default: the regula-falsi point),
+    bisecting any step that leaves the bracket or fails to halve it; stops at a Newton step
+    below XTOL / 10 or a bracket of XTOL (cm)."""
     fg = k[FGND]
-    x = b - fb * (b - a) / (fb - fa)
+    x = x_start if a < x_start < b else b - fb * (b - a) / (fb - fa)
     if not (a < x < b):
         x = 0.5 * (a + b)
     slow = 0
@@ -298,43 +298,33 @@ def friction_one(al, ar, d, k, buf, out):
 @njit(cache=True)
 def _track_root(x0, rising, lo_lim, hi_lim, al, ar, d, k):
     """The crossing of f = f_GND near x0 (a crossing of a nearby shape) with f rising (or
-    falling) through it, inside [lo_lim, hi_lim], by safeguarded Newton: Newton steps until
-    the root is bracketed, then Newton inside the bracket, bisecting any step that leaves it,
-    to the tolerance of _newton_cross. NaN when that fails (an unbounded slope, a step leaving the
-    limits): the caller then does the full search."""
+    falling) through it, inside [lo_lim, hi_lim]: Newton steps from x0 until they converge or
+    bracket the root, then _newton_cross inside the bracket. NaN when that fails (an
+    unbounded slope, a step leaving the limits): the caller then does the full search."""
     sgn = 1.0 if rising else -1.0
     fg = k[FGND]
     x = min(max(x0, lo_lim), hi_lim)
-    h, g = height_slope(x, al, ar, d, k)
-    f, fp = sgn * (h - fg), sgn * g
-    a = b = math.nan  # the last points with f < 0 and f > 0
+    a = b = math.nan  # the last points with phi = sgn (f - f_GND) < 0 and > 0
+    fa = fb = 0.0
     for _ in range(60):
+        h, g = height_slope(x, al, ar, d, k)
+        f, fp = sgn * (h - fg), sgn * g
         if f == 0.0:
             return x
         if f < 0.0:
-            a = x
+            a, fa = x, f
         else:
-            b = x
-        if not math.isnan(a) and not math.isnan(b):
-            lo, hi = min(a, b), max(a, b)
-            if abs(f) <= 0.25 * XTOL or hi - lo <= XTOL + 4.0 * EPS * abs(x):
-                return x
-        if not (math.isfinite(fp) and fp > 0.0):
-            if math.isnan(a) or math.isnan(b):
-                return math.nan
-            xn = 0.5 * (a + b)
-        else:
-            xn = x - f / fp
-            if not math.isnan(a) and not math.isnan(b):
-                if not (min(a, b) < xn < max(a, b)):
-                    xn = 0.5 * (a + b)
-            elif not (lo_lim <= xn <= hi_lim):
-                return math.nan
-        if xn == x:
-            return x
+            b, fb = x, f
+        xn = x - f / fp if (math.isfinite(fp) and fp > 0.0) else math.nan
+        if not math.isnan(a) and not math.isnan(b):  # bracketed: go on from the Newton step
+            return _newton_cross(a, b, fa, fb, sgn, al, ar, d, k, xn) if a < b else math.nan
+        if math.isnan(xn):
+            return math.nan
+        if abs(xn - x) <= 0.1 * XTOL:  # converged from one side
+            return xn
+        if not (lo_lim <= xn <= hi_lim):
+            return math.nan
         x = xn
-        h, g = height_slope(x, al, ar, d, k)
-        f, fp = sgn * (h - fg), sgn * g
     return math.nan
 
 
@@ -595,13 +585,18 @@ def surrogate_many(S, al, ar, deriv):
 
 # -- shape-space fields along gait legs (locomotion.py) --------------------------------------
 @njit(cache=True, inline="always")
-def _shape_at(S, k, a0l, a0r, dal, dar, s, deriv, sur, w, buf, row):
-    """Surrogate (into sur) and friction row (into row) at fraction s of the leg
-    a0 + s da."""
+def _shape_at(S, k, a0l, a0r, dal, dar, s, deriv, n_out, sur, w, buf, row, track_m):
+    """Surrogate (its first n_out outputs, with `deriv` their gradients, into sur) and
+    friction row (into row) at fraction s of the leg a0 + s da. With track_m >= 0, buf holds
+    the track_m crossings of a neighbouring shape of the same contact topology, which are
+    tracked (friction_tracked) instead of searched for."""
     al = max(a0l + s * dal, 0.0)
     ar = max(a0r + s * dar, 0.0)
-    surrogate_point(S, al, ar, deriv, 1, sur, w)
-    friction_one(al, ar, sur[0], k, buf, row)
+    surrogate_point(S, al, ar, deriv, n_out, sur, w)
+    if track_m >= 0:
+        friction_tracked(al, ar, sur[0], k, buf, track_m, buf, row)
+    else:
+        friction_one(al, ar, sur[0], k, buf, row)
 
 
 #: events whose sign change along a leg flips a signature bit, with the rows they come from
@@ -693,7 +688,8 @@ def switch_points(S, k, a0, a1, n_scan, tol):
         if dal == 0.0 and dar == 0.0:
             continue
         for j in range(n_scan):
-            _shape_at(S, k, a0l, a0r, dal, dar, j / (n_scan - 1), False, sur, w, buf, row)
+            _shape_at(S, k, a0l, a0r, dal, dar, j / (n_scan - 1), False, 1, sur, w, buf, row,
+                      -1)
             scan_sig[j] = int(row[F_SIG])
             scan_m[j] = int(row[F_NCROSS])
             _events(row, sur[0], k, scan_ev[j])
@@ -734,13 +730,9 @@ def switch_points(S, k, a0, a1, n_scan, tol):
                 tracked = False  # buf holds the crossings of the last probe, of m_lo of them
                 for _ in range(100):
                     xn = _ab_point(a, b, fa, fb, slow)
-                    if tracked:  # same topology as the last probe: track its crossings
-                        al_x = max(a0l + xn * dal, 0.0)
-                        ar_x = max(a0r + xn * dar, 0.0)
-                        surrogate_point(S, al_x, ar_x, False, 1, sur, w)
-                        friction_tracked(al_x, ar_x, sur[0], k, buf, m_lo, buf, row)
-                    else:
-                        _shape_at(S, k, a0l, a0r, dal, dar, xn, False, sur, w, buf, row)
+                    # with the last probe's topology, track its crossings
+                    _shape_at(S, k, a0l, a0r, dal, dar, xn, False, 1, sur, w, buf, row,
+                              m_lo if tracked else -1)
                     tracked = e != 4 and int(row[F_NCROSS]) == m_lo
                     if e != 4 and int(row[F_NCROSS]) != m_lo:
                         ok = False  # the event is not continuous here: bisect at xn
@@ -767,7 +759,7 @@ def switch_points(S, k, a0, a1, n_scan, tol):
             pts_ev[0] = ev_a
             for q in range(probes):
                 sq = p0 if q == 0 else p1
-                _shape_at(S, k, a0l, a0r, dal, dar, sq, False, sur, w, buf, row)
+                _shape_at(S, k, a0l, a0r, dal, dar, sq, False, 1, sur, w, buf, row, -1)
                 pts_s[q + 1], pts_sig[q + 1] = sq, int(row[F_SIG])
                 pts_m[q + 1] = int(row[F_NCROSS])
                 _events(row, sur[0], k, pts_ev[q + 1])
@@ -792,9 +784,9 @@ def switch_points(S, k, a0, a1, n_scan, tol):
 def leg_fields(S, k, a0, da, owner, s, piece, with_com):
     """At fraction s[i] of leg owner[i] (a0 + s da): (N, 6) rows of grad Delta-lambda . da,
     grad CoM_x . da, damping c, coupling k, Delta-lambda and CoM_x (the CoM columns NaN
-    unless with_com). Consecutive points of the
-    same `piece` (a stretch of leg without friction switches, points in order along it) track
-    the contact crossings of the previous point instead of searching for them afresh."""
+    unless with_com). Consecutive points of the same `piece` (a stretch of leg without
+    friction switches, points in order along it) track the contact crossings of the previous
+    point instead of searching for them afresh."""
     n = s.size
     out = np.empty((n, 6))
     w = surrogate_work(S)
@@ -807,13 +799,9 @@ def leg_fields(S, k, a0, da, owner, s, piece, with_com):
     for i in range(n):
         o = owner[i]
         dal, dar = da[o, 0], da[o, 1]
-        al = max(a0[o, 0] + s[i] * dal, 0.0)
-        ar = max(a0[o, 1] + s[i] * dar, 0.0)
-        surrogate_point(S, al, ar, True, n_out, sur, w)
-        if i > 0 and piece[i] == piece[i - 1]:
-            friction_tracked(al, ar, sur[0], k, buf, m, buf, row)
-        else:
-            friction_one(al, ar, sur[0], k, buf, row)
+        same_piece = i > 0 and piece[i] == piece[i - 1]
+        _shape_at(S, k, a0[o, 0], a0[o, 1], dal, dar, s[i], True, n_out, sur, w, buf, row,
+                  m if same_piece else -1)
         m = int(row[F_NCROSS])
         out[i, 0] = sur[2] * dal + sur[4] * dar
         out[i, 1] = sur[3] * dal + sur[5] * dar
