@@ -84,8 +84,7 @@ def candidate_mask(image: np.ndarray, spec: MarkerSpec) -> np.ndarray:
     """Binary (0/1 uint8) mask of candidate marker pixels."""
     if spec.brightness is not None or image.ndim == 2:
         gray = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
-        thr = 128 if spec.brightness is None else spec.brightness
-        return cv2.threshold(gray, thr - 1, 1, cv2.THRESH_BINARY)[1]
+        return cv2.threshold(gray, _threshold(spec) - 1, 1, cv2.THRESH_BINARY)[1]
     hsv = cv2.cvtColor(image, cv2.COLOR_BGR2HSV)
     mask = np.zeros(image.shape[:2], np.uint8)
     for lo, hi in spec.hsv:
@@ -153,12 +152,16 @@ def _refine(img, cx, cy, r, iters):
 def _weights(box: np.ndarray, spec: MarkerSpec) -> np.ndarray:
     """Centroid weights of one blob's box: brightness above half the threshold for grey
     markers, saturation x value for colour markers."""
-    if spec.brightness is not None or box.ndim == 2:
-        gray = box if box.ndim == 2 else cv2.cvtColor(box, cv2.COLOR_BGR2GRAY)
-        thr = 128 if spec.brightness is None else spec.brightness
-        return np.clip(gray.astype(np.float32) - 0.5 * thr, 0, None)
-    hsv = cv2.cvtColor(box, cv2.COLOR_BGR2HSV)
-    return hsv[..., 1].astype(np.float32) * hsv[..., 2].astype(np.float32) / 255.0
+    return _weights_of(_intensity(box, spec), spec, spec.brightness is not None or box.ndim == 2)
+
+
+def _weights_of(inten: np.ndarray, spec: MarkerSpec, grey: bool) -> np.ndarray:
+    return np.clip(inten - 0.5 * _threshold(spec), 0, None) if grey else inten
+
+
+def _threshold(spec: MarkerSpec) -> int:
+    """The grey level a bright marker's pixels reach (128 for grey frames without one)."""
+    return 128 if spec.brightness is None else spec.brightness
 
 
 def _blank(image: np.ndarray, x0: int, y0: int, discs) -> np.ndarray:
@@ -274,8 +277,8 @@ def detect_windows(image: np.ndarray, spec: MarkerSpec, predicted_px: np.ndarray
                   if np.any((corner[:, 0] - r <= x) & (x < corner[:, 0] + size + r)
                             & (corner[:, 1] - r <= y) & (y < corner[:, 1] + size + r)))
     if image.ndim == 2 and not blank and image.dtype == np.uint8:  # grey: one compiled pass
-        thr = 128 if spec.brightness is None else spec.brightness
-        found = _windows_grey(image, np.ascontiguousarray(corner, dtype=np.int64), size, thr,
+        found = _windows_grey(image, np.ascontiguousarray(corner, dtype=np.int64), size,
+                              _threshold(spec),
                               spec.min_area_px, spec.max_area_px, spec.refine, out)
         return out, found
     inside = ((corner[:, 0] >= 0) & (corner[:, 1] >= 0) & (corner[:, 0] + size <= w_img)
@@ -291,10 +294,10 @@ def detect_windows(image: np.ndarray, spec: MarkerSpec, predicted_px: np.ndarray
         win = win.copy()
         for x, y, rad in blank:
             win[((xs - x) ** 2 + (ys - y) ** 2) <= rad * rad] = 0
-    mask = candidate_mask(win.reshape(-1, size, *win.shape[3:]) if win.ndim == 4 else
-                          win.reshape(-1, size), spec).reshape(win.shape[:3]).astype(bool)
-    wts = _weights(win.reshape(-1, size, *win.shape[3:]) if win.ndim == 4 else
-                   win.reshape(-1, size), spec).reshape(win.shape[:3]) * mask
+    flat = win.reshape(-1, *win.shape[2:])  # the windows stacked as one image
+    mask = candidate_mask(flat, spec).reshape(win.shape[:3]).astype(bool)
+    inten = _intensity(flat, spec).reshape(win.shape[:3])
+    wts = _weights_of(inten, spec, spec.brightness is not None or win.ndim == 3) * mask
     area = mask.sum(axis=(1, 2))
     edge = (mask[:, 0].any(axis=1) | mask[:, -1].any(axis=1) | mask[:, :, 0].any(axis=1)
             | mask[:, :, -1].any(axis=1))
@@ -304,11 +307,9 @@ def detect_windows(image: np.ndarray, spec: MarkerSpec, predicted_px: np.ndarray
         cx = (wts.sum(axis=1) @ r) / total + c[:, 0]
         cy = (wts.sum(axis=2) @ r) / total + c[:, 1]
     idx = np.flatnonzero(inside)[good]
-    inten = _intensity(win.reshape(-1, size, *win.shape[3:]) if win.ndim == 4 else
-                       win.reshape(-1, size), spec).reshape(win.shape[:3])
     for j in np.flatnonzero(good) if spec.refine else ():
-        r = float(np.sqrt(area[j] / np.pi)) + REFINE_PAD_PX
-        x, y = _refine(inten[j], cx[j] - c[j, 0], cy[j] - c[j, 1], r, REFINE_ITERS)
+        radius = float(np.sqrt(area[j] / np.pi)) + REFINE_PAD_PX
+        x, y = _refine(inten[j], cx[j] - c[j, 0], cy[j] - c[j, 1], radius, REFINE_ITERS)
         cx[j], cy[j] = x + c[j, 0], y + c[j, 1]
     out[idx, 0], out[idx, 1] = cx[good], cy[good]
     found = np.zeros(k, bool)
