@@ -3,8 +3,9 @@
 Synthetic frames from the simulated scene (exact marker truth) at 640x480 and 1920x1080 and
 several noise levels; our detector (full frame and model-ROI) beside OpenCV's
 SimpleBlobDetector (and trackpy when installed), all timed in the same run on the same frames.
-The Cramér-Rao bound of each marker's position is computed from the noise-free rendering:
-Fisher information sum((dI/dx)^2) / sigma^2 over a window around the marker.
+The Cramér-Rao bound of each marker's position is that of its disc over the noise-free scene
+behind it: Fisher information sum over pixels of ((m - b) grad c)^2 / sigma^2, c the disc's
+exact pixel coverage.
 """
 
 from __future__ import annotations
@@ -15,7 +16,8 @@ import time
 import cv2
 import numpy as np
 
-from .camera.markers import MarkerSpec, detect, detect_windows
+from .camera.disc import fisher_xy
+from .camera.markers import SUBPIXEL, MarkerSpec, detect, detect_windows
 from .camera.scene import SceneCamera, SceneStyle, render
 from .model.params import RobotParams
 from .model.shape_fit import ShapeFitter
@@ -45,21 +47,16 @@ def _blob_detector(area_px: float):
     return cv2.SimpleBlobDetector_create(p)
 
 
-def _crb(fitter, cam, style, a, foot, truth, noise, mm_per_px):
-    """RMS over markers of sqrt(CRB_x^2 + CRB_y^2) in px for 8-bit noise `noise`."""
-    h_px = 0.05
-    plus, _ = render(fitter, cam, style, *a, foot + h_px * mm_per_px, as_float=True)
-    minus, _ = render(fitter, cam, style, *a, foot - h_px * mm_per_px, as_float=True)
-    dx = (plus.astype(float) - minus.astype(float)) / (2 * h_px)  # the noise-free image
-    half = int(np.ceil(style.marker_radius_mm / mm_per_px)) + 3
-    out = []
-    for x, y in truth:
-        x0, y0 = int(x) - half, int(y) - half
-        win = dx[max(y0, 0):y0 + 2 * half + 1, max(x0, 0):x0 + 2 * half + 1]
-        fisher = float(np.sum(win ** 2)) / noise ** 2
-        out.append(1.0 / np.sqrt(fisher) if fisher > 0 else np.inf)
-    c = np.array(out)
-    return float(np.sqrt(np.mean(2 * c ** 2)))  # isotropic: x and y alike
+def _crb_sq(fitter, cam, style, a, foot, truth, noise) -> np.ndarray:
+    """Per marker, the Cramér-Rao bound on its squared 2-D position error (px^2) for Gaussian
+    noise `noise`: trace of the inverse Fisher information of the disc's centre, composited
+    with exact coverage over the scene behind it (the marker alone moves; the body's edges
+    carry no information about a marker)."""
+    behind, _ = render(fitter, cam, style, *a, foot, as_float=True, markers=False)
+    behind = behind.astype(np.float64)
+    r = style.marker_radius_mm * cam.focal_px / cam.distance_mm
+    return np.array([np.trace(np.linalg.inv(fisher_xy(behind, x, y, r, style.marker)))
+                     for x, y in truth]) * noise ** 2
 
 
 def track_rows(quick: bool = False) -> list[dict]:
@@ -70,12 +67,13 @@ def track_rows(quick: bool = False) -> list[dict]:
     n_frames = 4 if quick else 12
     for width, height, focal in ((640, 480, 900.0), (1920, 1080, 2700.0)):
         cam = SceneCamera(width, height, focal, origin_px=(width * 0.1, height * 0.69))
-        spec = MarkerSpec(brightness=160, max_area_px=int(400 * (focal / 900) ** 2),
-                          min_area_px=6)
-        marker_area = np.pi * (1.2 * focal / 300) ** 2
-        half = int(np.ceil(1.2 * focal / 300)) + 6  # marker radius + the tracker's margin
+        r_px = SceneStyle().marker_radius_mm * focal / cam.distance_mm
+        marker_area = np.pi * r_px ** 2
+        # blobs from 0.3x to 4x a marker's area, as SimpleBlobDetector's filter below
+        spec = MarkerSpec(brightness=160, min_area_px=int(0.3 * marker_area),
+                          max_area_px=int(4 * marker_area))
+        half = int(np.ceil(r_px)) + 6  # marker radius + the tracker's margin
         blob = _blob_detector(marker_area)
-        mm_per_px = cam.distance_mm / cam.focal_px
         for noise in (2.0, 5.0, 10.0):
             style = SceneStyle(noise=noise)
             frames, truths, states = [], [], []
@@ -86,24 +84,24 @@ def track_rows(quick: bool = False) -> list[dict]:
                 frames.append(img)
                 truths.append(truth)
                 states.append((a, foot))
-            crb = np.mean([_crb(fitter, cam, style, a, f, t, noise, mm_per_px)
-                           for (a, f), t in zip(states[:2], truths[:2], strict=True)])
-            fast = dataclasses.replace(spec, refine=False)
-            methods = {
-                "ours, full frame": lambda im, t, s=fast: detect(im, s).centres_px,
-                "ours, full frame, refined": lambda im, t, s=spec: detect(im, s).centres_px,
+            # RMS over frames and markers, as the errors are
+            crb = float(np.sqrt(np.mean([_crb_sq(fitter, cam, style, a, f, t, noise)
+                                         for (a, f), t in zip(states, truths, strict=True)])))
+            methods = {}
+            for mode in SUBPIXEL:
+                s = dataclasses.replace(spec, subpixel=mode)
+                methods[f"ours, full frame, {mode}"] = lambda im, t, s=s: detect(im, s).centres_px
+            for mode in SUBPIXEL:
+                s = dataclasses.replace(spec, subpixel=mode)
                 # windows around a prediction 1 px off the truth (a warm-started track's
                 # prediction from the previous frame errs by about that)
-                "ours, model ROI": lambda im, t, s=fast, h=half: detect_windows(
-                    im, s, t + _prediction_error(t), h)[0],
-                "ours, model ROI, refined": lambda im, t, s=spec, h=half: detect_windows(
-                    im, s, t + _prediction_error(t), h)[0],
-                "OpenCV SimpleBlobDetector": lambda im, t, b=blob: np.array(
-                    [k.pt for k in b.detect(im)]).reshape(-1, 2),
-            }
+                methods[f"ours, model ROI, {mode}"] = lambda im, t, s=s, h=half: detect_windows(
+                    im, s, t + _prediction_error(t), h)[0]
+            methods["OpenCV SimpleBlobDetector"] = lambda im, t, b=blob: np.array(
+                [k.pt for k in b.detect(im)]).reshape(-1, 2)
             try:
                 import trackpy  # noqa: F401
-                diameter = int(2 * round(1.2 * focal / 300) + 3) | 1
+                diameter = int(2 * round(r_px) + 3) | 1
                 methods["trackpy.locate"] = lambda im, t, d=diameter: _trackpy(im, d)
             except ImportError:
                 pass
@@ -208,10 +206,10 @@ def _trackpy(im, diameter):
 def run_track_bench(args, emit) -> int:
     rows = track_rows(args.quick)
     dec = decode_vs_track(args.quick)
-    lines = [f"{'size':<10} {'noise':>5} {'method':<30} {'ms/frame':>9} {'RMS px':>8} "
+    lines = [f"{'size':<10} {'noise':>5} {'method':<34} {'ms/frame':>9} {'RMS px':>8} "
              f"{'max px':>7} {'miss':>5} {'FP':>4} {'CRB px':>7} {'RMS/CRB':>8}"]
     for r in rows[:-1]:
-        lines.append(f"{r['size']:<10} {r['noise']:5.0f} {r['method']:<30} "
+        lines.append(f"{r['size']:<10} {r['noise']:5.0f} {r['method']:<34} "
                      f"{r['ms_per_frame']:9.3f} {r['rms_px']:8.3f} {r['max_px']:7.3f} "
                      f"{r['misses']:5d} {r['false_positives']:4d} {r['crb_px']:7.3f} "
                      f"{r['rms_px'] / r['crb_px']:8.2f}")

@@ -27,6 +27,14 @@ class CliError(Exception):
 
 
 # -- helpers -----------------------------------------------------------------------------------
+def _add_subpixel(p) -> None:
+    p.add_argument("--subpixel", choices=("centroid", "refine", "fit"), default="fit",
+                   help="how a marker's centre is measured: fit (default) fits a uniform disc "
+                        "over its surround, at the noise limit where markers are round dots "
+                        "with a ring of uniform surround >= 1.5 px wide; refine re-centres "
+                        "the background-subtracted intensity; centroid is the fastest")
+
+
 def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--calibration", metavar="FILE", type=Path, default=None,
                    help="robot parameter TOML (default: the paper's robot, "
@@ -302,7 +310,7 @@ def cmd_markers(args) -> int:
     from .camera.markers import MarkerSpec, detect, draw_overlay
 
     spec = MarkerSpec.parse(args.color, count=args.count, min_area_px=args.min_area,
-                            max_area_px=args.max_area)
+                            max_area_px=args.max_area, subpixel=args.subpixel)
     if args.overlay:
         args.overlay.mkdir(parents=True, exist_ok=True)
     data, lines, status = {}, [], 0
@@ -380,7 +388,8 @@ def cmd_track(args) -> int:
         except ValueError:
             raise CliError(f"--leds takes X,Y,R in px, got {text!r}") from None
         leds.append((x, y, r))
-    spec = MarkerSpec.parse(args.color, count=args.markers, max_area_px=args.max_area)
+    spec = MarkerSpec.parse(args.color, count=args.markers, max_area_px=args.max_area,
+                            subpixel=args.subpixel)
     tracker = Tracker(ShapeFitter(load_surrogate(params)), cal,
                       TrackConfig(spec, n_markers=args.markers, leds_px=tuple(leds)))
     rows, t0 = [], time.perf_counter()
@@ -539,6 +548,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--count", type=int, default=None, help="expected markers per image")
     p.add_argument("--min-area", type=int, default=6, help="smallest blob in px")
     p.add_argument("--max-area", type=int, default=5000, help="largest blob in px")
+    _add_subpixel(p)
     p.add_argument("--overlay", type=Path, default=None, metavar="DIR",
                    help="write annotated images here")
     _add_common(p)
@@ -573,6 +583,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--markers", type=int, default=7, help="markers on the body")
     p.add_argument("--color", default="bright:160", help="marker colour (see markers --help)")
     p.add_argument("--max-area", type=int, default=400, help="largest marker blob, px")
+    _add_subpixel(p)
     p.add_argument("--leds", nargs="*", default=None, metavar="X,Y,R",
                    help="sync LED discs in px, left then right")
     p.add_argument("--csv", type=Path, default=None, help="per-frame fits as CSV")

@@ -7,6 +7,7 @@ import cv2
 import numpy as np
 import pytest
 
+from inchworm_lab.camera.disc import paint
 from inchworm_lab.camera.markers import MarkerSpec, detect, detect_windows
 from inchworm_lab.cli import main
 
@@ -116,31 +117,120 @@ def test_blanked_discs_are_not_markers():
     assert det.count == 1 and np.allclose(det.centres_px[0], truth[0], atol=0.1)
 
 
-def _exact_disc(cx, cy, r=4.0, ss=16, shape=(40, 40), fg=235.0, bg=25.0):
-    """A disc rendered by exact area sampling (16x16 subsamples per pixel), 8-bit."""
-    h, w = shape
-    yy, xx = (np.mgrid[0:h * ss, 0:w * ss] + 0.5) / ss - 0.5
-    img = np.where((xx - cx) ** 2 + (yy - cy) ** 2 <= r * r, fg, bg)
-    return np.clip(np.round(img.reshape(h, ss, w, ss).mean(axis=(1, 3))), 0, 255).astype(np.uint8)
+def _exact_disc(cx, cy, r=4.0, shape=(40, 40), fg=235.0, bg=25.0):
+    """A disc composited with its exact pixel coverage, 8-bit."""
+    img = np.full(shape, bg)
+    paint(img, cx, cy, r, fg, np.zeros((0, 0)))
+    return np.clip(np.round(img), 0, 255).astype(np.uint8)
 
 
-def test_background_subtracted_refinement_removes_threshold_bias():
+@pytest.mark.parametrize("mode,lo,hi", [("centroid", 0.04, 0.12), ("refine", 0.0, 0.03),
+                                        ("fit", 0.0, 0.003)])
+def test_subpixel_modes_on_exact_discs(mode, lo, hi):
     """The thresholded centroid of an anti-aliased disc errs by ~0.07 px with the sub-pixel
-    phase; the background-subtracted refinement brings it under 0.03 px (both paths)."""
+    phase; the background-subtracted refinement brings it under 0.03 px, the disc fit to the
+    8-bit quantisation's level (~0.001 px). Full frame and windows alike."""
     rng = np.random.default_rng(0)
+    spec = MarkerSpec(brightness=160, subpixel=mode)
     errs, win_errs = [], []
     for _ in range(30):
         c = 20 + rng.uniform(-0.5, 0.5, 2)
         img = _exact_disc(*c)
-        det = detect(img, MarkerSpec(brightness=160))
+        det = detect(img, spec)
         assert det.count == 1
         errs.append(det.centres_px[0] - c)
-        px, found = detect_windows(img, MarkerSpec(brightness=160), c[None] + 0.7, half_px=9)
+        px, found = detect_windows(img, spec, c[None] + 0.7, half_px=9)
         assert found[0]
         win_errs.append(px[0] - c)
     for e in (errs, win_errs):
-        assert np.sqrt(np.mean(np.sum(np.square(e), axis=1))) < 0.03
-    # without it, the plain thresholded centroid
-    plain = [detect(_exact_disc(*c), MarkerSpec(brightness=160, refine=False)).centres_px[0] - c
-             for c in 20 + rng.uniform(-0.5, 0.5, (30, 2))]
-    assert np.sqrt(np.mean(np.sum(np.square(plain), axis=1))) > 0.04
+        assert lo < np.sqrt(np.mean(np.sum(np.square(e), axis=1))) < hi
+
+
+def test_disc_fit_on_colour_markers():
+    """A blue disc over a grey floor: the colour intensity (S x V) is linear in the coverage,
+    so the fit holds there too (the region path, not the grey fast path)."""
+    rng = np.random.default_rng(1)
+    errs = []
+    for _ in range(10):
+        c = 20 + rng.uniform(-0.5, 0.5, 2)
+        img = np.full((40, 40, 3), 25.0)
+        for ch, value in enumerate((255.0, 0.0, 0.0)):
+            paint(img[..., ch], c[0], c[1], 4.0, value, np.zeros((0, 0)))
+        bgr = np.clip(np.round(img), 0, 255).astype(np.uint8)
+        det = detect(bgr, MarkerSpec.parse("blue", subpixel="fit"))
+        assert det.count == 1
+        errs.append(det.centres_px[0] - c)
+    assert np.sqrt(np.mean(np.sum(np.square(errs), axis=1))) < 0.01
+
+
+def test_unknown_subpixel_mode_is_refused():
+    with pytest.raises(ValueError, match="subpixel"):
+        MarkerSpec(brightness=160, subpixel="gaussian")
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_strided_scan_finds_what_the_contours_find(seed):
+    """The compiled grey scan (every stride-th pixel, then flood fill) against OpenCV's
+    contours on the same frame: same markers to rounding, same rejections, LEDs blanked."""
+    from inchworm_lab.camera.markers import _detect_contours, _detect_grey, scan_stride
+
+    rng = np.random.default_rng(seed)
+    img = np.full((240, 320), 30.0)
+    truth = np.column_stack([np.linspace(30, 290, 7), 120 + rng.uniform(-20, 20, 7)])
+    truth += rng.uniform(-0.5, 0.5, truth.shape)
+    for x, y in truth:
+        paint(img, x, y, 3.2, 220.0, np.zeros((0, 0)))
+    img[20:22, 40:43] = 200.0      # too small (6 px)
+    img[200:230, 20:60] = 200.0    # too large
+    img[60:62, 100:140] = 200.0    # elongated
+    paint(img, 250.0, 40.0, 5.0, 250.0, np.zeros((0, 0)))  # a lit LED, blanked
+    frame = np.clip(np.round(img + rng.normal(0, 2, img.shape)), 0, 255).astype(np.uint8)
+    spec = MarkerSpec(brightness=120, min_area_px=8, max_area_px=200, subpixel="centroid")
+    assert scan_stride(spec) == 2
+    leds = ((250.0, 40.0, 7.0),)
+    fast = _detect_grey(frame, spec, 0, 0, leds)
+    slow = _detect_contours(frame, spec, 0, 0, leds)
+    assert fast.count == slow.count == 7
+    assert np.allclose(fast.centres_px, slow.centres_px, atol=1e-9)
+    assert np.allclose(fast.areas_px, slow.areas_px)
+    assert (sorted(r["reason"].split(" (")[0] for r in fast.rejected)
+            == sorted(r["reason"].split(" (")[0] for r in slow.rejected)
+            == ["elongated", "too large", "too small"])
+    # the public entry takes the scan for grey frames, also in a region of interest
+    det = detect(frame, spec, roi=(100, 60, 200, 120), blank=leds)
+    inside = (truth[:, 0] > 104) & (truth[:, 0] < 296)
+    assert det.count == inside.sum()
+
+
+def test_scan_survives_saturated_and_black_frames():
+    spec = MarkerSpec(brightness=160, min_area_px=8, max_area_px=200)
+    white = np.full((120, 160), 255, np.uint8)
+    det = detect(white, spec)
+    assert det.count == 0 and det.rejected[0]["reason"].startswith("too large")
+    assert detect(np.zeros((120, 160), np.uint8), spec).count == 0
+    # and the scratch it keeps is left clean: the next frame sees its markers
+    img = np.full((120, 160), 30.0)
+    paint(img, 80.3, 60.6, 3.0, 220.0, np.zeros((0, 0)))
+    again = detect(np.round(img).astype(np.uint8), spec)
+    assert again.count == 1
+
+
+def test_stale_compiled_kernels_are_dropped_when_their_callee_changes(tmp_path):
+    from inchworm_lab.camera.markers import drop_stale_kernels
+
+    callee = tmp_path / "disc.py"
+    callee.write_text("x = 1\n")
+    cache = tmp_path / "__pycache__"
+    cache.mkdir()
+    kept = cache / "other.f-1.py311.nbi"
+    for name in ("markers._subpixel-10.py311.nbi", "markers._subpixel-10.py311.1.nbc"):
+        (cache / name).write_text("")
+    kept.write_text("")
+    assert drop_stale_kernels(cache, callee)          # no stamp yet: dropped, stamped
+    assert sorted(p.name for p in cache.iterdir()) == sorted([kept.name, "markers.disc.stamp"])
+    (cache / "markers._subpixel-10.py311.nbi").write_text("")
+    assert not drop_stale_kernels(cache, callee)      # unchanged callee: kept
+    assert (cache / "markers._subpixel-10.py311.nbi").exists()
+    callee.write_text("x = 2\n")
+    assert drop_stale_kernels(cache, callee)          # changed: dropped again
+    assert not (cache / "markers._subpixel-10.py311.nbi").exists() and kept.exists()

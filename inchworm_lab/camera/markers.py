@@ -1,17 +1,45 @@
 """Marker detection on stills and frames: colour (HSV ranges, or learned from a sample) or
-brightness masks, blobs as external contours, sub-pixel intensity-weighted centroids, and every
-rejected blob reported with the reason. Pixel convention: OpenCV's (x right, y down, the centre
-of the top-left pixel at (0, 0)).
+brightness masks; blobs by a compiled strided scan (grey frames) or external contours;
+intensity-weighted centroids, then each centre measured by `MarkerSpec.subpixel` (up to a
+least-squares disc fit at the noise limit); every rejected blob reported with the reason.
+Pixel convention: OpenCV's (x right, y down, the centre of the top-left pixel at (0, 0)).
 """
 
 from __future__ import annotations
 
+import hashlib
 import math
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import cv2
 import numpy as np
 from numba import njit
+
+from . import disc
+from .disc import FIT_ITERS, FIT_PAD_PX, fit_disc
+
+
+def drop_stale_kernels(cache_dir: Path, callee: Path, prefix: str = "markers.") -> bool:
+    """numba keys a cached kernel on its own source file, but this module's kernels compile
+    disc.py's in: when disc.py changes (a `git pull` of an editable install) their cache
+    must go. A stamp of disc.py's content beside the cache decides; returns True when it
+    dropped files. Best effort: an unwritable cache is left to numba."""
+    stamp = cache_dir / f"{prefix}{callee.stem}.stamp"
+    digest = hashlib.sha256(callee.read_bytes()).hexdigest()
+    try:
+        if stamp.exists() and stamp.read_text() == digest:
+            return False
+        for f in cache_dir.glob(f"{prefix}*.nb[ic]"):
+            f.unlink()
+        cache_dir.mkdir(exist_ok=True)
+        stamp.write_text(digest)
+    except OSError:
+        return False
+    return True
+
+
+drop_stale_kernels(Path(__file__).parent / "__pycache__", Path(disc.__file__))
 
 #: named HSV ranges (OpenCV: H in 0..179, S and V in 0..255); red wraps around H = 0
 PRESETS: dict[str, list[tuple[tuple[int, int, int], tuple[int, int, int]]]] = {
@@ -33,9 +61,15 @@ class MarkerSpec:
     max_area_px: int = 5000
     max_elongation: float = 4.0
     count: int | None = None
-    #: re-centre each blob on its background-subtracted intensity (_refine): 2-4x closer to
-    #: the noise limit on anti-aliased markers, at some cost in time
-    refine: bool = True
+    #: how each blob's centre is measured: "centroid" (thresholded intensity-weighted, the
+    #: fastest), "refine" (re-centred on the background-subtracted intensity, 2-4x closer to
+    #: the noise limit) or "fit" (least-squares fit of an exactly rendered disc over its
+    #: surround, at the Cramér-Rao bound where markers are uniform discs)
+    subpixel: str = "fit"
+
+    def __post_init__(self):
+        if self.subpixel not in SUBPIXEL:
+            raise ValueError(f"subpixel {self.subpixel!r}: use one of {list(SUBPIXEL)}")
 
     @classmethod
     def parse(cls, text: str, **kw) -> MarkerSpec:
@@ -101,6 +135,9 @@ def _intensity(box: np.ndarray, spec: MarkerSpec) -> np.ndarray:
     return hsv[..., 1].astype(np.float32) * hsv[..., 2].astype(np.float32) / 255.0
 
 
+#: MarkerSpec.subpixel -> the code the compiled loops take
+SUBPIXEL = {"centroid": 0, "refine": 1, "fit": 2}
+
 #: refinement: window radius = blob radius + this, background ring this much wider (px), and
 #: how many times it re-centres
 REFINE_PAD_PX, RING_PX = 0.5, 1.0
@@ -149,6 +186,20 @@ def _refine(img, cx, cy, r, iters):
     return cx, cy
 
 
+@njit(cache=True)
+def _subpixel(img, cx, cy, r, mode):
+    """The centre of the blob at centroid (cx, cy), radius r (from its area), by `mode`
+    (SUBPIXEL): the centroid itself, _refine, or the disc fit (_refine where the fit
+    fails)."""
+    if mode == 0:
+        return cx, cy
+    if mode == 2:
+        fx, fy, _, _, _, ok = fit_disc(img, cx, cy, r, FIT_ITERS)
+        if ok:
+            return fx, fy
+    return _refine(img, cx, cy, r + REFINE_PAD_PX, REFINE_ITERS)
+
+
 def _weights(box: np.ndarray, spec: MarkerSpec) -> np.ndarray:
     """Centroid weights of one blob's box: brightness above half the threshold for grey
     markers, saturation x value for colour markers."""
@@ -181,7 +232,8 @@ def _blank(image: np.ndarray, x0: int, y0: int, discs) -> np.ndarray:
 def detect(image: np.ndarray, spec: MarkerSpec, roi: tuple[int, int, int, int] | None = None,
            blank: tuple = ()) -> Detection:
     """Markers in `image` (BGR or grey), optionally only inside roi = (x, y, w, h); `blank`
-    discs (x, y, r), e.g. the sync LEDs, are ignored."""
+    discs (x, y, r), e.g. the sync LEDs, are ignored. Grey uint8 frames take one compiled
+    strided scan (_detect_grey), colour frames OpenCV's contours (_detect_contours)."""
     if image is None or image.size == 0:
         raise ValueError("empty image")
     x0 = y0 = 0
@@ -189,6 +241,17 @@ def detect(image: np.ndarray, spec: MarkerSpec, roi: tuple[int, int, int, int] |
         x0, y0, w, h = (int(v) for v in roi)
         x0, y0 = max(x0, 0), max(y0, 0)
         image = image[y0:y0 + h, x0:x0 + w]
+    if image.ndim == 2 and image.dtype == np.uint8:
+        fast = _detect_grey(image, spec, x0, y0, blank)
+        if fast is not None:
+            return fast
+    return _detect_contours(image, spec, x0, y0, blank)
+
+
+def _detect_contours(image: np.ndarray, spec: MarkerSpec, x0: int, y0: int,
+                     blank: tuple) -> Detection:
+    """detect by OpenCV's external contours of the candidate mask, for `image` (a view at
+    offset x0, y0)."""
     image = _blank(image, x0, y0, blank)
     mask = candidate_mask(image, spec)
     # external contours: ~25x faster than connectedComponentsWithStats here; each blob's
@@ -227,31 +290,172 @@ def detect(image: np.ndarray, spec: MarkerSpec, roi: tuple[int, int, int, int] |
         centres.append((cx - x0, cy - y0))
         areas.append(area)
     c = np.array(centres, float).reshape(-1, 2)
-    radii = np.sqrt(np.array(areas, float) / np.pi) + REFINE_PAD_PX
-    if spec.refine and image.ndim == 2 and image.dtype == np.uint8:
-        _refine_many(image, c, radii)  # one compiled pass over all blobs
-    elif spec.refine:
+    radii = np.sqrt(np.array(areas, float) / np.pi)
+    mode = SUBPIXEL[spec.subpixel]
+    if mode and image.ndim == 2 and image.dtype == np.uint8:
+        _subpixel_many(image, c, radii, mode)  # one compiled pass over all blobs
+    elif mode:
         for i in range(len(c)):
-            c[i] = _refine_in(image, spec, c[i, 0], c[i, 1], radii[i])
+            c[i] = _subpixel_in(image, spec, c[i, 0], c[i, 1], radii[i], mode)
     c += (x0, y0)
     order = np.lexsort((c[:, 1], c[:, 0])) if c.size else np.arange(0)
     return Detection(c[order], np.array(areas, float)[order], rejected)
 
 
+#: status codes of _scan_grey's blobs, and the most blobs one frame may hold before detect
+#: falls back to OpenCV's contours (a frame of noise above the threshold)
+OK, SMALL, LARGE, ELONGATED = 0, 1, 2, 3
+MAX_BLOBS = 2048
+
+
+def scan_stride(spec: MarkerSpec) -> int:
+    """The full-frame scan's stride (px): any blob of min_area_px that is round holds an
+    axis-aligned square of side sqrt(2 area / pi), so a grid this fine hits it."""
+    return max(1, int(np.sqrt(2.0 * spec.min_area_px / np.pi)))
+
+
+_scratch: dict = {}
+
+
+def _detect_grey(image: np.ndarray, spec: MarkerSpec, x0: int, y0: int, blank: tuple):
+    """detect for a grey uint8 image in one compiled pass (_scan_grey); None when the frame
+    holds more than MAX_BLOBS blobs (detect then takes the contour path)."""
+    h, w = image.shape
+    if _scratch.get("shape") != (h, w):  # per-size scratch, left clean by every scan
+        _scratch.update(shape=(h, w), seen=np.zeros((h, w), np.uint8),
+                        queue=np.empty(h * w, np.int64))
+    discs = np.array([(x - x0, y - y0, r) for x, y, r in blank], float).reshape(-1, 3)
+    out = np.empty((MAX_BLOBS, 6))
+    stride, thr = scan_stride(spec), _threshold(spec)
+    # the grid's rows that hold any pixel at the threshold (a vectorised max per row)
+    rows = np.flatnonzero(image[::stride].max(axis=1) >= thr) * stride
+    n = _scan_grey(image, thr, stride, rows, spec.min_area_px, spec.max_area_px,
+                   spec.max_elongation, SUBPIXEL[spec.subpixel], discs, _scratch["seen"],
+                   _scratch["queue"], out)
+    if n < 0:
+        return None
+    blobs = out[:n]
+    keep = blobs[:, 5] == OK
+    rejected = []
+    for cx, cy, area, bw, bh, status in blobs[~keep]:
+        if area < 2:
+            continue  # single noisy pixels are not worth listing
+        reason = {SMALL: f"too small ({area:.0f} px < {spec.min_area_px})",
+                  LARGE: f"too large ({area:.0f} px > {spec.max_area_px})",
+                  ELONGATED: f"elongated ({max(bw, bh) / max(min(bw, bh), 1):.1f} > "
+                             f"{spec.max_elongation})"}[int(status)]
+        rejected.append({"centre_px": [cx + x0, cy + y0], "area_px": int(area),
+                         "reason": reason})
+    c = blobs[keep, :2] + (x0, y0)
+    order = np.lexsort((c[:, 1], c[:, 0])) if c.size else np.arange(0)
+    return Detection(c[order], blobs[keep, 2][order], rejected)
+
+
 @njit(cache=True)
-def _refine_many(image, centres, radii):
-    """_refine of each centre (in place) on a grey image."""
+def _scan_grey(image, thr, stride, rows, min_area, max_area, max_elong, mode, discs, seen,
+               queue, out):
+    """Blobs of pixels >= thr (8-connected, outside the `discs` (x, y, r)), found from every
+    stride-th pixel of the grid rows `rows` and grown by flood fill: each blob's
+    intensity-weighted centroid (weights pixel - thr / 2, as _windows_grey), area, box and
+    status in a row of `out`
+    (cx, cy, area, w, h, status), its centre then by `mode` (_subpixel). Returns the count,
+    or -1 past out's rows. `seen` (zeros, the image's shape) is left zero again."""
+    h, w = image.shape
+    n = 0
+    filled = 0  # queue[:filled]: every pixel marked in seen, to clear at the end
+    half_thr = 0.5 * thr
+    nd = discs.shape[0]
+    for gy in rows:
+        line = image[gy]
+        line_seen = seen[gy]
+        for gx in range(0, w, stride):
+            if line[gx] < thr or line_seen[gx]:
+                continue
+            inside = False
+            for k in range(nd):
+                if (gx - discs[k, 0]) ** 2 + (gy - discs[k, 1]) ** 2 <= discs[k, 2] ** 2:
+                    inside = True
+            if inside:
+                continue
+            if n == out.shape[0]:
+                n = -1
+                break
+            start = filled
+            seen[gy, gx] = 1
+            queue[filled] = gy * w + gx
+            filled += 1
+            head = start
+            tw = sx = sy = 0.0
+            xmin, xmax, ymin, ymax = gx, gx, gy, gy
+            while head < filled:
+                q = queue[head]
+                head += 1
+                y, x = q // w, q % w
+                wv = image[y, x] - half_thr
+                tw += wv
+                sx += wv * x
+                sy += wv * y
+                xmin, xmax = min(xmin, x), max(xmax, x)
+                ymin, ymax = min(ymin, y), max(ymax, y)
+                for dy in (-1, 0, 1):
+                    yy = y + dy
+                    if yy < 0 or yy >= h:
+                        continue
+                    for dx in (-1, 0, 1):
+                        xx = x + dx
+                        if xx < 0 or xx >= w or seen[yy, xx] or image[yy, xx] < thr:
+                            continue
+                        blanked = False
+                        for k in range(nd):
+                            if ((xx - discs[k, 0]) ** 2 + (yy - discs[k, 1]) ** 2
+                                    <= discs[k, 2] ** 2):
+                                blanked = True
+                        if blanked:
+                            continue
+                        seen[yy, xx] = 1
+                        queue[filled] = yy * w + xx
+                        filled += 1
+            area = filled - start
+            bw, bh = xmax - xmin + 1, ymax - ymin + 1
+            if tw > 0.0:
+                cx, cy = sx / tw, sy / tw
+            else:  # thr 0 and a black blob: no weights
+                cx, cy = 0.5 * (xmin + xmax), 0.5 * (ymin + ymax)
+            status = OK
+            if area < min_area:
+                status = SMALL
+            elif area > max_area:
+                status = LARGE
+            elif max(bw, bh) / max(min(bw, bh), 1) > max_elong:
+                status = ELONGATED
+            elif mode:
+                cx, cy = _subpixel(image, cx, cy, math.sqrt(area / math.pi), mode)
+            out[n, 0], out[n, 1], out[n, 2] = cx, cy, area
+            out[n, 3], out[n, 4], out[n, 5] = bw, bh, status
+            n += 1
+        if n < 0:
+            break
+    for i in range(filled):
+        q = queue[i]
+        seen[q // w, q % w] = 0
+    return n
+
+
+@njit(cache=True)
+def _subpixel_many(image, centres, radii, mode):
+    """_subpixel of each centre (in place) on a grey image."""
     for i in range(centres.shape[0]):
-        x, y = _refine(image, centres[i, 0], centres[i, 1], radii[i], REFINE_ITERS)
+        x, y = _subpixel(image, centres[i, 0], centres[i, 1], radii[i], mode)
         centres[i, 0], centres[i, 1] = x, y
 
 
-def _refine_in(image: np.ndarray, spec: MarkerSpec, cx: float, cy: float, r: float):
-    """_refine on the intensity of the region of `image` around (cx, cy) it reads."""
-    m = int(np.ceil(r + RING_PX)) + 3
+def _subpixel_in(image: np.ndarray, spec: MarkerSpec, cx: float, cy: float, r: float,
+                 mode: int):
+    """_subpixel on the intensity of the region of `image` around (cx, cy) it reads."""
+    m = int(np.ceil(r + max(RING_PX + REFINE_PAD_PX, FIT_PAD_PX))) + 3
     x0, y0 = max(int(cx) - m, 0), max(int(cy) - m, 0)
     region = _intensity(image[y0:int(cy) + m + 1, x0:int(cx) + m + 1], spec)
-    rx, ry = _refine(region, cx - x0, cy - y0, r, REFINE_ITERS)
+    rx, ry = _subpixel(region, cx - x0, cy - y0, r, mode)
     return rx + x0, ry + y0
 
 
@@ -278,8 +482,8 @@ def detect_windows(image: np.ndarray, spec: MarkerSpec, predicted_px: np.ndarray
                             & (corner[:, 1] - r <= y) & (y < corner[:, 1] + size + r)))
     if image.ndim == 2 and not blank and image.dtype == np.uint8:  # grey: one compiled pass
         found = _windows_grey(image, np.ascontiguousarray(corner, dtype=np.int64), size,
-                              _threshold(spec),
-                              spec.min_area_px, spec.max_area_px, spec.refine, out)
+                              _threshold(spec), spec.min_area_px, spec.max_area_px,
+                              SUBPIXEL[spec.subpixel], out)
         return out, found
     inside = ((corner[:, 0] >= 0) & (corner[:, 1] >= 0) & (corner[:, 0] + size <= w_img)
               & (corner[:, 1] + size <= h_img))
@@ -307,9 +511,10 @@ def detect_windows(image: np.ndarray, spec: MarkerSpec, predicted_px: np.ndarray
         cx = (wts.sum(axis=1) @ r) / total + c[:, 0]
         cy = (wts.sum(axis=2) @ r) / total + c[:, 1]
     idx = np.flatnonzero(inside)[good]
-    for j in np.flatnonzero(good) if spec.refine else ():
-        radius = float(np.sqrt(area[j] / np.pi)) + REFINE_PAD_PX
-        x, y = _refine(inten[j], cx[j] - c[j, 0], cy[j] - c[j, 1], radius, REFINE_ITERS)
+    mode = SUBPIXEL[spec.subpixel]
+    for j in np.flatnonzero(good) if mode else ():
+        x, y = _subpixel(inten[j], cx[j] - c[j, 0], cy[j] - c[j, 1],
+                         float(np.sqrt(area[j] / np.pi)), mode)
         cx[j], cy[j] = x + c[j, 0], y + c[j, 1]
     out[idx, 0], out[idx, 1] = cx[good], cy[good]
     found = np.zeros(k, bool)
@@ -318,7 +523,7 @@ def detect_windows(image: np.ndarray, spec: MarkerSpec, predicted_px: np.ndarray
 
 
 @njit(cache=True)
-def _windows_grey(image, corner, size, thr, min_area, max_area, refine, out):
+def _windows_grey(image, corner, size, thr, min_area, max_area, mode, out):
     """detect_windows for a grey uint8 image and a brightness threshold, one loop per window:
     mask = pixel >= thr, weight = (pixel - thr / 2) on the mask; rows of out are filled for
     the markers found."""
@@ -348,10 +553,8 @@ def _windows_grey(image, corner, size, thr, min_area, max_area, refine, out):
                     sy += wv * r
         if edge or area < min_area or area > max_area or tw <= 0.0:
             continue
-        out[i, 0], out[i, 1] = sx / tw + x0, sy / tw + y0
-        if refine:
-            r = math.sqrt(area / math.pi) + REFINE_PAD_PX
-            out[i, 0], out[i, 1] = _refine(image, out[i, 0], out[i, 1], r, REFINE_ITERS)
+        out[i, 0], out[i, 1] = _subpixel(image, sx / tw + x0, sy / tw + y0,
+                                         math.sqrt(area / math.pi), mode)
         found[i] = True
     return found
 

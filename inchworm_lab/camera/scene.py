@@ -3,9 +3,10 @@
 A pinhole camera (with lens distortion) looks perpendicularly at the locomotion plane from
 `distance_mm`; world x runs along the ground, z up. The body is a thick curve of the beta
 shape, seven bright markers sit at fixed arclength fractions, two sync LEDs above the ground
-light with the coils, a tether crosses the scene. Rendering is supersampled (`ss` x) and
-area-averaged, so a marker's brightness centroid is the projection of its centre (the truth the
-tests use) to well under 0.05 px. Noise, blur, exposure drift and occlusion are seeded.
+light with the coils, a tether crosses the scene. The scene is supersampled (`ss` x) and
+area-averaged; the markers are discs composited with their exact pixel coverage
+(`disc.paint`), centred on the projection of each marker's centre, which is their truth to
+rounding. Noise, blur, exposure drift and occlusion are seeded.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import numpy as np
 
 from ..model.shape_fit import ShapeFitter
 from .calibration import CameraCalibration
+from .disc import paint
 
 
 @dataclass(frozen=True)
@@ -64,7 +66,9 @@ class SceneStyle:
     marker: float = 235.0
     led_on: float = 250.0
     body_thickness_mm: float = 3.0
-    marker_radius_mm: float = 1.2
+    #: 2 mm dots on the 3 mm body: a ring of body at least 1.5 px wide around each marker at
+    #: 640x480 (what the disc fit needs of a uniform surround; see docs/model.md section 8)
+    marker_radius_mm: float = 1.0
     led_xz_mm: tuple = ((-8.0, 25.0), (-4.0, 25.0))  # left, right LED
     led_radius_mm: float = 1.0
     tether_x_mm: float | None = None  # a dark vertical tether at this x (occludes markers)
@@ -76,10 +80,11 @@ class SceneStyle:
 
 def render(fitter: ShapeFitter, cam: SceneCamera, style: SceneStyle, a_left: float,
            a_right: float, foot_x_mm: float, leds=(False, False), t_s: float = 0.0,
-           rng: np.random.Generator | None = None, as_float: bool = False
-           ) -> tuple[np.ndarray, np.ndarray]:
+           rng: np.random.Generator | None = None, as_float: bool = False,
+           markers: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """One grey frame (uint8; float32 before noise and quantisation with as_float) and the true
-    marker pixel positions (7, 2)."""
+    marker pixel positions (7, 2); without `markers`, the scene behind them (for their
+    Cramér-Rao bound)."""
     ss = style.ss
     w, h = cam.width * ss, cam.height * ss
     img = np.full((h, w), style.background, np.float32)
@@ -102,25 +107,29 @@ def render(fitter: ShapeFitter, cam: SceneCamera, style: SceneStyle, a_left: flo
                           [1e3, -style.body_thickness_mm / 2]]))
     cv2.line(img, tuple(int(v) for v in ground[0]), tuple(int(v) for v in ground[1]),
              style.body * 0.6, ss, cv2.LINE_AA, shift=4)  # the ground line
-    markers_mm = fitter.body_points_mm(a_left, a_right) + [foot_x_mm, 0.0]
-    drawn = px(markers_mm)
-    # the truth is the centre of each disc as drawn (fixed point, 1/64 px), not the projection
-    # it was rounded from
-    truth = (drawn / 16.0 - 0.5 * (ss - 1)) / ss
-    r = int(round(style.marker_radius_mm * scale_px * 16))
-    for p in drawn:
-        cv2.circle(img, tuple(int(v) for v in p), r, style.marker, -1, cv2.LINE_AA, shift=4)
     for on, xz in zip(leds, style.led_xz_mm, strict=True):
         if on:
             c = px(np.array([xz]))[0]
             cv2.circle(img, tuple(int(v) for v in c), int(style.led_radius_mm * scale_px * 16),
                        style.led_on, -1, cv2.LINE_AA, shift=4)
-    if style.tether_x_mm is not None:
+    tether = None
+    if style.tether_x_mm is not None:  # its coverage, to composite over the markers
+        tether = np.zeros((h, w), np.float32)
         top = px(np.array([[style.tether_x_mm, 40.0]]))[0]
         bottom = px(np.array([[style.tether_x_mm + 2.0, 0.0]]))[0]
-        cv2.line(img, tuple(int(v) for v in top), tuple(int(v) for v in bottom),
-                 style.background, int(2.0 * scale_px), cv2.LINE_AA, shift=4)
+        cv2.line(tether, tuple(int(v) for v in top), tuple(int(v) for v in bottom), 1.0,
+                 int(2.0 * scale_px), cv2.LINE_AA, shift=4)
+        tether = cv2.resize(tether, (cam.width, cam.height), interpolation=cv2.INTER_AREA)
     img = cv2.resize(img, (cam.width, cam.height), interpolation=cv2.INTER_AREA)
+    # markers: discs composited with their exact pixel coverage, so that the truth (the
+    # projection of each marker's centre) holds to rounding, not to the supersampling
+    truth = cam.project(fitter.body_points_mm(a_left, a_right) + [foot_x_mm, 0.0])
+    if markers:
+        r = style.marker_radius_mm * scale_px / ss
+        for x, y in truth:
+            paint(img, float(x), float(y), r, style.marker, _NO_ALPHA)
+    if tether is not None:
+        img = img * (1.0 - tether) + style.background * tether
     if style.blur_px > 0:
         img = cv2.GaussianBlur(img, (0, 0), style.blur_px)
     img *= 1.0 + style.exposure_drift * t_s
@@ -130,6 +139,9 @@ def render(fitter: ShapeFitter, cam: SceneCamera, style: SceneStyle, a_left: flo
         rng = rng or np.random.default_rng(0)
         img += rng.normal(0, style.noise, img.shape).astype(np.float32)
     return np.clip(np.round(img), 0, 255).astype(np.uint8), truth
+
+
+_NO_ALPHA = np.zeros((0, 0), np.float32)
 
 
 def sma_actuation(gait, cycles: int, a_max: float, dt_s: float = 1e-3):

@@ -1,0 +1,367 @@
+"""Exact pixel coverage of a disc, and the maximum-likelihood disc fit built on it.
+
+A marker seen by a camera is (to the resolution that matters here) a uniformly bright disc
+composited over its surround: each pixel reads b (1 - c) + m c, where c is the fraction of the
+pixel's unit square the disc covers. `coverage` computes c exactly (inclusion-exclusion of the
+disc's area below and left of each pixel corner, from the closed-form antiderivative of the
+half-chord), with its gradient in the centre and the radius (half-chord lengths and arc
+lengths: the area's derivative along a moving boundary). It is exact to rounding (1e-11
+relative to the disc's area; tested against the total area, independent quadrature and finite
+differences), so the simulated scene renders markers with it and `fit_disc` uses it as its
+model.
+
+`fit_disc` is Gauss-Newton on (cx, cy, r, b, m) over the pixels within r + FIT_PAD_PX of the
+start: the least-squares (maximum-likelihood for Gaussian noise) estimate of the centre, which
+reaches the Cramér-Rao bound (`fisher_xy`) where the model holds: a round marker over a
+uniform surround at least FIT_PAD_PX wide. Its first iteration takes the edge as a linear
+ramp (cheap, ~0.01 px biased), the next ones are exact. Pixel convention: OpenCV's (the centre
+of pixel (i, j) at x = j, y = i).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+#: the fit reads pixels whose centres lie within r + FIT_PAD_PX of the starting centre: every
+#: pixel the edge can reach (0.71 px, half a diagonal) plus a ring of pure surround for b
+FIT_PAD_PX = 1.5
+FIT_ITERS = 4
+#: Gauss-Newton converges quadratically here: after an exact step of d px the centre is
+#: within ~1.4-2.6 d^2 of the least-squares optimum (radius 14 to 1.6 px, from starts 0.3 px
+#: off), so a step under STEP_TOL_PX leaves < 3e-4 px (8% of the smallest Cramér-Rao bound in
+#: `bench track`, 0.3% added in quadrature)
+STEP_TOL_PX = 0.01
+
+
+@njit(cache=True, inline="always")
+def _arc(t, r):
+    """(asin(t / r), sqrt(r^2 - t^2)) for t > -r, clamped at t >= r: what _corner needs of
+    one coordinate of a corner (shared by a whole row or column of pixel corners)."""
+    if t >= r:
+        return 0.5 * math.pi, 0.0
+    return math.asin(t / r), math.sqrt(r * r - t * t)
+
+
+@njit(cache=True, inline="always")
+def _corner(x, y, r, ux, sx, uy, sy):
+    """Area, d/dx, d/dy and d/dr of the disc of radius r at the origin intersected with the
+    quadrant {u <= x, v <= y}, given (ux, sx) = _arc(x, r) and (uy, sy) = _arc(y, r) (any
+    values where x <= -r or y <= -r). S(t) = integral_0^t sqrt(r^2 - u^2) du =
+    (t sqrt(r^2 - t^2) + r^2 asin(t / r)) / 2 is odd, asin(sqrt(r^2 - y^2) / r) =
+    pi / 2 - asin(|y| / r), and the arc's angles are the same arcsines."""
+    if x <= -r or y <= -r:
+        return 0.0, 0.0, 0.0, 0.0
+    r2 = r * r
+    quarter = 0.25 * math.pi * r2
+    xc = min(x, r)
+    s_x = 0.5 * (xc * sx + r2 * ux)  # S(xc)
+    # d/dx: the length of the vertical chord at u = x below y; d/dy likewise
+    ax = min(max(min(y, r) + sx, 0.0), 2.0 * sx)
+    ay = min(max(xc + sy, 0.0), 2.0 * sy)
+    if y >= r:  # the half-plane u <= x
+        area = 2.0 * (s_x + quarter)
+    else:
+        a = sy  # the chord v = y spans |u| < a
+        s_a = 0.5 * (a * abs(y) + r2 * (0.5 * math.pi - abs(uy)))  # S(a)
+        if y >= 0.0 and xc <= -a:  # full columns only
+            area = 2.0 * (s_x + quarter)
+        elif xc > -a:  # the part below y for |u| < a (plus full columns if y >= 0)
+            s_hi = s_x if xc < a else s_a
+            area = y * (min(xc, a) + a) + s_hi + s_a
+            if y >= 0.0:
+                area += 2.0 * (quarter - s_a)
+                if xc > a:
+                    area += 2.0 * (s_x - s_a)
+        else:
+            area = 0.0
+    # d/dr: the arc length of the circle inside the quadrant, r times the measure of
+    # {phi : cos phi <= x / r, sin phi <= y / r} = [al, 2 pi - al] & [pi - be, 2 pi + be]
+    al = 0.5 * math.pi - ux
+    be = uy
+    hi_a = 2.0 * math.pi - al
+    hi_b = 2.0 * math.pi + be
+    meas = max(0.0, min(hi_a, hi_b) - max(al, math.pi - be))
+    if be > 0.0:  # the wrapped part [0, be] of the second arc
+        meas += max(0.0, min(hi_a, be) - al)
+    return area, ax, ay, r * meas
+
+
+@njit(cache=True, inline="always")
+def _corner_at(x, y, r):
+    """_corner of one isolated corner."""
+    if x <= -r or y <= -r:
+        return 0.0, 0.0, 0.0, 0.0
+    ux, sx = _arc(x, r)
+    uy, sy = _arc(y, r)
+    return _corner(x, y, r, ux, sx, uy, sy)
+
+
+@njit(cache=True)
+def coverage(px, py, cx, cy, r):
+    """(c, dc/dcx, dc/dcy, dc/dr): the fraction of the unit pixel centred at (px, py) covered by
+    the disc of radius r centred at (cx, cy), and its gradient."""
+    x0, x1 = px - 0.5 - cx, px + 0.5 - cx
+    y0, y1 = py - 0.5 - cy, py + 0.5 - cy
+    a11, x11, y11, r11 = _corner_at(x1, y1, r)
+    a01, x01, y01, r01 = _corner_at(x0, y1, r)
+    a10, x10, y10, r10 = _corner_at(x1, y0, r)
+    a00, x00, y00, r00 = _corner_at(x0, y0, r)
+    c = a11 - a01 - a10 + a00
+    # moving the centre by +d moves the corners by -d
+    gx = -(x11 - x01 - x10 + x00)
+    gy = -(y11 - y01 - y10 + y00)
+    gr = r11 - r01 - r10 + r00
+    return min(max(c, 0.0), 1.0), gx, gy, gr
+
+
+@njit(cache=True)
+def paint(img, cx, cy, r, value, alpha):
+    """Composite a disc of brightness `value` over float image `img` in place with exact
+    coverage (img = img (1 - c) + value c); `alpha` (same shape, or empty) receives the
+    coverage where it is larger."""
+    h, w = img.shape
+    for y in range(max(int(math.floor(cy - r - 1)), 0), min(int(math.ceil(cy + r + 1)) + 1, h)):
+        for x in range(max(int(math.floor(cx - r - 1)), 0),
+                       min(int(math.ceil(cx + r + 1)) + 1, w)):
+            d = math.hypot(x - cx, y - cy)
+            if d >= r + 0.7072:
+                continue
+            c = 1.0 if d <= r - 0.7072 else coverage(x, y, cx, cy, r)[0]
+            if c > 0.0:
+                img[y, x] = img[y, x] * (1.0 - c) + value * c
+                if alpha.size and c > alpha[y, x]:
+                    alpha[y, x] = c
+
+
+@njit(cache=True)
+def fisher_xy(background, cx, cy, r, value):
+    """The Fisher information matrix (x, y) of a disc's centre per unit noise variance, for the
+    disc composited over `background`: the sum over pixels of k k^T, k = (value - b) grad c."""
+    h, w = background.shape
+    f = np.zeros((2, 2))
+    for y in range(max(int(math.floor(cy - r - 1)), 0), min(int(math.ceil(cy + r + 1)) + 1, h)):
+        for x in range(max(int(math.floor(cx - r - 1)), 0),
+                       min(int(math.ceil(cx + r + 1)) + 1, w)):
+            d = math.hypot(x - cx, y - cy)
+            if d >= r + 0.7072 or d <= r - 0.7072:
+                continue
+            _, gx, gy, _ = coverage(x, y, cx, cy, r)
+            k = value - background[y, x]
+            f[0, 0] += k * k * gx * gx
+            f[0, 1] += k * k * gx * gy
+            f[1, 1] += k * k * gy * gy
+    f[1, 0] = f[0, 1]
+    return f
+
+
+@njit(cache=True)
+def _cholesky_solve(a, b):
+    """Solve a x = b in place (b <- x) for symmetric positive definite `a`, of which only the
+    upper triangle is read (and overwritten with the factor). False when not positive
+    definite (a singular fit: too few edge pixels, a flat window)."""
+    n = b.shape[0]
+    for j in range(n):  # a = U^T U, U upper triangular
+        d = a[j, j]
+        for k in range(j):
+            d -= a[k, j] * a[k, j]
+        if not d > 1e-12 * (1.0 + abs(a[j, j])):
+            return False
+        d = math.sqrt(d)
+        a[j, j] = d
+        for i in range(j + 1, n):
+            v = a[j, i]
+            for k in range(j):
+                v -= a[k, j] * a[k, i]
+            a[j, i] = v / d
+    for i in range(n):  # U^T z = b
+        v = b[i]
+        for k in range(i):
+            v -= a[k, i] * b[k]
+        b[i] = v / a[i, i]
+    for i in range(n - 1, -1, -1):  # U x = z
+        v = b[i]
+        for k in range(i + 1, n):
+            v -= a[i, k] * b[k]
+        b[i] = v / a[i, i]
+    return True
+
+
+@njit(cache=True, inline="always")
+def _span(centre, q, lo, hi):
+    """The integers x in [lo, hi] with (x - centre)^2 <= q, as (first, last) (empty: last <
+    first)."""
+    if q < 0.0:
+        return lo, lo - 1
+    t = math.sqrt(q)
+    return max(int(math.ceil(centre - t)), lo), min(int(math.floor(centre + t)), hi)
+
+
+@njit(cache=True)
+def fit_disc(img, cx, cy, r, iters):
+    """Least-squares fit of b (1 - c) + m c, c the disc coverage, to the pixels of `img`
+    within r + FIT_PAD_PX of the starting centre: Gauss-Newton on all five, b and m starting
+    at the means of the pixels surely outside and inside the starting disc. Pixels surely
+    outside the disc (c = 0) inform b alone and those surely inside (c = 1) m alone, so they
+    enter as row sums (prefix sums over the window); only edge pixels are visited, each
+    coverage from the four corners it shares with its neighbours, each corner computed once
+    per iteration. Returns (cx, cy, r, b, m, ok); ok is False (and the start is returned)
+    when the pixels leave the image, or a step is singular or leaves the window."""
+    h, w = img.shape
+    ro = r + FIT_PAD_PX
+    x0, x1 = int(math.floor(cx - ro)), int(math.ceil(cx + ro))
+    y0, y1 = int(math.floor(cy - ro)), int(math.ceil(cy + ro))
+    if x0 < 0 or y0 < 0 or x1 >= w or y1 >= h or r <= 0.5:
+        return cx, cy, r, 0.0, 0.0, False
+    sx, sy, sr = cx, cy, r
+    ny, nx = y1 - y0 + 1, x1 - x0 + 1
+    # the fitted pixels, row by row (fixed by the start), and the rows' prefix sums
+    rlo = np.empty(ny, np.int64)
+    rhi = np.empty(ny, np.int64)
+    pre = np.zeros((ny, nx + 1))
+    for i in range(ny):
+        rlo[i], rhi[i] = _span(sx, ro * ro - (y0 + i - sy) ** 2, x0, x1)
+        for j in range(nx):
+            pre[i, j + 1] = pre[i, j] + img[y0 + i, x0 + j]
+    p = np.array([cx, cy, r, 0.0, 0.0])
+    jtj = np.empty((5, 5))
+    jtr = np.empty(5)
+    # per iteration: each pixel row's edge span, and the corners those spans need (corner
+    # (i, j) is the lower-left corner of pixel (y0 + i, x0 + j))
+    elo = np.empty(ny, np.int64)
+    ehi = np.empty(ny, np.int64)
+    ilo = np.empty(ny, np.int64)
+    ihi = np.empty(ny, np.int64)
+    corner = np.empty((4, ny + 1, nx + 1))
+    col_u = np.empty(nx + 1)  # _arc of each corner column and row
+    col_s = np.empty(nx + 1)
+    row_u = np.empty(ny + 1)
+    row_s = np.empty(ny + 1)
+    for it in range(iters):
+        pcx, pcy, pr = p[0], p[1], p[2]
+        e_in = (pr - 0.7072) ** 2 if pr > 0.7072 else -1.0  # pixels surely inside: c = 1
+        e_out = (pr + 0.7072) ** 2  # beyond: c = 0
+        n0 = n1 = 0
+        s0 = s1 = 0.0
+        for i in range(ny):
+            lo, hi = rlo[i], rhi[i]
+            dy2 = (y0 + i - pcy) ** 2
+            elo[i], ehi[i] = _span(pcx, e_out - dy2, lo, hi)  # not surely outside
+            ilo[i], ihi[i] = _span(pcx, e_in - dy2, lo, hi)   # surely inside
+            if hi < lo:
+                continue
+            n_ne = max(ehi[i] - elo[i] + 1, 0)
+            s_ne = pre[i, ehi[i] - x0 + 1] - pre[i, elo[i] - x0] if n_ne else 0.0
+            n0 += hi - lo + 1 - n_ne
+            s0 += pre[i, hi - x0 + 1] - pre[i, lo - x0] - s_ne
+            if ihi[i] >= ilo[i]:
+                n1 += ihi[i] - ilo[i] + 1
+                s1 += pre[i, ihi[i] - x0 + 1] - pre[i, ilo[i] - x0]
+            else:
+                ilo[i], ihi[i] = ehi[i] + 1, ehi[i]  # no inside: the edge is all [elo, ehi]
+        if it == 0:  # start b and m at the means of the pixels surely outside and inside
+            if n0 == 0 or n1 == 0:
+                return sx, sy, sr, 0.0, 0.0, False
+            p[3], p[4] = s0 / n0, s1 / n1
+        k = p[4] - p[3]
+        # the first of several iterations takes the disc's edge as a linear ramp in the
+        # distance from the centre (no arcsines; biased by ~0.01 px, but it brings a
+        # centroid's 0.05-0.1 px to within reach of one exact step)
+        ramp = it == 0 and iters > 1
+        if not ramp:
+            for j in range(nx + 1):
+                t = x0 + j - 0.5 - pcx
+                if t > -pr:
+                    col_u[j], col_s[j] = _arc(t, pr)
+            for i in range(ny + 1):
+                t = y0 + i - 0.5 - pcy
+                if t > -pr:
+                    row_u[i], row_s[i] = _arc(t, pr)
+            for i in range(ny + 1):  # corner row i: the top of pixel row i, bottom of i - 1
+                # the corners of the edge pixels of rows i - 1 and i: the union of their
+                # spans, less the corners between pixels inside in both rows
+                ia, ib = max(i - 1, 0), min(i, ny - 1)
+                lo = min(elo[ia], elo[ib])
+                hi = max(ehi[ia], ehi[ib]) + 1
+                in_lo = max(ilo[ia], ilo[ib])
+                in_hi = min(ihi[ia], ihi[ib])
+                yc = y0 + i - 0.5 - pcy
+                ui, si = row_u[i], row_s[i]
+                for x in range(lo, hi + 1):
+                    if in_lo < x <= in_hi:
+                        continue
+                    jj = x - x0
+                    a, gx, gy, gr = _corner(x - 0.5 - pcx, yc, pr, col_u[jj], col_s[jj], ui, si)
+                    corner[0, i, jj], corner[1, i, jj] = a, gx
+                    corner[2, i, jj], corner[3, i, jj] = gy, gr
+        a00 = a01 = a02 = a03 = a04 = a11 = a12 = a13 = a14 = a22 = a23 = a24 = 0.0
+        a33 = a34 = a44 = r0 = r1 = r2 = r3 = r4 = 0.0
+        for i in range(ny):
+            y = y0 + i
+            for x in range(elo[i], ehi[i] + 1):
+                if ilo[i] <= x <= ihi[i]:
+                    continue
+                if ramp:
+                    ex, ey = x - pcx, y - pcy
+                    d = math.sqrt(ex * ex + ey * ey)
+                    c = pr - d + 0.5
+                    if c <= 0.0 or c >= 1.0:
+                        c = min(max(c, 0.0), 1.0)
+                        gx = gy = gr = 0.0
+                    else:
+                        gx, gy, gr = ex / d, ey / d, 1.0
+                else:  # an edge pixel: inclusion-exclusion over its corners (as coverage)
+                    j = x - x0
+                    c = min(max(corner[0, i + 1, j + 1] - corner[0, i + 1, j]
+                                - corner[0, i, j + 1] + corner[0, i, j], 0.0), 1.0)
+                    gx = -(corner[1, i + 1, j + 1] - corner[1, i + 1, j]
+                           - corner[1, i, j + 1] + corner[1, i, j])
+                    gy = -(corner[2, i + 1, j + 1] - corner[2, i + 1, j]
+                           - corner[2, i, j + 1] + corner[2, i, j])
+                    gr = (corner[3, i + 1, j + 1] - corner[3, i + 1, j]
+                          - corner[3, i, j + 1] + corner[3, i, j])
+                # the Jacobian row (k gx, k gy, k gr, 1 - c, c): its outer product and
+                # residual product accumulate in scalars (registers, not memory)
+                res = img[y, x] - (p[3] + k * c)
+                g0, g1, g2, g3 = k * gx, k * gy, k * gr, 1.0 - c
+                a00 += g0 * g0
+                a01 += g0 * g1
+                a02 += g0 * g2
+                a03 += g0 * g3
+                a04 += g0 * c
+                a11 += g1 * g1
+                a12 += g1 * g2
+                a13 += g1 * g3
+                a14 += g1 * c
+                a22 += g2 * g2
+                a23 += g2 * g3
+                a24 += g2 * c
+                a33 += g3 * g3
+                a34 += g3 * c
+                a44 += c * c
+                r0 += g0 * res
+                r1 += g1 * res
+                r2 += g2 * res
+                r3 += g3 * res
+                r4 += c * res
+        jtj[0, 0], jtj[0, 1], jtj[0, 2], jtj[0, 3], jtj[0, 4] = a00, a01, a02, a03, a04
+        jtj[1, 1], jtj[1, 2], jtj[1, 3], jtj[1, 4] = a11, a12, a13, a14
+        jtj[2, 2], jtj[2, 3], jtj[2, 4] = a22, a23, a24
+        jtj[3, 3], jtj[3, 4], jtj[4, 4] = a33, a34, a44
+        jtr[0], jtr[1], jtr[2], jtr[3], jtr[4] = r0, r1, r2, r3, r4
+        jtj[3, 3] += n0
+        jtr[3] += s0 - n0 * p[3]
+        jtj[4, 4] += n1
+        jtr[4] += s1 - n1 * p[4]
+        if not _cholesky_solve(jtj, jtr):  # jtr <- the step
+            return sx, sy, sr, 0.0, 0.0, False
+        step = jtr
+        p += step
+        if (abs(p[0] - sx) > 1.0 or abs(p[1] - sy) > 1.0 or not (0.5 < p[2] < 2.0 * sr + 1.0)
+                or not math.isfinite(p[0] + p[1] + p[2])):
+            return sx, sy, sr, 0.0, 0.0, False
+        if not ramp and abs(step[0]) + abs(step[1]) < STEP_TOL_PX:
+            break
+    return p[0], p[1], p[2], p[3], p[4], True

@@ -1,0 +1,139 @@
+"""Exact disc coverage and the disc fit: against independent integration, the disc's area,
+finite differences, and the Cramér-Rao bound."""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.integrate import quad
+
+from inchworm_lab.camera.disc import coverage, fisher_xy, fit_disc, paint
+
+NO_ALPHA = np.zeros((0, 0))
+
+
+def _coverage_by_quad(px, py, cx, cy, r):
+    """The same area by adaptive quadrature of the disc's chord clipped to the pixel's rows."""
+    def chord(x):
+        s = math.sqrt(max(r * r - (x - cx) ** 2, 0.0))
+        return max(0.0, min(py + 0.5, cy + s) - max(py - 0.5, cy - s))
+    lo, hi = max(px - 0.5, cx - r), min(px + 0.5, cx + r)
+    if hi <= lo:
+        return 0.0
+    brk = [v for v in (cx - math.sqrt(max(r * r - (py - 0.5 - cy) ** 2, 0)),
+                       cx + math.sqrt(max(r * r - (py - 0.5 - cy) ** 2, 0)),
+                       cx - math.sqrt(max(r * r - (py + 0.5 - cy) ** 2, 0)),
+                       cx + math.sqrt(max(r * r - (py + 0.5 - cy) ** 2, 0))) if lo < v < hi]
+    return quad(chord, lo, hi, points=brk or None, epsabs=1e-14, epsrel=1e-13, limit=200)[0]
+
+
+centres = st.floats(-0.5, 0.5)
+radii = st.floats(0.3, 15.0)
+
+
+@settings(max_examples=40, deadline=None)
+@given(centres, centres, radii)
+def test_coverage_sums_to_the_disc_area(dx, dy, r):
+    n = int(r) + 3
+    total = sum(coverage(x, y, dx, dy, r)[0] for x in range(-n, n + 1) for y in range(-n, n + 1))
+    assert abs(total - math.pi * r * r) < 1e-11 * max(r * r, 1.0)
+
+
+@settings(max_examples=25, deadline=None)
+@given(centres, centres, st.floats(0.3, 6.0), st.integers(-7, 7), st.integers(-7, 7))
+def test_coverage_matches_independent_quadrature(dx, dy, r, px, py):
+    assert abs(coverage(px, py, dx, dy, r)[0] - _coverage_by_quad(px, py, dx, dy, r)) < 1e-10
+
+
+@settings(max_examples=40, deadline=None)
+@given(centres, centres, st.floats(0.6, 12.0), st.integers(-13, 13), st.integers(-13, 13))
+def test_coverage_gradient_matches_finite_differences(dx, dy, r, px, py):
+    c, gx, gy, gr = coverage(px, py, dx, dy, r)
+    h = 1e-6
+    fd = [(coverage(px, py, dx + h, dy, r)[0] - coverage(px, py, dx - h, dy, r)[0]) / (2 * h),
+          (coverage(px, py, dx, dy + h, r)[0] - coverage(px, py, dx, dy - h, r)[0]) / (2 * h),
+          (coverage(px, py, dx, dy, r + h)[0] - coverage(px, py, dx, dy, r - h)[0]) / (2 * h)]
+    # the gradient is continuous but kinks where the circle passes a pixel corner: there the
+    # central difference is off by O(h); elsewhere it is exact to O(h^2)
+    assert np.allclose([gx, gy, gr], fd, atol=2e-5)
+
+
+def test_paint_composites_with_the_exact_coverage():
+    img = np.full((30, 30), 40.0)
+    alpha = np.zeros((30, 30))
+    paint(img, 14.3, 15.6, 4.2, 200.0, alpha)
+    ref = np.array([[coverage(x, y, 14.3, 15.6, 4.2)[0] for x in range(30)] for y in range(30)])
+    assert np.allclose(alpha, ref, atol=1e-14)
+    assert np.allclose(img, 40.0 + 160.0 * ref, atol=1e-12)
+
+
+def _disc_image(cx, cy, r, b=90.0, m=235.0, shape=(48, 48)):
+    img = np.full(shape, b)
+    paint(img, cx, cy, r, m, NO_ALPHA)
+    return img
+
+
+@pytest.mark.parametrize("r", [1.6, 3.0, 7.3, 14.0])
+def test_fit_recovers_a_noise_free_disc(r):
+    """To the stopping rule's accuracy: a last step under STEP_TOL_PX (0.01 px) leaves
+    < 3 STEP_TOL_PX^2 of the Gauss-Newton error."""
+    rng = np.random.default_rng(int(r * 10))
+    for _ in range(10):
+        c = 24 + rng.uniform(-0.5, 0.5, 2)
+        img = _disc_image(*c, r)
+        start = c + rng.uniform(-0.3, 0.3, 2)
+        fx, fy, fr, b, m, ok = fit_disc(img, start[0], start[1], r * 1.05, 8)
+        assert ok
+        assert np.hypot(fx - c[0], fy - c[1]) < 3e-4 and abs(fr - r) < 1e-3
+        assert np.allclose([b, m], [90.0, 235.0], atol=0.05)
+
+
+def test_fit_error_is_at_the_cramer_rao_bound():
+    """300 noisy 8-bit discs: the RMS error of the centre is within 15% of the bound (the
+    Fisher information of the disc over its known surround, which the fit does not know),
+    and unbiased."""
+    rng = np.random.default_rng(5)
+    r, sigma = 3.0, 5.0
+    errs, bound = [], []
+    for _ in range(300):
+        c = 24 + rng.uniform(-0.5, 0.5, 2)
+        img = _disc_image(*c, r)
+        noisy = np.clip(np.round(img + rng.normal(0, sigma, img.shape)), 0, 255).astype(np.uint8)
+        start = c + rng.uniform(-0.08, 0.08, 2)  # a thresholded centroid errs by about that
+        fx, fy, *_, ok = fit_disc(noisy, start[0], start[1], r, 4)
+        assert ok
+        errs.append((fx - c[0], fy - c[1]))
+        f = fisher_xy(np.full(img.shape, 90.0), c[0], c[1], r, 235.0) / sigma ** 2
+        bound.append(np.trace(np.linalg.inv(f)))
+    errs = np.array(errs)
+    ratio = np.sqrt(np.mean(np.sum(errs ** 2, axis=1)) / np.mean(bound))
+    assert 0.85 < ratio < 1.15, ratio
+    assert np.all(np.abs(errs.mean(axis=0)) < 3 * np.sqrt(np.mean(bound) / 2 / len(errs)))
+
+
+def test_fisher_information_matches_finite_differences_of_the_rendering():
+    back = np.full((30, 30), 60.0)
+    back[:, 16:] = 100.0  # a stepped surround
+    f = fisher_xy(back, 14.6, 15.2, 3.4, 220.0)
+    h = 1e-5
+    grads = []
+    for d in ((h, 0), (0, h)):
+        plus, minus = back.copy(), back.copy()
+        paint(plus, 14.6 + d[0], 15.2 + d[1], 3.4, 220.0, NO_ALPHA)
+        paint(minus, 14.6 - d[0], 15.2 - d[1], 3.4, 220.0, NO_ALPHA)
+        grads.append(((plus - minus) / (2 * h)).ravel())
+    g = np.array(grads)
+    assert np.allclose(f, g @ g.T, rtol=1e-6)
+
+
+def test_fit_declines_what_it_cannot_fit():
+    img = _disc_image(24.2, 23.9, 3.0)
+    # too close to the border
+    assert not fit_disc(img, 2.0, 2.0, 3.0, 4)[-1]
+    # a flat window: no edge, singular
+    assert not fit_disc(np.full((48, 48), 90.0), 24.0, 24.0, 3.0, 4)[-1]
+    # a start too far off for the window: the step leaves it, the start comes back
+    out = fit_disc(img, 30.0, 30.0, 3.0, 4)
+    assert not out[-1] and out[:2] == (30.0, 30.0)
