@@ -211,7 +211,7 @@ def run_track_bench(args, emit) -> int:
     for r in rows[:-1]:
         lines.append(f"{r['size']:<10} {r['noise']:5.0f} {r['method']:<34} "
                      f"{r['ms_per_frame']:9.3f} {r['rms_px']:8.3f} {r['max_px']:7.3f} "
-                     f"{r['misses']:5d} {r['false_positives']:4d} {r['crb_px']:7.3f} "
+                     f"{r['misses']:5d} {r['false_positives']:4d} {r['crb_px']:7.4f} "
                      f"{r['rms_px'] / r['crb_px']:8.2f}")
     a = rows[-1]
     lines.append(f"A fit: {a['ms_per_frame'] * 1e3:.0f} us/frame, RMS error in A "

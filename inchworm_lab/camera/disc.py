@@ -218,27 +218,29 @@ def fit_disc(img, cx, cy, r, iters):
     sx, sy, sr = cx, cy, r
     ny, nx = y1 - y0 + 1, x1 - x0 + 1
     # the fitted pixels, row by row (fixed by the start), and the rows' prefix sums
-    rlo = np.empty(ny, np.int64)
-    rhi = np.empty(ny, np.int64)
-    pre = np.zeros((ny, nx + 1))
+    # one integer and one float allocation, carved into the per-row and per-corner arrays
+    spans = np.empty((6, ny), np.int64)
+    rlo, rhi, elo, ehi, ilo, ihi = spans[0], spans[1], spans[2], spans[3], spans[4], spans[5]
+    cols, rows = nx + 1, ny + 1
+    buf = np.empty(ny * cols + 4 * rows * cols + 2 * cols + 2 * rows + 35)
+    pre = buf[:ny * cols].reshape((ny, cols))  # the rows' prefix sums
+    at = ny * cols
+    # corner (i, j) is the lower-left corner of pixel (y0 + i, x0 + j); per iteration the
+    # corners the edge pixels need, and the _arc of each corner column and row
+    corner = buf[at:at + 4 * rows * cols].reshape((4, rows, cols))
+    at += 4 * rows * cols
+    col_u, col_s = buf[at:at + cols], buf[at + cols:at + 2 * cols]
+    at += 2 * cols
+    row_u, row_s = buf[at:at + rows], buf[at + rows:at + 2 * rows]
+    at += 2 * rows
+    p, jtr = buf[at:at + 5], buf[at + 5:at + 10]
+    jtj = buf[at + 10:at + 35].reshape((5, 5))
+    p[0], p[1], p[2], p[3], p[4] = cx, cy, r, 0.0, 0.0
     for i in range(ny):
         rlo[i], rhi[i] = _span(sx, ro * ro - (y0 + i - sy) ** 2, x0, x1)
+        pre[i, 0] = 0.0
         for j in range(nx):
             pre[i, j + 1] = pre[i, j] + img[y0 + i, x0 + j]
-    p = np.array([cx, cy, r, 0.0, 0.0])
-    jtj = np.empty((5, 5))
-    jtr = np.empty(5)
-    # per iteration: each pixel row's edge span, and the corners those spans need (corner
-    # (i, j) is the lower-left corner of pixel (y0 + i, x0 + j))
-    elo = np.empty(ny, np.int64)
-    ehi = np.empty(ny, np.int64)
-    ilo = np.empty(ny, np.int64)
-    ihi = np.empty(ny, np.int64)
-    corner = np.empty((4, ny + 1, nx + 1))
-    col_u = np.empty(nx + 1)  # _arc of each corner column and row
-    col_s = np.empty(nx + 1)
-    row_u = np.empty(ny + 1)
-    row_s = np.empty(ny + 1)
     for it in range(iters):
         pcx, pcy, pr = p[0], p[1], p[2]
         e_in = (pr - 0.7072) ** 2 if pr > 0.7072 else -1.0  # pixels surely inside: c = 1
