@@ -207,8 +207,11 @@ def fit_disc(img, cx, cy, r, iters):
     outside the disc (c = 0) inform b alone and those surely inside (c = 1) m alone, so they
     enter as row sums (prefix sums over the window); only edge pixels are visited, each
     coverage from the four corners it shares with its neighbours, each corner computed once
-    per iteration. Returns (cx, cy, r, b, m, ok); ok is False (and the start is returned)
-    when the pixels leave the image, or a step is singular or leaves the window."""
+    per iteration. With iters > 1 the first iteration takes the edge as a linear ramp,
+    c = clip(r - d + 1/2), which costs no arcsines and brings a centroid's 0.05-0.1 px to
+    within one or two exact steps; it stops after an exact step under STEP_TOL_PX.
+    Returns (cx, cy, r, b, m, ok); ok is False (and the start is returned) when the pixels
+    leave the image, or a step is singular or leaves the window."""
     h, w = img.shape
     ro = r + FIT_PAD_PX
     x0, x1 = int(math.floor(cx - ro)), int(math.ceil(cx + ro))
@@ -217,8 +220,9 @@ def fit_disc(img, cx, cy, r, iters):
         return cx, cy, r, 0.0, 0.0, False
     sx, sy, sr = cx, cy, r
     ny, nx = y1 - y0 + 1, x1 - x0 + 1
-    # the fitted pixels, row by row (fixed by the start), and the rows' prefix sums
-    # one integer and one float allocation, carved into the per-row and per-corner arrays
+    # one integer and one float allocation, carved into the per-row and per-corner arrays:
+    # [rlo, rhi] of each row are the fitted pixels (fixed by the start), [elo, ehi] those not
+    # surely outside the current disc, [ilo, ihi] those surely inside
     spans = np.empty((6, ny), np.int64)
     rlo, rhi, elo, ehi, ilo, ihi = spans[0], spans[1], spans[2], spans[3], spans[4], spans[5]
     cols, rows = nx + 1, ny + 1
@@ -268,10 +272,7 @@ def fit_disc(img, cx, cy, r, iters):
                 return sx, sy, sr, 0.0, 0.0, False
             p[3], p[4] = s0 / n0, s1 / n1
         k = p[4] - p[3]
-        # the first of several iterations takes the disc's edge as a linear ramp in the
-        # distance from the centre (no arcsines; biased by ~0.01 px, but it brings a
-        # centroid's 0.05-0.1 px to within reach of one exact step)
-        ramp = it == 0 and iters > 1
+        ramp = it == 0 and iters > 1  # (biased by ~0.01 px; the exact steps remove it)
         if not ramp:
             for j in range(nx + 1):
                 t = x0 + j - 0.5 - pcx

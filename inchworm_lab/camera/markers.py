@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+import threading
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -314,24 +315,26 @@ def scan_stride(spec: MarkerSpec) -> int:
     return max(1, int(np.sqrt(2.0 * spec.min_area_px / np.pi)))
 
 
-_scratch: dict = {}
+#: per thread, the scan's scratch for the last frame size (a mark per pixel, a fill queue)
+_scratch = threading.local()
 
 
 def _detect_grey(image: np.ndarray, spec: MarkerSpec, x0: int, y0: int, blank: tuple):
     """detect for a grey uint8 image in one compiled pass (_scan_grey); None when the frame
     holds more than MAX_BLOBS blobs (detect then takes the contour path)."""
     h, w = image.shape
-    if _scratch.get("shape") != (h, w):  # per-size scratch, left clean by every scan
-        _scratch.update(shape=(h, w), seen=np.zeros((h, w), np.uint8),
-                        queue=np.empty(h * w, np.int64))
+    if getattr(_scratch, "shape", None) != (h, w):  # left clean by every scan
+        _scratch.shape = (h, w)
+        _scratch.seen = np.zeros((h, w), np.uint8)
+        _scratch.queue = np.empty(h * w, np.int64)
     discs = np.array([(x - x0, y - y0, r) for x, y, r in blank], float).reshape(-1, 3)
     out = np.empty((MAX_BLOBS, 6))
     stride, thr = scan_stride(spec), _threshold(spec)
     # the grid's rows that hold any pixel at the threshold (a vectorised max per row)
     rows = np.flatnonzero(image[::stride].max(axis=1) >= thr) * stride
     n = _scan_grey(image, thr, stride, rows, spec.min_area_px, spec.max_area_px,
-                   spec.max_elongation, SUBPIXEL[spec.subpixel], discs, _scratch["seen"],
-                   _scratch["queue"], out)
+                   spec.max_elongation, SUBPIXEL[spec.subpixel], discs, _scratch.seen,
+                   _scratch.queue, out)
     if n < 0:
         return None
     blobs = out[:n]
@@ -357,9 +360,9 @@ def _scan_grey(image, thr, stride, rows, min_area, max_area, max_elong, mode, di
     """Blobs of pixels >= thr (8-connected, outside the `discs` (x, y, r)), found from every
     stride-th pixel of the grid rows `rows` and grown by flood fill: each blob's
     intensity-weighted centroid (weights pixel - thr / 2, as _windows_grey), area, box and
-    status in a row of `out`
-    (cx, cy, area, w, h, status), its centre then by `mode` (_subpixel). Returns the count,
-    or -1 past out's rows. `seen` (zeros, the image's shape) is left zero again."""
+    status in a row of `out` (cx, cy, area, w, h, status), its centre then by `mode`
+    (_subpixel). Returns the count, or -1 past out's rows. `seen` (zeros, the image's shape)
+    is left zero again."""
     h, w = image.shape
     n = 0
     filled = 0  # queue[:filled]: every pixel marked in seen, to clear at the end
