@@ -292,63 +292,70 @@ def fit_disc(img, cx, cy, r, iters):
                 in_hi = min(ihi[ia], ihi[ib])
                 yc = y0 + i - 0.5 - pcy
                 ui, si = row_u[i], row_s[i]
-                for x in range(lo, hi + 1):
-                    if in_lo < x <= in_hi:
-                        continue
-                    jj = x - x0
-                    a, gx, gy, gr = _corner(x - 0.5 - pcx, yc, pr, col_u[jj], col_s[jj], ui, si)
-                    corner[0, i, jj], corner[1, i, jj] = a, gx
-                    corner[2, i, jj], corner[3, i, jj] = gy, gr
+                if in_hi <= in_lo:  # two runs: [lo, in_lo] and [in_hi + 1, hi]
+                    in_lo, in_hi = hi, hi
+                for run in range(2):
+                    first, last = (lo, in_lo) if run == 0 else (in_hi + 1, hi)
+                    for x in range(first, last + 1):
+                        jj = x - x0
+                        a, gx, gy, gr = _corner(x - 0.5 - pcx, yc, pr, col_u[jj], col_s[jj],
+                                                ui, si)
+                        corner[0, i, jj], corner[1, i, jj] = a, gx
+                        corner[2, i, jj], corner[3, i, jj] = gy, gr
         a00 = a01 = a02 = a03 = a04 = a11 = a12 = a13 = a14 = a22 = a23 = a24 = 0.0
         a33 = a34 = a44 = r0 = r1 = r2 = r3 = r4 = 0.0
         for i in range(ny):
             y = y0 + i
-            for x in range(elo[i], ehi[i] + 1):
-                if ilo[i] <= x <= ihi[i]:
-                    continue
-                if ramp:
-                    ex, ey = x - pcx, y - pcy
-                    d = math.sqrt(ex * ex + ey * ey)
-                    c = pr - d + 0.5
-                    if c <= 0.0 or c >= 1.0:
-                        c = min(max(c, 0.0), 1.0)
-                        gx = gy = gr = 0.0
-                    else:
-                        gx, gy, gr = ex / d, ey / d, 1.0
-                else:  # an edge pixel: inclusion-exclusion over its corners (as coverage)
-                    j = x - x0
-                    c = min(max(corner[0, i + 1, j + 1] - corner[0, i + 1, j]
-                                - corner[0, i, j + 1] + corner[0, i, j], 0.0), 1.0)
-                    gx = -(corner[1, i + 1, j + 1] - corner[1, i + 1, j]
-                           - corner[1, i, j + 1] + corner[1, i, j])
-                    gy = -(corner[2, i + 1, j + 1] - corner[2, i + 1, j]
-                           - corner[2, i, j + 1] + corner[2, i, j])
-                    gr = (corner[3, i + 1, j + 1] - corner[3, i + 1, j]
-                          - corner[3, i, j + 1] + corner[3, i, j])
-                # the Jacobian row (k gx, k gy, k gr, 1 - c, c): its outer product and
-                # residual product accumulate in scalars (registers, not memory)
-                res = img[y, x] - (p[3] + k * c)
-                g0, g1, g2, g3 = k * gx, k * gy, k * gr, 1.0 - c
-                a00 += g0 * g0
-                a01 += g0 * g1
-                a02 += g0 * g2
-                a03 += g0 * g3
-                a04 += g0 * c
-                a11 += g1 * g1
-                a12 += g1 * g2
-                a13 += g1 * g3
-                a14 += g1 * c
-                a22 += g2 * g2
-                a23 += g2 * g3
-                a24 += g2 * c
-                a33 += g3 * g3
-                a34 += g3 * c
-                a44 += c * c
-                r0 += g0 * res
-                r1 += g1 * res
-                r2 += g2 * res
-                r3 += g3 * res
-                r4 += c * res
+            # the edge pixels: [elo, ehi] less [ilo, ihi], two runs
+            split = ilo[i] if ihi[i] >= ilo[i] else ehi[i] + 1
+            for run in range(2):
+                first, last = (elo[i], split - 1) if run == 0 else (ihi[i] + 1, ehi[i])
+                if run == 1 and ihi[i] < ilo[i]:
+                    break
+                for x in range(first, last + 1):
+                    if ramp:
+                        ex, ey = x - pcx, y - pcy
+                        d = math.sqrt(ex * ex + ey * ey)
+                        c = pr - d + 0.5
+                        if c <= 0.0 or c >= 1.0:
+                            c = min(max(c, 0.0), 1.0)
+                            gx = gy = gr = 0.0
+                        else:
+                            gx, gy, gr = ex / d, ey / d, 1.0
+                    else:  # inclusion-exclusion over the pixel's corners (as coverage)
+                        j = x - x0
+                        c = min(max(corner[0, i + 1, j + 1] - corner[0, i + 1, j]
+                                    - corner[0, i, j + 1] + corner[0, i, j], 0.0), 1.0)
+                        gx = -(corner[1, i + 1, j + 1] - corner[1, i + 1, j]
+                               - corner[1, i, j + 1] + corner[1, i, j])
+                        gy = -(corner[2, i + 1, j + 1] - corner[2, i + 1, j]
+                               - corner[2, i, j + 1] + corner[2, i, j])
+                        gr = (corner[3, i + 1, j + 1] - corner[3, i + 1, j]
+                              - corner[3, i, j + 1] + corner[3, i, j])
+                    # the Jacobian row (k gx, k gy, k gr, 1 - c, c): its outer product and
+                    # residual product accumulate in scalars (registers, not memory)
+                    res = img[y, x] - (p[3] + k * c)
+                    g0, g1, g2, g3 = k * gx, k * gy, k * gr, 1.0 - c
+                    a00 += g0 * g0
+                    a01 += g0 * g1
+                    a02 += g0 * g2
+                    a03 += g0 * g3
+                    a04 += g0 * c
+                    a11 += g1 * g1
+                    a12 += g1 * g2
+                    a13 += g1 * g3
+                    a14 += g1 * c
+                    a22 += g2 * g2
+                    a23 += g2 * g3
+                    a24 += g2 * c
+                    a33 += g3 * g3
+                    a34 += g3 * c
+                    a44 += c * c
+                    r0 += g0 * res
+                    r1 += g1 * res
+                    r2 += g2 * res
+                    r3 += g3 * res
+                    r4 += c * res
         jtj[0, 0], jtj[0, 1], jtj[0, 2], jtj[0, 3], jtj[0, 4] = a00, a01, a02, a03, a04
         jtj[1, 1], jtj[1, 2], jtj[1, 3], jtj[1, 4] = a11, a12, a13, a14
         jtj[2, 2], jtj[2, 3], jtj[2, 4] = a22, a23, a24
