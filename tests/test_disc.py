@@ -5,7 +5,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from scipy.integrate import quad
 
@@ -33,18 +33,20 @@ centres = st.floats(-0.5, 0.5)
 radii = st.floats(0.3, 15.0)
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=80, deadline=None)
 @given(centres, centres, radii)
+@example(0.0, 1e-12, 1.5)  # the circle grazes the pixels' top corners
 def test_coverage_sums_to_the_disc_area(dx, dy, r):
     n = int(r) + 3
     total = sum(coverage(x, y, dx, dy, r)[0] for x in range(-n, n + 1) for y in range(-n, n + 1))
-    assert abs(total - math.pi * r * r) < 1e-11 * max(r * r, 1.0)
+    # grazing corners included (hypothesis found one where asin lost 1e-10 of the area)
+    assert abs(total - math.pi * r * r) < 1e-13 * max(r * r, 1.0)
 
 
 @settings(max_examples=25, deadline=None)
 @given(centres, centres, st.floats(0.3, 6.0), st.integers(-7, 7), st.integers(-7, 7))
 def test_coverage_matches_independent_quadrature(dx, dy, r, px, py):
-    assert abs(coverage(px, py, dx, dy, r)[0] - _coverage_by_quad(px, py, dx, dy, r)) < 1e-10
+    assert abs(coverage(px, py, dx, dy, r)[0] - _coverage_by_quad(px, py, dx, dy, r)) < 1e-12
 
 
 @settings(max_examples=40, deadline=None)

@@ -234,3 +234,34 @@ def test_stale_compiled_kernels_are_dropped_when_their_callee_changes(tmp_path):
     callee.write_text("x = 2\n")
     assert drop_stale_kernels(cache, callee)          # changed: dropped again
     assert not (cache / "markers._subpixel-10.py311.nbi").exists() and kept.exists()
+
+
+def test_windows_without_a_prediction_find_nothing_there():
+    truth = np.array([[40.2, 30.7], [90.6, 50.1]])
+    img = np.full((100, 140), 25.0)
+    for x, y in truth:
+        paint(img, x, y, 3.5, 220.0, np.zeros((0, 0)))
+    frame = np.round(img).astype(np.uint8)
+    pred = truth.copy()
+    pred[1] = np.nan
+    for mode in ("fit", "centroid"):
+        spec = MarkerSpec(brightness=120, subpixel=mode)
+        px, found = detect_windows(frame, spec, pred, half_px=8)
+        assert found.tolist() == [True, False] and np.isnan(px[1]).all()
+        assert np.allclose(px[0], truth[0], atol=0.1)
+
+
+def test_disc_fit_under_optical_blur_is_no_worse_than_the_refinement_by_much():
+    """The fit models a sharp disc: under a Gaussian blur of 0.5-1 px (a real lens) it is
+    biased like the refinement is (docs/model.md section 8). A guard on how much."""
+    import cv2
+    rng = np.random.default_rng(3)
+    for blur, bound in ((0.5, 0.03), (1.0, 0.06)):
+        errs = []
+        for _ in range(20):
+            c = 32 + rng.uniform(-0.5, 0.5, 2)
+            img = np.full((64, 64), 90.0)
+            paint(img, c[0], c[1], 3.0, 235.0, np.zeros((0, 0)))
+            frame = np.round(cv2.GaussianBlur(img, (0, 0), blur)).astype(np.uint8)
+            errs.append(detect(frame, MarkerSpec(brightness=160)).centres_px[0] - c)
+        assert np.sqrt(np.mean(np.sum(np.square(errs), axis=1))) < bound

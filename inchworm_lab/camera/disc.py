@@ -39,10 +39,13 @@ STEP_TOL_PX = 0.01
 @njit(cache=True, inline="always")
 def _arc(t, r):
     """(asin(t / r), sqrt(r^2 - t^2)) for t > -r, clamped at t >= r: what _corner needs of
-    one coordinate of a corner (shared by a whole row or column of pixel corners)."""
+    one coordinate of a corner (shared by a whole row or column of pixel corners). Computed
+    as sqrt((r - t)(r + t)) and atan2, which stay exact where the corner grazes the circle
+    (asin(t / r) near t = r would lose half the digits: 1e-10 of the disc's area)."""
     if t >= r:
         return 0.5 * math.pi, 0.0
-    return math.asin(t / r), math.sqrt(r * r - t * t)
+    s = math.sqrt((r - t) * (r + t))
+    return math.atan2(t, s), s
 
 
 @njit(cache=True, inline="always")

@@ -473,21 +473,23 @@ def detect_windows(image: np.ndarray, spec: MarkerSpec, predicted_px: np.ndarray
     reaches in): the caller then falls back to `detect` on a larger region. Same
     intensity-weighted centroid as `detect`.
     """
-    pred = np.asarray(predicted_px, float).reshape(-1, 2)
+    pred = np.ascontiguousarray(predicted_px, dtype=float).reshape(-1, 2)
     k = len(pred)
+    size = 2 * half_px + 1
+    if blank:
+        corner = np.round(pred).astype(int) - half_px
+        # only the discs that reach into some window matter
+        blank = tuple((x, y, r) for x, y, r in blank
+                      if np.any((corner[:, 0] - r <= x) & (x < corner[:, 0] + size + r)
+                                & (corner[:, 1] - r <= y) & (y < corner[:, 1] + size + r)))
+    if image.ndim == 2 and not blank and image.dtype == np.uint8:  # grey: one compiled pass
+        out = np.empty((k, 2))
+        found = _windows_grey(image, pred, half_px, _threshold(spec), spec.min_area_px,
+                              spec.max_area_px, SUBPIXEL[spec.subpixel], out)
+        return out, found
     out = np.full((k, 2), np.nan)
     h_img, w_img = image.shape[:2]
     corner = np.round(pred).astype(int) - half_px
-    size = 2 * half_px + 1
-    # only the discs that reach into some window matter
-    blank = tuple((x, y, r) for x, y, r in blank
-                  if np.any((corner[:, 0] - r <= x) & (x < corner[:, 0] + size + r)
-                            & (corner[:, 1] - r <= y) & (y < corner[:, 1] + size + r)))
-    if image.ndim == 2 and not blank and image.dtype == np.uint8:  # grey: one compiled pass
-        found = _windows_grey(image, np.ascontiguousarray(corner, dtype=np.int64), size,
-                              _threshold(spec), spec.min_area_px, spec.max_area_px,
-                              SUBPIXEL[spec.subpixel], out)
-        return out, found
     inside = ((corner[:, 0] >= 0) & (corner[:, 1] >= 0) & (corner[:, 0] + size <= w_img)
               & (corner[:, 1] + size <= h_img))
     if not inside.any():
@@ -526,16 +528,22 @@ def detect_windows(image: np.ndarray, spec: MarkerSpec, predicted_px: np.ndarray
 
 
 @njit(cache=True)
-def _windows_grey(image, corner, size, thr, min_area, max_area, mode, out):
-    """detect_windows for a grey uint8 image and a brightness threshold, one loop per window:
-    mask = pixel >= thr, weight = (pixel - thr / 2) on the mask; rows of out are filled for
-    the markers found."""
-    k = corner.shape[0]
+def _windows_grey(image, pred, half, thr, min_area, max_area, mode, out):
+    """detect_windows for a grey uint8 image and a brightness threshold, one loop per window
+    (the window of pred[i]: its rounded centre +- half): mask = pixel >= thr, weight =
+    (pixel - thr / 2) on the mask; the rows of out are the markers found, NaN elsewhere."""
+    k = pred.shape[0]
+    size = 2 * half + 1
     found = np.zeros(k, dtype=np.bool_)
+    out[:] = np.nan
     h_img, w_img = image.shape
     half_thr = 0.5 * thr
     for i in range(k):
-        x0, y0 = corner[i, 0], corner[i, 1]
+        if not (math.isfinite(pred[i, 0]) and math.isfinite(pred[i, 1])):
+            continue  # no prediction
+        # np.round's half-to-even, as the other path's corners
+        x0 = int(np.round(pred[i, 0])) - half
+        y0 = int(np.round(pred[i, 1])) - half
         if x0 < 0 or y0 < 0 or x0 + size > w_img or y0 + size > h_img:
             continue
         area = 0
