@@ -87,30 +87,31 @@ def track_rows(quick: bool = False) -> list[dict]:
             # RMS over frames and markers, as the errors are
             crb = float(np.sqrt(np.mean([_crb_sq(fitter, cam, style, a, f, t, noise)
                                          for (a, f), t in zip(states, truths, strict=True)])))
+            # the model-ROI rows' predictions: 1 px off the truth (a warm-started track's
+            # prediction from the previous frame errs by about that), made before timing
+            preds = [t + _prediction_error(t) for t in truths]
             methods = {}
             for mode in SUBPIXEL:
                 s = dataclasses.replace(spec, subpixel=mode)
-                methods[f"ours, full frame, {mode}"] = lambda im, t, s=s: detect(im, s).centres_px
+                methods[f"ours, full frame, {mode}"] = lambda im, p, s=s: detect(im, s).centres_px
             for mode in SUBPIXEL:
                 s = dataclasses.replace(spec, subpixel=mode)
-                # windows around a prediction 1 px off the truth (a warm-started track's
-                # prediction from the previous frame errs by about that)
-                methods[f"ours, model ROI, {mode}"] = lambda im, t, s=s, h=half: detect_windows(
-                    im, s, t + _prediction_error(t), h)[0]
-            methods["OpenCV SimpleBlobDetector"] = lambda im, t, b=blob: np.array(
+                methods[f"ours, model ROI, {mode}"] = lambda im, p, s=s, h=half: detect_windows(
+                    im, s, p, h)[0]
+            methods["OpenCV SimpleBlobDetector"] = lambda im, p, b=blob: np.array(
                 [k.pt for k in b.detect(im)]).reshape(-1, 2)
             try:
                 import trackpy  # noqa: F401
                 diameter = int(2 * round(r_px) + 3) | 1
-                methods["trackpy.locate"] = lambda im, t, d=diameter: _trackpy(im, d)
+                methods["trackpy.locate"] = lambda im, p, d=diameter: _trackpy(im, d)
             except ImportError:
                 pass
             for name, fn in methods.items():
-                fn(frames[0], truths[0])  # warm up
+                fn(frames[0], preds[0])  # warm up
                 best = np.inf
                 for _ in range(2 if quick else 3):
                     t0 = time.perf_counter()
-                    found = [fn(im, t) for im, t in zip(frames, truths, strict=True)]
+                    found = [fn(im, p) for im, p in zip(frames, preds, strict=True)]
                     best = min(best, (time.perf_counter() - t0) / len(frames))
                 errs, miss, fp = [], 0, 0
                 for f, t in zip(found, truths, strict=True):

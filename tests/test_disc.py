@@ -2,6 +2,7 @@
 finite differences, and the Cramér-Rao bound."""
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -79,8 +80,8 @@ def _disc_image(cx, cy, r, b=90.0, m=235.0, shape=(48, 48)):
 
 @pytest.mark.parametrize("r", [1.6, 3.0, 7.3, 14.0])
 def test_fit_recovers_a_noise_free_disc(r):
-    """To the stopping rule's accuracy: a last step under STEP_TOL_PX (0.01 px) leaves
-    < 3 STEP_TOL_PX^2 of the Gauss-Newton error."""
+    """To the stopping rule's accuracy: noise-free, the last step is under STEP_MIN_PX, which
+    leaves < STEP_RESIDUAL STEP_MIN_PX^2 (2.3e-5 px) of the Gauss-Newton error."""
     rng = np.random.default_rng(int(r * 10))
     for _ in range(10):
         c = 24 + rng.uniform(-0.5, 0.5, 2)
@@ -139,3 +140,37 @@ def test_fit_declines_what_it_cannot_fit():
     # a start too far off for the window: the step leaves it, the start comes back
     out = fit_disc(img, 30.0, 30.0, 3.0, 4)
     assert not out[-1] and out[:2] == (30.0, 30.0)
+
+
+def test_stopping_early_costs_a_negligible_fraction_of_the_bound(tmp_path):
+    """The fit stops once an exact step is small against the centre's own standard error;
+    against the same fit iterated to 1e-10 px, what that leaves is a few percent of the
+    Cramér-Rao bound (RMS), so under 1% added in quadrature."""
+    import importlib.util
+
+    from inchworm_lab.camera import disc
+
+    source = Path(disc.__file__).read_text()
+    assert "STEP_MIN_PX, STEP_MAX_PX = 0.003, 0.03" in source
+    path = tmp_path / "disc_to_convergence.py"
+    path.write_text(source.replace("STEP_MIN_PX, STEP_MAX_PX = 0.003, 0.03",
+                                   "STEP_MIN_PX, STEP_MAX_PX = 1e-10, 1e-10"))
+    spec = importlib.util.spec_from_file_location("disc_to_convergence", path)
+    ref = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(ref)
+    rng = np.random.default_rng(11)
+    for r, sigma in ((3.0, 2.0), (9.0, 10.0)):
+        gaps, bound = [], []
+        for _ in range(60):
+            c = 24 + rng.uniform(-0.5, 0.5, 2)
+            img = _disc_image(*c, r)
+            noisy = np.clip(np.round(img + rng.normal(0, sigma, img.shape)), 0, 255)
+            noisy = noisy.astype(np.uint8)
+            start = c + rng.uniform(-0.08, 0.08, 2)
+            a = fit_disc(noisy, start[0], start[1], r, 4)
+            b = ref.fit_disc(noisy, start[0], start[1], r, 60)
+            assert a[-1] and b[-1]
+            gaps.append(math.hypot(a[0] - b[0], a[1] - b[1]))
+            f = fisher_xy(np.full(img.shape, 90.0), c[0], c[1], r, 235.0) / sigma ** 2
+            bound.append(np.trace(np.linalg.inv(f)))
+        assert np.sqrt(np.mean(np.square(gaps)) / np.mean(bound)) < 0.1

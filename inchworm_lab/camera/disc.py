@@ -30,10 +30,11 @@ from numba import njit
 FIT_PAD_PX = 1.5
 FIT_ITERS = 4
 #: Gauss-Newton converges quadratically here: after an exact step of d px the centre is
-#: within ~1.4-2.6 d^2 of the least-squares optimum (radius 14 to 1.6 px, from starts 0.3 px
-#: off), so a step under STEP_TOL_PX leaves < 3e-4 px (8% of the smallest Cramér-Rao bound in
-#: `bench track`, 0.3% added in quadrature)
-STEP_TOL_PX = 0.01
+#: within ~1.4-2.6 d^2 of the least-squares optimum (STEP_RESIDUAL; radius 14 to 1.6 px,
+#: starts 0.3 px off). It stops once that is under a tenth of the centre's standard error
+#: (_converged: adding 0.5% to the error in quadrature), with the step between these bounds
+STEP_RESIDUAL = 2.6
+STEP_MIN_PX, STEP_MAX_PX = 0.003, 0.03
 
 
 @njit(cache=True, inline="always")
@@ -192,6 +193,29 @@ def _cholesky_solve(a, b):
     return True
 
 
+@njit(cache=True)
+def _converged(u, var, d):
+    """Whether Gauss-Newton may stop after an exact step of d px: what it leaves, at most
+    STEP_RESIDUAL d^2, is under a tenth of the centre's own standard error
+    sqrt(var tr[(J^T J)^-1]_xy) (u: the Cholesky factor of J^T J), so a noisy frame stops at
+    a looser step than a clean one; the step is kept within [STEP_MIN_PX, STEP_MAX_PX]."""
+    n = u.shape[0]
+    tr = 0.0
+    e = np.zeros(n)
+    for k in range(2):  # the (k, k) entries of (U^T U)^-1: |U^-T e_k|^2
+        e[:] = 0.0
+        for i in range(n):  # U^T z = e_k
+            v = 1.0 if i == k else 0.0
+            for j in range(i):
+                v -= u[j, i] * e[j]
+            e[i] = v / u[i, i]
+        for i in range(n):
+            tr += e[i] * e[i]
+    se = math.sqrt(var * tr)
+    tol = min(max(math.sqrt(0.1 * se / STEP_RESIDUAL), STEP_MIN_PX), STEP_MAX_PX)
+    return d < tol
+
+
 @njit(cache=True, inline="always")
 def _span(centre, q, lo, hi):
     """The integers x in [lo, hi] with (x - centre)^2 <= q, as (first, last) (empty: last <
@@ -212,7 +236,8 @@ def fit_disc(img, cx, cy, r, iters):
     coverage from the four corners it shares with its neighbours, each corner computed once
     per iteration. With iters > 1 the first iteration takes the edge as a linear ramp,
     c = clip(r - d + 1/2), which costs no arcsines and brings a centroid's 0.05-0.1 px to
-    within one or two exact steps; it stops after an exact step under STEP_TOL_PX.
+    within one or two exact steps; it stops once an exact step is small against the centre's
+    own standard error (_converged).
     Returns (cx, cy, r, b, m, ok); ok is False (and the start is returned) when the pixels
     leave the image, or a step is singular or leaves the window."""
     h, w = img.shape
@@ -229,9 +254,10 @@ def fit_disc(img, cx, cy, r, iters):
     spans = np.empty((6, ny), np.int64)
     rlo, rhi, elo, ehi, ilo, ihi = spans[0], spans[1], spans[2], spans[3], spans[4], spans[5]
     cols, rows = nx + 1, ny + 1
-    buf = np.empty(ny * cols + 4 * rows * cols + 2 * cols + 2 * rows + 35)
-    pre = buf[:ny * cols].reshape((ny, cols))  # the rows' prefix sums
-    at = ny * cols
+    buf = np.empty(2 * ny * cols + 4 * rows * cols + 2 * cols + 2 * rows + 35)
+    pre = buf[:ny * cols].reshape((ny, cols))  # the rows' prefix sums, of values and squares
+    pre2 = buf[ny * cols:2 * ny * cols].reshape((ny, cols))
+    at = 2 * ny * cols
     # corner (i, j) is the lower-left corner of pixel (y0 + i, x0 + j); per iteration the
     # corners the edge pixels need, and the _arc of each corner column and row
     corner = buf[at:at + 4 * rows * cols].reshape((4, rows, cols))
@@ -245,15 +271,17 @@ def fit_disc(img, cx, cy, r, iters):
     p[0], p[1], p[2], p[3], p[4] = cx, cy, r, 0.0, 0.0
     for i in range(ny):
         rlo[i], rhi[i] = _span(sx, ro * ro - (y0 + i - sy) ** 2, x0, x1)
-        pre[i, 0] = 0.0
+        pre[i, 0] = pre2[i, 0] = 0.0
         for j in range(nx):
-            pre[i, j + 1] = pre[i, j] + img[y0 + i, x0 + j]
+            v = float(img[y0 + i, x0 + j])
+            pre[i, j + 1] = pre[i, j] + v
+            pre2[i, j + 1] = pre2[i, j] + v * v
     for it in range(iters):
         pcx, pcy, pr = p[0], p[1], p[2]
         e_in = (pr - 0.7072) ** 2 if pr > 0.7072 else -1.0  # pixels surely inside: c = 1
         e_out = (pr + 0.7072) ** 2  # beyond: c = 0
         n0 = n1 = 0
-        s0 = s1 = 0.0
+        s0 = s1 = q0 = q1 = 0.0  # sums of the values and squares surely outside / inside
         for i in range(ny):
             lo, hi = rlo[i], rhi[i]
             dy2 = (y0 + i - pcy) ** 2
@@ -265,9 +293,13 @@ def fit_disc(img, cx, cy, r, iters):
             s_ne = pre[i, ehi[i] - x0 + 1] - pre[i, elo[i] - x0] if n_ne else 0.0
             n0 += hi - lo + 1 - n_ne
             s0 += pre[i, hi - x0 + 1] - pre[i, lo - x0] - s_ne
+            q0 += pre2[i, hi - x0 + 1] - pre2[i, lo - x0]
+            if n_ne:
+                q0 -= pre2[i, ehi[i] - x0 + 1] - pre2[i, elo[i] - x0]
             if ihi[i] >= ilo[i]:
                 n1 += ihi[i] - ilo[i] + 1
                 s1 += pre[i, ihi[i] - x0 + 1] - pre[i, ilo[i] - x0]
+                q1 += pre2[i, ihi[i] - x0 + 1] - pre2[i, ilo[i] - x0]
             else:
                 ilo[i], ihi[i] = ehi[i] + 1, ehi[i]  # no inside: the edge is all [elo, ehi]
         if it == 0:  # start b and m at the means of the pixels surely outside and inside
@@ -368,6 +400,10 @@ def fit_disc(img, cx, cy, r, iters):
         jtr[3] += s0 - n0 * p[3]
         jtj[4, 4] += n1
         jtr[4] += s1 - n1 * p[4]
+        # the noise variance: the flat pixels' about their own means (the edge's residuals,
+        # and b and m, also hold the error of a fit still converging), for _converged
+        flat = q0 - s0 * s0 / max(n0, 1) + q1 - s1 * s1 / max(n1, 1)
+        var = max(flat, 0.0) / max(n0 + n1 - 2, 1)
         if not _cholesky_solve(jtj, jtr):  # jtr <- the step
             return sx, sy, sr, 0.0, 0.0, False
         step = jtr
@@ -375,6 +411,6 @@ def fit_disc(img, cx, cy, r, iters):
         if (abs(p[0] - sx) > 1.0 or abs(p[1] - sy) > 1.0 or not (0.5 < p[2] < 2.0 * sr + 1.0)
                 or not math.isfinite(p[0] + p[1] + p[2])):
             return sx, sy, sr, 0.0, 0.0, False
-        if not ramp and abs(step[0]) + abs(step[1]) < STEP_TOL_PX:
+        if not ramp and _converged(jtj, var, math.hypot(step[0], step[1])):
             break
     return p[0], p[1], p[2], p[3], p[4], True
