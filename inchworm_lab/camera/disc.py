@@ -29,10 +29,11 @@ from numba import njit
 #: pixel the edge can reach (0.71 px, half a diagonal) plus a ring of pure surround for b
 FIT_PAD_PX = 1.5
 FIT_ITERS = 4
-#: Gauss-Newton converges quadratically here: after an exact step of d px the centre is
-#: within ~1.4-2.6 d^2 of the least-squares optimum (STEP_RESIDUAL; radius 14 to 1.6 px,
-#: starts 0.3 px off). It stops once that is under a tenth of the centre's standard error
-#: (_converged: adding 0.5% to the error in quadrature), with the step between these bounds
+#: on noise-free discs Gauss-Newton converges quadratically: after an exact step of d px the
+#: centre is within ~1.4-2.6 d^2 of the optimum (STEP_RESIDUAL; radius 14 to 1.6 px, starts
+#: 0.3 px off). It stops once that is under a tenth of the centre's standard error
+#: (_converged), the step between these bounds; with noise, what stopping leaves is 2-7% of
+#: the Cramér-Rao bound (RMS, tested), under 0.3% added in quadrature
 STEP_RESIDUAL = 2.6
 STEP_MIN_PX, STEP_MAX_PX = 0.003, 0.03
 
