@@ -147,7 +147,7 @@ def track_rows(quick: bool = False) -> list[dict]:
 
 def decode_vs_track(quick: bool = False) -> dict:
     """A 1080p MJPG video of the simulated scene; the bare decode rate and the offline track
-    rate over the same file, in the same run, each the best of three alternating passes
+    rate over the same file, in the same run, each the best of five alternating passes
     (after a tracker has run once, so that loading the compiled kernels is not counted)."""
     import tempfile
     from pathlib import Path
@@ -178,9 +178,9 @@ def decode_vs_track(quick: bool = False) -> dict:
             warm.step(img, t)  # the first frame searches and fits cold, the next warm
             if i == 3:
                 break
-        # decode and track passes alternate; the best of three of each (the machine is shared)
+        # decode and track passes alternate; the best of five of each (the machine is shared)
         decode = track = 0.0
-        for _ in range(3):
+        for _ in range(5):
             t0 = time.perf_counter()
             count = sum(1 for _ in frames(path))
             decode = max(decode, count / (time.perf_counter() - t0))
