@@ -90,14 +90,11 @@ def track_rows(quick: bool = False) -> list[dict]:
             # the model-ROI rows' predictions: 1 px off the truth (a warm-started track's
             # prediction from the previous frame errs by about that), made before timing
             preds = [t + _prediction_error(t) for t in truths]
-            methods = {}
-            for mode in SUBPIXEL:
-                s = dataclasses.replace(spec, subpixel=mode)
-                methods[f"ours, full frame, {mode}"] = lambda im, p, s=s: detect(im, s).centres_px
-            for mode in SUBPIXEL:
-                s = dataclasses.replace(spec, subpixel=mode)
-                methods[f"ours, model ROI, {mode}"] = lambda im, p, s=s, h=half: detect_windows(
-                    im, s, p, h)[0]
+            specs = {mode: dataclasses.replace(spec, subpixel=mode) for mode in SUBPIXEL}
+            methods = {f"ours, full frame, {mode}": lambda im, p, s=s: detect(im, s).centres_px
+                       for mode, s in specs.items()}
+            methods.update({f"ours, model ROI, {mode}": lambda im, p, s=s, h=half:
+                            detect_windows(im, s, p, h)[0] for mode, s in specs.items()})
             methods["OpenCV SimpleBlobDetector"] = lambda im, p, b=blob: np.array(
                 [k.pt for k in b.detect(im)]).reshape(-1, 2)
             try:

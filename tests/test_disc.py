@@ -12,8 +12,6 @@ from scipy.integrate import quad
 
 from inchworm_lab.camera.disc import coverage, fisher_xy, fit_disc, paint
 
-NO_ALPHA = np.zeros((0, 0))
-
 
 def _coverage_by_quad(px, py, cx, cy, r):
     """The same area by adaptive quadrature of the disc's chord clipped to the pixel's rows."""
@@ -65,16 +63,14 @@ def test_coverage_gradient_matches_finite_differences(dx, dy, r, px, py):
 
 def test_paint_composites_with_the_exact_coverage():
     img = np.full((30, 30), 40.0)
-    alpha = np.zeros((30, 30))
-    paint(img, 14.3, 15.6, 4.2, 200.0, alpha)
+    paint(img, 14.3, 15.6, 4.2, 200.0)
     ref = np.array([[coverage(x, y, 14.3, 15.6, 4.2)[0] for x in range(30)] for y in range(30)])
-    assert np.allclose(alpha, ref, atol=1e-14)
     assert np.allclose(img, 40.0 + 160.0 * ref, atol=1e-12)
 
 
 def _disc_image(cx, cy, r, b=90.0, m=235.0, shape=(48, 48)):
     img = np.full(shape, b)
-    paint(img, cx, cy, r, m, NO_ALPHA)
+    paint(img, cx, cy, r, m)
     return img
 
 
@@ -124,8 +120,8 @@ def test_fisher_information_matches_finite_differences_of_the_rendering():
     grads = []
     for d in ((h, 0), (0, h)):
         plus, minus = back.copy(), back.copy()
-        paint(plus, 14.6 + d[0], 15.2 + d[1], 3.4, 220.0, NO_ALPHA)
-        paint(minus, 14.6 - d[0], 15.2 - d[1], 3.4, 220.0, NO_ALPHA)
+        paint(plus, 14.6 + d[0], 15.2 + d[1], 3.4, 220.0)
+        paint(minus, 14.6 - d[0], 15.2 - d[1], 3.4, 220.0)
         grads.append(((plus - minus) / (2 * h)).ravel())
     g = np.array(grads)
     assert np.allclose(f, g @ g.T, rtol=1e-6)

@@ -120,7 +120,7 @@ def test_blanked_discs_are_not_markers():
 def _exact_disc(cx, cy, r=4.0, shape=(40, 40), fg=235.0, bg=25.0):
     """A disc composited with its exact pixel coverage, 8-bit."""
     img = np.full(shape, bg)
-    paint(img, cx, cy, r, fg, np.zeros((0, 0)))
+    paint(img, cx, cy, r, fg)
     return np.clip(np.round(img), 0, 255).astype(np.uint8)
 
 
@@ -155,7 +155,7 @@ def test_disc_fit_on_colour_markers():
         c = 20 + rng.uniform(-0.5, 0.5, 2)
         img = np.full((40, 40, 3), 25.0)
         for ch, value in enumerate((255.0, 0.0, 0.0)):
-            paint(img[..., ch], c[0], c[1], 4.0, value, np.zeros((0, 0)))
+            paint(img[..., ch], c[0], c[1], 4.0, value)
         bgr = np.clip(np.round(img), 0, 255).astype(np.uint8)
         det = detect(bgr, MarkerSpec.parse("blue", subpixel="fit"))
         assert det.count == 1
@@ -179,11 +179,11 @@ def test_strided_scan_finds_what_the_contours_find(seed):
     truth = np.column_stack([np.linspace(30, 290, 7), 120 + rng.uniform(-20, 20, 7)])
     truth += rng.uniform(-0.5, 0.5, truth.shape)
     for x, y in truth:
-        paint(img, x, y, 3.2, 220.0, np.zeros((0, 0)))
+        paint(img, x, y, 3.2, 220.0)
     img[20:22, 40:43] = 200.0      # too small (6 px)
     img[200:230, 20:60] = 200.0    # too large
     img[60:62, 100:140] = 200.0    # elongated
-    paint(img, 250.0, 40.0, 5.0, 250.0, np.zeros((0, 0)))  # a lit LED, blanked
+    paint(img, 250.0, 40.0, 5.0, 250.0)  # a lit LED, blanked
     frame = np.clip(np.round(img + rng.normal(0, 2, img.shape)), 0, 255).astype(np.uint8)
     spec = MarkerSpec(brightness=120, min_area_px=8, max_area_px=200, subpixel="centroid")
     assert scan_stride(spec) == 2
@@ -210,7 +210,7 @@ def test_scan_survives_saturated_and_black_frames():
     assert detect(np.zeros((120, 160), np.uint8), spec).count == 0
     # and the scratch it keeps is left clean: the next frame sees its markers
     img = np.full((120, 160), 30.0)
-    paint(img, 80.3, 60.6, 3.0, 220.0, np.zeros((0, 0)))
+    paint(img, 80.3, 60.6, 3.0, 220.0)
     again = detect(np.round(img).astype(np.uint8), spec)
     assert again.count == 1
 
@@ -240,7 +240,7 @@ def test_windows_without_a_prediction_find_nothing_there():
     truth = np.array([[40.2, 30.7], [90.6, 50.1]])
     img = np.full((100, 140), 25.0)
     for x, y in truth:
-        paint(img, x, y, 3.5, 220.0, np.zeros((0, 0)))
+        paint(img, x, y, 3.5, 220.0)
     frame = np.round(img).astype(np.uint8)
     pred = truth.copy()
     pred[1] = np.nan
@@ -261,7 +261,7 @@ def test_disc_fit_under_optical_blur_is_no_worse_than_the_refinement_by_much():
         for _ in range(20):
             c = 32 + rng.uniform(-0.5, 0.5, 2)
             img = np.full((64, 64), 90.0)
-            paint(img, c[0], c[1], 3.0, 235.0, np.zeros((0, 0)))
+            paint(img, c[0], c[1], 3.0, 235.0)
             frame = np.round(cv2.GaussianBlur(img, (0, 0), blur)).astype(np.uint8)
             errs.append(detect(frame, MarkerSpec(brightness=160)).centres_px[0] - c)
         assert np.sqrt(np.mean(np.sum(np.square(errs), axis=1))) < bound

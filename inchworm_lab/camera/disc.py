@@ -5,10 +5,10 @@ composited over its surround: each pixel reads b (1 - c) + m c, where c is the f
 pixel's unit square the disc covers. `coverage` computes c exactly (inclusion-exclusion of the
 disc's area below and left of each pixel corner, from the closed-form antiderivative of the
 half-chord), with its gradient in the centre and the radius (half-chord lengths and arc
-lengths: the area's derivative along a moving boundary). It is exact to rounding (1e-11
-relative to the disc's area; tested against the total area, independent quadrature and finite
-differences), so the simulated scene renders markers with it and `fit_disc` uses it as its
-model.
+lengths: the area's derivative along a moving boundary). It is exact to rounding (1e-13 of
+the disc's area, grazing corners included; tested against the total area, independent
+quadrature and finite differences), so the simulated scene renders markers with it and
+`fit_disc` uses it as its model.
 
 `fit_disc` is Gauss-Newton on (cx, cy, r, b, m) over the pixels within r + FIT_PAD_PX of the
 start: the least-squares (maximum-likelihood for Gaussian noise) estimate of the centre, which
@@ -123,10 +123,9 @@ def coverage(px, py, cx, cy, r):
 
 
 @njit(cache=True)
-def paint(img, cx, cy, r, value, alpha):
+def paint(img, cx, cy, r, value):
     """Composite a disc of brightness `value` over float image `img` in place with exact
-    coverage (img = img (1 - c) + value c); `alpha` (same shape, or empty) receives the
-    coverage where it is larger."""
+    coverage: img = img (1 - c) + value c."""
     h, w = img.shape
     for y in range(max(int(math.floor(cy - r - 1)), 0), min(int(math.ceil(cy + r + 1)) + 1, h)):
         for x in range(max(int(math.floor(cx - r - 1)), 0),
@@ -137,8 +136,6 @@ def paint(img, cx, cy, r, value, alpha):
             c = 1.0 if d <= r - 0.7072 else coverage(x, y, cx, cy, r)[0]
             if c > 0.0:
                 img[y, x] = img[y, x] * (1.0 - c) + value * c
-                if alpha.size and c > alpha[y, x]:
-                    alpha[y, x] = c
 
 
 @njit(cache=True)

@@ -117,7 +117,7 @@ class Detection:
 
 def candidate_mask(image: np.ndarray, spec: MarkerSpec) -> np.ndarray:
     """Binary (0/1 uint8) mask of candidate marker pixels."""
-    if spec.brightness is not None or image.ndim == 2:
+    if _is_grey(image, spec):
         gray = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
         return cv2.threshold(gray, _threshold(spec) - 1, 1, cv2.THRESH_BINARY)[1]
     hsv = cv2.cvtColor(image, cv2.COLOR_BGR2HSV)
@@ -129,7 +129,7 @@ def candidate_mask(image: np.ndarray, spec: MarkerSpec) -> np.ndarray:
 
 def _intensity(box: np.ndarray, spec: MarkerSpec) -> np.ndarray:
     """What a marker adds to: grey level for grey markers, saturation x value for colour."""
-    if spec.brightness is not None or box.ndim == 2:
+    if _is_grey(box, spec):
         gray = box if box.ndim == 2 else cv2.cvtColor(box, cv2.COLOR_BGR2GRAY)
         return gray.astype(np.float32)
     hsv = cv2.cvtColor(box, cv2.COLOR_BGR2HSV)
@@ -201,10 +201,16 @@ def _subpixel(img, cx, cy, r, mode):
     return _refine(img, cx, cy, r + REFINE_PAD_PX, REFINE_ITERS)
 
 
+def _is_grey(image: np.ndarray, spec: MarkerSpec) -> bool:
+    """Whether markers in `image` are found by brightness (a grey image, or a threshold set)
+    rather than by colour."""
+    return spec.brightness is not None or image.ndim == 2
+
+
 def _weights(box: np.ndarray, spec: MarkerSpec) -> np.ndarray:
     """Centroid weights of one blob's box: brightness above half the threshold for grey
     markers, saturation x value for colour markers."""
-    return _weights_of(_intensity(box, spec), spec, spec.brightness is not None or box.ndim == 2)
+    return _weights_of(_intensity(box, spec), spec, _is_grey(box, spec))
 
 
 def _weights_of(inten: np.ndarray, spec: MarkerSpec, grey: bool) -> np.ndarray:
@@ -270,14 +276,7 @@ def _detect_contours(image: np.ndarray, spec: MarkerSpec, x0: int, y0: int,
             cv2.drawContours(own, [cnt], -1, 1, -1, offset=(-x, -y))
             sel = sel & own
         area = cv2.countNonZero(sel)
-        elong = max(w, h) / max(min(w, h), 1)
-        reason = None
-        if area < spec.min_area_px:
-            reason = f"too small ({area} px < {spec.min_area_px})"
-        elif area > spec.max_area_px:
-            reason = f"too large ({area} px > {spec.max_area_px})"
-        elif elong > spec.max_elongation:
-            reason = f"elongated ({elong:.1f} > {spec.max_elongation})"
+        reason = _rejection(area, w, h, spec)
         if reason and area < 2:
             continue  # single noisy pixels are not worth listing
         m = cv2.moments(_weights(image[box], spec) * sel)
@@ -298,9 +297,26 @@ def _detect_contours(image: np.ndarray, spec: MarkerSpec, x0: int, y0: int,
     elif mode:
         for i in range(len(c)):
             c[i] = _subpixel_in(image, spec, c[i, 0], c[i, 1], radii[i], mode)
-    c += (x0, y0)
-    order = np.lexsort((c[:, 1], c[:, 0])) if c.size else np.arange(0)
-    return Detection(c[order], np.array(areas, float)[order], rejected)
+    return _ordered(c + (x0, y0), np.array(areas, float), rejected)
+
+
+def _rejection(area: int, w: int, h: int, spec: MarkerSpec) -> str | None:
+    """Why a blob of `area` px in a w x h box is not a marker (None: it may be one); the
+    compiled scan's status codes follow the same rule."""
+    elong = max(w, h) / max(min(w, h), 1)
+    if area < spec.min_area_px:
+        return f"too small ({area} px < {spec.min_area_px})"
+    if area > spec.max_area_px:
+        return f"too large ({area} px > {spec.max_area_px})"
+    if elong > spec.max_elongation:
+        return f"elongated ({elong:.1f} > {spec.max_elongation})"
+    return None
+
+
+def _ordered(centres: np.ndarray, areas: np.ndarray, rejected: list) -> Detection:
+    """A Detection with its markers ordered left to right (then top to bottom)."""
+    order = np.lexsort((centres[:, 1], centres[:, 0])) if centres.size else np.arange(0)
+    return Detection(centres[order], areas[order], rejected)
 
 
 #: status codes of _scan_grey's blobs, and the most blobs one frame may hold before detect
@@ -340,18 +356,21 @@ def _detect_grey(image: np.ndarray, spec: MarkerSpec, x0: int, y0: int, blank: t
     blobs = out[:n]
     keep = blobs[:, 5] == OK
     rejected = []
-    for cx, cy, area, bw, bh, status in blobs[~keep]:
+    for cx, cy, area, bw, bh, _ in blobs[~keep]:
         if area < 2:
             continue  # single noisy pixels are not worth listing
-        reason = {SMALL: f"too small ({area:.0f} px < {spec.min_area_px})",
-                  LARGE: f"too large ({area:.0f} px > {spec.max_area_px})",
-                  ELONGATED: f"elongated ({max(bw, bh) / max(min(bw, bh), 1):.1f} > "
-                             f"{spec.max_elongation})"}[int(status)]
         rejected.append({"centre_px": [cx + x0, cy + y0], "area_px": int(area),
-                         "reason": reason})
-    c = blobs[keep, :2] + (x0, y0)
-    order = np.lexsort((c[:, 1], c[:, 0])) if c.size else np.arange(0)
-    return Detection(c[order], blobs[keep, 2][order], rejected)
+                         "reason": _rejection(int(area), int(bw), int(bh), spec)})
+    return _ordered(blobs[keep, :2] + (x0, y0), blobs[keep, 2], rejected)
+
+
+@njit(cache=True, inline="always")
+def _in_discs(x, y, discs):
+    """Whether pixel (x, y) lies in one of the discs (rows x, y, r)."""
+    for k in range(discs.shape[0]):
+        if (x - discs[k, 0]) ** 2 + (y - discs[k, 1]) ** 2 <= discs[k, 2] ** 2:
+            return True
+    return False
 
 
 @njit(cache=True)
@@ -367,18 +386,13 @@ def _scan_grey(image, thr, stride, rows, min_area, max_area, max_elong, mode, di
     n = 0
     filled = 0  # queue[:filled]: every pixel marked in seen, to clear at the end
     half_thr = 0.5 * thr
-    nd = discs.shape[0]
     for gy in rows:
         line = image[gy]
         line_seen = seen[gy]
         for gx in range(0, w, stride):
             if line[gx] < thr or line_seen[gx]:
                 continue
-            inside = False
-            for k in range(nd):
-                if (gx - discs[k, 0]) ** 2 + (gy - discs[k, 1]) ** 2 <= discs[k, 2] ** 2:
-                    inside = True
-            if inside:
+            if _in_discs(gx, gy, discs):
                 continue
             if n == out.shape[0]:
                 n = -1
@@ -406,14 +420,8 @@ def _scan_grey(image, thr, stride, rows, min_area, max_area, max_elong, mode, di
                         continue
                     for dx in (-1, 0, 1):
                         xx = x + dx
-                        if xx < 0 or xx >= w or seen[yy, xx] or image[yy, xx] < thr:
-                            continue
-                        blanked = False
-                        for k in range(nd):
-                            if ((xx - discs[k, 0]) ** 2 + (yy - discs[k, 1]) ** 2
-                                    <= discs[k, 2] ** 2):
-                                blanked = True
-                        if blanked:
+                        if (xx < 0 or xx >= w or seen[yy, xx] or image[yy, xx] < thr
+                                or _in_discs(xx, yy, discs)):
                             continue
                         seen[yy, xx] = 1
                         queue[filled] = yy * w + xx
@@ -506,7 +514,7 @@ def detect_windows(image: np.ndarray, spec: MarkerSpec, predicted_px: np.ndarray
     flat = win.reshape(-1, *win.shape[2:])  # the windows stacked as one image
     mask = candidate_mask(flat, spec).reshape(win.shape[:3]).astype(bool)
     inten = _intensity(flat, spec).reshape(win.shape[:3])
-    wts = _weights_of(inten, spec, spec.brightness is not None or win.ndim == 3) * mask
+    wts = _weights_of(inten, spec, _is_grey(flat, spec)) * mask
     area = mask.sum(axis=(1, 2))
     edge = (mask[:, 0].any(axis=1) | mask[:, -1].any(axis=1) | mask[:, :, 0].any(axis=1)
             | mask[:, :, -1].any(axis=1))

@@ -127,7 +127,7 @@ def render(fitter: ShapeFitter, cam: SceneCamera, style: SceneStyle, a_left: flo
     if markers:
         r = style.marker_radius_mm * scale_px / ss
         for x, y in truth:
-            paint(img, float(x), float(y), r, style.marker, _NO_ALPHA)
+            paint(img, float(x), float(y), r, style.marker)
     if tether is not None:
         img = img * (1.0 - tether) + style.background * tether
     if style.blur_px > 0:
@@ -139,9 +139,6 @@ def render(fitter: ShapeFitter, cam: SceneCamera, style: SceneStyle, a_left: flo
         rng = rng or np.random.default_rng(0)
         img += rng.normal(0, style.noise, img.shape).astype(np.float32)
     return np.clip(np.round(img), 0, 255).astype(np.uint8), truth
-
-
-_NO_ALPHA = np.zeros((0, 0), np.float32)
 
 
 def sma_actuation(gait, cycles: int, a_max: float, dt_s: float = 1e-3):
