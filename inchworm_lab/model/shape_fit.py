@@ -56,7 +56,7 @@ def marker_body_points_cm(sur: ShapeSurrogate, fractions: np.ndarray, a_left, a_
     # nodes graded towards each bump end, where f' ~ x**(beta-2) has an unbounded derivative:
     # on each of [0, lo], [lo, mid], [mid, S], sigma = a + (b - a) g(u), g = smoothstep, and
     # the cumulative Simpson rule in u of sqrt(1 + f'^2) g'(u) (g' = 0 at the part's ends)
-    sigs, cums = [], []
+    sigs, cums, slopes = [], [], []
     offset = np.zeros((len(al), 1))
     for i, (a, b, n) in enumerate(((0.0, lo, GRID // 4), (lo, mid, GRID // 2),
                                    (mid, s_end, GRID - GRID // 4 - GRID // 2 + 2))):
@@ -71,9 +71,10 @@ def marker_body_points_cm(sur: ShapeSurrogate, fractions: np.ndarray, a_left, a_
         keep = slice(0 if i == 0 else 1, None)  # shared end nodes once
         sigs.append(sig_p[:, keep])
         cums.append(cum_p[:, keep])
+        slopes.append(slope[:, keep])
     sig = np.concatenate(sigs, axis=1)
     cum = np.concatenate(cums, axis=1)
-    slope = shape.slope(sig, al[:, None], ar[:, None], d[:, None])
+    slope = np.concatenate(slopes, axis=1)  # the nodes' slopes, as the rule used them
     ds = np.sqrt(1.0 + slope * slope)
     scale = params.length_cm / cum[:, -1:]  # the rule's small error, spread to end at L
     cum *= scale
