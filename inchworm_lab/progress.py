@@ -1,33 +1,66 @@
-"""A dependency-free progress bar on stderr (redrawn in place on a terminal, sparse lines
-otherwise, silent with --quiet)."""
+"""The one progress interface of the library.
+
+Long library calls take a `progress: Progress` argument (default `SILENT`) and report through it;
+they never draw anything themselves. The CLI passes a drawn implementation (tqdm, on stderr,
+silent under --json/--quiet); tests can pass a recorder.
+
+    task = progress.task("frames", total=240)
+    for frame in ...:
+        task.advance()
+        task.describe("cycle 2 | 58 fps | 7/7 markers")
+    task.close()
+    progress.note("building the shape surrogate (first run for this robot, ~20 s)")
+"""
 
 from __future__ import annotations
 
-import sys
-import time
+from typing import Protocol
 
 
-class Progress:
-    def __init__(self, total: int, label: str, enabled: bool = True):
-        self.total, self.label, self.enabled = max(total, 1), label, enabled
-        self.done = 0
-        self.t0 = time.monotonic()
-        self._last = -1.0
-        self.tty = sys.stderr.isatty()
-
+class Task(Protocol):
     def advance(self, n: int = 1) -> None:
-        self.done += n
-        if not self.enabled:
-            return
-        now = time.monotonic()
-        if self.done < self.total and now - self._last < (0.1 if self.tty else 5.0):
-            return
-        self._last = now
-        frac = self.done / self.total
-        bar = "#" * int(30 * frac)
-        eta = (now - self.t0) * (1 - frac) / frac if frac > 0 else 0.0
-        line = f"{self.label} [{bar:<30}] {self.done}/{self.total} eta {eta:4.0f} s"
-        sys.stderr.write(("\r" + line) if self.tty else (line + "\n"))
-        if self.tty and self.done >= self.total:
-            sys.stderr.write("\n")
-        sys.stderr.flush()
+        """n more units done."""
+
+    def update(self, done: int, total: int | None = None) -> None:
+        """Set the count done (and the total, when it changes, e.g. a refining build)."""
+
+    def describe(self, text: str) -> None:
+        """A live status text shown beside the bar."""
+
+    def close(self) -> None:
+        """The task is over (finished or abandoned)."""
+
+
+class Progress(Protocol):
+    def task(self, label: str, total: int | None = None, unit: str = "it") -> Task:
+        """Start a task of `total` units (None: unknown, e.g. a live camera)."""
+
+    def note(self, text: str) -> None:
+        """A one-off line, e.g. that a first run compiles kernels."""
+
+
+class _SilentTask:
+    def advance(self, n: int = 1) -> None:
+        pass
+
+    def update(self, done: int, total: int | None = None) -> None:
+        pass
+
+    def describe(self, text: str) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+class Silent:
+    """Reports nothing (the default of every library call)."""
+
+    def task(self, label: str, total: int | None = None, unit: str = "it") -> Task:
+        return _SilentTask()
+
+    def note(self, text: str) -> None:
+        pass
+
+
+SILENT: Progress = Silent()

@@ -38,14 +38,14 @@ def test_tracked_contacts_equal_the_full_search(locomotion, u, v, du, dv):
     a1 = np.maximum(a0 + [du, dv], 0.0)
     d0, row0 = _rows(locomotion, a0[:1], a0[1:])
     d1, row1 = _rows(locomotion, a1[:1], a1[1:])
-    if row0[0, K.F_NCROSS] != row1[0, K.F_NCROSS]:
+    if row0[0, K.FR_NCROSS] != row1[0, K.FR_NCROSS]:
         return  # a topology change between the two: tracking is not used across it
     k = locomotion._consts
     buf = np.empty(K.MAX_CROSS)
     K.friction_one(a0[0], a0[1], d0[0], k, buf, np.empty(K.N_ROW))
     tracked = np.empty(K.N_ROW)
-    K.friction_tracked(a1[0], a1[1], d1[0], k, buf, int(row1[0, K.F_NCROSS]), buf, tracked)
-    keep = [j for j in range(K.N_ROW) if j != K.F_HMAX]
+    K.friction_tracked(a1[0], a1[1], d1[0], k, buf, int(row1[0, K.FR_NCROSS]), buf, tracked)
+    keep = [j for j in range(K.N_ROW) if j != K.FR_HMAX]
     np.testing.assert_allclose(tracked[keep], row1[0, keep], rtol=0, atol=1e-10)
 
 

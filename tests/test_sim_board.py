@@ -4,8 +4,9 @@ import numpy as np
 import pytest
 
 from inchworm_lab.board.protocol import GaitCommand
-from inchworm_lab.board.sim import SmaModel, gait_duty
+from inchworm_lab.board.sim import gait_duty
 from inchworm_lab.model.gait import Trapezoid
+from inchworm_lab.model.sma import SmaModel
 
 
 def test_waveform_matches_the_model_gait_every_ms():

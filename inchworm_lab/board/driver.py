@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 import serial
 
+from ..errors import InchwormError
 from .protocol import (
     AckError,
     FrameDecoder,
@@ -42,7 +43,7 @@ def register_sim() -> None:
         serial.protocol_handler_packages.append("inchworm_lab.board")
 
 
-class BoardError(RuntimeError):
+class BoardError(InchwormError, RuntimeError):
     """Something went wrong talking to the board; the message names the port."""
 
 

@@ -23,7 +23,8 @@ from collections import deque
 
 from serial.serialutil import PortNotOpenError, SerialBase, SerialException
 
-from .sim import SimBoardCore, SmaModel
+from ..model.sma import SmaModel
+from .sim import SimBoardCore
 
 
 class Serial(SerialBase):

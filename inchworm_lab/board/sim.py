@@ -1,15 +1,12 @@
 """The simulated board: the firmware's behaviour in Python, plus the SMA coils' thermal lag.
 
 `SimBoardCore` mirrors firmware/core/board.cpp command for command (the same driver test suite
-runs against both, and against the firmware-in-the-loop build of the C++ core). `SmaModel`
-turns each coil's duty into the actuation A it produces: a first-order lag with a short heating
-and a long cooling time constant and saturation, so A(t) trails the command as in the paper's
-Fig. 8.
+runs against both, and against the firmware-in-the-loop build of the C++ core). The coils'
+thermal response is the model's (`model.sma.SmaModel`); `protocol_sim` drives it from the duty.
 """
 
 from __future__ import annotations
 
-import math
 import struct
 from dataclasses import dataclass, field
 
@@ -224,25 +221,3 @@ class SimBoardCore:
                 "<IHIHHBH", now_us & 0xFFFFFFFF, self.cycle, phase_ms, self.duty[0],
                 self.duty[1], leds, self.faults))
             self.last_tel_us = now_us
-
-
-@dataclass
-class SmaModel:
-    """Actuation A of one SMA coil from its duty: dA/dt = (A_ss - A) / tau, with tau_heat
-    while A rises and tau_cool while it falls; A_ss = a_sat * (1 - exp(-duty / d_sat)) /
-    (1 - exp(-1 / d_sat)) saturates towards full duty (duty in 0..1)."""
-
-    a_sat: float = 0.75
-    d_sat: float = 0.5
-    tau_heat_s: float = 0.35
-    tau_cool_s: float = 1.2
-    a: float = 0.0
-
-    def steady(self, duty: float) -> float:
-        return self.a_sat * (1 - math.exp(-duty / self.d_sat)) / (1 - math.exp(-1 / self.d_sat))
-
-    def step(self, duty: float, dt_s: float) -> float:
-        target = self.steady(duty)
-        tau = self.tau_heat_s if target > self.a else self.tau_cool_s
-        self.a = target + (self.a - target) * math.exp(-dt_s / tau)  # exact for constant duty
-        return self.a

@@ -8,19 +8,22 @@ mm in that plane. Without it the metric scale is reported as unknown, never gues
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import cv2
 import numpy as np
+import tomli_w
+
+from ..errors import InchwormError
+from ..progress import SILENT, Progress
 
 MAX_RMS_PX = 0.5        # quality gate: overall reprojection RMS
 MAX_VIEW_RMS_PX = 1.0   # a view above this (or 3x the median) is rejected as an outlier
 MIN_VIEWS = 5
 
 
-class CalibrationError(ValueError):
+class CalibrationError(InchwormError, ValueError):
     """Calibration impossible with the given views; says why."""
 
 
@@ -80,18 +83,15 @@ class CameraCalibration:
     # -- TOML -----------------------------------------------------------------------------
     def to_toml(self, path: str | Path) -> None:
         d = self.as_dict()
-        lines = ["# Camera calibration written by inchworm-lab calibrate-camera", "[camera]"]
-        for key in ("passed", "rms_px", "image_size", "board", "square_mm", "camera_matrix",
-                    "dist_coeffs", "views_used", "plane_view", "plane_homography"):
-            v = d[key]
-            if v is None:
-                continue
-            lines.append(f"{key} = {json.dumps(v)}")
-        lines.append("[camera.views_rejected]")
-        lines += [f"{json.dumps(k)} = {json.dumps(v)}" for k, v in self.views_rejected.items()]
-        lines.append("[camera.per_view_rms_px]")
-        lines += [f"{json.dumps(k)} = {v!r}" for k, v in self.per_view_rms_px.items()]
-        Path(path).write_text("\n".join(lines) + "\n", encoding="utf-8")
+        table = {key: d[key] for key in ("passed", "rms_px", "image_size", "board", "square_mm",
+                                         "camera_matrix", "dist_coeffs", "views_used",
+                                         "plane_view", "plane_homography")
+                 if d[key] is not None}
+        table["views_rejected"] = dict(self.views_rejected)
+        table["per_view_rms_px"] = dict(self.per_view_rms_px)
+        text = tomli_w.dumps({"camera": table})
+        Path(path).write_text("# Camera calibration written by inchworm-lab calibrate-camera\n"
+                              + text, encoding="utf-8")
 
     @classmethod
     def from_toml(cls, path: str | Path) -> CameraCalibration:
@@ -125,7 +125,8 @@ def board_points(board: tuple[int, int], square_mm: float) -> np.ndarray:
 
 
 def calibrate(images: list[str | Path], board: tuple[int, int], square_mm: float,
-              plane_view: str | Path | None = None, progress=None) -> CameraCalibration:
+              plane_view: str | Path | None = None, progress: Progress = SILENT
+              ) -> CameraCalibration:
     """Detect the board in every image, reject unreadable, board-less and outlier views, and
     calibrate; see CameraCalibration.passed for the quality gate."""
     if square_mm <= 0:
@@ -134,11 +135,11 @@ def calibrate(images: list[str | Path], board: tuple[int, int], square_mm: float
     found: dict[str, np.ndarray] = {}
     rejected: dict[str, str] = {}
     size = None
+    task = progress.task("checkerboard views", len(images), "views")
     for path in images:
         name = str(path)
         gray = cv2.imread(name, cv2.IMREAD_GRAYSCALE)
-        if progress:
-            progress.advance()
+        task.advance()
         if gray is None:
             rejected[name] = "not a readable image"
             continue
@@ -152,6 +153,7 @@ def calibrate(images: list[str | Path], board: tuple[int, int], square_mm: float
             rejected[name] = f"no {board[0]}x{board[1]} checkerboard found"
             continue
         found[name] = corners
+    task.close()
     while True:
         if len(found) < MIN_VIEWS:
             raise CalibrationError(

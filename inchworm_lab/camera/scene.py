@@ -17,6 +17,7 @@ import cv2
 import numpy as np
 
 from ..model.shape_fit import ShapeFitter
+from ..model.sma import sma_actuation
 from .calibration import CameraCalibration
 from .disc import paint
 
@@ -139,24 +140,6 @@ def render(fitter: ShapeFitter, cam: SceneCamera, style: SceneStyle, a_left: flo
         rng = rng or np.random.default_rng(0)
         img += rng.normal(0, style.noise, img.shape).astype(np.float32)
     return np.clip(np.round(img), 0, 255).astype(np.uint8), truth
-
-
-def sma_actuation(gait, cycles: int, a_max: float, dt_s: float = 1e-3):
-    """The actuation the coils really reach under the gait's command: each side's command
-    (normalised by a_max, as a PWM duty) through the simulated board's SMA thermal model
-    (fast heating, slow cooling, saturation). Returns a sampled Gait over `cycles`."""
-    from ..board.sim import SmaModel
-    from ..model.gait import Gait
-
-    period = gait.period_s or gait.duration_s
-    t = np.arange(int(round(cycles * period / dt_s)) + 1) * dt_s
-    cl, cr = gait.at(t)
-    out = []
-    for cmd in (cl, cr):
-        sma = SmaModel(a_sat=a_max)
-        out.append(np.array([sma.step(min(c / a_max, 1.0), dt_s) for c in cmd]))
-    keep = np.arange(0, t.size, 20)  # 20 ms knots: the lag is smooth on that scale
-    return Gait.from_samples(t[keep], out[0][keep], out[1][keep], name="sma-lagged")
 
 
 def synthesize(out_dir, locomotion, gait, cycles: int = 1, fps: float = 10.0,

@@ -8,10 +8,12 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from ..errors import InchwormError
+
 IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff"}
 
 
-class SourceError(ValueError):
+class SourceError(InchwormError, ValueError):
     """A frame source that cannot be opened; says which and why."""
 
 

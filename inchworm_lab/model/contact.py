@@ -111,7 +111,7 @@ def friction(params: RobotParams, shape: ShapeModel, a_left, a_right, delta) -> 
         return out[:, j] != 0 if kind is bool else out[:, j].astype(kind)
 
     K = kernels
-    return Friction(col(K.F_DAMP), col(K.F_COUP), col(K.F_LEN_L), col(K.F_LEN_R),
-                    col(K.F_LOW_L, bool), col(K.F_LOW_R, bool), col(K.F_NCROSS, np.int64),
-                    col(K.F_CLAMP_L, bool), col(K.F_CLAMP_R, bool), col(K.F_BELOW, np.int64),
-                    col(K.F_SIG, np.int64))
+    return Friction(col(K.FR_DAMP), col(K.FR_COUP), col(K.FR_LEN_L), col(K.FR_LEN_R),
+                    col(K.FR_LOW_L, bool), col(K.FR_LOW_R, bool), col(K.FR_NCROSS, np.int64),
+                    col(K.FR_CLAMP_L, bool), col(K.FR_CLAMP_R, bool), col(K.FR_BELOW, np.int64),
+                    col(K.FR_SIG, np.int64))

@@ -11,8 +11,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import InchwormError
 
-class GaitError(ValueError):
+
+class GaitError(InchwormError, ValueError):
     """A gait specification that cannot be realised."""
 
 

@@ -23,6 +23,7 @@ results. In order:
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -37,6 +38,26 @@ CRIT_XTOL = 1e-8
 EPS = np.finfo(float).eps
 
 SM, ALPHA, BETA, NORM, FGND, MU_HI, MU_LO, CMIN, RULE, PSI = range(10)
+
+
+class ChartData(NamedTuple):
+    """A tensor-Chebyshev chart as the kernels read it (surrogate.Chart.kernel_data)."""
+
+    xs: np.ndarray      # cell edges along x
+    ys: np.ndarray      # cell edges along y
+    cell: np.ndarray    # (nx, ny) patch index of each cell
+    box: np.ndarray     # (P, 4) patch bounds x0, x1, y0, y1
+    coef: np.ndarray    # (P, n_out, n+1, n+1) Chebyshev coefficients
+
+
+class SurrogateData(NamedTuple):
+    """A two-chart surrogate as the kernels read it (surrogate.ShapeSurrogate.kernel_data)."""
+
+    c_square: float     # the Cartesian square [0, c]^2 around A = 0
+    square: ChartData
+    band: ChartData     # the polar band (u, theta)
+    r_edges: np.ndarray  # the boundary radius R(theta): piece edges
+    r_coef: np.ndarray   # and Chebyshev coefficients per piece
 
 
 @njit(cache=True, inline="always")
@@ -278,20 +299,20 @@ def contacts_many(al, ar, d, k):
 
 
 #: columns of a friction row (friction_one)
-(F_DAMP, F_COUP, F_LEN_L, F_LEN_R, F_LOW_L, F_LOW_R, F_NCROSS, F_CLAMP_L, F_CLAMP_R, F_BELOW,
- F_RAW_L, F_RAW_R, F_PSI_L, F_PSI_R, F_HMAX, F_SIG) = range(16)
+(FR_DAMP, FR_COUP, FR_LEN_L, FR_LEN_R, FR_LOW_L, FR_LOW_R, FR_NCROSS, FR_CLAMP_L, FR_CLAMP_R,
+ FR_BELOW, FR_RAW_L, FR_RAW_R, FR_PSI_L, FR_PSI_R, FR_HMAX, FR_SIG) = range(16)
 N_ROW = 16
 
 
 @njit(cache=True)
 def friction_one(al, ar, d, k, buf, out):
-    """Friction of one shape into out[0:N_ROW] (see the F_ columns): damping c, coupling k,
+    """Friction of one shape into out[0:N_ROW] (see the FR_ columns): damping c, coupling k,
     left and right contact lengths, left_low, right_low, crossings, left clamped, right clamped,
     crossings below the bump ends (see contact.Friction), then the continuous quantities whose
     sign changes flip those flags: the raw foot contact lengths, the foot tangent angles (rad;
     tangent-angle rule only), the body's highest point above f_GND, and the signature. The
     crossings are left in buf."""
-    m = contacts_one(al, ar, d, k, buf, out[F_HMAX:])
+    m = contacts_one(al, ar, d, k, buf, out[FR_HMAX:])
     _friction_of_crossings(al, ar, d, k, buf, m, out)
 
 
@@ -333,7 +354,7 @@ def friction_tracked(al, ar, d, k, prev, m, buf, out):
     """friction_one for a shape whose m crossings lie near prev[:m] (a neighbouring shape of
     the same contact topology): each crossing is tracked by Newton instead of searched for.
     Falls back to the full search when tracking fails or the crossings come out of order.
-    out[F_HMAX] is not computed (NaN)."""
+    out[FR_HMAX] is not computed (NaN)."""
     s_end = k[SM] + d
     lo = 0.0
     for r in range(m):
@@ -343,7 +364,7 @@ def friction_tracked(al, ar, d, k, prev, m, buf, out):
             return
         buf[r] = x
         lo = x
-    out[F_HMAX] = math.nan
+    out[FR_HMAX] = math.nan
     _friction_of_crossings(al, ar, d, k, buf, m, out)
 
 
@@ -381,23 +402,23 @@ def _friction_of_crossings(al, ar, d, k, buf, m, out):
     len_r = 0.0 if spanning else max(raw_r, cmin)
     mu_l = mu_lo if low_l else mu_hi
     mu_r = mu_lo if low_r else mu_hi
-    out[F_DAMP] = mu_l * len_l + mu_r * len_r + mu_hi * int_len
-    out[F_COUP] = mu_r * len_r + mu_hi * int_mom + (mu_hi * 0.5 * s_end if spanning else 0.0)
-    out[F_LEN_L] = len_l
-    out[F_LEN_R] = len_r
-    out[F_LOW_L] = low_l
-    out[F_LOW_R] = low_r
-    out[F_NCROSS] = m
-    out[F_CLAMP_L] = raw_l < cmin and not spanning
-    out[F_CLAMP_R] = raw_r < cmin and not spanning
-    out[F_BELOW] = below
-    out[F_RAW_L] = raw_l
-    out[F_RAW_R] = raw_r
-    out[F_PSI_L] = psi_l
-    out[F_PSI_R] = psi_r
+    out[FR_DAMP] = mu_l * len_l + mu_r * len_r + mu_hi * int_len
+    out[FR_COUP] = mu_r * len_r + mu_hi * int_mom + (mu_hi * 0.5 * s_end if spanning else 0.0)
+    out[FR_LEN_L] = len_l
+    out[FR_LEN_R] = len_r
+    out[FR_LOW_L] = low_l
+    out[FR_LOW_R] = low_r
+    out[FR_NCROSS] = m
+    out[FR_CLAMP_L] = raw_l < cmin and not spanning
+    out[FR_CLAMP_R] = raw_r < cmin and not spanning
+    out[FR_BELOW] = below
+    out[FR_RAW_L] = raw_l
+    out[FR_RAW_R] = raw_r
+    out[FR_PSI_L] = psi_l
+    out[FR_PSI_R] = psi_r
     # an integer that changes exactly where c(A), k(A) stop being smooth: a foot's friction
     # branch, its c_min clamp, the number of crossings, or a crossing passing a bump end
-    out[F_SIG] = (m * 16 + 8 * low_l + 4 * low_r + 2 * out[F_CLAMP_L] + out[F_CLAMP_R]
+    out[FR_SIG] = (m * 16 + 8 * low_l + 4 * low_r + 2 * out[FR_CLAMP_L] + out[FR_CLAMP_R]
                   + 256 * below)
 
 
@@ -545,24 +566,24 @@ def surrogate_point(S, al, ar, deriv, n_out, out, w):
     n_out outputs (for the shape surrogate m = 2: Delta-lambda, CoM_x; n_out = 1 is
     Delta-lambda only); w: a work array of shape (6, n) with n > both the charts' and the
     radius's degree (`surrogate_work`)."""
-    (c_square, sq_xs, sq_ys, sq_cell, sq_box, sq_coef,
-     bd_xs, bd_ys, bd_cell, bd_box, bd_coef, r_edges, r_coef) = S
-    if al <= c_square and ar <= c_square:
-        chart_point(sq_xs, sq_ys, sq_cell, sq_box, sq_coef, al, ar, deriv, n_out, out, w)
+    if al <= S.c_square and ar <= S.c_square:
+        sq = S.square
+        chart_point(sq.xs, sq.ys, sq.cell, sq.box, sq.coef, al, ar, deriv, n_out, out, w)
         return
     th = math.atan2(ar, al)
-    r, rp = radius_point(r_edges, r_coef, th, w)
+    r, rp = radius_point(S.r_edges, S.r_coef, th, w)
     u = min(math.hypot(al, ar) / r, 1.0)
     # d/du into out[m:2m] and d/dth into out[2m:3m], then the chain rule through
     # A = u R(th) (cos th, sin th)
-    chart_point(bd_xs, bd_ys, bd_cell, bd_box, bd_coef, u, th, deriv, n_out, out, w)
+    bd = S.band
+    chart_point(bd.xs, bd.ys, bd.cell, bd.box, bd.coef, u, th, deriv, n_out, out, w)
     if not deriv:
         return
     c, s = math.cos(th), math.sin(th)
     j11, j12 = r * c, u * (rp * c - r * s)
     j21, j22 = r * s, u * (rp * s + r * c)
     det = j11 * j22 - j12 * j21
-    m = bd_coef.shape[1]
+    m = bd.coef.shape[1]
     for o in range(n_out):  # grad_A = J^-T grad_(u, th)
         du, dth = out[m + o], out[2 * m + o]
         out[m + o] = (j22 * du - j21 * dth) / det
@@ -571,7 +592,8 @@ def surrogate_point(S, al, ar, deriv, n_out, out, w):
 
 @njit(cache=True)
 def surrogate_work(S):
-    return np.empty((6, max(S[5].shape[2], S[10].shape[2], S[12].shape[1])))
+    return np.empty((6, max(S.square.coef.shape[2], S.band.coef.shape[2],
+                           S.r_coef.shape[1])))
 
 
 @njit(cache=True)
@@ -611,15 +633,15 @@ def _events(row, d, k, ev):
     first and last crossings against the bump ends. 0-3 and 5-8 are continuous while the
     number of crossings is fixed; 4 is continuous everywhere (the maximum over all critical
     points and ends)."""
-    ev[0] = row[F_RAW_L] - k[CMIN]
-    ev[1] = row[F_RAW_R] - k[CMIN]
-    ev[2] = row[F_PSI_L] - k[PSI]
-    ev[3] = row[F_PSI_R] - k[PSI]
-    ev[4] = row[F_HMAX]
+    ev[0] = row[FR_RAW_L] - k[CMIN]
+    ev[1] = row[FR_RAW_R] - k[CMIN]
+    ev[2] = row[FR_PSI_L] - k[PSI]
+    ev[3] = row[FR_PSI_R] - k[PSI]
+    ev[4] = row[FR_HMAX]
     sm = k[SM]
     s_end = sm + d
-    first = s_end - row[F_RAW_R] if row[F_NCROSS] == 0 else row[F_RAW_L]
-    last = s_end - row[F_RAW_R]
+    first = s_end - row[FR_RAW_R] if row[FR_NCROSS] == 0 else row[FR_RAW_L]
+    last = s_end - row[FR_RAW_R]
     ev[5] = first - d
     ev[6] = last - sm
     ev[7] = first - sm
@@ -690,8 +712,8 @@ def switch_points(S, k, a0, a1, n_scan, tol):
         for j in range(n_scan):
             _shape_at(S, k, a0l, a0r, dal, dar, j / (n_scan - 1), False, 1, sur, w, buf, row,
                       -1)
-            scan_sig[j] = int(row[F_SIG])
-            scan_m[j] = int(row[F_NCROSS])
+            scan_sig[j] = int(row[FR_SIG])
+            scan_m[j] = int(row[FR_NCROSS])
             _events(row, sur[0], k, scan_ev[j])
         top = 0
         for j in range(n_scan - 1, 0, -1):  # pushed in reverse: popped in order
@@ -733,8 +755,8 @@ def switch_points(S, k, a0, a1, n_scan, tol):
                     # with the last probe's topology, track its crossings
                     _shape_at(S, k, a0l, a0r, dal, dar, xn, False, 1, sur, w, buf, row,
                               m_lo if tracked else -1)
-                    tracked = e != 4 and int(row[F_NCROSS]) == m_lo
-                    if e != 4 and int(row[F_NCROSS]) != m_lo:
+                    tracked = e != 4 and int(row[FR_NCROSS]) == m_lo
+                    if e != 4 and int(row[FR_NCROSS]) != m_lo:
                         ok = False  # the event is not continuous here: bisect at xn
                         x = xn
                         break
@@ -760,8 +782,8 @@ def switch_points(S, k, a0, a1, n_scan, tol):
             for q in range(probes):
                 sq = p0 if q == 0 else p1
                 _shape_at(S, k, a0l, a0r, dal, dar, sq, False, 1, sur, w, buf, row, -1)
-                pts_s[q + 1], pts_sig[q + 1] = sq, int(row[F_SIG])
-                pts_m[q + 1] = int(row[F_NCROSS])
+                pts_s[q + 1], pts_sig[q + 1] = sq, int(row[FR_SIG])
+                pts_m[q + 1] = int(row[FR_NCROSS])
                 _events(row, sur[0], k, pts_ev[q + 1])
             last = probes + 1
             pts_s[last], pts_sig[last], pts_m[last] = hi, sig_hi, m_hi
@@ -778,6 +800,10 @@ def switch_points(S, k, a0, a1, n_scan, tol):
                     st_ab[top] = e >= 0 and probes == 2
                     top += 1
     return out, count
+
+
+#: columns of leg_fields
+LEG_GRAD_DL, LEG_GRAD_COM, LEG_DAMPING, LEG_COUPLING, LEG_DELTA_LAMBDA, LEG_COM = range(6)
 
 
 @njit(cache=True)
@@ -802,13 +828,13 @@ def leg_fields(S, k, a0, da, owner, s, piece, with_com):
         same_piece = i > 0 and piece[i] == piece[i - 1]
         _shape_at(S, k, a0[o, 0], a0[o, 1], dal, dar, s[i], True, n_out, sur, w, buf, row,
                   m if same_piece else -1)
-        m = int(row[F_NCROSS])
-        out[i, 0] = sur[2] * dal + sur[4] * dar
-        out[i, 1] = sur[3] * dal + sur[5] * dar
-        out[i, 2] = row[F_DAMP]
-        out[i, 3] = row[F_COUP]
-        out[i, 4] = sur[0]
-        out[i, 5] = sur[1]
+        m = int(row[FR_NCROSS])
+        out[i, LEG_GRAD_DL] = sur[2] * dal + sur[4] * dar
+        out[i, LEG_GRAD_COM] = sur[3] * dal + sur[5] * dar
+        out[i, LEG_DAMPING] = row[FR_DAMP]
+        out[i, LEG_COUPLING] = row[FR_COUP]
+        out[i, LEG_DELTA_LAMBDA] = sur[0]
+        out[i, LEG_COM] = sur[1]
     return out
 
 
@@ -818,10 +844,10 @@ def surrogate_feasible(S, al, ar):
     """Whether (A_L, A_R) lies in the surrogate's domain (the feasible region)."""
     if al < 0.0 or ar < 0.0:
         return False
-    if al <= S[0] and ar <= S[0]:
+    if al <= S.c_square and ar <= S.c_square:
         return True
-    w = np.empty((2, S[12].shape[1]))
-    r, _ = radius_point(S[11], S[12], math.atan2(ar, al), w)
+    w = np.empty((2, S.r_coef.shape[1]))
+    r, _ = radius_point(S.r_edges, S.r_coef, math.atan2(ar, al), w)
     return math.hypot(al, ar) <= r * (1.0 + 1e-12)
 
 

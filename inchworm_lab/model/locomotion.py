@@ -35,6 +35,7 @@ from scipy.integrate import odeint
 from . import kernels
 from .contact import friction, kernel_consts
 from .gait import Gait, Leg
+from .kernels import LEG_COUPLING, LEG_DAMPING, LEG_GRAD_COM, LEG_GRAD_DL
 from .params import RobotParams
 from .shape import ShapeModel
 from .surrogate import ShapeSurrogate, load_surrogate
@@ -42,8 +43,6 @@ from .surrogate import ShapeSurrogate, load_surrogate
 GL_NODES = 10
 SWITCH_TOL = 1e-12
 SAMPLES_PER_LEG = 17
-#: columns of Locomotion.leg_fields
-F_GRAD_DL, F_GRAD_COM, F_DAMPING, F_COUPLING, F_DELTA_LAMBDA, F_COM = range(6)
 
 
 @dataclass
@@ -152,7 +151,7 @@ class Locomotion:
         """Foot displacement over each leg with inertia neglected, and its error estimate:
         the line integral -int K grad(Delta-lambda) . dA, K = k / c."""
         def integrand(f):
-            return -f[:, F_COUPLING] / f[:, F_DAMPING] * f[:, F_GRAD_DL]
+            return -f[:, LEG_COUPLING] / f[:, LEG_DAMPING] * f[:, LEG_GRAD_DL]
 
         res = iter(self._legs_integral([leg for leg in legs if leg.moves], integrand, False))
         return [next(res) if leg.moves else (0.0, 0.0) for leg in legs]
@@ -192,7 +191,8 @@ class Locomotion:
     def step_impulses(self, legs: list[Leg]) -> list[tuple[float, float]]:
         """m * (jump of Omega) across each instantaneous leg, and its error estimate."""
         def integrand(f):
-            return f[:, F_DAMPING] * f[:, F_GRAD_COM] - f[:, F_COUPLING] * f[:, F_GRAD_DL]
+            return (f[:, LEG_DAMPING] * f[:, LEG_GRAD_COM]
+                    - f[:, LEG_COUPLING] * f[:, LEG_GRAD_DL])
 
         return self._legs_integral(legs, integrand, True)
 
@@ -260,8 +260,8 @@ class Locomotion:
             s = np.concatenate([a + (b - a) * tau_nodes for _, a, b in rows])
             dur = np.array([leg.t1_s - leg.t0_s for leg in timed])[leg_of]
             f = self.leg_fields(timed, leg_of, s, piece)
-            vals = np.stack([f[:, F_DAMPING], f[:, F_COUPLING] * f[:, F_GRAD_DL] / dur,
-                             f[:, F_GRAD_COM] / dur], axis=1)
+            vals = np.stack([f[:, LEG_DAMPING], f[:, LEG_COUPLING] * f[:, LEG_GRAD_DL] / dur,
+                             f[:, LEG_GRAD_COM] / dur], axis=1)
             vals = vals.reshape(len(rows), nodes.size, 3)
             for j, (i, a_, b_) in enumerate(rows):
                 leg = timed[i]

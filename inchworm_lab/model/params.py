@@ -15,10 +15,14 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
+import tomli_w
+
+from ..errors import InchwormError
+
 FRICTION_RULES = ("contact-length", "tangent-angle")
 
 
-class ParameterError(ValueError):
+class ParameterError(InchwormError, ValueError):
     """A parameter set that cannot describe a physical robot."""
 
 
@@ -147,11 +151,9 @@ class RobotParams:
             raise ParameterError(f"{path}: {exc}") from None
 
     def to_toml(self, path: str | Path, comment: str = "") -> None:
-        lines = [f"# {c}" for c in comment.splitlines()] + ["[robot]"]
-        for key, value in self.as_dict().items():
-            text = json.dumps(value) if isinstance(value, str) else repr(value)
-            lines.append(f"{key} = {text}")
-        Path(path).write_text("\n".join(lines) + "\n", encoding="utf-8")
+        head = "".join(f"# {c}\n" for c in comment.splitlines())
+        Path(path).write_text(head + tomli_w.dumps({"robot": self.as_dict()}),
+                              encoding="utf-8")
 
 
 def load_params(path: str | Path | None = None) -> RobotParams:

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.special import beta as beta_fn
 
+from ..errors import InchwormError
 from .params import RobotParams
 from .quadrature import UnitRule, tanh_sinh
 from .roots import bracketed_root
@@ -31,7 +32,7 @@ from .roots import bracketed_root
 ROOT_TOL_CM = 1e-14
 
 
-class InfeasibleActuation(ValueError):
+class InfeasibleActuation(InchwormError, ValueError):
     """An actuation for which no shape of body length L exists (Delta-lambda would be < 0)."""
 
 

@@ -29,6 +29,7 @@ import numpy as np
 from scipy.integrate import cumulative_simpson
 from scipy.optimize import least_squares
 
+from ..progress import SILENT, Progress
 from . import kernels
 from .shape import InfeasibleActuation
 from .surrogate import ShapeSurrogate, load_or_build
@@ -99,7 +100,7 @@ class MarkerSurrogate(ShapeSurrogate):
     against marker_body_points_cm over the feasible domain (outputs x_0.., then y_0..)."""
 
     def __init__(self, params, tol_cm=MARKER_TOL_CM, degree=MARKER_DEGREE, *, base, fractions,
-                 shape=None, progress=None):
+                 shape=None, progress: Progress = SILENT):
         self.base = base
         self.fractions = np.asarray(fractions, float)
         super().__init__(params, tol_cm, degree, shape=shape or base.shape, progress=progress)
@@ -114,7 +115,8 @@ class MarkerSurrogate(ShapeSurrogate):
         return np.concatenate([pts[..., 0], pts[..., 1]], axis=-1)
 
 
-def load_marker_surrogate(base: ShapeSurrogate, fractions, progress=None) -> MarkerSurrogate:
+def load_marker_surrogate(base: ShapeSurrogate, fractions, progress: Progress = SILENT
+                          ) -> MarkerSurrogate:
     fr = np.asarray(fractions, float)
     return load_or_build(MarkerSurrogate, base.params, MARKER_TOL_CM, MARKER_DEGREE,
                          progress=progress, tag=f"{GRID}|{fr.tolist()!r}", base=base,

@@ -27,6 +27,8 @@ from pathlib import Path
 import numpy as np
 from numpy.polynomial import chebyshev as C
 
+from ..progress import SILENT, Progress
+from . import kernels
 from .params import RobotParams
 from .shape import InfeasibleActuation, ShapeModel
 
@@ -133,9 +135,9 @@ class Chart:
 
     @property
     def kernel_data(self):
-        """(xs, ys, cell, box, coef (P, n_out, n+1, n+1)) as kernels.chart_point reads them."""
+        """The chart as kernels.chart_point reads it (coef (P, n_out, n+1, n+1))."""
         if getattr(self, "_kernel_data", None) is None:
-            self._kernel_data = (
+            self._kernel_data = kernels.ChartData(
                 np.ascontiguousarray(self.xs, dtype=float),
                 np.ascontiguousarray(self.ys, dtype=float),
                 np.ascontiguousarray(self.cell, dtype=np.int64),
@@ -241,12 +243,12 @@ class ShapeSurrogate:
     outputs: tuple[str, ...] = OUTPUTS
 
     def __init__(self, params: RobotParams, tol_cm: float = 1e-9, degree: int = 14,
-                 shape: ShapeModel | None = None, progress=None, max_patches: int = 4000):
+                 shape: ShapeModel | None = None, progress: Progress = SILENT,
+                 max_patches: int = 4000):
         self.params = params
         self.tol_cm = tol_cm
         self.degree = degree
         self.shape = shape or ShapeModel.of(params)
-        self._progress = progress
         self.max_patches = max_patches
         self.radius = _Radius(self.shape, tol_rel=1e-14)
         # inner Cartesian square: feasibility is monotone in each amplitude, so the square
@@ -255,8 +257,14 @@ class ShapeSurrogate:
         self.c_square = 0.8 * r45 * np.cos(0.25 * np.pi)
         r_max = float(np.max(self.radius(np.linspace(0, 0.5 * np.pi, 257))))
         self.u0 = 0.9 * self.c_square / r_max
-        self.square = self._build((0.0, self.c_square, 0.0, self.c_square), self._cartesian)
-        self.band = self._build((self.u0, 1.0, 0.0, 0.5 * np.pi), self._polar)
+        task = progress.task(f"building the {type(self).__name__} (first run for this robot; "
+                             "cached afterwards)", None, "patches")
+        try:
+            self.square = self._build((0.0, self.c_square, 0.0, self.c_square),
+                                      self._cartesian, task)
+            self.band = self._build((self.u0, 1.0, 0.0, 0.5 * np.pi), self._polar, task)
+        finally:
+            task.close()
         self.report: SurrogateReport | None = None
 
     # -- charts ------------------------------------------------------------------------------
@@ -273,7 +281,7 @@ class ShapeSurrogate:
         d = self.shape.delta_lambda(al, ar)
         return np.stack([d, self.shape.com_x(al, ar, d)], axis=-1)
 
-    def _build(self, bounds, chart_map):
+    def _build(self, bounds, chart_map, task):
         n = self.degree
         grid = 0.5 * (_cheb_points(n) + 1.0)
         off = (np.arange(n) + 0.5) / n  # off the Lobatto grid: where interpolation errs most
@@ -307,8 +315,7 @@ class ShapeSurrogate:
             else:
                 m = 0.5 * (p.y0 + p.y1)
                 todo += [_Patch(p.x0, p.x1, p.y0, m), _Patch(p.x0, p.x1, m, p.y1)]
-            if self._progress:
-                self._progress(len(done), len(todo))
+            task.update(len(done), len(done) + len(todo))
         return Chart(bounds, n, done)
 
     # -- evaluation ------------------------------------------------------------------------
@@ -371,10 +378,10 @@ class ShapeSurrogate:
         """The surrogate as compiled loops read it (kernels.surrogate_point evaluates one
         point; this class's own evaluate groups a batch by patch into matrix products)."""
         if getattr(self, "_kernel_data", None) is None:
-            self._kernel_data = (float(self.c_square), *self.square.kernel_data,
-                                 *self.band.kernel_data,
-                                 np.ascontiguousarray(self.radius.edges, dtype=float),
-                                 np.ascontiguousarray(self.radius.coef, dtype=float))
+            self._kernel_data = kernels.SurrogateData(
+                float(self.c_square), self.square.kernel_data, self.band.kernel_data,
+                np.ascontiguousarray(self.radius.edges, dtype=float),
+                np.ascontiguousarray(self.radius.coef, dtype=float))
         return self._kernel_data
 
     def delta_lambda(self, a_left, a_right):
@@ -472,7 +479,7 @@ def _load(cls, params: RobotParams, path: Path, shape: ShapeModel, **attrs) -> S
         sur = object.__new__(cls)
         tol, degree, c_square, u0 = z["meta"]
         sur.params, sur.tol_cm, sur.degree = params, float(tol), int(degree)
-        sur.shape, sur._progress, sur.max_patches = shape, None, 0
+        sur.shape, sur.max_patches = shape, 0
         sur.c_square, sur.u0 = float(c_square), float(u0)
         for k, v in attrs.items():
             setattr(sur, k, v)
@@ -499,7 +506,7 @@ def _load(cls, params: RobotParams, path: Path, shape: ShapeModel, **attrs) -> S
 
 
 def load_surrogate(params: RobotParams, tol_cm: float = 1e-9, degree: int = 14,
-                   use_cache: bool = True, progress=None) -> ShapeSurrogate:
+                   use_cache: bool = True, progress: Progress = SILENT) -> ShapeSurrogate:
     """The surrogate for `params` at `tol_cm`, from the disk cache when present; a new one is
     built, validated (its measured bound must be <= tol_cm) and cached."""
     shape = ShapeModel.of(params)
@@ -508,7 +515,7 @@ def load_surrogate(params: RobotParams, tol_cm: float = 1e-9, degree: int = 14,
 
 
 def load_or_build(cls, params: RobotParams, tol_cm: float, degree: int, use_cache: bool = True,
-                  progress=None, tag: str = "", **attrs):
+                  progress: Progress = SILENT, tag: str = "", **attrs):
     """A surrogate of class `cls` (constructor cls(params, tol_cm, degree, progress=...,
     **attrs)) from the disk cache under `tag`, or built, validated and cached."""
     path = _cache_path(cls, params, tol_cm, degree, tag)
