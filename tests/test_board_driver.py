@@ -22,7 +22,7 @@ def test_handshake_and_status(board_url):
 def test_run_gait_and_telemetry(board_url):
     with Board.open(board_url) as b:
         b.set_limits(min_cool_ms=100)
-        st = b.run_gait(SHORT, 2)
+        st = b.run_gait(SHORT, 2).status
         assert st["state"] == "idle" and st["cycle"] == 2
         duties = [t.duty_left for t in b.telemetry]
         assert max(duties) == 500 and duties[-1] == 0
@@ -123,3 +123,18 @@ def test_board_reset_mid_run_is_detected():
         time.sleep(0.7)
         st = b.status()
         assert st["state"] == "idle" and "reset" in st["faults"]
+
+
+def test_run_gait_returns_what_the_run_saw(board_url, tmp_path):
+    """run_gait's result holds this run's LED edges (board µs), one left rising edge per
+    cycle a period apart, which `board run-gait --edges` writes for `track --board-edges`."""
+    from inchworm_lab.board.edges import read_rising_edges_us, write_edges
+
+    with Board.open(board_url) as b:
+        b.set_limits(min_cool_ms=100)
+        b.run_gait(SHORT, 1)
+        run = b.run_gait(SHORT, 3)
+    rising = run.rising_edges_us(0)
+    assert run.cycles == 3 and run.status["cycle"] == 3 and len(rising) == 3
+    assert all(abs(d - 400_000) <= 2_000 for d in (rising[1] - rising[0], rising[2] - rising[1]))
+    assert read_rising_edges_us(write_edges(tmp_path / "e.json", run.led_edges)) == rising

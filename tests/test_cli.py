@@ -42,7 +42,7 @@ def test_bad_calibration_file(capsys, tmp_path):
     f = tmp_path / "r.toml"
     f.write_text("[robot]\nalpha = 0.9\n")
     code, _, err = run(capsys, "shape", "--a-left", "0.1", "--a-right", "0.1",
-                       "--calibration", str(f))
+                       "--robot-calibration", str(f))
     assert code == 2 and "alpha and beta must both be > 1" in err
 
 

@@ -21,6 +21,7 @@ import numpy as np
 import serial
 
 from ..errors import InchwormError
+from ..progress import SILENT, Progress, Task
 from .protocol import (
     AckError,
     FrameDecoder,
@@ -32,7 +33,10 @@ from .protocol import (
     make,
 )
 
-__all__ = ["Board", "BoardError", "ClockSync", "GaitCommand", "register_sim"]
+__all__ = ["Board", "BoardError", "ClockSync", "GaitCommand", "GaitRun", "register_sim"]
+
+#: the most cycles one START may ask for (docs/protocol.md)
+MAX_CYCLES = 10000
 
 log = logging.getLogger(__name__)
 
@@ -73,7 +77,7 @@ class ClockSync:
 
     def __init__(self, keep: int = 2000) -> None:
         self.samples: deque[tuple[int, int]] = deque(maxlen=keep)
-        self._last_raw = None
+        self._last_raw: int | None = None
         self._wraps = 0
 
     def unwrap(self, raw_us: int) -> int:
@@ -224,8 +228,9 @@ class Board:
             with self._write_lock:
                 self.port.write(encode(p))
         except (serial.SerialException, OSError) as exc:
-            self._fail(BoardError(f"{self.url}: connection lost while writing: {exc}"))
-            raise self._failure from None
+            failure = BoardError(f"{self.url}: connection lost while writing: {exc}")
+            self._fail(failure)
+            raise (self._failure or failure) from None
 
     def command(self, msg: Msg, *values, timeout_s: float | None = None) -> Packet:
         """Send a command and wait for its reply (ACK or the command's own reply); raises
@@ -306,11 +311,16 @@ class Board:
                 "board_time_us": t_us, "rx_errors": rx_errors,
                 "host_rx_errors": self.decoder.errors}
 
-    def wait_idle(self, timeout_s: float) -> dict:
-        """Poll STATUS until the board is no longer running; raises on a fault."""
+    def wait_idle(self, timeout_s: float, task: Task | None = None) -> dict:
+        """Poll STATUS until the board is no longer running (advancing `task` by completed
+        cycles); raises on a fault or when it still runs after `timeout_s`."""
         deadline = time.monotonic() + timeout_s
+        done = 0
         while True:
             st = self.status()
+            if task is not None and st["cycle"] > done:
+                task.advance(st["cycle"] - done)
+                done = st["cycle"]
             if st["state"] != "running":
                 if st["fault_flags"]:
                     raise BoardError(f"{self.url}: board faulted: {', '.join(st['faults'])}")
@@ -319,7 +329,42 @@ class Board:
                 raise BoardError(f"{self.url}: still running after {timeout_s:g} s")
             time.sleep(0.02)
 
-    def run_gait(self, gait: GaitCommand, cycles: int) -> dict:
+    def run_gait(self, gait: GaitCommand, cycles: int, progress: Progress = SILENT
+                 ) -> GaitRun:
+        """Run `cycles` cycles of `gait` to the end (board-timed) and return what the board
+        reported. The coils are off when this returns or raises."""
+        if not 1 <= cycles <= MAX_CYCLES:
+            raise BoardError(f"{self.url}: cycles must be 1..{MAX_CYCLES}, got {cycles}")
+        first_edge = len(self.led_edges)
+        first_tel = len(self.telemetry)
         self.set_gait(gait)
         self.start(cycles)
-        return self.wait_idle(cycles * gait.period_ms / 1000.0 + 2.0)
+        task = progress.task("gait cycles", cycles, "cycles")
+        try:
+            st = self.wait_idle(cycles * gait.period_ms / 1000.0 + 2.0, task)
+        except BaseException:
+            try:
+                self.stop()
+            except BoardError as exc:
+                log.warning("%s: STOP after a failed run failed: %s", self.url, exc)
+            raise
+        finally:
+            task.close()
+        return GaitRun(self.url, gait, cycles, st, list(self.telemetry)[first_tel:],
+                       list(self.led_edges)[first_edge:])
+
+
+@dataclass(frozen=True)
+class GaitRun:
+    """What one `Board.run_gait` saw: the final status, telemetry and LED edges."""
+
+    port: str
+    gait: GaitCommand
+    cycles: int
+    status: dict
+    telemetry: list[Telemetry]
+    led_edges: list[LedEdge]
+
+    def rising_edges_us(self, led: int = 0) -> list[int]:
+        """Board µs of the rising edges of one LED (0 left: the cycle starts)."""
+        return [e.board_us for e in self.led_edges if e.led == led and e.level == 1]

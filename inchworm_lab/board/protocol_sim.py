@@ -33,7 +33,7 @@ class Serial(SerialBase):
     def open(self) -> None:
         if self._port is None:
             raise SerialException("Port must be configured before it can be used.")
-        if self.is_open:
+        if self.is_open:  # type: ignore[has-type]  # set by SerialBase.__init__
             raise SerialException("Port is already open.")
         opts = self.from_url(self._port)
         self._rng = random.Random(opts["seed"])

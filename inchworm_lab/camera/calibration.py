@@ -107,6 +107,8 @@ class CameraCalibration:
                        c.get("plane_view"))
         except FileNotFoundError:
             raise CalibrationError(f"camera calibration not found: {path}") from None
+        except (OSError, UnicodeDecodeError) as exc:
+            raise CalibrationError(f"{path}: cannot read the camera calibration: {exc}") from None
         except (KeyError, ValueError, TypeError, tomllib.TOMLDecodeError) as exc:
             raise CalibrationError(f"{path} is not a camera calibration: {exc}") from None
 
@@ -154,6 +156,9 @@ def calibrate(images: list[str | Path], board: tuple[int, int], square_mm: float
             continue
         found[name] = corners
     task.close()
+    if size is None:
+        raise CalibrationError("no readable image among the views: "
+                               + "; ".join(f"{Path(k).name}: {v}" for k, v in rejected.items()))
     while True:
         if len(found) < MIN_VIEWS:
             raise CalibrationError(
@@ -168,7 +173,7 @@ def calibrate(images: list[str | Path], board: tuple[int, int], square_mm: float
             per_view[n] = float(np.sqrt(np.mean(np.sum((proj.reshape(-1, 2) - found[n]) ** 2,
                                                        axis=1))))
         med = float(np.median(list(per_view.values())))
-        worst = max(per_view, key=per_view.get)
+        worst = max(per_view, key=lambda name: per_view[name])
         if per_view[worst] > max(MAX_VIEW_RMS_PX, 3 * med) and len(found) > MIN_VIEWS:
             rejected[worst] = (f"outlier: reprojection RMS {per_view[worst]:.3f} px against "
                                f"median {med:.3f} px")

@@ -17,6 +17,7 @@ import cv2
 import numpy as np
 from numba import njit
 
+from ..errors import InchwormError
 from . import disc
 from .disc import FIT_ITERS, FIT_PAD_PX, fit_disc
 
@@ -40,7 +41,16 @@ def drop_stale_kernels(cache_dir: Path, callee: Path, prefix: str = "markers.") 
     return True
 
 
-drop_stale_kernels(Path(__file__).parent / "__pycache__", Path(disc.__file__))
+_CACHE_CHECKED = False
+
+
+def _check_kernel_cache() -> None:
+    """Drop this module's compiled kernels once per process if disc.py changed: run before
+    the first kernel call (not on import, which must have no side effects)."""
+    global _CACHE_CHECKED
+    if not _CACHE_CHECKED:
+        _CACHE_CHECKED = True
+        drop_stale_kernels(Path(__file__).parent / "__pycache__", Path(disc.__file__))
 
 #: named HSV ranges (OpenCV: H in 0..179, S and V in 0..255); red wraps around H = 0
 PRESETS: dict[str, list[tuple[tuple[int, int, int], tuple[int, int, int]]]] = {
@@ -49,6 +59,10 @@ PRESETS: dict[str, list[tuple[tuple[int, int, int], tuple[int, int, int]]]] = {
     "yellow": [((20, 80, 80), (35, 255, 255))],
     "red": [((0, 100, 60), (8, 255, 255)), ((172, 100, 60), (179, 255, 255))],
 }
+
+
+class MarkerSpecError(InchwormError, ValueError):
+    """A marker specification (colour, sizes, sub-pixel mode) or image that cannot work."""
 
 
 @dataclass(frozen=True)
@@ -70,7 +84,7 @@ class MarkerSpec:
 
     def __post_init__(self):
         if self.subpixel not in SUBPIXEL:
-            raise ValueError(f"subpixel {self.subpixel!r}: use one of {list(SUBPIXEL)}")
+            raise MarkerSpecError(f"subpixel {self.subpixel!r}: use one of {list(SUBPIXEL)}")
 
     @classmethod
     def parse(cls, text: str, **kw) -> MarkerSpec:
@@ -84,7 +98,7 @@ class MarkerSpec:
             lo, hi = (tuple(int(v) for v in part.split(",")) for part in text.split("-"))
             assert len(lo) == len(hi) == 3
         except (ValueError, AssertionError):
-            raise ValueError(f"colour {text!r}: use one of {sorted(PRESETS)}, 'bright:N' or "
+            raise MarkerSpecError(f"colour {text!r}: use one of {sorted(PRESETS)}, 'bright:N' or "
                              "'H,S,V-H,S,V' (OpenCV HSV, H 0-179)") from None
         return cls(hsv=((lo, hi),), **kw)
 
@@ -123,7 +137,8 @@ def candidate_mask(image: np.ndarray, spec: MarkerSpec) -> np.ndarray:
     hsv = cv2.cvtColor(image, cv2.COLOR_BGR2HSV)
     mask = np.zeros(image.shape[:2], np.uint8)
     for lo, hi in spec.hsv:
-        mask |= cv2.inRange(hsv, np.array(lo, np.uint8), np.array(hi, np.uint8))
+        mask |= np.asarray(cv2.inRange(hsv, np.array(lo, np.uint8), np.array(hi, np.uint8)),
+                           np.uint8)
     return (mask > 0).astype(np.uint8)
 
 
@@ -242,7 +257,8 @@ def detect(image: np.ndarray, spec: MarkerSpec, roi: tuple[int, int, int, int] |
     discs (x, y, r), e.g. the sync LEDs, are ignored. Grey uint8 frames take one compiled
     strided scan (_detect_grey), colour frames OpenCV's contours (_detect_contours)."""
     if image is None or image.size == 0:
-        raise ValueError("empty image")
+        raise MarkerSpecError("empty image")
+    _check_kernel_cache()
     x0 = y0 = 0
     if roi is not None:
         x0, y0, w, h = (int(v) for v in roi)
@@ -481,6 +497,7 @@ def detect_windows(image: np.ndarray, spec: MarkerSpec, predicted_px: np.ndarray
     reaches in): the caller then falls back to `detect` on a larger region. Same
     intensity-weighted centroid as `detect`.
     """
+    _check_kernel_cache()
     pred = np.ascontiguousarray(predicted_px, dtype=float).reshape(-1, 2)
     k = len(pred)
     size = 2 * half_px + 1

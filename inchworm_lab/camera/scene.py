@@ -6,7 +6,8 @@ shape, seven bright markers sit at fixed arclength fractions, two sync LEDs abov
 light with the coils, a tether crosses the scene. The scene is supersampled (`ss` x) and
 area-averaged; the markers are discs composited with their exact pixel coverage
 (`disc.paint`), centred on the projection of each marker's centre, which is their truth to
-rounding. Noise, blur, exposure drift and occlusion are seeded.
+rounding. Noise, blur, exposure drift and occlusion are seeded. `studies.synth` writes a
+rendered scene to disk; the experiment renders it live as a simulated camera.
 """
 
 from __future__ import annotations
@@ -17,7 +18,6 @@ import cv2
 import numpy as np
 
 from ..model.shape_fit import ShapeFitter
-from ..model.sma import sma_actuation
 from .calibration import CameraCalibration
 from .disc import paint
 
@@ -88,7 +88,7 @@ def render(fitter: ShapeFitter, cam: SceneCamera, style: SceneStyle, a_left: flo
     Cramér-Rao bound)."""
     ss = style.ss
     w, h = cam.width * ss, cam.height * ss
-    img = np.full((h, w), style.background, np.float32)
+    img: np.ndarray = np.full((h, w), style.background, np.float32)
     sig = np.linspace(0, 1, 200)
     d = float(fitter.sur.delta_lambda(a_left, a_right))
     s_end = fitter.params.sigma_min_cm + d
@@ -113,7 +113,7 @@ def render(fitter: ShapeFitter, cam: SceneCamera, style: SceneStyle, a_left: flo
             c = px(np.array([xz]))[0]
             cv2.circle(img, tuple(int(v) for v in c), int(style.led_radius_mm * scale_px * 16),
                        style.led_on, -1, cv2.LINE_AA, shift=4)
-    tether = None
+    tether: np.ndarray | None = None
     if style.tether_x_mm is not None:  # its coverage, to composite over the markers
         tether = np.zeros((h, w), np.float32)
         top = px(np.array([[style.tether_x_mm, 40.0]]))[0]
@@ -140,54 +140,3 @@ def render(fitter: ShapeFitter, cam: SceneCamera, style: SceneStyle, a_left: flo
         rng = rng or np.random.default_rng(0)
         img += rng.normal(0, style.noise, img.shape).astype(np.float32)
     return np.clip(np.round(img), 0, 255).astype(np.uint8), truth
-
-
-def synthesize(out_dir, locomotion, gait, cycles: int = 1, fps: float = 10.0,
-               cam: SceneCamera | None = None, style: SceneStyle | None = None,
-               seed: int = 0, x_start_mm: float = 15.0, progress=None,
-               sma: bool = False) -> dict:
-    """Render a scene of the robot walking `cycles` gait cycles into `out_dir` (PNG frames,
-    lossless), with `truth.json` (A(t), foot x(t), marker px, LED states) and `camera.toml`
-    (the scene camera's exact calibration). The motion comes from the dynamic model; with
-    `sma` the shape follows the SMA-lagged actuation instead of the command (paper Fig. 8),
-    while the LEDs still mark the command."""
-    import json
-    from pathlib import Path
-
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    cam, style = cam or SceneCamera(), style or SceneStyle()
-    fitter = ShapeFitter(locomotion.surrogate)
-    period = gait.period_s or gait.duration_s
-    shape_gait = sma_actuation(gait, cycles, locomotion.params.a_max_cm) if sma else gait
-    sim = locomotion.dynamic(shape_gait, 1 if sma else cycles, samples_per_piece=40 if not sma
-                             else 4)
-    t = np.arange(int(round(cycles * period * fps)) + 1) / fps
-    cmd_l, cmd_r = gait.at(t)
-    al, ar = shape_gait.at(t)
-    foot = np.interp(t, sim.t_s, sim.foot_x_cm) * 10.0 + x_start_mm
-    rng = np.random.default_rng(seed)
-    truth = {"t_s": t.tolist(), "a_left": al.tolist(), "a_right": ar.tolist(),
-             "foot_x_mm": foot.tolist(), "markers_px": [], "leds": [],
-             # per cycle from the foot at the cycle boundaries (the lagged gait is one sampled
-             # stretch, not a repeated cycle)
-             "displacement_per_cycle_mm": np.diff(np.interp(
-                 np.arange(cycles + 1) * period, sim.t_s, sim.foot_x_cm) * 10).tolist(),
-             "sma_lag": sma}
-    for i, ti in enumerate(t):
-        leds = (bool(cmd_l[i] > 0), bool(cmd_r[i] > 0))
-        img, px = render(fitter, cam, style, float(al[i]), float(ar[i]), float(foot[i]), leds,
-                         float(ti), rng)
-        cv2.imwrite(str(out / f"frame{i:05d}.png"), img)
-        truth["markers_px"].append(px.tolist())
-        truth["leds"].append(leds)
-        if progress:
-            progress.advance()
-    scale = cam.focal_px / cam.distance_mm
-    led_px = [[*cam.project(np.array([xz]))[0].tolist(), style.led_radius_mm * scale]
-              for xz in style.led_xz_mm]
-    truth["leds_px"] = led_px
-    truth["fps"] = fps
-    (out / "truth.json").write_text(json.dumps(truth))
-    cam.calibration().to_toml(out / "camera.toml")
-    return truth

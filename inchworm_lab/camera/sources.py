@@ -1,9 +1,26 @@
-"""Frame sources by path or index: a video file, a folder of images, an OpenCV device."""
+"""Frame sources: one interface, several devices.
+
+A `FrameSource` yields `Frame`s stamped with integer nanoseconds and is closed when done; the
+experiment and the offline tracker cannot tell the implementations apart:
+
+* `ImageFolderSource`: a folder of stills in name order at a given frame rate;
+* `VideoFileSource`: a video file, with its own timestamps (offline), or played at its own
+  frame rate on the host clock (`realtime=True`: it stands in for a camera);
+* `CaptureSource`: an OpenCV capture (device index, device path or stream URL), stamped with
+  the host's monotonic clock; where the camera delivers MJPEG the encoded bytes come with
+  each frame, so a recorder can keep them without re-encoding.
+
+`open_source(text)` picks one by what the text names. The simulated camera (a rendered scene)
+implements the same interface in the experiment layer.
+"""
 
 from __future__ import annotations
 
+import time
 from collections.abc import Iterator
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Protocol, runtime_checkable
 
 import cv2
 import numpy as np
@@ -14,61 +31,191 @@ IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff"}
 
 
 class SourceError(InchwormError, ValueError):
-    """A frame source that cannot be opened; says which and why."""
+    """A frame source that cannot be opened or read; says which and why."""
 
 
-def frames(source: str | int, fps: float | None = None, grey: bool = True
-           ) -> Iterator[tuple[float, np.ndarray]]:
-    """Yield (t_s, frame). Folders are read in name order at `fps` (required); videos carry
-    their own timestamps; an integer (or digit string) opens a camera device."""
-    if isinstance(source, int) or (isinstance(source, str) and source.isdigit()):
-        cap = cv2.VideoCapture(int(source))
-        if not cap.isOpened():
-            raise SourceError(f"camera device {source} could not be opened")
-        yield from _capture(cap, str(source), grey)
-        return
-    path = Path(source)
-    if path.is_dir():
-        files = sorted(p for p in path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
-        if not files:
-            raise SourceError(f"{path}: no images in this folder")
-        if not fps:
-            raise SourceError(f"{path}: an image folder needs --fps")
-        for i, f in enumerate(files):
-            img = cv2.imread(str(f), cv2.IMREAD_GRAYSCALE if grey else cv2.IMREAD_COLOR)
+@dataclass(frozen=True)
+class Frame:
+    index: int                  # position in the stream, from 0
+    t_ns: int                   # capture time: host monotonic ns (live), video time (files)
+    image: np.ndarray           # BGR (H, W, 3) or grey (H, W), uint8
+    jpeg: bytes | None = field(default=None, repr=False)  # the device's own encoding
+
+    @property
+    def t_s(self) -> float:
+        return self.t_ns / 1e9
+
+
+@runtime_checkable
+class FrameSource(Protocol):
+    @property
+    def name(self) -> str: ...
+
+    @property
+    def fps(self) -> float | None:
+        """Nominal frames per second (None when unknown)."""
+
+    @property
+    def frame_count(self) -> int | None:
+        """Frames in the source (None for a live camera)."""
+
+    def __enter__(self) -> FrameSource: ...
+
+    def __exit__(self, *exc: object) -> None: ...
+
+    def frames(self) -> Iterator[Frame]:
+        """The frames, in order; ends at the end of a file, raises SourceError on a device
+        that stops delivering."""
+
+    def close(self) -> None:
+        """Release the device (idempotent)."""
+
+
+def _to_grey(img: np.ndarray, grey: bool) -> np.ndarray:
+    return cv2.cvtColor(img, cv2.COLOR_BGR2GRAY) if grey and img.ndim == 3 else img
+
+
+class _Closing:
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        pass
+
+
+class ImageFolderSource(_Closing):
+    """Stills in name order, `fps` apart."""
+
+    def __init__(self, folder: str | Path, fps: float | None, grey: bool = True):
+        self.path = Path(folder)
+        self.name = str(folder)
+        self.files = sorted(p for p in self.path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+        if not self.files:
+            raise SourceError(f"{self.path}: no images in this folder")
+        if not fps or fps <= 0:
+            raise SourceError(f"{self.path}: an image folder needs a frame rate (--fps)")
+        self.fps, self.grey = float(fps), grey
+        self.frame_count: int | None = len(self.files)
+
+    def frames(self) -> Iterator[Frame]:
+        flag = cv2.IMREAD_GRAYSCALE if self.grey else cv2.IMREAD_COLOR
+        for i, f in enumerate(self.files):
+            img = cv2.imread(str(f), flag)
             if img is None:
                 raise SourceError(f"{f}: not a readable image")
-            yield i / fps, img
-        return
-    if not path.exists():
-        raise SourceError(f"{path}: no such video or folder")
-    cap = cv2.VideoCapture(str(path))
-    if not cap.isOpened():
-        raise SourceError(f"{path}: OpenCV cannot decode this video")
-    yield from _capture(cap, str(path), grey)
+            yield Frame(i, round(i * 1e9 / self.fps), img)
 
 
-def _capture(cap, name: str, grey: bool):
-    try:
+class VideoFileSource(_Closing):
+    """A video file. Offline it yields as fast as it decodes, stamped with the video's own
+    time; with `realtime` it plays at its frame rate, stamped with the host clock (frames the
+    consumer is too slow for are still delivered: a recorder sees late frames as such)."""
+
+    def __init__(self, path: str | Path, grey: bool = True, realtime: bool = False):
+        self.path = Path(path)
+        self.name = str(path)
+        if not self.path.exists():
+            raise SourceError(f"{self.path}: no such video or folder")
+        self.cap = cv2.VideoCapture(str(self.path))
+        if not self.cap.isOpened():
+            raise SourceError(f"{self.path}: OpenCV cannot decode this video")
+        fps = self.cap.get(cv2.CAP_PROP_FPS)
+        self.fps: float | None = float(fps) if fps and fps > 0 else None
+        n = int(self.cap.get(cv2.CAP_PROP_FRAME_COUNT))
+        self.frame_count: int | None = n if n > 0 else None
+        self.grey, self.realtime = grey, realtime
+
+    def frames(self) -> Iterator[Frame]:
+        start = time.monotonic_ns()
+        i = 0
         while True:
-            ok, img = cap.read()
+            ok, img = self.cap.read()
             if not ok:
                 return
-            t = cap.get(cv2.CAP_PROP_POS_MSEC) / 1000.0
-            yield t, (cv2.cvtColor(img, cv2.COLOR_BGR2GRAY) if grey and img.ndim == 3 else img)
-    finally:
-        cap.release()
+            video_ns = round(self.cap.get(cv2.CAP_PROP_POS_MSEC) * 1e6)
+            if self.realtime:
+                due = start + video_ns
+                wait = due - time.monotonic_ns()
+                if wait > 0:
+                    time.sleep(wait / 1e9)
+                t_ns = max(due, time.monotonic_ns()) if wait > 0 else time.monotonic_ns()
+            else:
+                t_ns = video_ns
+            yield Frame(i, t_ns, _to_grey(img, self.grey))
+            i += 1
+
+    def close(self) -> None:
+        self.cap.release()
 
 
-def count_frames(source: str | int) -> int:
-    """Frames in a folder or video (0 when unknown, e.g. a live camera)."""
-    if isinstance(source, int) or (isinstance(source, str) and source.isdigit()):
-        return 0
-    path = Path(source)
+class CaptureSource(_Closing):
+    """A live OpenCV capture; asks for MJPEG and, where the backend passes the encoded frames
+    through, keeps each frame's JPEG bytes beside the decoded image."""
+
+    def __init__(self, device: int | str, grey: bool = True, size: tuple[int, int] | None = None,
+                 fps: float | None = None, timeout_s: float = 2.0):
+        self.name = f"camera {device}"
+        try:
+            self.cap = cv2.VideoCapture(device)
+        except (cv2.error, OverflowError, TypeError) as exc:
+            raise SourceError(f"{self.name} could not be opened: {exc}") from None
+        if not self.cap.isOpened():
+            raise SourceError(f"{self.name} could not be opened")
+        self.cap.set(cv2.CAP_PROP_FOURCC, cv2.VideoWriter.fourcc(*"MJPG"))
+        if size:
+            self.cap.set(cv2.CAP_PROP_FRAME_WIDTH, size[0])
+            self.cap.set(cv2.CAP_PROP_FRAME_HEIGHT, size[1])
+        if fps:
+            self.cap.set(cv2.CAP_PROP_FPS, fps)
+        got = self.cap.get(cv2.CAP_PROP_FPS)
+        self.fps: float | None = float(got) if got and got > 0 else fps
+        self.frame_count: int | None = None
+        self.grey, self.timeout_s = grey, timeout_s
+        # raw MJPEG pass-through (V4L2 and some other backends): read() returns the bytes
+        self.passthrough = bool(self.cap.set(cv2.CAP_PROP_CONVERT_RGB, 0))
+
+    def frames(self) -> Iterator[Frame]:
+        i = 0
+        last_ok = time.monotonic()
+        while True:
+            ok, img = self.cap.read()
+            t_ns = time.monotonic_ns()
+            if not ok or img is None:
+                if time.monotonic() - last_ok > self.timeout_s:
+                    raise SourceError(f"{self.name}: no frame for {self.timeout_s:g} s "
+                                      "(camera unplugged?)")
+                time.sleep(0.005)
+                continue
+            last_ok = time.monotonic()
+            jpeg = None
+            if img.ndim == 2 and img.shape[0] == 1 or img.ndim == 1:
+                jpeg = img.tobytes()
+                decoded = cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_COLOR)
+                if decoded is None:
+                    continue  # a corrupt frame from the device: skip it, keep the stream
+                img = decoded
+            yield Frame(i, t_ns, _to_grey(np.asarray(img), self.grey), jpeg)
+            i += 1
+
+    def close(self) -> None:
+        self.cap.release()
+
+
+def open_source(text: str | int, fps: float | None = None, grey: bool = True,
+                realtime: bool = False) -> FrameSource:
+    """A device index ("0") or capture URL (rtsp://, http://), an image folder, or a video
+    file; `fps` is needed for a folder, `realtime` plays a file at its own rate."""
+    if isinstance(text, int) or str(text).isdigit():
+        return CaptureSource(int(text), grey, fps=fps)
+    s = str(text)
+    if "://" in s:
+        return CaptureSource(s, grey, fps=fps)
+    path = Path(s)
     if path.is_dir():
-        return sum(1 for p in path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
-    cap = cv2.VideoCapture(str(path))
-    try:
-        return max(int(cap.get(cv2.CAP_PROP_FRAME_COUNT)), 0)
-    finally:
-        cap.release()
+        return ImageFolderSource(path, fps, grey)
+    if s.startswith("/dev/"):
+        return CaptureSource(s, grey, fps=fps)
+    return VideoFileSource(path, grey, realtime)

@@ -13,6 +13,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import InchwormError
+
+
+class SyncError(InchwormError, ValueError):
+    """LED edges that cannot be matched between the video and the board."""
+
 
 @dataclass(frozen=True)
 class TimeMap:
@@ -33,17 +39,18 @@ def match_edges(video_s, board_s, tol_s: float = 0.05) -> TimeMap:
     """Map video time to board time from rising edges of the same LED (seconds)."""
     v, b = np.sort(np.asarray(video_s, float)), np.sort(np.asarray(board_s, float))
     if v.size < 2 or b.size < 2:
-        raise ValueError(f"need at least 2 LED edges on each side (video {v.size}, "
+        raise SyncError(f"need at least 2 LED edges on each side (video {v.size}, "
                          f"board {b.size})")
-    best = None
+    best: tuple[float, list[tuple[int, int]]] | None = None
     for first in range(min(b.size, 8)):
         offset = b[first] - v[0]
         pairs = _pairs(v + offset, b, tol_s)
         if best is None or len(pairs) > len(best[1]):
             best = (offset, pairs)
+    assert best is not None  # b.size >= 2: the loop ran
     offset, pairs = best
     if len(pairs) < 2:
-        raise ValueError("LED edges do not match: check that the video and the board log are "
+        raise SyncError("LED edges do not match: check that the video and the board log are "
                          "of the same run")
     for _ in range(3):  # refit and re-pair with the refined map
         vi = np.array([v[i] for i, _ in pairs])

@@ -16,7 +16,7 @@ from scipy.optimize import linear_sum_assignment
 
 from ..model.shape_fit import FitResult, ShapeFitter
 from .calibration import CameraCalibration
-from .markers import MarkerSpec, detect, detect_windows
+from .markers import Detection, MarkerSpec, detect, detect_windows
 
 
 @dataclass
@@ -65,7 +65,7 @@ class Tracker:
         return np.array([float(frame[box][disc[:frame[box].shape[0], :frame[box].shape[1]]]
                                .mean()) for _, box, disc in self._led_boxes])
 
-    def _detect(self, frame: np.ndarray) -> tuple[np.ndarray | None, object]:
+    def _detect(self, frame: np.ndarray) -> tuple[np.ndarray | None, Detection | None]:
         """Markers in identity order from per-marker windows around the last positions when
         all are found there; else a Detection from the markers' bounding box, or the whole
         frame when that misses some."""
@@ -92,6 +92,8 @@ class Tracker:
         notes = []
         if px is not None:
             pass  # found in their own windows: identity from the prediction
+        elif det is None:
+            raise AssertionError("_detect returns a Detection when windows fail")
         elif det.count == k:
             # all seen: the order along x is the order along the body (a side view of the
             # inchworm never folds back in x), valid even across an instantaneous step
@@ -131,6 +133,7 @@ class Tracker:
 
     def _predicted_px(self, fit: FitResult) -> np.ndarray:
         """Marker pixels predicted by a fit (plane mm -> distorted px)."""
+        assert self.cal.plane_homography is not None  # the tracker needs a plane mapping
         h_inv = np.linalg.inv(self.cal.plane_homography)
         und = cv2.perspectiveTransform(fit.predicted_mm.reshape(-1, 1, 2), h_inv).reshape(-1, 2)
         k, d = self.cal.camera_matrix, self.cal.dist_coeffs.ravel()

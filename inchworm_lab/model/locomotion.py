@@ -166,9 +166,9 @@ class Locomotion:
         subs = []
         for leg in legs:
             moves = not leg.is_step and leg.moves
-            fracs = np.arange(1, samples_per_leg) / samples_per_leg if moves else []
+            fracs = np.arange(1, samples_per_leg) / samples_per_leg if moves else np.empty(0)
             subs.append([Leg(leg.t0_s, leg.t0_s + f * (leg.t1_s - leg.t0_s), leg.a0,
-                             tuple(float(v) for v in leg.at(f))) for f in fracs])
+                             (float(leg.at(f)[0]), float(leg.at(f)[1]))) for f in fracs])
         sub_dx = iter(self.qs_legs([sub for row in subs for sub in row]))
         inner = [[(sub.t1_s, next(sub_dx)[0]) for sub in row] for row in subs]
         t, x = [float(gait.t_s[0])], [0.0]

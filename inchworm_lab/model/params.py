@@ -20,6 +20,10 @@ import tomli_w
 from ..errors import InchwormError
 
 FRICTION_RULES = ("contact-length", "tangent-angle")
+#: what a robot calibration file must state: the parameters the paper measures (the others
+#: have documented defaults, docs/model.md "Unstated parameters")
+REQUIRED = ("alpha", "beta", "sigma_min_cm", "length_cm", "rho0_g_per_cm", "a_max_cm",
+            "mu_high_g_per_cm_s", "mu_low_g_per_cm_s")
 
 
 class ParameterError(InchwormError, ValueError):
@@ -138,7 +142,10 @@ class RobotParams:
             raise ParameterError(f"calibration file not found: {path}") from None
         except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
             raise ParameterError(f"{path} is not valid TOML: {exc}") from None
-        table = data.get("robot", data)
+        table = data.get("robot")
+        if not isinstance(table, dict):
+            raise ParameterError(f"{path}: no [robot] table (is this a robot calibration? "
+                                 "see calibration/paper-robot.toml)")
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(table) - known)
         if unknown:
@@ -146,9 +153,14 @@ class RobotParams:
                 f"{path}: unknown parameter(s) {unknown}; known: {sorted(known)}"
             )
         try:
-            return cls(**table)
+            params = cls(**table)
         except ParameterError as exc:
             raise ParameterError(f"{path}: {exc}") from None
+        missing = [k for k in REQUIRED if k not in table]
+        if missing:
+            raise ParameterError(f"{path}: missing {', '.join(missing)} (a robot calibration "
+                                 "states every parameter the paper measures)")
+        return params
 
     def to_toml(self, path: str | Path, comment: str = "") -> None:
         head = "".join(f"# {c}\n" for c in comment.splitlines())

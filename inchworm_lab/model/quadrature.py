@@ -41,7 +41,7 @@ def tanh_sinh(step: float = 1.0 / 12.0, tiny: float = 1e-290) -> UnitRule:
         from_right = 1.0 / (1.0 + np.exp(2.0 * u))
         weight = step * 0.5 * np.pi * np.cosh(t) / (2.0 * np.cosh(u) ** 2)
     keep = (from_left > tiny) & (from_right > tiny)
-    arrays = [np.ascontiguousarray(a[keep]) for a in (from_left, from_right, weight)]
-    for arr in arrays:
+    left, right, w = (np.ascontiguousarray(a[keep]) for a in (from_left, from_right, weight))
+    for arr in (left, right, w):
         arr.setflags(write=False)
-    return UnitRule(*arrays, step=step)
+    return UnitRule(left, right, w, step=step)

@@ -40,9 +40,9 @@ def as_actuation(a_left: object, a_right: object) -> tuple[np.ndarray, np.ndarra
     """Broadcast amplitudes to float arrays and reject negative or non-finite values."""
     al, ar = np.broadcast_arrays(np.asarray(a_left, dtype=float), np.asarray(a_right, dtype=float))
     if not (np.all(np.isfinite(al)) and np.all(np.isfinite(ar))):
-        raise ValueError("actuation amplitudes must be finite")
+        raise InfeasibleActuation("actuation amplitudes must be finite")
     if np.any(al < 0) or np.any(ar < 0):
-        raise ValueError(
+        raise InfeasibleActuation(
             "actuation amplitudes must be >= 0: an SMA only contracts, so a bump never "
             "presses into the ground"
         )

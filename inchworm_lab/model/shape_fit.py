@@ -156,8 +156,12 @@ class ShapeFitter:
     def markers(self) -> MarkerSurrogate:
         """The fit's marker model, loaded (or built and cached) on first use: a simulated
         scene only renders the reference positions and never needs it."""
+        return self.prepare()
+
+    def prepare(self, progress: Progress = SILENT) -> MarkerSurrogate:
+        """Load (or build, reporting to `progress`, and cache) the marker model now."""
         if self._markers is None:
-            self._markers = load_marker_surrogate(self.sur, self.fractions)
+            self._markers = load_marker_surrogate(self.sur, self.fractions, progress)
         return self._markers
 
     def body_points_mm(self, a_left: float, a_right: float) -> np.ndarray:
@@ -222,7 +226,7 @@ class ShapeFitter:
         cov = np.linalg.pinv(jtj) * s2
         rms = float(np.sqrt(np.mean(r * r)))
         p = sol.x
-        ok = bool(sol.success) and rms <= self.max_rms_mm and np.all(np.abs(r) < 1e2)
+        ok = bool(sol.success) and rms <= self.max_rms_mm and bool(np.all(np.abs(r) < 1e2))
         return FitResult(float(p[0]), float(p[1]), (float(p[2]), float(p[3]), float(p[4])),
                          cov, rms, n, self.model_mm(p), ok,
                          "" if ok else f"residual RMS {rms:.3g} mm above {self.max_rms_mm}")

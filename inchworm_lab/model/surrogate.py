@@ -107,8 +107,8 @@ class Chart:
         pid = self.locate(x, y)
         n, n_out = self.degree, self.coef.shape[-1]
         val = np.empty((x.size, n_out))
-        dx = np.empty_like(val) if derivative else None
-        dy = np.empty_like(val) if derivative else None
+        dx = np.empty_like(val)  # filled only with `derivative`
+        dy = np.empty_like(val)
         order = np.argsort(pid, kind="stable")
         cuts = np.flatnonzero(np.diff(pid[order])) + 1
         for group in np.split(order, cuts):
@@ -240,7 +240,9 @@ class ShapeSurrogate:
     Subclasses approximate other smooth functions of A on the same domain by overriding
     `outputs` and `_exact` (shape_fit.MarkerSurrogate: the markers' body-frame positions)."""
 
-    outputs: tuple[str, ...] = OUTPUTS
+    @property
+    def outputs(self) -> tuple[str, ...]:
+        return OUTPUTS
 
     def __init__(self, params: RobotParams, tol_cm: float = 1e-9, degree: int = 14,
                  shape: ShapeModel | None = None, progress: Progress = SILENT,
@@ -287,7 +289,8 @@ class ShapeSurrogate:
         off = (np.arange(n) + 0.5) / n  # off the Lobatto grid: where interpolation errs most
         mid = 0.5 * (grid[n // 2] + grid[n // 2 + 1])
         shuffled = np.random.default_rng(12345).permutation(off)
-        todo, done = [_Patch(*bounds)], []
+        todo: list[_Patch] = [_Patch(*bounds)]
+        done: list[_Patch] = []
         min_w = 1e-7 * (bounds[1] - bounds[0]), 1e-7 * (bounds[3] - bounds[2])
         while todo:
             if len(done) + len(todo) > self.max_patches:
@@ -335,7 +338,7 @@ class ShapeSurrogate:
         shape = al.shape
         al, ar = al.ravel(), ar.ravel()
         if np.any(al < 0) or np.any(ar < 0) or not np.all(np.isfinite(al + ar)):
-            raise ValueError("actuation amplitudes must be finite and >= 0")
+            raise InfeasibleActuation("actuation amplitudes must be finite and >= 0")
         sq, u, th = self._coords(al, ar)
         outside = ~sq & (u > 1.0 + 1e-12)
         if np.any(outside):
@@ -432,9 +435,8 @@ class ShapeSurrogate:
     @property
     def max_error_cm(self) -> float:
         """The stated bound: the validated maximum error of the values (cm)."""
-        if self.report is None:
-            self.validate()
-        return max(self.report.max_error_cm.values())
+        rep = self.report or self.validate()
+        return max(rep.max_error_cm.values())
 
 
 # -- disk cache -------------------------------------------------------------------------------
@@ -454,14 +456,14 @@ def _cache_path(cls, params: RobotParams, tol_cm: float, degree: int, tag: str =
 
 
 def _save(sur: ShapeSurrogate, path: Path) -> None:
-    rep = sur.report
-    arrays = {
+    rep = sur.report or sur.validate()
+    arrays: dict[str, np.ndarray] = {
         "meta": np.array([sur.tol_cm, sur.degree, sur.c_square, sur.u0]),
         "outputs": np.array(sur.outputs),
         "radius_edges": sur.radius.edges, "radius_coef": sur.radius.coef,
         "report": np.array([rep.max_error_cm[k] for k in sur.outputs]
                            + [rep.gradient_max_error[k] for k in sur.outputs]
-                           + [rep.n_validation]),
+                           + [float(rep.n_validation)]),
     }
     for name, chart in (("square", sur.square), ("band", sur.band)):
         arrays[f"{name}_bounds"] = np.array(chart.bounds)
@@ -470,7 +472,7 @@ def _save(sur: ShapeSurrogate, path: Path) -> None:
         arrays[f"{name}_err"] = np.array([p.err for p in chart.patches])
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(f".tmp{os.getpid()}.npz")
-    np.savez(tmp, **arrays)
+    np.savez(tmp, allow_pickle=False, **arrays)
     os.replace(tmp, path)  # atomic: a crash never leaves a half-written cache file
 
 
@@ -491,7 +493,8 @@ def _load(cls, params: RobotParams, path: Path, shape: ShapeModel, **attrs) -> S
         rad.degree = rad.coef.shape[1] - 1
         sur.radius = rad
         for name in ("square", "band"):
-            patches = [_Patch(*b, coef=c, err=float(e)) for b, c, e in
+            patches = [_Patch(float(b[0]), float(b[1]), float(b[2]), float(b[3]), coef=c,
+                              err=float(e)) for b, c, e in
                        zip(z[f"{name}_box"], z[f"{name}_coef"], z[f"{name}_err"], strict=True)]
             setattr(sur, name, Chart(tuple(z[f"{name}_bounds"]), sur.degree, patches))
         r = z["report"]

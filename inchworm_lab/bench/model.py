@@ -13,12 +13,12 @@ import numpy as np
 from scipy.integrate import quad
 from scipy.optimize import brentq
 
-from .model.gait import Trapezoid
-from .model.locomotion import Locomotion
-from .model.params import RobotParams
-from .model.quadrature import tanh_sinh
-from .model.shape import ShapeModel
-from .model.surrogate import load_surrogate
+from ..model.gait import Trapezoid
+from ..model.locomotion import Locomotion
+from ..model.params import RobotParams
+from ..model.quadrature import tanh_sinh
+from ..model.shape import ShapeModel
+from ..model.surrogate import load_surrogate
 
 
 def _best(fn, repeat: int) -> float:
@@ -89,7 +89,8 @@ def model_rows(params: RobotParams, quick: bool = False) -> list[dict]:
         "exact at half step")
     t = _best(lambda: sur.evaluate(bl, br, gradient=True), rep)
     row("gradients", "surrogate", f"vectorised {big}", t / big, "point",
-        sur.report.gradient_max_error["delta_lambda_cm"], "central differences of exact")
+        (sur.report or sur.validate()).gradient_max_error["delta_lambda_cm"],
+        "central differences of exact")
 
     loc = Locomotion(params, sur)
     gait = Trapezoid(amplitude=params.a_max_cm, fall_time_s=1.0).gait()
@@ -113,20 +114,3 @@ def model_rows(params: RobotParams, quick: bool = False) -> list[dict]:
     row("sweep", "quasi-static, amplitude sweep", f"{amps.size} gaits", dt / amps.size, "gait",
         float("nan"), "-")
     return rows
-
-
-def run_model_bench(args, params: RobotParams, emit) -> int:
-    rows = model_rows(params, args.quick)
-    lines = [f"{'quantity':<19} {'method':<34} {'setting':<34} {'time':>12} "
-             f"{'max error':>11}  reference"]
-    for r in rows:
-        t = r["time_s"]
-        ts = f"{t * 1e6:.2f} us" if t < 1e-3 else f"{t * 1e3:.2f} ms"
-        err = "-" if np.isnan(r["max_error_cm"]) else f"{r['max_error_cm'] * 10:.1e} mm"
-        lines.append(f"{r['quantity']:<19} {r['method']:<34} {r['setting']:<34} "
-                     f"{ts + '/' + r['per']:>12} {err:>11}  {r['reference']}")
-    exact = next(r for r in rows if r["setting"] == "one point")
-    peer = next(r for r in rows if r["method"].startswith("peer"))
-    lines.append(f"exact one point vs peer: {peer['time_s'] / exact['time_s']:.1f}x faster")
-    emit(args, {"rows": rows}, "\n".join(lines))
-    return 0

@@ -12,16 +12,18 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from collections.abc import Callable
+from functools import partial
 
 import cv2
 import numpy as np
 
-from .camera.disc import fisher_xy
-from .camera.markers import SUBPIXEL, MarkerSpec, detect, detect_windows
-from .camera.scene import SceneCamera, SceneStyle, render
-from .model.params import RobotParams
-from .model.shape_fit import ShapeFitter
-from .model.surrogate import load_surrogate
+from ..camera.disc import fisher_xy
+from ..camera.markers import SUBPIXEL, MarkerSpec, detect, detect_windows
+from ..camera.scene import SceneCamera, SceneStyle, render
+from ..model.params import RobotParams
+from ..model.shape_fit import ShapeFitter
+from ..model.surrogate import load_surrogate
 
 
 def _match(found: np.ndarray, truth: np.ndarray, radius: float = 3.0):
@@ -39,12 +41,12 @@ def _match(found: np.ndarray, truth: np.ndarray, radius: float = 3.0):
 
 
 def _blob_detector(area_px: float):
-    p = cv2.SimpleBlobDetector_Params()
+    p = cv2.SimpleBlobDetector.Params()
     p.filterByColor, p.blobColor = True, 255
     p.minThreshold, p.maxThreshold, p.thresholdStep = 120, 220, 20
     p.filterByArea, p.minArea, p.maxArea = True, max(3.0, 0.3 * area_px), 4 * area_px
     p.filterByCircularity = p.filterByConvexity = p.filterByInertia = False
-    return cv2.SimpleBlobDetector_create(p)
+    return cv2.SimpleBlobDetector.create(p)
 
 
 def _crb_sq(fitter, cam, style, a, foot, truth, noise) -> np.ndarray:
@@ -52,7 +54,7 @@ def _crb_sq(fitter, cam, style, a, foot, truth, noise) -> np.ndarray:
     noise `noise`: trace of the inverse Fisher information of the disc's centre, composited
     with exact coverage over the scene behind it (the marker alone moves; the body's edges
     carry no information about a marker)."""
-    behind, _ = render(fitter, cam, style, *a, foot, as_float=True, markers=False)
+    behind, _ = render(fitter, cam, style, a[0], a[1], foot, as_float=True, markers=False)
     behind = behind.astype(np.float64)
     r = style.marker_radius_mm * cam.focal_px / cam.distance_mm
     return np.array([np.trace(np.linalg.inv(fisher_xy(behind, x, y, r, style.marker)))
@@ -91,16 +93,16 @@ def track_rows(quick: bool = False) -> list[dict]:
             # prediction from the previous frame errs by about that), made before timing
             preds = [t + _prediction_error(t) for t in truths]
             specs = {mode: dataclasses.replace(spec, subpixel=mode) for mode in SUBPIXEL}
-            methods = {f"ours, full frame, {mode}": lambda im, p, s=s: detect(im, s).centres_px
-                       for mode, s in specs.items()}
-            methods.update({f"ours, model ROI, {mode}": lambda im, p, s=s, h=half:
-                            detect_windows(im, s, p, h)[0] for mode, s in specs.items()})
-            methods["OpenCV SimpleBlobDetector"] = lambda im, p, b=blob: np.array(
-                [k.pt for k in b.detect(im)]).reshape(-1, 2)
+            methods: dict[str, Callable[[np.ndarray, np.ndarray], np.ndarray]] = {
+                f"ours, full frame, {mode}": partial(_full_frame, spec=s)
+                for mode, s in specs.items()}
+            methods.update({f"ours, model ROI, {mode}": partial(_model_roi, spec=s, half=half)
+                            for mode, s in specs.items()})
+            methods["OpenCV SimpleBlobDetector"] = partial(_blobs, detector=blob)
             try:
                 import trackpy  # noqa: F401
                 diameter = int(2 * round(r_px) + 3) | 1
-                methods["trackpy.locate"] = lambda im, p, d=diameter: _trackpy(im, d)
+                methods["trackpy.locate"] = partial(_trackpy, diameter=diameter)
             except ImportError:
                 pass
             for name, fn in methods.items():
@@ -133,12 +135,12 @@ def track_rows(quick: bool = False) -> list[dict]:
         prev = fitter.fit(clean + rng.normal(0, 0.1, clean.shape), guess=prev)
         errs.append([prev.a_left - truth[0], prev.a_right - truth[1]])
     dt = (time.perf_counter() - t0) / n
-    crb = np.sqrt(np.diag(fitter.cramer_rao(truth, 0.1))[:2])
+    a_crb = np.sqrt(np.diag(fitter.cramer_rao(truth, 0.1))[:2])
     rms = np.sqrt(np.mean(np.square(errs), axis=0))
     rows.append({"size": "-", "noise": 0.1, "method": "A fit (warm start, 7 markers)",
-                 "ms_per_frame": dt * 1e3, "rms_px": float(np.max(rms / crb)),
+                 "ms_per_frame": dt * 1e3, "rms_px": float(np.max(rms / a_crb)),
                  "max_px": np.nan, "misses": 0, "false_positives": 0, "crb_px": np.nan,
-                 "a_rms": rms.tolist(), "a_crb": crb.tolist()})
+                 "a_rms": rms.tolist(), "a_crb": a_crb.tolist()})
     return rows
 
 
@@ -149,8 +151,13 @@ def decode_vs_track(quick: bool = False) -> dict:
     import tempfile
     from pathlib import Path
 
-    from .camera.sources import frames
-    from .camera.track import TrackConfig, Tracker
+    from ..camera.sources import VideoFileSource
+    from ..camera.track import TrackConfig, Tracker
+
+    def frames(p):
+        with VideoFileSource(p) as src:
+            for f in src.frames():
+                yield f.t_s, f.image
 
     params = RobotParams()
     fitter = ShapeFitter(load_surrogate(params))
@@ -158,7 +165,7 @@ def decode_vs_track(quick: bool = False) -> dict:
     n = 30 if quick else 90
     with tempfile.TemporaryDirectory() as tmp:
         path = str(Path(tmp) / "scene.avi")
-        writer = cv2.VideoWriter(path, cv2.VideoWriter_fourcc(*"MJPG"), 30.0, (1920, 1080),
+        writer = cv2.VideoWriter(path, cv2.VideoWriter.fourcc(*"MJPG"), 30.0, (1920, 1080),
                                  False)
         if not writer.isOpened():
             return {"error": "this OpenCV build cannot write MJPG video"}
@@ -195,31 +202,19 @@ def _prediction_error(truth: np.ndarray) -> np.ndarray:
     return np.column_stack([np.cos(ang), np.sin(ang)])
 
 
-def _trackpy(im, diameter):
+def _full_frame(im, pred, spec):
+    return detect(im, spec).centres_px
+
+
+def _model_roi(im, pred, spec, half):
+    return detect_windows(im, spec, pred, half)[0]
+
+
+def _blobs(im, pred, detector):
+    return np.array([k.pt for k in detector.detect(im)]).reshape(-1, 2)
+
+
+def _trackpy(im, pred, diameter):
     import trackpy
     f = trackpy.locate(im, diameter, minmass=500)
     return f[["x", "y"]].to_numpy()
-
-
-def run_track_bench(args, emit) -> int:
-    rows = track_rows(args.quick)
-    dec = decode_vs_track(args.quick)
-    lines = [f"{'size':<10} {'noise':>5} {'method':<34} {'ms/frame':>9} {'RMS px':>8} "
-             f"{'max px':>7} {'miss':>5} {'FP':>4} {'CRB px':>7} {'RMS/CRB':>8}"]
-    for r in rows[:-1]:
-        lines.append(f"{r['size']:<10} {r['noise']:5.0f} {r['method']:<34} "
-                     f"{r['ms_per_frame']:9.3f} {r['rms_px']:8.3f} {r['max_px']:7.3f} "
-                     f"{r['misses']:5d} {r['false_positives']:4d} {r['crb_px']:7.4f} "
-                     f"{r['rms_px'] / r['crb_px']:8.2f}")
-    a = rows[-1]
-    lines.append(f"A fit: {a['ms_per_frame'] * 1e3:.0f} us/frame, RMS error in A "
-                 f"{a['a_rms'][0]:.2e} / {a['a_rms'][1]:.2e} = {a['rms_px']:.2f}x its "
-                 f"Cramér-Rao bound ({a['a_crb'][0]:.2e} / {a['a_crb'][1]:.2e}) at 0.1 mm noise")
-    if "error" in dec:
-        lines.append(f"track vs decode: {dec['error']}")
-    else:
-        lines.append(f"offline track of a 1080p MJPG video: {dec['track_fps']:.1f} fps against a "
-                     f"bare decode rate of {dec['decode_fps']:.1f} fps ({100 * dec['ratio']:.0f}%),"
-                     f" {dec['fits_ok']}/{dec['frames']} fits ok")
-    emit(args, {"rows": rows, "decode_vs_track": dec}, "\n".join(lines))
-    return 0

@@ -1,0 +1,42 @@
+"""The board as the experiment sees it: one interface, a real and a simulated implementation.
+
+`driver.Board` implements it over any pyserial URL. The simulated board is not a second Python
+class but the same driver over `sim://` (`protocol_sim`), so the bytes the experiment sends to
+a simulated rig are the bytes a XIAO receives; the firmware-in-the-loop build of the C++ core
+is reached the same way through a pseudo-terminal.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any, Protocol, runtime_checkable
+
+from ..progress import Progress
+from .protocol import GaitCommand
+
+
+@runtime_checkable
+class BoardDevice(Protocol):
+    url: str
+    #: firmware, protocol, board id and capabilities from the handshake
+    info: dict[str, Any]
+    telemetry: Sequence[Any]
+    led_edges: Sequence[Any]
+
+    def set_gait(self, gait: GaitCommand) -> None: ...
+
+    def start(self, cycles: int) -> None: ...
+
+    def stop(self) -> None:
+        """Outputs off (confirmed by the board)."""
+
+    def estop(self) -> None: ...
+
+    def status(self) -> dict[str, Any]: ...
+
+    def ping(self) -> float: ...
+
+    def run_gait(self, gait: GaitCommand, cycles: int, progress: Progress = ...) -> Any: ...
+
+    def close(self) -> None:
+        """Coils off, threads stopped, port closed (idempotent)."""

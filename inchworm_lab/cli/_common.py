@@ -1,0 +1,158 @@
+"""What every command shares: a parser whose errors are one line, option types that check
+their range at parse time, the calibration and gait options, and the output (text or strict
+JSON on stdout, progress on stderr)."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+from ..jsonable import to_json
+from ..model.gait import Trapezoid
+from ..model.params import RobotParams, load_params
+from ..progress import SILENT, Progress
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse with a one-line error message (exit status 2)."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+# -- option types: each checks its range when the command line is parsed -------------------
+def int_in(lo: int, hi: int):
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+        if not lo <= v <= hi:
+            raise argparse.ArgumentTypeError(f"{v} is outside {lo}..{hi}")
+        return v
+    parse.__name__ = f"integer in {lo}..{hi}"
+    return parse
+
+
+def float_in(lo: float, hi: float, lo_open: bool = False, hi_open: bool = False):
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+        if not math.isfinite(v) or v < lo or v > hi or (lo_open and v == lo) or (
+                hi_open and v == hi):
+            left, right = "(" if lo_open else "[", ")" if hi_open else "]"
+            raise argparse.ArgumentTypeError(f"{text} is outside {left}{lo:g}, {hi:g}{right}")
+        return v
+    parse.__name__ = "number"
+    return parse
+
+
+def existing_file(text: str) -> Path:
+    p = Path(text)
+    if not p.is_file():
+        raise argparse.ArgumentTypeError(f"{text}: " + ("is a folder, not a file" if p.is_dir()
+                                                        else "no such file"))
+    return p
+
+
+def existing_path(text: str) -> Path:
+    p = Path(text)
+    if not p.exists():
+        raise argparse.ArgumentTypeError(f"{text}: no such file or folder")
+    return p
+
+
+def output_file(text: str) -> Path:
+    """A file to be written: not a folder, in a folder that exists."""
+    p = Path(text)
+    if p.is_dir():
+        raise argparse.ArgumentTypeError(f"{text}: is a folder; give a file name")
+    if not p.parent.is_dir():
+        raise argparse.ArgumentTypeError(f"{text}: the folder {p.parent} does not exist")
+    return p
+
+
+def output_folder(text: str) -> Path:
+    """A folder to be written into (created, with its parents): not an existing file."""
+    p = Path(text)
+    if p.exists() and not p.is_dir():
+        raise argparse.ArgumentTypeError(f"{text}: is a file; give a folder")
+    anc = next((a for a in p.absolute().parents if a.exists()), None)
+    if anc is not None and not anc.is_dir():
+        raise argparse.ArgumentTypeError(f"{text}: {anc} is a file, not a folder")
+    return p
+
+
+SECONDS = float_in(0.0, 3600.0, lo_open=True)
+SECONDS_OR_ZERO = float_in(0.0, 3600.0)
+
+
+# -- shared options ---------------------------------------------------------------------------
+def add_output(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--json", action="store_true", help="print machine-readable JSON only")
+    p.add_argument("--quiet", action="store_true", help="no progress output on stderr")
+
+
+def add_robot(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--robot-calibration", metavar="TOML", type=existing_file, default=None,
+                   help="the robot's calibration (shape, mass, friction; default: the paper's "
+                        "robot, calibration/paper-robot.toml)")
+
+
+def robot(args) -> RobotParams:
+    return load_params(args.robot_calibration)
+
+
+def add_gait(p: argparse.ArgumentParser, amplitude: bool = True) -> None:
+    g = p.add_argument_group("gait (the paper's asymmetric trapezoid, Fig. 6b)")
+    d = Trapezoid()
+    g.add_argument("--actuation-time", type=SECONDS, default=d.actuation_time_s, metavar="S",
+                   help=f"seconds each SMA is on, ramp included (default {d.actuation_time_s})")
+    g.add_argument("--rise-time", type=SECONDS, default=d.rise_time_s, metavar="S",
+                   help=f"ramp-on time (default {d.rise_time_s})")
+    g.add_argument("--phase-shift", type=SECONDS_OR_ZERO, default=d.phase_shift_s, metavar="S",
+                   help=f"delay of the second side (default {d.phase_shift_s})")
+    g.add_argument("--period", type=SECONDS, default=d.period_s, metavar="S",
+                   help=f"gait period (default {d.period_s})")
+    if amplitude:
+        g.add_argument("--amplitude", type=float_in(0.0, 100.0), default=None, metavar="A",
+                       help="actuation amplitude A, in the paper's units (default: the robot "
+                            "calibration's a_max_cm, 0.75 for the paper's robot)")
+    g.add_argument("--fall-time", type=SECONDS_OR_ZERO, default=d.fall_time_s, metavar="S",
+                   help="deactivation time; 0 is the paper's step (default 0)")
+    g.add_argument("--direction", choices=("forward", "reverse"), default="forward",
+                   help="forward leads with the left SMA; reverse swaps the phase order")
+
+
+def trapezoid(args, params: RobotParams | None = None) -> Trapezoid:
+    amp = getattr(args, "amplitude", None)
+    if amp is None:
+        amp = params.a_max_cm if params is not None else Trapezoid().amplitude
+    return Trapezoid(args.actuation_time, args.rise_time, args.phase_shift, args.period, amp,
+                     args.fall_time, 1 if args.direction == "forward" else -1)
+
+
+# -- output -------------------------------------------------------------------------------------
+class Output:
+    """Text or JSON on stdout; progress on stderr unless --json or --quiet."""
+
+    def __init__(self, args):
+        self.json = bool(getattr(args, "json", False))
+        quiet = self.json or bool(getattr(args, "quiet", False))
+        if quiet:
+            self.progress: Progress = SILENT
+        else:
+            from ._progress import TqdmProgress
+            self.progress = TqdmProgress()
+
+    def emit(self, result: Any, text: str) -> None:
+        print(to_json(result) if self.json else text)
+
+    def warn(self, text: str) -> None:
+        if not self.json:
+            print(text, file=sys.stderr)

@@ -1,0 +1,71 @@
+"""`inchworm-lab bench`: speed against error, side by side, against a reference or a peer."""
+
+from __future__ import annotations
+
+import math
+
+from ..errors import UsageError
+
+
+def register(sub) -> None:
+    from ._common import add_output, add_robot
+    p = sub.add_parser("bench", help="speed against error benchmarks",
+                       description="Benchmarks that print speed and error side by side. "
+                                   "Run with OMP_NUM_THREADS=1 for one-core numbers.")
+    p.add_argument("target", choices=("model", "track"), help="what to benchmark")
+    p.add_argument("--quick", action="store_true", help="fewer repetitions (for CI)")
+    add_robot(p)
+    add_output(p)
+    p.set_defaults(func=run)
+
+
+def run(args, out) -> int:
+    if args.target == "track":
+        if args.robot_calibration is not None:
+            raise UsageError("bench track renders the paper's robot; --robot-calibration "
+                             "applies to bench model only")
+        from ..bench.track import decode_vs_track, track_rows
+        rows, dec = track_rows(args.quick), decode_vs_track(args.quick)
+        out.emit({"rows": rows, "decode_vs_track": dec}, _track_text(rows, dec))
+        return 0
+    from ..bench.model import model_rows
+    from ._common import robot
+    rows = model_rows(robot(args), args.quick)
+    out.emit({"rows": rows}, _model_text(rows))
+    return 0
+
+
+def _model_text(rows: list[dict]) -> str:
+    lines = [f"{'quantity':<19} {'method':<34} {'setting':<34} {'time':>12} "
+             f"{'max error':>11}  reference"]
+    for r in rows:
+        t = r["time_s"]
+        ts = f"{t * 1e6:.2f} us" if t < 1e-3 else f"{t * 1e3:.2f} ms"
+        err = "-" if math.isnan(r["max_error_cm"]) else f"{r['max_error_cm'] * 10:.1e} mm"
+        lines.append(f"{r['quantity']:<19} {r['method']:<34} {r['setting']:<34} "
+                     f"{ts + '/' + r['per']:>12} {err:>11}  {r['reference']}")
+    exact = next(r for r in rows if r["setting"] == "one point")
+    peer = next(r for r in rows if r["method"].startswith("peer"))
+    lines.append(f"exact one point vs peer: {peer['time_s'] / exact['time_s']:.1f}x faster")
+    return "\n".join(lines)
+
+
+def _track_text(rows: list[dict], dec: dict) -> str:
+    lines = [f"{'size':<10} {'noise':>5} {'method':<34} {'ms/frame':>9} {'RMS px':>8} "
+             f"{'max px':>7} {'miss':>5} {'FP':>4} {'CRB px':>7} {'RMS/CRB':>8}"]
+    for r in rows[:-1]:
+        lines.append(f"{r['size']:<10} {r['noise']:5.0f} {r['method']:<34} "
+                     f"{r['ms_per_frame']:9.3f} {r['rms_px']:8.3f} {r['max_px']:7.3f} "
+                     f"{r['misses']:5d} {r['false_positives']:4d} {r['crb_px']:7.4f} "
+                     f"{r['rms_px'] / r['crb_px']:8.2f}")
+    a = rows[-1]
+    lines.append(f"A fit: {a['ms_per_frame'] * 1e3:.0f} us/frame, RMS error in A "
+                 f"{a['a_rms'][0]:.2e} / {a['a_rms'][1]:.2e} = {a['rms_px']:.2f}x its "
+                 f"Cramér-Rao bound ({a['a_crb'][0]:.2e} / {a['a_crb'][1]:.2e}) at 0.1 mm noise")
+    if "error" in dec:
+        lines.append(f"track vs decode: {dec['error']}")
+    else:
+        lines.append(f"offline track of a 1080p MJPG video: {dec['track_fps']:.1f} fps against a "
+                     f"bare decode rate of {dec['decode_fps']:.1f} fps ({100 * dec['ratio']:.0f}%),"
+                     f" {dec['fits_ok']}/{dec['frames']} fits ok")
+    return "\n".join(lines)

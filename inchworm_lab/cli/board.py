@@ -1,0 +1,64 @@
+"""`inchworm-lab board`: talk to the SMA driver board (real or simulated)."""
+
+from __future__ import annotations
+
+import statistics
+
+from ..board.driver import MAX_CYCLES, Board, GaitCommand
+from ..board.edges import write_edges
+from ._common import add_gait, add_output, float_in, int_in, output_file, trapezoid
+
+
+def register(sub) -> None:
+    p = sub.add_parser("board", help="talk to the SMA driver board (real or simulated)",
+                       description="Drive the board over any pyserial URL: /dev/ttyACM0, "
+                                   "COM5, or sim://[?options] for the built-in simulated "
+                                   "board. The coils are switched off on every exit.")
+    p.add_argument("action", choices=("info", "ping", "status", "run-gait", "stop"))
+    p.add_argument("--port", default="sim://", metavar="URL",
+                   help="serial port or URL (default sim://, the simulated board)")
+    p.add_argument("--timeout", type=float_in(0.0, 60.0, lo_open=True), default=1.0,
+                   help="reply timeout in s (default 1)")
+    p.add_argument("--count", type=int_in(1, 10_000), default=10, help="pings to send (ping)")
+    p.add_argument("--cycles", type=int_in(1, MAX_CYCLES), default=1,
+                   help="gait cycles (run-gait)")
+    p.add_argument("--duty", type=int_in(0, 1000), default=750, metavar="PERMILLE",
+                   help="PWM duty at full actuation, 0-1000 (run-gait; default 750); the "
+                        "board caps it at its duty limit (default 800)")
+    p.add_argument("--edges", type=output_file, default=None, metavar="JSON",
+                   help="write the LED edges the board reported (run-gait), for "
+                        "`track --board-edges`")
+    add_gait(p, amplitude=False)
+    add_output(p)
+    p.set_defaults(func=run)
+
+
+def run(args, out) -> int:
+    with Board.open(args.port, timeout_s=args.timeout) as board:
+        if args.action == "info":
+            data = dict(board.info)
+            text = "\n".join(f"{k}: {v}" for k, v in data.items())
+        elif args.action == "ping":
+            rtt = [board.ping() * 1e3 for _ in range(args.count)]
+            data = {"port": args.port, "rtt_ms": rtt}
+            text = (f"{args.port}: {len(rtt)} pings, round trip min {min(rtt):.2f} / median "
+                    f"{statistics.median(rtt):.2f} / max {max(rtt):.2f} ms")
+        elif args.action == "status":
+            data = board.status()
+            text = "\n".join(f"{k}: {v}" for k, v in data.items())
+        elif args.action == "stop":
+            board.stop()
+            data = {"port": args.port, "stopped": True}
+            text = f"{args.port}: outputs off"
+        else:
+            gait = GaitCommand.from_trapezoid(trapezoid(args), args.duty)
+            res = board.run_gait(gait, args.cycles, out.progress)
+            data = {"port": args.port, "gait": vars(gait), "status": res.status,
+                    "telemetry_samples": len(res.telemetry), "led_edges": len(res.led_edges)}
+            text = (f"{args.port}: {res.status['cycle']} cycles done, {len(res.telemetry)} "
+                    f"telemetry samples, {len(res.led_edges)} LED edges")
+            if args.edges:
+                data["edges_file"] = str(write_edges(args.edges, res.led_edges, args.port))
+                text += f"\nLED edges written to {args.edges}"
+    out.emit(data, text)
+    return 0

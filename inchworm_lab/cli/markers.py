@@ -1,0 +1,54 @@
+"""`inchworm-lab markers`: detect markers on stills, to tune the marker settings."""
+
+from __future__ import annotations
+
+from ..camera.markers import SUBPIXEL, MarkerSpec
+from ..studies.stills import markers_on_stills
+from ._common import add_output, int_in, output_folder
+
+
+def add_subpixel(p) -> None:
+    p.add_argument("--subpixel", choices=SUBPIXEL, default="fit",
+                   help="how a marker's centre is measured: fit (default) fits a uniform disc "
+                        "over its surround, at the noise limit where markers are round dots "
+                        "with a ring of uniform surround >= 1.5 px wide; refine re-centres "
+                        "the background-subtracted intensity; centroid is the fastest")
+
+
+COLOR_HELP = ("blue, green, yellow, red, bright:N (grey threshold) or H,S,V-H,S,V "
+              "(OpenCV HSV)")
+
+
+def register(sub) -> None:
+    p = sub.add_parser("markers", help="detect markers on still images (tune colours)",
+                       description="Detect markers on stills, to tune the colour settings on "
+                                   "a lab's own images. Centres in px, OpenCV convention.")
+    p.add_argument("images", nargs="+", help="image files")
+    p.add_argument("--color", default="blue", help=COLOR_HELP)
+    p.add_argument("--count", type=int_in(1, 1000), default=None,
+                   help="expected markers per image")
+    p.add_argument("--min-area", type=int_in(1, 10**7), default=6, help="smallest blob in px")
+    p.add_argument("--max-area", type=int_in(1, 10**7), default=5000, help="largest blob in px")
+    add_subpixel(p)
+    p.add_argument("--overlay", type=output_folder, default=None, metavar="DIR",
+                   help="write annotated images into this folder")
+    add_output(p)
+    p.set_defaults(func=run)
+
+
+def run(args, out) -> int:
+    spec = MarkerSpec.parse(args.color, count=args.count, min_area_px=args.min_area,
+                            max_area_px=args.max_area, subpixel=args.subpixel)
+    results = markers_on_stills(args.images, spec, args.overlay)
+    lines = []
+    for r in results:
+        if r.error:
+            lines.append(f"{r.image}: {r.error}")
+            continue
+        lines.append(f"{r.image}: {r.count} markers" + (f" ({r.warning})" if r.warning else "")
+                     + "".join(f"\n  ({x:.2f}, {y:.2f}) px" for x, y in r.markers_px)
+                     + "".join(f"\n  rejected at ({j['centre_px'][0]:.1f}, "
+                               f"{j['centre_px'][1]:.1f}): {j['reason']}" for j in r.rejected))
+    data = {r.image: r for r in results}
+    out.emit(data, "\n".join(lines))
+    return 0 if all(r.ok for r in results) else 1

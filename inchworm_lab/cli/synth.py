@@ -1,0 +1,54 @@
+"""`inchworm-lab synth`: render a simulated camera scene of the robot to a folder."""
+
+from __future__ import annotations
+
+from ..camera.scene import SceneStyle
+from ..model.locomotion import Locomotion
+from ..model.surrogate import load_surrogate
+from ..studies.synth import synthesize
+from ._common import (
+    add_gait,
+    add_output,
+    add_robot,
+    float_in,
+    int_in,
+    output_folder,
+    robot,
+    trapezoid,
+)
+
+
+def register(sub) -> None:
+    p = sub.add_parser("synth", help="render a simulated camera scene of the robot",
+                       description="Render side-view frames of the simulated robot walking "
+                                   "the gait (PNG folder), with truth.json and camera.toml.")
+    p.add_argument("out", type=output_folder, help="output folder (new or empty)")
+    add_gait(p)
+    p.add_argument("--cycles", type=int_in(1, 1000), default=1, help="gait cycles (default 1)")
+    p.add_argument("--fps", type=float_in(0.0, 1000.0, lo_open=True), default=10.0,
+                   help="frames per second (default 10)")
+    p.add_argument("--noise", type=float_in(0.0, 255.0), default=2.0, help="8-bit noise sigma")
+    p.add_argument("--blur", type=float_in(0.0, 100.0), default=0.0,
+                   help="Gaussian blur sigma, px")
+    p.add_argument("--tether-x", type=float_in(-1e4, 1e4), default=None, metavar="MM",
+                   help="draw a tether crossing the scene at this x (occludes markers)")
+    p.add_argument("--seed", type=int_in(0, 2**32 - 1), default=0)
+    p.add_argument("--sma", action="store_true",
+                   help="shape follows the SMA thermal model's lagged actuation (as the real "
+                        "coils do, paper Fig. 8) instead of the command")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace the scene an earlier synth wrote into this folder")
+    add_robot(p)
+    add_output(p)
+    p.set_defaults(func=run)
+
+
+def run(args, out) -> int:
+    params = robot(args)
+    style = SceneStyle(noise=args.noise, blur_px=args.blur, tether_x_mm=args.tether_x)
+    loc = Locomotion(params, load_surrogate(params, progress=out.progress))
+    r = synthesize(args.out, loc, trapezoid(args, params).gait(), args.cycles, args.fps,
+                   style=style, seed=args.seed, sma=args.sma, overwrite=args.overwrite,
+                   progress=out.progress)
+    out.emit(r, f"{r.frames} frames written to {r.out} (truth.json, camera.toml beside them)")
+    return 0

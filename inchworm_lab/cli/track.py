@@ -1,0 +1,83 @@
+"""`inchworm-lab track`: markers, A(t) and displacement per cycle over a recorded video."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from ..board.edges import read_rising_edges_us
+from ..camera.calibration import CameraCalibration
+from ..camera.markers import MarkerSpec
+from ..camera.sources import open_source
+from ..errors import UsageError
+from ..studies.track_video import require_plane, track_video, write_track_csv
+from ._common import add_output, add_robot, existing_file, float_in, int_in, output_file, robot
+from .markers import COLOR_HELP, add_subpixel
+
+
+def led_disc(text: str) -> tuple[float, float, float]:
+    try:
+        x, y, r = (float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--leds takes X,Y,R in px, got {text!r}") from None
+    if not (x >= 0 and y >= 0 and 0 < r < 1e4):
+        raise argparse.ArgumentTypeError(f"{text}: x, y must be >= 0 and the radius > 0 px")
+    return x, y, r
+
+
+def camera_calibration_file(text: str) -> Path:
+    if not Path(text).is_file():
+        raise argparse.ArgumentTypeError(f"camera calibration not found: {text}")
+    return Path(text)
+
+
+def register(sub) -> None:
+    p = sub.add_parser("track", help="track markers and fit A(t) over a video",
+                       description="Track the body markers through a video or image folder, "
+                                   "fit the shape A(t) and the pose per frame, and report the "
+                                   "left-foot displacement per LED-marked gait cycle.")
+    p.add_argument("video", help="video file, image folder or camera index")
+    p.add_argument("--camera-calibration", type=camera_calibration_file, default=None,
+                   metavar="TOML",
+                   help="camera calibration with a plane mapping (default: camera.toml in "
+                        "the image folder)")
+    p.add_argument("--fps", type=float_in(0.0, 10_000.0, lo_open=True), default=None,
+                   help="frame rate of an image folder")
+    p.add_argument("--markers", type=int_in(3, 64), default=7, help="markers on the body")
+    p.add_argument("--color", default="bright:160", help="marker colour: " + COLOR_HELP)
+    p.add_argument("--max-area", type=int_in(1, 10**7), default=400,
+                   help="largest marker blob, px")
+    add_subpixel(p)
+    p.add_argument("--leds", nargs="*", type=led_disc, default=None, metavar="X,Y,R",
+                   help="sync LED discs in px, left then right")
+    p.add_argument("--csv", type=output_file, default=None, help="per-frame fits as CSV")
+    p.add_argument("--board-edges", type=existing_file, default=None, metavar="JSON",
+                   help="the board's LED edges (`board run-gait --edges`, or a JSON list of "
+                        "the left LED's rising edges in board µs) to map video time to "
+                        "board time")
+    add_robot(p)
+    add_output(p)
+    p.set_defaults(func=run)
+
+
+def run(args, out) -> int:
+    params = robot(args)  # every input is read before the first frame
+    if args.camera_calibration is None and not Path(args.video).is_dir():
+        raise UsageError(f"{args.video}: give --camera-calibration (only an image folder "
+                         "written by synth carries its own camera.toml)")
+    cal_path = args.camera_calibration or (Path(args.video) / "camera.toml")
+    cal = require_plane(CameraCalibration.from_toml(cal_path), str(cal_path))
+    edges = read_rising_edges_us(args.board_edges) if args.board_edges else None
+    spec = MarkerSpec.parse(args.color, count=args.markers, max_area_px=args.max_area,
+                            subpixel=args.subpixel)
+    with open_source(args.video, fps=args.fps, grey=spec.brightness is not None) as src:
+        r = track_video(src, params, cal, spec, args.markers, tuple(args.leds or ()), edges,
+                        out.progress)
+    if args.csv:
+        write_track_csv(r, args.csv)
+    text = (f"{r.frames} frames at {r.fps_processed:.1f} fps, {r.markers_missing} "
+            f"marker-frames missing, {r.fits_failed} fits failed\n"
+            "displacement per cycle: "
+            + (", ".join(f"{v:.3f} mm" for v in r.displacement_per_cycle_mm) or "-"))
+    out.emit(r, text)
+    return 0

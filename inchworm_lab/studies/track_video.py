@@ -1,0 +1,144 @@
+"""Track a recorded video (or image folder) offline: markers, A(t) and pose per frame, LED
+edges, per-cycle displacement, dropped and duplicated frames, and the video-to-board clock."""
+
+from __future__ import annotations
+
+import csv
+import time
+from collections import Counter
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..camera.calibration import CalibrationError, CameraCalibration
+from ..camera.markers import MarkerSpec
+from ..camera.sources import FrameSource, SourceError
+from ..camera.sync import frame_timing, match_edges
+from ..camera.track import FrameResult, TrackConfig, Tracker, cycle_displacements, led_edges
+from ..errors import InchwormError
+from ..jsonable import no_json
+from ..model import kernels
+from ..model.params import RobotParams
+from ..model.shape_fit import ShapeFitter
+from ..model.surrogate import load_surrogate
+from ..progress import SILENT, Progress
+
+
+class TrackError(InchwormError):
+    """A video in which the markers could not be tracked at all."""
+
+
+CSV_COLUMNS = ("t_s", "a_left", "a_right", "foot_x_mm", "residual_rms_mm", "markers_seen", "ok")
+
+
+@dataclass(frozen=True)
+class ClockMap:
+    scale: float
+    offset_s: float
+    drift_ppm: float
+    matched_edges: int
+    residual_rms_s: float
+
+
+@dataclass(frozen=True)
+class TrackResult:
+    frames: int
+    fps_processed: float
+    markers_missing: int
+    fits_failed: int
+    displacement_per_cycle_mm: list[float]
+    a_left: dict
+    a_right: dict
+    led_edges_s: list[float]
+    foot_x_mm: dict
+    dropped_frames: int
+    duplicated_frames: list[int]
+    video_to_board_time: ClockMap | None
+    rows: list[FrameResult] = no_json()
+
+
+def _summary(v: np.ndarray) -> dict:
+    ok = np.isfinite(v)
+    if not ok.any():
+        return {"mean": None, "min": None, "max": None}
+    return {"mean": float(v[ok].mean()), "min": float(v[ok].min()), "max": float(v[ok].max())}
+
+
+def require_plane(cal: CameraCalibration, where: str) -> CameraCalibration:
+    if cal.plane_homography is None:
+        raise CalibrationError(f"{where}: no locomotion-plane mapping; recalibrate the camera "
+                               "with --plane-view")
+    return cal
+
+
+def track_video(source: FrameSource, params: RobotParams, camera: CameraCalibration,
+                spec: MarkerSpec, n_markers: int = 7, leds_px: tuple = (),
+                board_rising_edges_us: list[int] | None = None,
+                progress: Progress = SILENT) -> TrackResult:
+    """Track every frame of `source`; `leds_px` are the sync LED discs (x, y, r) px, left
+    then right; `board_rising_edges_us` the board's left-LED rising edges, to map video time
+    to board time."""
+    if n_markers < 3:
+        raise SourceError(f"the fit needs at least 3 markers, got {n_markers}")
+    require_plane(camera, source.name)
+    if not kernels.is_compiled():
+        progress.note(kernels.COMPILING_NOTE)
+    fitter = ShapeFitter(load_surrogate(params, progress=progress),
+                         np.linspace(0.0, 1.0, n_markers))
+    fitter.prepare(progress)
+    tracker = Tracker(fitter, camera, TrackConfig(spec, n_markers=n_markers,
+                                                   leds_px=tuple(leds_px)))
+    rows: list[FrameResult] = []
+    duplicated: list[int] = []
+    prev = None
+    t0 = time.perf_counter()
+    task = progress.task("tracking", source.frame_count, "frames")
+    try:
+        for frame in source.frames():
+            img = frame.image
+            if prev is not None and np.array_equal(img, prev):
+                duplicated.append(len(rows))
+            prev = img
+            rows.append(tracker.step(img, frame.t_s))
+            task.advance()
+    finally:
+        task.close()
+    elapsed = time.perf_counter() - t0
+    if not rows:
+        raise SourceError(f"{source.name}: no frames")
+    if not any(r.fit.ok for r in rows):
+        notes = Counter(n for r in rows for n in r.notes) or Counter(
+            r.fit.reason for r in rows)
+        raise TrackError(f"{source.name}: no frame could be fitted ({len(rows)} frames); most "
+                         f"often: {notes.most_common(1)[0][0]} (check --markers, --color and "
+                         "the marker sizes)")
+    t = np.array([r.t_s for r in rows])
+    foot = np.array([r.fit.pose[0] if r.fit.ok else np.nan for r in rows])
+    edges = led_edges(t, np.array([r.led_level[0] for r in rows]), 128.0) if leds_px else []
+    rising = [e[0] for e in edges if e[1] == 1]
+    timing = frame_timing(t)
+    sync = None
+    if board_rising_edges_us is not None:
+        tm = match_edges(rising, np.asarray(board_rising_edges_us, float) / 1e6)
+        sync = ClockMap(tm.scale, tm.offset_s, tm.drift_ppm, tm.matched, tm.residual_rms_s)
+    return TrackResult(
+        len(rows), len(rows) / elapsed, int(sum(r.missing.sum() for r in rows)),
+        int(sum(not r.fit.ok for r in rows)), cycle_displacements(t, foot, edges),
+        _summary(np.array([r.fit.a_left for r in rows])),
+        _summary(np.array([r.fit.a_right for r in rows])), rising,
+        {"first": float(foot[0]), "last": float(foot[-1])}, timing.dropped,
+        sorted(set(duplicated) | set(timing.duplicated)), sync, rows)
+
+
+def write_track_csv(result: TrackResult, path: str | Path) -> Path:
+    """One row per frame: time, A, foot x, fit residual, markers seen, fit ok."""
+    p = Path(path)
+    with open(p, "w", encoding="utf-8", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(CSV_COLUMNS)
+        for r in result.rows:
+            w.writerow([f"{r.t_s:.6f}", f"{r.fit.a_left:.6f}", f"{r.fit.a_right:.6f}",
+                        f"{r.fit.pose[0]:.4f}", f"{r.fit.residual_rms_mm:.4f}",
+                        r.fit.n_markers, int(r.fit.ok)])
+    return p
