@@ -15,6 +15,7 @@ import logging
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -73,48 +74,74 @@ class LedEdge:
 
 class ClockSync:
     """Board µs against host ns: least-squares offset and drift over the recent samples. The
-    lower envelope is used (each sample's host stamp is late by the transport delay)."""
+    lower envelope is used (each sample's host stamp is late by the transport delay).
+
+    Thread-safe (the reader thread adds while others fit). A board time that goes backwards
+    without wrapping is a board reset: the model starts again from the samples after it."""
 
     def __init__(self, keep: int = 2000) -> None:
         self.samples: deque[tuple[int, int]] = deque(maxlen=keep)
         self._last_raw: int | None = None
         self._wraps = 0
+        self.resets = 0
+        self._lock = threading.Lock()
 
     def unwrap(self, raw_us: int) -> int:
-        if self._last_raw is not None and raw_us < self._last_raw - (1 << 31):
-            self._wraps += 1
-        self._last_raw = raw_us
-        return raw_us + (self._wraps << 32)
+        with self._lock:
+            if self._last_raw is not None and raw_us < self._last_raw:
+                if raw_us < self._last_raw - (1 << 31):
+                    self._wraps += 1          # the 32-bit µs counter wrapped (71.6 min)
+                else:                         # time went back: the board restarted
+                    self._wraps = 0
+                    self.samples.clear()
+                    self.resets += 1
+            self._last_raw = raw_us
+            return raw_us + (self._wraps << 32)
 
     def add(self, board_us: int, host_ns: int) -> None:
-        self.samples.append((board_us, host_ns))
+        with self._lock:
+            self.samples.append((board_us, host_ns))
+
+    def _model(self) -> tuple[int, int, float, float]:
+        """(host ns, board µs) of the first sample, the fitted offset (ns) and slope (ns/µs)
+        relative to it: fitted on differences, so nanosecond epochs keep their precision."""
+        with self._lock:
+            samples = list(self.samples)
+        if len(samples) < 2:
+            raise BoardError("not enough telemetry to estimate the board clock")
+        b0, h0 = samples[0]
+        b = np.array([s[0] - b0 for s in samples], dtype=float)
+        h = np.array([s[1] - h0 for s in samples], dtype=float)
+        if np.ptp(b) == 0:
+            raise BoardError("the board clock has not advanced between telemetry samples")
+        slope, intercept = np.polyfit(b, h, 1)
+        intercept += float(np.min(h - (slope * b + intercept)))  # the least-delayed sample
+        return h0, b0, float(intercept), float(slope)
 
     def fit(self) -> tuple[float, float]:
         """(host_ns at board_us = 0, drift in ppm of the board clock against the host)."""
-        if len(self.samples) < 2:
-            raise BoardError("not enough telemetry to estimate the board clock")
-        b = np.array([s[0] for s in self.samples], dtype=float)
-        h = np.array([s[1] for s in self.samples], dtype=float)
-        slope, intercept = np.polyfit(b, h, 1)
-        resid = h - (slope * b + intercept)
-        intercept += resid.min()  # lower envelope: the least-delayed sample
-        return float(intercept), float((slope / 1000.0 - 1.0) * 1e6)
+        h0, b0, intercept, slope = self._model()
+        return h0 + intercept - slope * b0, (slope / 1000.0 - 1.0) * 1e6
 
-    def to_host_ns(self, board_us: int) -> float:
-        intercept, ppm = self.fit()
-        return intercept + board_us * 1000.0 * (1 + ppm * 1e-6)
+    def to_host_ns(self, board_us: int) -> int:
+        h0, b0, intercept, slope = self._model()
+        return h0 + int(round(intercept + slope * (board_us - b0)))
 
 
 class Board:
     """One connected board. Use `Board.open(url)` (a context manager)."""
 
-    def __init__(self, port: serial.SerialBase, url: str, timeout_s: float, heartbeat_s: float):
+    def __init__(self, port: serial.SerialBase, url: str, timeout_s: float, heartbeat_s: float,
+                 clock_ns: Callable[[], int] = time.monotonic_ns):
         self.port, self.url, self.timeout_s = port, url, timeout_s
+        self.clock_ns = clock_ns
         self.decoder = FrameDecoder()
         self.clock = ClockSync()
         self.telemetry: deque[Telemetry] = deque(maxlen=100_000)
         self.led_edges: deque[LedEdge] = deque(maxlen=100_000)
         self.info: dict = {}
+        #: called from the reader thread with every Telemetry and LedEdge as it arrives
+        self.listeners: list[Callable[[Telemetry | LedEdge], None]] = []
         self._replies: dict[int, Packet] = {}
         self._cond = threading.Condition()
         self._seq = 0
@@ -130,15 +157,18 @@ class Board:
     # -- lifecycle ---------------------------------------------------------------------------
     @classmethod
     def open(cls, url: str, timeout_s: float = 1.0, heartbeat_s: float | None = 0.05,
-             clear_reset: bool = True) -> Board:
+             clear_reset: bool = True, clock_ns: Callable[[], int] = time.monotonic_ns
+             ) -> Board:
         """Open the port and handshake (the XIAO does not reset on open, so HELLO is retried
-        until it answers or `timeout_s` passes). `heartbeat_s=None` sends no heartbeats."""
+        until it answers or `timeout_s` passes). `heartbeat_s=None` sends no heartbeats (the
+        caller feeds the board's watchdog with `heartbeat()`); `clock_ns` stamps what
+        arrives (host monotonic ns, or a simulated rig's virtual clock)."""
         register_sim()
         try:
             port = serial.serial_for_url(url, timeout=0.01, write_timeout=timeout_s)
         except (serial.SerialException, ValueError) as exc:
             raise BoardError(f"{url}: cannot open the port: {exc}") from None
-        board = cls(port, url, timeout_s, heartbeat_s or 0.0)
+        board = cls(port, url, timeout_s, heartbeat_s or 0.0, clock_ns)
         board._reader.start()
         try:
             board._handshake()
@@ -189,9 +219,18 @@ class Board:
                 return
             if not data:
                 continue
-            now = time.monotonic_ns()
+            now = self.clock_ns()
             for p in self.decoder.feed(data):
                 self._dispatch(p, now)
+
+    @property
+    def failure(self) -> Exception | None:
+        """The error that ended the connection (None while it is alive)."""
+        return self._failure
+
+    def heartbeat(self) -> None:
+        """Feed the board's watchdog without waiting for the reply."""
+        self._send(make(Msg.HEARTBEAT, 0))
 
     def _beat_loop(self) -> None:
         while not self._stop.wait(self._heartbeat_s):
@@ -211,14 +250,25 @@ class Board:
             t_us, cycle, phase, dl, dr, leds, faults = p.fields()
             board_us = self.clock.unwrap(t_us)
             self.clock.add(board_us, now_ns)
-            self.telemetry.append(Telemetry(now_ns, board_us, cycle, phase, dl, dr, leds, faults))
+            tel = Telemetry(now_ns, board_us, cycle, phase, dl, dr, leds, faults)
+            self.telemetry.append(tel)
+            self._notify(tel)
         elif p.type == Msg.LED_EDGE:
             t_us, led, level = p.fields()
-            self.led_edges.append(LedEdge(now_ns, self.clock.unwrap(t_us), led, level))
+            edge = LedEdge(now_ns, self.clock.unwrap(t_us), led, level)
+            self.led_edges.append(edge)
+            self._notify(edge)
         elif p.seq != 0:
             with self._cond:
                 self._replies[p.seq] = p
                 self._cond.notify_all()
+
+    def _notify(self, item: Telemetry | LedEdge) -> None:
+        for listener in self.listeners:
+            try:
+                listener(item)
+            except Exception:  # noqa: BLE001 - a listener's bug must not stop the reader
+                log.exception("%s: a telemetry listener failed", self.url)
 
     # -- commands ------------------------------------------------------------------------------
     def _send(self, p: Packet) -> None:

@@ -8,7 +8,7 @@ is reached the same way through a pseudo-terminal.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any, Protocol, runtime_checkable
 
 from ..progress import Progress
@@ -17,20 +17,41 @@ from .protocol import GaitCommand
 
 @runtime_checkable
 class BoardDevice(Protocol):
-    url: str
-    #: firmware, protocol, board id and capabilities from the handshake
-    info: dict[str, Any]
-    telemetry: Sequence[Any]
-    led_edges: Sequence[Any]
+    @property
+    def url(self) -> str: ...
+
+    @property
+    def info(self) -> dict[str, Any]:
+        """Firmware, protocol, board id and capabilities from the handshake."""
+
+    @property
+    def telemetry(self) -> Sequence[Any]: ...
+
+    @property
+    def led_edges(self) -> Sequence[Any]: ...
+
+    @property
+    def listeners(self) -> list[Callable[[Any], None]]:
+        """Called from the reader thread with every telemetry sample and LED edge."""
+
+    @property
+    def clock(self) -> Any:
+        """Board µs -> host ns (`to_host_ns`), fitted live from the telemetry."""
+
+    @property
+    def failure(self) -> Exception | None:
+        """The error that ended the connection (None while it is alive)."""
 
     def set_gait(self, gait: GaitCommand) -> None: ...
 
     def start(self, cycles: int) -> None: ...
 
     def stop(self) -> None:
-        """Outputs off (confirmed by the board)."""
+        """Outputs off (confirmed by the board's ACK)."""
 
     def estop(self) -> None: ...
+
+    def heartbeat(self) -> None: ...
 
     def status(self) -> dict[str, Any]: ...
 

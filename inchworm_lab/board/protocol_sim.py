@@ -11,6 +11,8 @@ monotonic clock, times `speed`; the board is advanced in 1 ms ticks whenever the
 * garbage: probability per board frame that a random garbage burst precedes it
 * reset_at_s: the board resets (as on a brown-out) at this board time
 * unplug_at_s: from this board time on the port raises SerialException, as when unplugged
+* clock=virtual: board time does not follow the host clock but moves only when the simulated
+  rig calls `advance_to_us` (a run faster than real time; the rig feeds the watchdog)
 """
 
 from __future__ import annotations
@@ -39,8 +41,12 @@ class Serial(SerialBase):
         self._rng = random.Random(opts["seed"])
         self._opts = opts
         self._lock = threading.RLock()
+        self._readable = threading.Condition(self._lock)  # notified when bytes arrive
         self.board = SimBoardCore()
         self.sma = [SmaModel(), SmaModel()]
+        #: the coils' actuation at every 1 ms tick: (board µs, A_L, A_R), for a twin physics
+        self.actuation_history: deque[tuple[int, float, float]] = deque(maxlen=20_000)
+        self._virtual_us = 0
         self._t0 = time.monotonic()
         self._tick_us = 0
         self._pending: deque[tuple[float, bytes]] = deque()
@@ -53,10 +59,15 @@ class Serial(SerialBase):
         if parts.scheme != "sim":
             raise SerialException(f"expected a sim:// URL, got {url!r}")
         opts = {"seed": 0, "latency_ms": 0.0, "drop": 0.0, "garbage": 0.0,
-                "reset_at_s": None, "unplug_at_s": None, "speed": 1.0}
+                "reset_at_s": None, "unplug_at_s": None, "speed": 1.0, "clock": "host"}
         for key, values in urllib.parse.parse_qs(parts.query, strict_parsing=False).items():
             if key not in opts:
                 raise SerialException(f"{url}: unknown option {key!r}; known: {sorted(opts)}")
+            if key == "clock":
+                if values[-1] not in ("host", "virtual"):
+                    raise SerialException(f"{url}: clock must be host or virtual")
+                opts[key] = values[-1]
+                continue
             try:
                 opts[key] = int(values[-1]) if key == "seed" else float(values[-1])
             except ValueError:
@@ -71,8 +82,22 @@ class Serial(SerialBase):
         self.is_open = False
 
     # -- time -------------------------------------------------------------------------------
+    @property
+    def virtual(self) -> bool:
+        return self._opts["clock"] == "virtual"
+
     def board_time_us(self) -> int:
+        if self.virtual:
+            return self._virtual_us
         return int((time.monotonic() - self._t0) * 1e6 * self._opts["speed"])
+
+    def advance_to_us(self, t_us: int) -> None:
+        """Move a virtual clock forward to board time `t_us` (ticking the board through it)."""
+        if not self.virtual:
+            raise SerialException(f"{self._port}: advance_to_us needs clock=virtual")
+        with self._lock:
+            self._virtual_us = max(self._virtual_us, int(t_us))
+            self._advance()
 
     def _advance(self) -> None:
         if not self.is_open:
@@ -90,10 +115,13 @@ class Serial(SerialBase):
             self.board.tick(self._tick_us)
             for side in (0, 1):
                 self.sma[side].step(self.board.duty[side] / 1000.0, 1e-3 / self._opts["speed"])
+            self.actuation_history.append((self._tick_us, self.sma[0].a, self.sma[1].a))
             self._flush_board()
         ready = time.monotonic()
-        while self._pending and self._pending[0][0] <= ready:
-            self._rx += self._pending.popleft()[1]
+        if self._pending and self._pending[0][0] <= ready:
+            while self._pending and self._pending[0][0] <= ready:
+                self._rx += self._pending.popleft()[1]
+            self._readable.notify_all()
 
     def _flush_board(self) -> None:
         if not self.board.out:
@@ -103,6 +131,18 @@ class Serial(SerialBase):
         if self._opts["garbage"] and self._rng.random() < self._opts["garbage"]:
             data = self._rng.randbytes(self._rng.randrange(1, 12)) + b"\x00" + data
         self._pending.append((time.monotonic() + self._opts["latency_ms"] / 1000.0, data))
+
+    def actuation_since(self, t_us: int | None) -> list[tuple[int, float, float]]:
+        """The coils' actuation (board µs, A_L, A_R) at every tick after `t_us` (all kept
+        ticks when None), oldest first."""
+        with self._lock:
+            out = []
+            for rec in reversed(self.actuation_history):
+                if t_us is not None and rec[0] <= t_us:
+                    break
+                out.append(rec)
+        out.reverse()
+        return out
 
     def actuation(self) -> tuple[float, float]:
         """The coils' actuation A (the simulated scene shows this shape)."""
@@ -120,16 +160,18 @@ class Serial(SerialBase):
     def read(self, size: int = 1) -> bytes:
         deadline = None if self._timeout is None else time.monotonic() + self._timeout
         out = bytearray()
-        while len(out) < size:
-            with self._lock:
+        with self._lock:
+            while True:
                 self._advance()
                 take = min(size - len(out), len(self._rx))
                 out += self._rx[:take]
                 del self._rx[:take]
-            if len(out) >= size or (deadline is not None and time.monotonic() >= deadline):
-                break
-            time.sleep(0.0005)
-        return bytes(out)
+                left = None if deadline is None else deadline - time.monotonic()
+                if len(out) >= size or (left is not None and left <= 0):
+                    return bytes(out)
+                # wake for new bytes; on the host clock also to tick the board (1 ms)
+                wait = 0.001 if not self.virtual or self._pending else 0.05
+                self._readable.wait(wait if left is None else min(wait, left))
 
     def write(self, data: bytes) -> int:
         with self._lock:
@@ -139,6 +181,7 @@ class Serial(SerialBase):
                 data = bytes(b for b in data if self._rng.random() >= drop)
             self.board.on_bytes(bytes(data), self.board_time_us())
             self._flush_board()
+            self._advance()  # replies without latency become readable at once
         return len(data)
 
     def reset_input_buffer(self) -> None:

@@ -80,6 +80,20 @@ class CameraCalibration:
                                   self.camera_matrix, self.dist_coeffs, P=self.camera_matrix)
         return cv2.perspectiveTransform(und, self.plane_homography).reshape(-1, 2)
 
+    def plane_mm_to_pixels(self, mm: np.ndarray) -> np.ndarray:
+        """mm in the locomotion plane (N, 2) -> distorted image pixels (the inverse of
+        pixels_to_plane_mm)."""
+        if self.plane_homography is None:
+            raise CalibrationError("this calibration has no locomotion-plane view")
+        h_inv = np.linalg.inv(self.plane_homography)
+        pts = np.asarray(mm, np.float64).reshape(-1, 1, 2)
+        und = cv2.perspectiveTransform(pts, h_inv).reshape(-1, 2)
+        k, d = self.camera_matrix, self.dist_coeffs.ravel()
+        norm = (und - k[:2, 2]) / [k[0, 0], k[1, 1]]
+        obj = np.column_stack([norm, np.ones(len(norm))])
+        px, _ = cv2.projectPoints(obj, np.zeros(3), np.zeros(3), k, d)
+        return px.reshape(-1, 2)
+
     # -- TOML -----------------------------------------------------------------------------
     def to_toml(self, path: str | Path) -> None:
         d = self.as_dict()
@@ -98,6 +112,18 @@ class CameraCalibration:
         import tomllib
         try:
             c = tomllib.loads(Path(path).read_text(encoding="utf-8"))["camera"]
+        except FileNotFoundError:
+            raise CalibrationError(f"camera calibration not found: {path}") from None
+        except (OSError, UnicodeDecodeError) as exc:
+            raise CalibrationError(f"{path}: cannot read the camera calibration: {exc}") from None
+        except (KeyError, TypeError, tomllib.TOMLDecodeError) as exc:
+            raise CalibrationError(f"{path} is not a camera calibration: {exc}") from None
+        return cls.from_dict(c, str(path))
+
+    @classmethod
+    def from_dict(cls, c: dict, where: str = "<dict>") -> CameraCalibration:
+        """From `as_dict()`'s form (a TOML table, or a session file's metadata)."""
+        try:
             h = c.get("plane_homography")
             return cls(tuple(c["image_size"]), np.array(c["camera_matrix"], float),
                        np.array(c["dist_coeffs"], float), float(c["rms_px"]),
@@ -105,12 +131,8 @@ class CameraCalibration:
                        dict(c.get("views_rejected", {})), tuple(c["board"]),
                        float(c["square_mm"]), None if h is None else np.array(h, float),
                        c.get("plane_view"))
-        except FileNotFoundError:
-            raise CalibrationError(f"camera calibration not found: {path}") from None
-        except (OSError, UnicodeDecodeError) as exc:
-            raise CalibrationError(f"{path}: cannot read the camera calibration: {exc}") from None
-        except (KeyError, ValueError, TypeError, tomllib.TOMLDecodeError) as exc:
-            raise CalibrationError(f"{path} is not a camera calibration: {exc}") from None
+        except (KeyError, ValueError, TypeError, AttributeError) as exc:
+            raise CalibrationError(f"{where} is not a camera calibration: {exc}") from None
 
 
 def find_board(gray: np.ndarray, board: tuple[int, int]) -> np.ndarray | None:

@@ -82,7 +82,8 @@ class SceneStyle:
 def render(fitter: ShapeFitter, cam: SceneCamera, style: SceneStyle, a_left: float,
            a_right: float, foot_x_mm: float, leds=(False, False), t_s: float = 0.0,
            rng: np.random.Generator | None = None, as_float: bool = False,
-           markers: bool = True) -> tuple[np.ndarray, np.ndarray]:
+           markers: bool = True, body_points_mm: np.ndarray | None = None
+           ) -> tuple[np.ndarray, np.ndarray]:
     """One grey frame (uint8; float32 before noise and quantisation with as_float) and the true
     marker pixel positions (7, 2); without `markers`, the scene behind them (for their
     Cramér-Rao bound)."""
@@ -124,7 +125,9 @@ def render(fitter: ShapeFitter, cam: SceneCamera, style: SceneStyle, a_left: flo
     img = cv2.resize(img, (cam.width, cam.height), interpolation=cv2.INTER_AREA)
     # markers: discs composited with their exact pixel coverage, so that the truth (the
     # projection of each marker's centre) holds to rounding, not to the supersampling
-    truth = cam.project(fitter.body_points_mm(a_left, a_right) + [foot_x_mm, 0.0])
+    if body_points_mm is None:  # the reference positions (a live scene passes its own)
+        body_points_mm = fitter.body_points_mm(a_left, a_right)
+    truth = cam.project(body_points_mm + [foot_x_mm, 0.0])
     if markers:
         r = style.marker_radius_mm * scale_px / ss
         for x, y in truth:

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-import cv2
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
@@ -133,15 +132,7 @@ class Tracker:
 
     def _predicted_px(self, fit: FitResult) -> np.ndarray:
         """Marker pixels predicted by a fit (plane mm -> distorted px)."""
-        assert self.cal.plane_homography is not None  # the tracker needs a plane mapping
-        h_inv = np.linalg.inv(self.cal.plane_homography)
-        und = cv2.perspectiveTransform(fit.predicted_mm.reshape(-1, 1, 2), h_inv).reshape(-1, 2)
-        k, d = self.cal.camera_matrix, self.cal.dist_coeffs.ravel()
-        norm = (und - k[:2, 2]) / [k[0, 0], k[1, 1]]
-        obj = np.column_stack([norm, np.ones(len(norm))])
-        pts, _ = cv2.projectPoints(obj, np.zeros(3), np.zeros(3), k, d)
-        return pts.reshape(-1, 2)
-
+        return self.cal.plane_mm_to_pixels(fit.predicted_mm)
 
 def led_edges(t_s: np.ndarray, level: np.ndarray, threshold: float) -> list[tuple[float, int]]:
     """(time, new state) of each LED edge, timed between frames by linear interpolation of the

@@ -13,10 +13,21 @@ import sys
 
 from .. import __version__
 from ..errors import InchwormError
-from . import bench, board, calibrate_camera, markers, shape, simulate, synth, track
+from . import (
+    bench,
+    board,
+    calibrate_camera,
+    markers,
+    replay,
+    run,
+    shape,
+    simulate,
+    synth,
+    track,
+)
 from ._common import Output, Parser
 
-COMMANDS = (shape, simulate, board, calibrate_camera, markers, synth, track, bench)
+COMMANDS = (run, replay, shape, simulate, board, calibrate_camera, markers, synth, track, bench)
 
 
 def build_parser() -> Parser:

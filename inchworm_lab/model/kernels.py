@@ -605,6 +605,20 @@ def surrogate_many(S, al, ar, deriv):
     return out
 
 
+@njit(cache=True)
+def surrogate_batch(S, al, ar, deriv, m):
+    """A few points of a surrogate with m outputs: (first infeasible index or -1, values
+    (N, 3m): values, d/dA_L, d/dA_R). For small batches, where the vectorised evaluation's
+    grouping by patch costs more than the arithmetic."""
+    out = np.empty((al.size, 3 * m))
+    w = surrogate_work(S)
+    for k in range(al.size):
+        if not surrogate_feasible(S, al[k], ar[k]):
+            return k, out
+        surrogate_point(S, al[k], ar[k], deriv, m, out[k], w)
+    return -1, out
+
+
 # -- shape-space fields along gait legs (locomotion.py) --------------------------------------
 @njit(cache=True, inline="always")
 def _shape_at(S, k, a0l, a0r, dal, dar, s, deriv, n_out, sur, w, buf, row, track_m):
@@ -908,6 +922,16 @@ def marker_fit(S, meas, seen, p, max_iter, model, jtj):
     for _ in range(max_iter):
         a = jac.T @ jac
         g = jac.T @ res
+        for i in range(2):
+            # A >= 0: an amplitude at its bound that the gradient pushes below it stays
+            # there (projected step; without this, steps clamped at A = 0 are rejected until
+            # max_iter and a relaxed body falls back to the slow bounded solver)
+            if p[i] <= 0.0 and g[i] > 0.0:
+                for j in range(5):
+                    a[i, j] = 0.0
+                    a[j, i] = 0.0
+                a[i, i] = 1.0
+                g[i] = 0.0
         for i in range(5):
             a[i, i] += lam * (a[i, i] + 1e-12)
         step = np.linalg.solve(a, -g)

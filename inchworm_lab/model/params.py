@@ -137,10 +137,20 @@ class RobotParams:
     def from_toml(cls, path: str | Path) -> RobotParams:
         path = Path(path)
         try:
-            data = tomllib.loads(path.read_text(encoding="utf-8"))
+            text = path.read_text(encoding="utf-8")
         except FileNotFoundError:
             raise ParameterError(f"calibration file not found: {path}") from None
-        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ParameterError(f"{path}: cannot read the calibration: {exc}") from None
+        return cls.from_toml_text(text, str(path))
+
+    @classmethod
+    def from_toml_text(cls, text: str, path: str = "<text>") -> RobotParams:
+        """From a calibration's TOML text (as a session file keeps it); `path` names it in
+        error messages."""
+        try:
+            data = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as exc:
             raise ParameterError(f"{path} is not valid TOML: {exc}") from None
         table = data.get("robot")
         if not isinstance(table, dict):

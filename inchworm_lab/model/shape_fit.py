@@ -173,6 +173,18 @@ class ShapeFitter:
         renders; the fit uses their certified surrogate, `model_mm`)."""
         return marker_body_points_cm(self.sur, self.fractions, a_left, a_right) * 10.0
 
+    def curve_mm(self, fit: FitResult, points: int = 32) -> np.ndarray:
+        """The fitted body as a curve (points, 2) in the image plane, mm (the shape f over
+        the feet line, placed by the fitted pose); empty when the fit failed."""
+        if not fit.ok:
+            return np.empty((0, 2))
+        d = float(self.sur.delta_lambda(fit.a_left, fit.a_right))
+        sig = np.linspace(0.0, self.params.sigma_min_cm + d, points)
+        body = np.column_stack([sig, self.shape.height(sig, fit.a_left, fit.a_right, d)]) * 10
+        x0, y0, th = fit.pose
+        c, s = np.cos(th), np.sin(th)
+        return body @ np.array([[c, s], [-s, c]]) + [x0, y0]
+
     def model_mm(self, p: np.ndarray) -> np.ndarray:
         """Model marker positions (K, 2) in the image plane, mm, at p = (A_L, A_R, x0, y0,
         theta), from the marker surrogate."""

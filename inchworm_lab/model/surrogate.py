@@ -35,6 +35,8 @@ from .shape import InfeasibleActuation, ShapeModel
 log = logging.getLogger(__name__)
 
 FORMAT_VERSION = 4
+#: batches up to this size are evaluated point by point in compiled code
+SMALL_BATCH = 16
 #: outputs fitted, in order
 OUTPUTS = ("delta_lambda_cm", "com_x_cm")
 
@@ -339,6 +341,19 @@ class ShapeSurrogate:
         al, ar = al.ravel(), ar.ravel()
         if np.any(al < 0) or np.any(ar < 0) or not np.all(np.isfinite(al + ar)):
             raise InfeasibleActuation("actuation amplitudes must be finite and >= 0")
+        m = len(self.outputs)
+        if al.size <= SMALL_BATCH:
+            bad, res = kernels.surrogate_batch(self.kernel_data, np.ascontiguousarray(al),
+                                               np.ascontiguousarray(ar), gradient, m)
+            if bad >= 0:
+                self.shape.delta_lambda(al[bad], ar[bad])  # raises with the boundary named
+                raise InfeasibleActuation(f"A=({al[bad]}, {ar[bad]}) lies outside the "
+                                          "surrogate")
+            out = res[:, :m].reshape(*shape, m)
+            if not gradient:
+                return out
+            return (out, res[:, m:2 * m].reshape(out.shape),
+                    res[:, 2 * m:].reshape(out.shape))
         sq, u, th = self._coords(al, ar)
         outside = ~sq & (u > 1.0 + 1e-12)
         if np.any(outside):

@@ -1,0 +1,97 @@
+"""`inchworm-lab run`: an experiment on the simulated rig (default) or a real one."""
+
+from __future__ import annotations
+
+import shlex
+import sys
+from datetime import datetime
+from pathlib import Path
+
+from ..board.protocol import GaitCommand
+from ..camera.calibration import CameraCalibration
+from ..camera.markers import MarkerSpec
+from ..errors import UsageError
+from ..events import Sink
+from ..experiment.rig import RealRig, Rig, SceneOptions, SimulatedRig
+from ..experiment.run import RunConfig, run_experiment
+from ..paths import default_output
+from ..session.writer import SessionWriter
+from ._common import add_gait, add_output, add_robot, int_in, output_file, robot, trapezoid
+from .markers import COLOR_HELP
+from .tables import cycle_table
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "run", help="run an experiment: board, camera and model in one loop, recorded",
+        description="Run gait cycles on the board while the camera films the robot: markers "
+                    "and the shape A(t) per frame, the model's predictions beside the "
+                    "measured displacement per cycle, everything recorded to an MCAP session. "
+                    "Without --port/--camera: the built-in simulated rig (faster than real "
+                    "time). The coils are off at the end whatever happens.")
+    p.add_argument("--port", default=None, metavar="URL",
+                   help="the board: a serial port (/dev/ttyACM0, COM5) or pyserial URL "
+                        "(default: the simulated board, sim://)")
+    p.add_argument("--camera", default=None, metavar="SRC",
+                   help="a camera index (0), device path, stream URL or video file, or "
+                        "scene://?fps=30&size=640x480&noise=2 (the simulated camera; the "
+                        "default). scene:// takes f_gnd_mm, c_min_mm, mu_low_scale, "
+                        "mu_high_scale: the hidden twin's contact and friction")
+    p.add_argument("--camera-calibration", type=Path, default=None, metavar="TOML",
+                   help="the camera's calibration with a plane mapping (required with a "
+                        "real camera; the simulated one brings its own)")
+    p.add_argument("--cycles", type=int_in(1, 10000), default=2, help="gait cycles (default 2)")
+    p.add_argument("--duty", type=int_in(0, 1000), default=750, metavar="PERMILLE",
+                   help="PWM duty at full actuation (default 750)")
+    add_gait(p, amplitude=False)
+    p.add_argument("--markers", type=int_in(3, 64), default=7, help="markers on the body")
+    p.add_argument("--color", default="bright:160", help="marker colour: " + COLOR_HELP)
+    p.add_argument("--max-area", type=int_in(1, 10**7), default=4000,
+                   help="largest marker blob, px")
+    p.add_argument("--out", type=output_file, default=None, metavar="MCAP",
+                   help="the session file (default: sessions/run-DATE.mcap in the working "
+                        "folder)")
+    p.add_argument("--view", action="store_true", help="show the run live in a rerun viewer")
+    p.add_argument("--serve", action="store_true",
+                   help="serve rerun's web viewer (a lab PC without a display)")
+    p.add_argument("--rrd", type=output_file, default=None, metavar="RRD",
+                   help="also save a rerun recording")
+    add_robot(p)
+    add_output(p)
+    p.set_defaults(func=run)
+
+
+def run(args, out) -> int:
+    params = robot(args)
+    simulated_board = args.port is None or args.port.startswith("sim://")
+    camera = args.camera or "scene://"
+    gait = GaitCommand.from_trapezoid(trapezoid(args), args.duty)
+    spec = MarkerSpec.parse(args.color, count=args.markers, max_area_px=args.max_area)
+    path = args.out or default_output(
+        f"sessions/run-{datetime.now().strftime('%Y%m%d-%H%M%S')}.mcap")
+    rig: Rig
+    if camera.startswith("scene://"):
+        if not simulated_board:
+            raise UsageError("the simulated camera films the simulated board only: give "
+                             "--camera for a real board")
+        rig = SimulatedRig(params, SceneOptions.parse(camera), args.port or "sim://")
+    else:
+        if args.camera_calibration is None:
+            raise UsageError("a real camera needs --camera-calibration (calibrate-camera "
+                             "with --plane-view writes one)")
+        cal = CameraCalibration.from_toml(args.camera_calibration)
+        rig = RealRig(args.port or "sim://", camera, cal, grey=spec.brightness is not None)
+    sinks: list[Sink] = [SessionWriter(path)]
+    if args.view or args.serve or args.rrd:
+        from ..view.rerun_view import RerunView
+        sinks.append(RerunView.open(spawn=args.view, serve=args.serve, rrd=args.rrd))
+    cfg = RunConfig(gait, args.cycles, spec, args.markers,
+                    origin="inchworm-lab " + shlex.join(sys.argv[1:]))
+    try:
+        res = run_experiment(rig, params, cfg, sinks, path, out.progress)
+    finally:
+        rig.close()
+    out.emit(res, cycle_table(res) + f"\nsession: {path}")
+    if res.exit_status == "interrupted":
+        return 130
+    return 0 if res.ok else 2

@@ -1,0 +1,33 @@
+"""Text tables shared by `run` and `replay`."""
+
+from __future__ import annotations
+
+import math
+
+
+def _mm(v: float) -> str:
+    return "-" if not math.isfinite(v) else f"{v:8.3f}"
+
+
+def cycle_table(res) -> str:
+    """The per-cycle table: measured, both predictions, differences (mm and % of L)."""
+    body = res.body_length_mm
+    head = (f"{'cycle':>5} {'measured':>9} {'command':>9} {'meas. A':>9} {'Δ cmd':>8} "
+            f"{'Δ meas.A':>8} {'%L':>6}" + (f" {'twin':>8}" if res.simulated else ""))
+    lines = ["displacement per cycle, mm (predictions by the quasi-static model from the "
+             "commanded gait and from the measured A(t))", head]
+    for c in res.cycles:
+        d1 = c.measured_mm - c.predicted_open_loop_mm
+        d2 = c.measured_mm - c.predicted_measured_a_mm
+        pct = 100 * c.measured_mm / body if math.isfinite(c.measured_mm) else float("nan")
+        lines.append(f"{c.cycle:>5} {_mm(c.measured_mm):>9} {_mm(c.predicted_open_loop_mm):>9} "
+                     f"{_mm(c.predicted_measured_a_mm):>9} {_mm(d1):>8} {_mm(d2):>8} "
+                     f"{'-' if not math.isfinite(pct) else f'{pct:6.2f}':>6}"
+                     + (f" {_mm(c.twin_mm):>8}" if res.simulated else "")
+                     + ("" if c.complete else "  (partial)"))
+    if not res.cycles:
+        lines.append("  (no complete cycle)")
+    lines.append(f"{res.frames} frames ({res.frames_dropped} dropped, {res.fits_failed} fits "
+                 f"failed) over {res.session_s:.1f} s in {res.wall_s:.1f} s; exit status "
+                 f"{res.exit_status}" + (f": {res.message}" if res.message else ""))
+    return "\n".join(lines)

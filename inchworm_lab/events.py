@@ -1,0 +1,131 @@
+"""An experiment as a stream of typed documents (after bluesky's RunEngine).
+
+A run emits these events to any number of sinks (the MCAP recorder, the rerun view, the
+progress line, the per-cycle table, a list in a test); a replay reads the same events back
+from the file and feeds the same sinks. Times are integer nanoseconds on the host's clock
+(capture time for frames); board times stay beside them in board µs, never mixed.
+
+    SessionStart  metadata: calibrations, gait, versions, host, rig
+    Frame         a camera frame (encoded bytes), its markers and the A(t) fit
+    Telemetry     the board's periodic state (duty, LEDs, cycle, faults)
+    LedEdge       an LED switching on the board (the sync marks)
+    Command       a command the host sent the board
+    TwinState     the simulated rig's truth (simulated runs only)
+    CycleSummary  one gait cycle: measured displacement beside both predictions
+    SessionStop   how the run ended (exit status and message)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+#: topics, one per event type (the MCAP channel names)
+TOPICS = {
+    "Frame": "/camera/image",
+    "Telemetry": "/board/telemetry",
+    "LedEdge": "/board/led_edge",
+    "Command": "/board/command",
+    "TwinState": "/twin",
+    "CycleSummary": "/cycle",
+}
+
+
+@dataclass(frozen=True)
+class SessionStart:
+    t_ns: int
+    metadata: dict[str, str]            # every value a string (MCAP metadata records)
+
+
+@dataclass(frozen=True)
+class Frame:
+    t_ns: int                           # capture time
+    index: int
+    width: int
+    height: int
+    image_format: str                   # "jpeg" or "png"
+    data: bytes = field(repr=False)     # the encoded image, as recorded
+    markers_px: np.ndarray = field(repr=False)      # (K, 2), NaN where not seen
+    curve_px: np.ndarray = field(repr=False)        # (M, 2) the fitted body, empty if no fit
+    fit_ok: bool = False
+    a_left: float = float("nan")
+    a_right: float = float("nan")
+    sigma_a_left: float = float("nan")
+    sigma_a_right: float = float("nan")
+    foot_x_mm: float = float("nan")     # the left foot in the locomotion plane
+    foot_y_mm: float = float("nan")
+    theta_rad: float = float("nan")
+    residual_rms_mm: float = float("nan")
+    markers_seen: int = 0
+    dropped_before: int = 0             # frames the pipeline dropped just before this one
+    publish_ns: int = 0                 # wall clock when the event was made (for recovery)
+
+
+@dataclass(frozen=True)
+class Telemetry:
+    t_ns: int
+    board_us: int
+    cycle: int
+    phase_ms: int
+    duty_left: int
+    duty_right: int
+    leds: int
+    faults: int
+
+
+@dataclass(frozen=True)
+class LedEdge:
+    t_ns: int
+    board_us: int
+    led: int                            # 0 left, 1 right
+    level: int
+
+
+@dataclass(frozen=True)
+class Command:
+    t_ns: int
+    name: str
+    args: dict[str, Any]
+
+
+@dataclass(frozen=True)
+class TwinState:
+    t_ns: int
+    a_left: float
+    a_right: float
+    foot_x_mm: float
+
+
+@dataclass(frozen=True)
+class CycleSummary:
+    t_ns: int                           # when the cycle ended
+    cycle: int                          # from 1
+    start_ns: int
+    end_ns: int
+    measured_mm: float                  # foot displacement the camera measured
+    predicted_open_loop_mm: float       # the model from the commanded gait, before the run
+    predicted_measured_a_mm: float      # the model driven by the measured A(t)
+    twin_mm: float = float("nan")       # the simulated rig's truth (NaN on a real rig)
+    complete: bool = True               # False: the run ended inside this cycle
+
+
+@dataclass(frozen=True)
+class SessionStop:
+    t_ns: int
+    exit_status: str                    # "ok", "interrupted", "error"
+    message: str = ""
+
+
+Event = SessionStart | Frame | Telemetry | LedEdge | Command | TwinState | CycleSummary | \
+    SessionStop
+
+
+class Sink(Protocol):
+    """Receives every event of a run (or a replay), in time order of emission."""
+
+    def handle(self, event: Event) -> None: ...
+
+    def close(self) -> None:
+        """The stream is over (called once, from a finally)."""

@@ -1,0 +1,286 @@
+"""One experiment: the gait on the board, every frame tracked and fitted, the model alongside,
+every event to the sinks (session file, view, ...), and a per-cycle table at the end.
+
+    result = run_experiment(rig, robot, RunConfig(gait, cycles=3), sinks=[writer, view])
+
+Whatever ends the run (the last cycle, Ctrl-C, an unplugged board, a dead camera, a bug), a
+`finally` switches the coils off and waits for the board to confirm, writes the partial cycle
+and the exit status, and closes every sink (the session file is finalised).
+"""
+
+from __future__ import annotations
+
+import json
+import platform
+import queue
+import socket
+import time
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+
+import cv2
+import numpy as np
+import tomli_w
+
+from .. import __version__
+from .. import events as ev
+from ..board.driver import BoardError, LedEdge, Telemetry
+from ..board.protocol import GaitCommand
+from ..camera.markers import MarkerSpec
+from ..camera.track import TrackConfig, Tracker
+from ..errors import InchwormError
+from ..jsonable import jsonable
+from ..model.locomotion import Locomotion
+from ..model.params import RobotParams
+from ..model.shape_fit import ShapeFitter
+from ..model.surrogate import load_surrogate
+from ..progress import SILENT, Progress
+from .cycles import CycleBook
+from .predict import open_loop_per_cycle
+from .rig import Rig
+
+
+class RunError(InchwormError):
+    """An experiment that could not go on (the message says why)."""
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    gait: GaitCommand = field(default_factory=GaitCommand)
+    cycles: int = 2
+    spec: MarkerSpec = field(default_factory=lambda: MarkerSpec(brightness=160,
+                                                                max_area_px=4000))
+    n_markers: int = 7
+    #: frames recorded after the last cycle ends
+    settle_s: float = 0.5
+    duty_cap_permille: int = 800
+    #: the command line or caller, recorded in the session
+    origin: str = ""
+
+
+@dataclass(frozen=True)
+class RunResult:
+    exit_status: str                    # "ok", "interrupted" or "error"
+    message: str
+    session: Path | None
+    simulated: bool
+    cycles: list[ev.CycleSummary]
+    predicted_open_loop_mm: list[float]
+    frames: int
+    frames_dropped: int
+    fits_failed: int
+    markers_missing: int
+    session_s: float                    # session (rig) time covered
+    wall_s: float
+    body_length_mm: float
+    coils_off_confirmed: bool
+    #: simulated rigs: the twin's hidden parameters and how the fit compares with its truth
+    twin: dict | None = None
+
+    @property
+    def ok(self) -> bool:
+        return self.exit_status == "ok"
+
+
+def _metadata(rig: Rig, robot: RobotParams, cfg: RunConfig, start_ns: int) -> dict[str, str]:
+    meta = {
+        "software": f"inchworm-lab {__version__}", "host": socket.gethostname(),
+        "platform": platform.platform(), "start_ns": str(start_ns),
+        "start_time": datetime.fromtimestamp(start_ns / 1e9, UTC).isoformat(),
+        "rig": "simulated" if rig.simulated else "real",
+        "robot_calibration_toml": tomli_w.dumps({"robot": robot.as_dict()}),
+        "camera_calibration_json": json.dumps(jsonable(rig.calibration.as_dict())),
+        "gait_json": json.dumps(asdict(cfg.gait)), "cycles": str(cfg.cycles),
+        "markers": str(cfg.n_markers), "marker_spec_json": json.dumps(jsonable(asdict(cfg.spec))),
+        "board_json": json.dumps(jsonable(rig.board.info)), "origin": cfg.origin,
+        "leds_px_json": json.dumps(jsonable(rig.leds_px)),
+    }
+    if rig.simulated:
+        meta["scene_json"] = json.dumps(asdict(rig.scene))  # type: ignore[attr-defined]
+        meta["twin_calibration_toml"] = tomli_w.dumps(
+            {"robot": rig.hidden.as_dict()})  # type: ignore[attr-defined]
+    return meta
+
+
+def run_experiment(rig: Rig, robot: RobotParams, cfg: RunConfig, sinks: Sequence[ev.Sink],
+                   session: Path | None = None, progress: Progress = SILENT) -> RunResult:
+    """Run `cfg.cycles` cycles of `cfg.gait` on `rig`; every event goes to `sinks`, which are
+    closed at the end. Returns the result whatever ended the run (a bug is re-raised after
+    the coils are off and the sinks closed)."""
+    if not 1 <= cfg.cycles <= 10000:
+        raise RunError(f"cycles must be 1..10000, got {cfg.cycles}")
+    wall0 = time.monotonic()
+    board = rig.board
+    sur = load_surrogate(robot, progress=progress)
+    loc = Locomotion(robot, sur)
+    fitter = ShapeFitter(sur, np.linspace(0.0, 1.0, cfg.n_markers))
+    fitter.prepare(progress)
+    tracker = Tracker(fitter, rig.calibration, TrackConfig(cfg.spec, n_markers=cfg.n_markers,
+                                                           leds_px=tuple(rig.leds_px)))
+    open_loop = open_loop_per_cycle(loc, cfg.gait, cfg.cycles, cfg.duty_cap_permille)
+    twin = getattr(rig, "twin", None)
+    cycles = CycleBook(loc, cfg.gait, cfg.cycles, open_loop, _clock(board),
+                       None if twin is None else twin.delta)
+    inbox: queue.SimpleQueue = queue.SimpleQueue()
+    board.listeners.append(inbox.put)
+    start_ns = rig.now_ns()
+    counts = {"frames": 0, "dropped": 0, "failed": 0, "missing": 0}
+    status, message, confirmed = "ok", "", False
+    frame_ns = int(1e9 / (rig.camera.fps or 30.0))
+    end_ns: int | None = None
+    twin_err: list[tuple[float, float, float, float]] = []
+    task = progress.task("run", None, "frames")
+
+    def emit(e: ev.Event) -> None:
+        for s in sinks:
+            s.handle(e)
+
+    def command(name: str, call, **args) -> None:
+        call()
+        emit(ev.Command(rig.now_ns(), name, args))
+
+    try:
+        emit(ev.SessionStart(start_ns, _metadata(rig, robot, cfg, start_ns)))
+        command("SET_GAIT", lambda: board.set_gait(cfg.gait), **asdict(cfg.gait))
+        command("START", lambda: board.start(cfg.cycles), cycles=cfg.cycles)
+        started_ns = rig.now_ns()
+        for frame in rig.camera.frames():
+            failure = getattr(board, "failure", None)
+            if failure is not None:
+                raise failure
+            row = tracker.step(frame.image, frame.t_ns / 1e9)
+            fit = row.fit
+            jpeg = frame.jpeg if frame.jpeg is not None else _encode(frame.image)
+            curve = rig.calibration.plane_mm_to_pixels(fitter.curve_mm(fit)) if fit.ok else \
+                np.empty((0, 2))
+            dropped = getattr(rig.camera, "dropped", 0) - counts["dropped"]
+            counts["dropped"] += dropped
+            sa = fit.sigma_a if fit.ok else (float("nan"), float("nan"))
+            h, w = frame.image.shape[:2]
+            e = ev.Frame(frame.t_ns, frame.index, w, h, "jpeg", jpeg, row.markers_px, curve,
+                         fit.ok, fit.a_left, fit.a_right, sa[0], sa[1], fit.pose[0],
+                         fit.pose[1], fit.pose[2], fit.residual_rms_mm, fit.n_markers, dropped,
+                         time.time_ns())
+            emit(e)
+            cycles.frame(e)
+            counts["frames"] += 1
+            counts["failed"] += not fit.ok
+            counts["missing"] += int(row.missing.sum())
+            while True:
+                try:
+                    item = inbox.get_nowait()
+                except queue.Empty:
+                    break
+                if isinstance(item, Telemetry):
+                    emit(ev.Telemetry(item.host_ns, item.board_us, item.cycle, item.phase_ms,
+                                      item.duty_left, item.duty_right, item.leds, item.faults))
+                elif isinstance(item, LedEdge):
+                    emit(ev.LedEdge(item.host_ns, item.board_us, item.led, item.level))
+                    cycles.edge(item.board_us, item.led, item.level)
+            if rig.simulated:
+                t_ns, al, ar, foot = rig.truth[-1]  # type: ignore[attr-defined]
+                emit(ev.TwinState(t_ns, al, ar, foot))
+                if fit.ok:
+                    twin_err.append((fit.a_left - al, fit.a_right - ar, sa[0], sa[1]))
+            for s in cycles.ready(frame_ns):
+                emit(s)
+            if cycles.first_us is None and frame.t_ns - started_ns > 2e9 + cfg.gait.rise_ms * 1e6:
+                raise RunError("no LED edge from the board 2 s after START: is the gait "
+                               "running? (check the board's faults with `board status`)")
+            _describe(task, cycles, cfg, fit, row, counts, wall0, board)
+            if len(cycles.done) == cfg.cycles:
+                end_ns = end_ns or frame.t_ns + int(cfg.settle_s * 1e9)
+                if frame.t_ns >= end_ns:
+                    break
+        else:
+            if len(cycles.done) < cfg.cycles:
+                raise RunError(f"the camera stopped after {counts['frames']} frames, before "
+                               f"the gait's {cfg.cycles} cycles ended")
+    except KeyboardInterrupt:
+        status, message = "interrupted", "interrupted (Ctrl-C)"
+    except (InchwormError, OSError) as exc:
+        status, message = "error", " ".join(str(exc).split())
+    except BaseException as exc:
+        status, message = "error", f"internal error: {exc!r}"
+        raise
+    finally:
+        task.close()
+        confirmed, why = _coils_off(board)
+        if not confirmed:
+            message = (message + "; " if message else "") + why
+        try:
+            partial = cycles.partial() if status != "ok" else None
+            if partial is not None:
+                emit(partial)
+            if confirmed:
+                emit(ev.Command(rig.now_ns(), "STOP", {"confirmed": True}))
+            emit(ev.SessionStop(rig.now_ns(), status, message))
+        finally:
+            for sink in sinks:
+                try:
+                    sink.close()
+                except InchwormError as exc:
+                    status = "error"
+                    message = (message + "; " if message else "") + str(exc)
+    twin = None
+    if rig.simulated:
+        twin = _twin_report(rig, twin_err)
+    return RunResult(status, message, session, rig.simulated, list(cycles.done), open_loop,
+                     counts["frames"], counts["dropped"], counts["failed"], counts["missing"],
+                     (rig.now_ns() - start_ns) / 1e9, time.monotonic() - wall0,
+                     robot.length_cm * 10.0, confirmed, twin)
+
+
+def _clock(board):
+    """Board µs -> session ns through the driver's live clock map (None until it has one)."""
+    def to_host_ns(board_us: int) -> int | None:
+        try:
+            return board.clock.to_host_ns(board_us)
+        except BoardError:
+            return None
+    return to_host_ns
+
+
+def _encode(image: np.ndarray) -> bytes:
+    ok, buf = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, 90])
+    if not ok:
+        raise RunError("JPEG encoding of a frame failed")
+    return buf.tobytes()
+
+
+def _coils_off(board) -> tuple[bool, str]:
+    """STOP: the board's ACK confirms that it switched both outputs off."""
+    try:
+        board.stop()
+        return True, ""
+    except BoardError as exc:
+        return False, (f"coils-off not confirmed ({exc}); the board's heartbeat timeout "
+                       "switches them off within 250 ms")
+
+
+def _describe(task, cycles: CycleBook, cfg: RunConfig, fit, row, counts, wall0, board) -> None:
+    if counts["frames"] % 5:
+        return
+    tel = board.telemetry[-1] if board.telemetry else None
+    c = min((tel.cycle if tel else 0) + 1, cfg.cycles)
+    fps = counts["frames"] / max(time.monotonic() - wall0, 1e-9)
+    disp = (cycles.foot[-1] - cycles.foot[0]) if cycles.foot else 0.0
+    task.advance(5)
+    task.describe(f"cycle {c}/{cfg.cycles} | {fps:.0f} fps | markers "
+                  f"{int((~row.missing).sum())}/{cfg.n_markers} | A=({fit.a_left:.2f}, "
+                  f"{fit.a_right:.2f}) | x {disp:+.2f} mm")
+
+
+def _twin_report(rig, errs) -> dict:
+    e = np.array(errs).reshape(-1, 4)
+    d = {"hidden_calibration": rig.hidden.as_dict(), "scene": asdict(rig.scene)}
+    if len(e):
+        d["a_rms_error"] = [float(np.sqrt(np.mean(e[:, 0] ** 2))),
+                            float(np.sqrt(np.mean(e[:, 1] ** 2)))]
+        d["a_within_2_sigma"] = [float(np.mean(np.abs(e[:, 0]) <= 2 * e[:, 2])),
+                                 float(np.mean(np.abs(e[:, 1]) <= 2 * e[:, 3]))]
+        d["a_error_over_sigma_rms"] = [float(np.sqrt(np.mean((e[:, 0] / e[:, 2]) ** 2))),
+                                       float(np.sqrt(np.mean((e[:, 1] / e[:, 3]) ** 2)))]
+    return d
