@@ -221,6 +221,8 @@ class _SceneSource:
                 raise SourceError("scene://: JPEG encoding failed")
             # what an MJPEG webcam delivers: the JPEG, and the frame decoded from it
             decoded = cv2.imdecode(jpeg, cv2.IMREAD_GRAYSCALE)
+            if decoded is None:
+                raise SourceError("scene://: JPEG decoding failed")
             yield Frame(i, self.rig.now_ns(), decoded, jpeg.tobytes())
             i += 1
 
