@@ -8,6 +8,7 @@ its position is then predicted from the shape fit and flagged as predicted.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -47,6 +48,7 @@ class Tracker:
         self.last_fit: FitResult | None = None
         self._radius_px = 0.0  # the markers' radius from their last detected areas
         self._led_boxes: list = []
+        self.timings = (0.0, 0.0)
 
     def _leds(self, frame: np.ndarray) -> np.ndarray:
         """Mean brightness in each LED disc (from the disc's bounding box only)."""
@@ -86,6 +88,7 @@ class Tracker:
 
     def step(self, frame: np.ndarray, t_s: float) -> FrameResult:
         k = self.cfg.n_markers
+        t0 = time.perf_counter()
         levels = self._leds(frame)
         px, det = self._detect(frame)
         notes = []
@@ -121,7 +124,10 @@ class Tracker:
         mm = np.full((k, 2), np.nan)
         if np.any(~missing):
             mm[~missing] = self.cal.pixels_to_plane_mm(px[~missing])
+        t1 = time.perf_counter()
         fit = self.fitter.fit(mm, guess=self.last_fit)
+        #: seconds the last step spent detecting (with identity and px -> mm) and fitting
+        self.timings = (t1 - t0, time.perf_counter() - t1)
         if fit.ok:
             self.last_fit = fit
             if np.all(~missing):

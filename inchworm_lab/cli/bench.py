@@ -12,7 +12,9 @@ def register(sub) -> None:
     p = sub.add_parser("bench", help="speed against error benchmarks",
                        description="Benchmarks that print speed and error side by side. "
                                    "Run with OMP_NUM_THREADS=1 for one-core numbers.")
-    p.add_argument("target", choices=("model", "track"), help="what to benchmark")
+    p.add_argument("target", choices=("model", "track", "run"),
+                   help="model: the shape and locomotion computations; track: markers and "
+                        "the A(t) fit; run: the live pipeline's budget per frame")
     p.add_argument("--quick", action="store_true", help="fewer repetitions (for CI)")
     add_robot(p)
     add_output(p)
@@ -20,10 +22,15 @@ def register(sub) -> None:
 
 
 def run(args, out) -> int:
+    if args.target in ("track", "run") and args.robot_calibration is not None:
+        raise UsageError(f"bench {args.target} renders the paper's robot; "
+                         "--robot-calibration applies to bench model only")
+    if args.target == "run":
+        from ..bench.run import realtime_rows, stage_rows
+        stages, live = stage_rows(args.quick), realtime_rows(args.quick)
+        out.emit({"stages": stages, "realtime": live}, _run_text(stages, live))
+        return 0
     if args.target == "track":
-        if args.robot_calibration is not None:
-            raise UsageError("bench track renders the paper's robot; --robot-calibration "
-                             "applies to bench model only")
         from ..bench.track import decode_vs_track, track_rows
         rows, dec = track_rows(args.quick), decode_vs_track(args.quick)
         out.emit({"rows": rows, "decode_vs_track": dec}, _track_text(rows, dec))
@@ -68,4 +75,25 @@ def _track_text(rows: list[dict], dec: dict) -> str:
         lines.append(f"offline track of a 1080p MJPG video: {dec['track_fps']:.1f} fps against a "
                      f"bare decode rate of {dec['decode_fps']:.1f} fps ({100 * dec['ratio']:.0f}%),"
                      f" {dec['fits_ok']}/{dec['frames']} fits ok")
+    return "\n".join(lines)
+
+
+def _run_text(stages: list[dict], live: list[dict]) -> str:
+    names = list(stages[0]["stages_ms"])
+    lines = ["per-frame cost (ms), one core" + "".join(f" | {r['size']} @ {r['target_fps']:g} fps"
+                                                     for r in stages)]
+    for n in names:
+        lines.append(f"  {n:<28}" + "".join(f" | {r['stages_ms'][n]:>18.3f}" for r in stages))
+    lines.append(f"  {'host total (decode..log)':<28}" + "".join(
+        f" | {r['host_ms_per_frame']:>18.3f}" for r in stages))
+    lines.append(f"  {'frame interval':<28}" + "".join(f" | {r['budget_ms']:>18.3f}"
+                                                       for r in stages))
+    lines.append(f"  {'headroom':<28}" + "".join(f" | {r['headroom']:>17.1f}x" for r in stages))
+    lines.append(f"  {'A fit RMS error vs truth':<28}" + "".join(
+        f" | {r['a_rms_error']:>18.2e}" for r in stages))
+    lines.append("real time (a video at its own rate, capture thread, sim:// board):")
+    for r in live:
+        lines.append(f"  {r['size']} @ {r['video_fps']:g} fps: {r['frames']} frames processed, "
+                     f"{r['dropped']} dropped, {r['fits_failed']} fits failed, "
+                     f"{r['processed_fps']:.1f} fps, exit {r['exit_status']}")
     return "\n".join(lines)

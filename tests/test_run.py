@@ -1,0 +1,267 @@
+"""Experiments end to end: the simulated rig against its hidden twin, the session file (MCAP,
+read by rerun's own tools), replay, and every way a run can end badly."""
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from inchworm_lab import events as ev
+from inchworm_lab.board.protocol import GaitCommand
+from inchworm_lab.cli import main
+from inchworm_lab.experiment.replay import replay
+from inchworm_lab.experiment.rig import RealRig, SceneOptions, SimulatedRig
+from inchworm_lab.experiment.run import RunConfig, run_experiment
+from inchworm_lab.model.params import RobotParams
+from inchworm_lab.session.reader import read_session
+from inchworm_lab.session.writer import SessionWriter
+
+# a short gait: 3.2 s cycles, each side on for 1 s (2.2 s cooling > the board's 2 s minimum)
+SHORT = GaitCommand(rise_ms=500, on_ms=1000, fall_ms=0, phase_ms=500, period_ms=3200,
+                    duty_permille=750)
+RERUN = shutil.which("rerun") or str(Path(sys.executable).parent / "rerun")
+
+
+class Collect:
+    def __init__(self, stop_after=None):
+        self.events, self.closed, self.stop_after = [], False, stop_after
+
+    def handle(self, e):
+        self.events.append(e)
+        if self.stop_after is not None and sum(isinstance(x, ev.Frame)
+                                               for x in self.events) >= self.stop_after:
+            self.stop_after = None  # once, as a user's Ctrl-C
+            raise KeyboardInterrupt
+
+    def close(self):
+        self.closed = True
+
+
+def _run(tmp_path, cycles=2, scene="scene://?fps=15", port="sim://", extra=()):
+    rig = SimulatedRig(RobotParams(), SceneOptions.parse(scene), port)
+    path = tmp_path / "session.mcap"
+    sinks = [SessionWriter(path), *extra]
+    try:
+        res = run_experiment(rig, RobotParams(), RunConfig(SHORT, cycles), sinks, path)
+    finally:
+        rig.close()
+    return res, path
+
+
+@pytest.fixture(scope="module")
+def simulated(tmp_path_factory):
+    return _run(tmp_path_factory.mktemp("run"), cycles=2)
+
+
+def test_simulated_run_measures_what_the_hidden_twin_did(simulated):
+    res, _ = simulated
+    assert res.exit_status == "ok" and res.coils_off_confirmed and res.simulated
+    assert [c.cycle for c in res.cycles] == [1, 2] and all(c.complete for c in res.cycles)
+    for c in res.cycles:
+        assert abs(c.measured_mm - c.twin_mm) < 0.2, c
+        # the model does not know the twin's friction: prediction and truth genuinely differ
+        assert abs(c.predicted_open_loop_mm - c.twin_mm) > 0.01, c
+        assert np.isfinite(c.predicted_measured_a_mm)
+    assert res.fits_failed == 0 and res.frames_dropped == 0
+    # A(t) within its stated uncertainty: ~95% inside 2 sigma for Gaussian errors
+    assert min(res.twin["a_within_2_sigma"]) > 0.85
+    assert max(res.twin["a_error_over_sigma_rms"]) < 1.5
+    assert res.twin["hidden_calibration"]["mu_low_g_per_cm_s"] != RobotParams().mu_low_g_per_cm_s
+
+
+def test_the_session_file_holds_the_whole_run(simulated):
+    res, path = simulated
+    s = read_session(path)
+    assert s.complete and s.exit_status == "ok" and s.problem is None
+    assert len(s.frames) == res.frames
+    assert [f.index for f in s.frames] == list(range(res.frames))
+    assert all(f.image_format == "jpeg" and f.data[:2] == b"\xff\xd8" for f in s.frames)
+    assert len(s.of(ev.Telemetry)) > 10 and len(s.of(ev.LedEdge)) >= 4
+    assert [c.measured_mm for c in s.cycles] == [c.measured_mm for c in res.cycles]
+    meta = s.metadata["session"]
+    assert RobotParams.from_toml_text(meta["robot_calibration_toml"]) == RobotParams()
+    assert json.loads(meta["gait_json"])["period_ms"] == 3200 and meta["rig"] == "simulated"
+    assert "twin_calibration_toml" in meta and meta["software"].startswith("inchworm-lab")
+    # log times are capture times, in order, on the session's (epoch) clock
+    t = np.array([f.t_ns for f in s.frames])
+    assert np.all(np.diff(t) > 0) and t[0] > 1.5e18
+    cmds = [c.name for c in s.of(ev.Command)]
+    assert cmds[:2] == ["SET_GAIT", "START"] and cmds[-1] == "STOP"
+
+
+@pytest.mark.skipif(not Path(RERUN).exists(), reason="the rerun CLI is not installed")
+def test_rerun_accepts_the_session_and_its_replay(simulated, tmp_path):
+    _, path = simulated
+    check = subprocess.run([RERUN, "mcap", "check", str(path)], capture_output=True,
+                           text=True, env={**os.environ, "RERUN_ANALYTICS": "0"})
+    assert check.returncode == 0, check.stderr
+    rrd = tmp_path / "converted.rrd"
+    conv = subprocess.run([RERUN, "mcap", "convert", str(path), "-o", str(rrd)],
+                          capture_output=True, text=True)
+    assert conv.returncode == 0, conv.stderr
+    printed = subprocess.run([RERUN, "rrd", "print", str(rrd)], capture_output=True, text=True)
+    images = [ln for ln in printed.stdout.splitlines() if "/camera/image" in ln
+              and "EncodedImage:blob" in ln]
+    assert images, printed.stdout[-2000:]
+    out = tmp_path / "replay.rrd"
+    assert main(["replay", str(path), "--rrd", str(out), "--quiet"]) == 0
+    verify = subprocess.run([RERUN, "rrd", "verify", str(out)], capture_output=True, text=True)
+    assert verify.returncode == 0, verify.stdout + verify.stderr
+
+
+def test_replay_retracks_and_refits_to_the_same_cycles(simulated, tmp_path, capsys):
+    res, path = simulated
+    for how in ({"retrack": True}, {"refit": True}):
+        again = replay(path, **how)
+        assert again.recomputed and len(again.cycles) == 2
+        for a, b in zip(again.cycles, res.cycles, strict=True):
+            assert a.measured_mm == pytest.approx(b.measured_mm, abs=0.02)
+            assert a.predicted_open_loop_mm == pytest.approx(b.predicted_open_loop_mm)
+            assert a.twin_mm == b.twin_mm
+    code = main(["replay", str(path), "--csv", str(tmp_path / "f.csv"), "--plot",
+                 str(tmp_path / "f.png"), "--json", "--quiet"])
+    d = json.loads(capsys.readouterr().out, parse_constant=lambda c: pytest.fail(c))
+    assert code == 0 and d["result"]["complete"] and len(d["result"]["cycles"]) == 2
+    rows = np.genfromtxt(tmp_path / "f.csv", delimiter=",", names=True)
+    assert rows.size == res.frames and (tmp_path / "f.png").stat().st_size > 20_000
+
+
+def test_a_file_cut_short_is_read_up_to_where_it_ends(simulated, tmp_path, capsys):
+    _, path = simulated
+    data = path.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: int(len(data) * 0.6)])
+    s = read_session(cut)
+    assert not s.complete and s.problem
+    n = len(s.frames)
+    assert 0 < n < len(read_session(path).frames)
+    assert [f.index for f in s.frames] == list(range(n))  # nothing before the cut is lost
+    assert main(["replay", str(cut), "--quiet"]) == 0
+    assert "cut short" in capsys.readouterr().out
+
+
+def test_kill_9_loses_at_most_the_last_second(tmp_path):
+    out = tmp_path / "killed.mcap"
+    env = {**os.environ, "INCHWORM_LAB_HOME": str(tmp_path)}
+    proc = subprocess.Popen([sys.executable, "-m", "inchworm_lab", "run", "--cycles", "100",
+                             "--out", str(out), "--quiet", "--json"], env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        deadline = time.monotonic() + 120
+        while (not out.exists() or out.stat().st_size < 1_500_000) and \
+                time.monotonic() < deadline and proc.poll() is None:
+            time.sleep(0.05)
+        time.sleep(np.random.default_rng().uniform(0.3, 1.5))
+        assert proc.poll() is None, proc.stderr.read().decode()[-2000:]
+        killed_ns = time.time_ns()
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        proc.stderr.close()
+    s = read_session(out)
+    assert not s.complete
+    frames = s.frames
+    assert [f.index for f in frames] == list(range(len(frames)))
+    # every frame made more than 1 s before the kill is in the file
+    assert frames[-1].publish_ns >= killed_ns - 1_000_000_000, (
+        (killed_ns - frames[-1].publish_ns) / 1e9)
+    assert s.metadata["session"]["rig"] == "simulated"
+
+
+def test_unplugged_board_ends_the_run_cleanly(tmp_path):
+    res, path = _run(tmp_path, cycles=3, port="sim://?unplug_at_s=4.0")
+    assert res.exit_status == "error" and "disconnected" in res.message
+    assert not res.coils_off_confirmed and "heartbeat timeout" in res.message
+    assert [c.complete for c in res.cycles] == [True, False]  # the partial cycle, flagged
+    s = read_session(path)
+    assert s.complete and s.exit_status == "error" and "disconnected" in \
+        s.metadata["session_end"]["message"]
+
+
+def test_camera_loss_ends_the_run_with_the_coils_off(tmp_path):
+    res, path = _run(tmp_path, cycles=3, scene="scene://?fps=15&lose_at_s=2.5")
+    assert res.exit_status == "error" and "camera loss" in res.message
+    assert res.coils_off_confirmed
+    s = read_session(path)
+    assert s.complete and s.exit_status == "error"
+    assert s.of(ev.Command)[-1].name == "STOP"
+
+
+def test_ctrl_c_ends_the_run_with_the_coils_off(tmp_path):
+    collect = Collect(stop_after=20)
+    res, path = _run(tmp_path, cycles=3, extra=(collect,))
+    assert res.exit_status == "interrupted" and res.coils_off_confirmed and collect.closed
+    assert read_session(path).exit_status == "interrupted"
+
+
+def test_run_command_json_and_bad_rigs(tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("INCHWORM_LAB_HOME", str(tmp_path))
+    code = main(["run", "--cycles", "1", "--camera", "scene://?fps=10", "--period", "3.2",
+                 "--rise-time", "0.5", "--actuation-time", "1", "--phase-shift", "0.5",
+                 "--json", "--quiet"])
+    d = json.loads(capsys.readouterr().out, parse_constant=lambda c: pytest.fail(c))
+    assert code == 0 and d["exit_status"] == "ok" and len(d["cycles"]) == 1
+    assert Path(d["session"]).parent == tmp_path / "sessions"
+    assert main(["run", "--camera", "0"]) == 2
+    assert "needs --camera-calibration" in capsys.readouterr().err
+    assert main(["run", "--port", "/dev/ttyACM7"]) == 2
+    assert "films the simulated board only" in capsys.readouterr().err
+    assert main(["run", "--camera", "scene://?fps=-3"]) == 2
+    assert "fps" in capsys.readouterr().err
+
+
+def _video_of(session_path: Path, out: Path, fps: float) -> Path:
+    s = read_session(session_path)
+    first = cv2.imdecode(np.frombuffer(s.frames[0].data, np.uint8), cv2.IMREAD_GRAYSCALE)
+    w = cv2.VideoWriter(str(out), cv2.VideoWriter.fourcc(*"MJPG"), fps,
+                        (first.shape[1], first.shape[0]), False)
+    for f in s.frames:
+        w.write(cv2.imdecode(np.frombuffer(f.data, np.uint8), cv2.IMREAD_GRAYSCALE))
+    w.release()
+    return out
+
+
+@pytest.mark.parametrize("board", ["sim://", "fil"])
+def test_a_video_stands_in_for_a_camera_in_real_time(simulated, tmp_path, request, board):
+    """The real-time path (capture thread, queue, drops) with a video played at its own rate
+    and a board on the host clock (the simulated one, or the firmware-in-the-loop pty)."""
+    if board == "fil":
+        board = request.getfixturevalue("fil_port")
+    _, path = simulated
+    video = _video_of(path, tmp_path / "v.avi", 15.0)
+    cal = SceneOptions().camera().calibration()
+    rig = RealRig(board, str(video), cal)
+    out = tmp_path / "rt.mcap"
+    t0 = time.monotonic()
+    try:
+        res = run_experiment(rig, RobotParams(), RunConfig(SHORT, 1), [SessionWriter(out)], out)
+    finally:
+        rig.close()
+    wall = time.monotonic() - t0
+    assert res.exit_status == "ok", res.message
+    assert res.coils_off_confirmed and not res.simulated
+    assert wall >= 3.2  # real time: the gait's cycle, not as fast as the frames decode
+    assert res.frames + res.frames_dropped >= 3.2 * 15 * 0.9
+    s = read_session(out)
+    assert s.complete and len(s.frames) == res.frames and s.metadata["session"]["rig"] == "real"
+
+
+def test_bench_run_reports_every_stage_and_the_real_time_path(capsys):
+    """Structure and accuracy only: speed is the benchmark's to report, not a test's."""
+    assert main(["bench", "run", "--quick", "--json", "--quiet"]) == 0
+    d = json.loads(capsys.readouterr().out, parse_constant=lambda c: pytest.fail(c))
+    for r in d["stages"]:
+        assert {"decode", "detect", "fit", "model", "log: session file"} <= set(r["stages_ms"])
+        assert r["fits_ok"] == r["frames"] and r["a_rms_error"] < 2e-3
+    assert [r["exit_status"] for r in d["realtime"]] == ["ok", "ok"]
+    assert all(r["fits_failed"] == 0 for r in d["realtime"])
