@@ -265,3 +265,18 @@ def test_bench_run_reports_every_stage_and_the_real_time_path(capsys):
         assert r["fits_ok"] == r["frames"] and r["a_rms_error"] < 2e-3
     assert [r["exit_status"] for r in d["realtime"]] == ["ok", "ok"]
     assert all(r["fits_failed"] == 0 for r in d["realtime"])
+
+
+SAMPLE = Path(__file__).resolve().parents[1] / "recordings" / "sample-simulated.mcap"
+
+
+def test_the_committed_sample_session_replays(tmp_path, capsys):
+    """A session recorded by an earlier build: read, re-fitted, plotted."""
+    s = read_session(SAMPLE)
+    assert s.complete and s.exit_status == "ok" and len(s.cycles) == 1
+    c = s.cycles[0]
+    assert abs(c.measured_mm - c.twin_mm) < 0.2
+    again = replay(SAMPLE, refit=True)
+    assert again.cycles[0].measured_mm == pytest.approx(c.measured_mm, abs=0.02)
+    assert main(["replay", str(SAMPLE), "--plot", str(tmp_path / "s.png"), "--quiet"]) == 0
+    assert "complete" in capsys.readouterr().out
