@@ -15,7 +15,7 @@ class _Bar:
         self.bar = tqdm(total=total, desc=label, unit=unit, file=sys.stderr, leave=False,
                         dynamic_ncols=True, mininterval=0.1 if tty else 5.0,
                         bar_format=None if total else "{desc}: {n_fmt} {unit} "
-                                                      "[{elapsed}, {rate_fmt}] {postfix}")
+                                                      "[{elapsed}, {rate_fmt}{postfix}]")
 
     def advance(self, n: int = 1) -> None:
         self.bar.update(n)
