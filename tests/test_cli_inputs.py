@@ -13,6 +13,7 @@ from inchworm_lab.cli import build_parser, main
 
 REAL = Path(__file__).resolve().parents[2] / "shared" / "data" / "real"
 VIEW = REAL / "checkerboard-640x480"
+SAMPLE = Path(__file__).resolve().parents[1] / "recordings" / "sample-simulated.mcap"
 
 
 def _strict(text: str):
@@ -44,6 +45,10 @@ def work(tmp_path_factory):
                   "--quiet"],
         "track": ["track", str(scene), "--fps", "1", "--json", "--quiet"],
         "bench": ["bench", "model", "--quick", "--json", "--quiet"],
+        "run": ["run", "--cycles", "1", "--period", "3.2", "--rise-time", "0.5",
+                "--actuation-time", "1", "--phase-shift", "0.5", "--camera", "scene://?fps=4",
+                "--out", str(root / "run.mcap"), "--json", "--quiet"],
+        "replay": ["replay", str(SAMPLE), "--json", "--quiet"],
     }
     return {"root": root, "a_file": a_file, "base": base}
 
@@ -143,12 +148,18 @@ def test_the_base_invocations_work(work, capsys):
     (["shape", "--a-left", "0", "--a-right", "0", "--robot-calibration", "{empty}"],
      "no [robot] table"),
     (["track", "{scene}", "--fps", "1", "--markers", "2"], "--markers"),
+    (["run", "--camera", "scene://?fps=4", "--camera-calibration", "{file}"],
+     "brings its own calibration"),
+    (["run", "--cycles", "1", "--camera", "scene://?fps=4", "--markers", "3", "--out",
+      "{root}/m3.mcap"], "no frame could be fitted"),
+    (["replay", "{file}"], "not a session file"),
+    (["replay", "{sample}", "--retrack", "--refit"], "not allowed with"),
 ])
 def test_the_inputs_the_architecture_issue_lists(work, capsys, argv, needle):
     empty = work["root"] / "empty.toml"
     empty.write_text("")
     names = {"file": work["a_file"], "dir": work["root"], "root": work["root"],
-             "scene": work["root"] / "scene", "empty": empty}
+             "scene": work["root"] / "scene", "empty": empty, "sample": SAMPLE}
     code, _, err = _check(capsys, [a.format(**names) for a in argv])
     assert code == 2 and needle in err, err
 

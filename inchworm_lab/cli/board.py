@@ -6,7 +6,8 @@ import statistics
 
 from ..board.driver import MAX_CYCLES, Board, GaitCommand
 from ..board.edges import write_edges
-from ._common import add_gait, add_output, float_in, int_in, output_file, trapezoid
+from ._common import add_gait, add_output, trapezoid
+from ._types import float_in, int_in, output_file
 
 
 def register(sub) -> None:

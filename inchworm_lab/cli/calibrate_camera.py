@@ -6,7 +6,8 @@ import argparse
 
 from ..camera.calibration import calibrate
 from ..paths import default_output, work_dir
-from ._common import add_output, existing_file, float_in, output_file
+from ._common import add_output
+from ._types import existing_file, float_in, output_file
 
 
 def board_size(text: str) -> tuple[int, int]:

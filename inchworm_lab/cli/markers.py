@@ -4,7 +4,8 @@ from __future__ import annotations
 
 from ..camera.markers import SUBPIXEL, MarkerSpec
 from ..studies.stills import markers_on_stills
-from ._common import add_output, int_in, output_folder
+from ._common import add_output
+from ._types import int_in, output_folder
 
 
 def add_subpixel(p) -> None:

@@ -6,7 +6,8 @@ from ..camera.markers import MarkerSpec
 from ..events import Sink
 from ..experiment.replay import replay, write_csv
 from ..view.plots import plot_session
-from ._common import add_output, add_robot, existing_file, int_in, output_file, robot
+from ._common import add_output, add_robot, robot
+from ._types import existing_file, figure_file, int_in, output_file
 from .markers import COLOR_HELP
 from .tables import cycle_table
 
@@ -32,7 +33,7 @@ def register(sub) -> None:
     p.add_argument("--max-area", type=int_in(1, 10**7), default=4000,
                    help="largest marker blob for --retrack, px")
     p.add_argument("--csv", type=output_file, default=None, help="per-frame fits as CSV")
-    p.add_argument("--plot", type=output_file, default=None, metavar="PNG",
+    p.add_argument("--plot", type=figure_file, default=None, metavar="PNG",
                    help="A(t), displacement and the per-cycle comparison (Figs. 8-9)")
     add_robot(p)
     add_output(p)

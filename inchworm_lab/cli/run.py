@@ -16,7 +16,8 @@ from ..experiment.rig import RealRig, Rig, SceneOptions, SimulatedRig
 from ..experiment.run import RunConfig, run_experiment
 from ..paths import default_output
 from ..session.writer import SessionWriter
-from ._common import add_gait, add_output, add_robot, int_in, output_file, robot, trapezoid
+from ._common import add_gait, add_output, add_robot, robot, trapezoid
+from ._types import int_in, output_file
 from .markers import COLOR_HELP
 from .tables import cycle_table
 
@@ -71,6 +72,9 @@ def run(args, out) -> int:
         f"sessions/run-{datetime.now().strftime('%Y%m%d-%H%M%S')}.mcap")
     rig: Rig
     if camera.startswith("scene://"):
+        if args.camera_calibration is not None:
+            raise UsageError("the simulated camera brings its own calibration: "
+                             "--camera-calibration is for a real camera")
         if not simulated_board:
             raise UsageError("the simulated camera films the simulated board only: give "
                              "--camera for a real board")
@@ -92,6 +96,9 @@ def run(args, out) -> int:
     finally:
         rig.close()
     out.emit(res, cycle_table(res) + f"\nsession: {path}")
+    if not res.ok:
+        print(f"inchworm-lab run: {'error' if res.exit_status == 'error' else 'stopped'}: "
+              f"{res.message} (coils off; session finalised: {path})", file=sys.stderr)
     if res.exit_status == "interrupted":
         return 130
     return 0 if res.ok else 2

@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 from ..studies.shape_report import shape_at
-from ._common import add_output, add_robot, float_in, int_in, robot
+from ._common import add_output, add_robot, robot
+from ._types import float_in, int_in
 
 
 def register(sub) -> None:

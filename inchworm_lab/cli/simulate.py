@@ -6,16 +6,8 @@ from ..jsonable import jsonable
 from ..studies.sensitivity import sensitivity_grid
 from ..studies.simulate import SOLVERS, simulate
 from ..view.plots import plot_simulation
-from ._common import (
-    add_gait,
-    add_output,
-    add_robot,
-    float_in,
-    int_in,
-    output_file,
-    robot,
-    trapezoid,
-)
+from ._common import add_gait, add_output, add_robot, robot, trapezoid
+from ._types import figure_file, float_in, int_in
 
 
 def register(sub) -> None:
@@ -32,7 +24,7 @@ def register(sub) -> None:
                         "1e-9..10); sets the surrogate resolution and the solver choice")
     p.add_argument("--rtol", type=float_in(1e-13, 1e-2), default=1e-8,
                    help="ODE relative tolerance of the dynamic model (1e-13..1e-2)")
-    p.add_argument("--plot", type=output_file, default=None, metavar="PNG",
+    p.add_argument("--plot", type=figure_file, default=None, metavar="PNG",
                    help="save A(t) and the left-foot position (like the paper's Fig. 9)")
     p.add_argument("--sensitivity", action="store_true",
                    help="displacement per cycle over a grid of the paper's unstated "

@@ -6,16 +6,8 @@ from ..camera.scene import SceneStyle
 from ..model.locomotion import Locomotion
 from ..model.surrogate import load_surrogate
 from ..studies.synth import synthesize
-from ._common import (
-    add_gait,
-    add_output,
-    add_robot,
-    float_in,
-    int_in,
-    output_folder,
-    robot,
-    trapezoid,
-)
+from ._common import add_gait, add_output, add_robot, robot, trapezoid
+from ._types import float_in, int_in, output_folder
 
 
 def register(sub) -> None:

@@ -11,7 +11,8 @@ from ..camera.markers import MarkerSpec
 from ..camera.sources import open_source
 from ..errors import UsageError
 from ..studies.track_video import require_plane, track_video, write_track_csv
-from ._common import add_output, add_robot, existing_file, float_in, int_in, output_file, robot
+from ._common import add_output, add_robot, robot
+from ._types import existing_file, float_in, int_in, output_file
 from .markers import COLOR_HELP, add_subpixel
 
 

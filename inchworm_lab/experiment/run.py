@@ -15,6 +15,7 @@ import platform
 import queue
 import socket
 import time
+from collections import Counter
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from datetime import UTC, datetime
@@ -40,6 +41,9 @@ from ..progress import SILENT, Progress
 from .cycles import CycleBook
 from .predict import open_loop_per_cycle
 from .rig import Rig
+
+#: a run in which no frame fits for this long stops (markers lost, wrong settings)
+STALL_S = 5.0
 
 
 class RunError(InchwormError):
@@ -145,7 +149,8 @@ def run_experiment(rig: Rig, robot: RobotParams, cfg: RunConfig, sinks: Sequence
         emit(ev.SessionStart(start_ns, _metadata(rig, robot, cfg, start_ns)))
         command("SET_GAIT", lambda: board.set_gait(cfg.gait), **asdict(cfg.gait))
         command("START", lambda: board.start(cfg.cycles), cycles=cfg.cycles)
-        started_ns = rig.now_ns()
+        started_ns = last_fit_ns = rig.now_ns()
+        notes: Counter[str] = Counter()
         for frame in rig.camera.frames():
             failure = getattr(board, "failure", None)
             if failure is not None:
@@ -186,9 +191,18 @@ def run_experiment(rig: Rig, robot: RobotParams, cfg: RunConfig, sinks: Sequence
                     twin_err.append((fit.a_left - al, fit.a_right - ar, sa[0], sa[1]))
             for s in cycles.ready(frame_ns):
                 emit(s)
-            if cycles.first_us is None and frame.t_ns - started_ns > 2e9 + cfg.gait.rise_ms * 1e6:
+            since = frame.t_ns - started_ns
+            if cycles.first_us is None and since > 2e9 + cfg.gait.rise_ms * 1e6:
                 raise RunError("no LED edge from the board 2 s after START: is the gait "
                                "running? (check the board's faults with `board status`)")
+            if fit.ok:
+                last_fit_ns = frame.t_ns
+            else:
+                notes.update(row.notes or [fit.reason])
+                if frame.t_ns - last_fit_ns > STALL_S * 1e9:
+                    raise RunError(f"no frame could be fitted for {STALL_S:g} s; most often: "
+                                   f"{notes.most_common(1)[0][0]} (check --markers, --color "
+                                   "and --max-area, and that the robot is in view)")
             _describe(task, cycles, cfg, fit, row, counts, wall0, board)
             if len(cycles.done) == cfg.cycles:
                 end_ns = end_ns or frame.t_ns + int(cfg.settle_s * 1e9)
