@@ -37,7 +37,7 @@ def test_run_gait_and_telemetry(board_url):
         # board time -> host time: each telemetry sample arrived no earlier than the map says
         # (lower envelope) and within a few ms of it
         for t in list(b.telemetry)[-5:]:
-            lag_ms = (t.host_ns - b.clock.to_host_ns(t.board_us)) / 1e6
+            lag_ms = (t.t_ns - b.clock.to_host_ns(t.board_us)) / 1e6
             assert -1.0 <= lag_ms <= 50.0
 
 

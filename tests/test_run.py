@@ -75,6 +75,10 @@ def test_simulated_run_measures_what_the_hidden_twin_did(simulated):
     assert min(res.twin["a_within_2_sigma"]) > 0.85
     assert max(res.twin["a_error_over_sigma_rms"]) < 1.5
     assert res.twin["hidden_calibration"]["mu_low_g_per_cm_s"] != RobotParams().mu_low_g_per_cm_s
+    # the sync LED seen by the camera against the board's edges: the scene renders the LED's
+    # state at the frame time, so the edge is placed within one frame of the board's
+    v = res.video_to_board
+    assert v is not None and v["matched_edges"] == 2 and 0 <= v["latency_ms"] <= 1000 / 15
 
 
 def test_the_session_file_holds_the_whole_run(simulated):

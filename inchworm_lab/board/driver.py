@@ -22,6 +22,7 @@ import numpy as np
 import serial
 
 from ..errors import InchwormError
+from ..events import LedEdge, Telemetry  # what arrives: stamped t_ns (host), board_us
 from ..progress import SILENT, Progress, Task
 from .protocol import (
     AckError,
@@ -50,26 +51,6 @@ def register_sim() -> None:
 
 class BoardError(InchwormError, RuntimeError):
     """Something went wrong talking to the board; the message names the port."""
-
-
-@dataclass(frozen=True)
-class Telemetry:
-    host_ns: int
-    board_us: int  # unwrapped
-    cycle: int
-    phase_ms: int
-    duty_left: int
-    duty_right: int
-    leds: int
-    faults: int
-
-
-@dataclass(frozen=True)
-class LedEdge:
-    host_ns: int
-    board_us: int
-    led: int
-    level: int
 
 
 class ClockSync:

@@ -20,6 +20,7 @@ from ._common import add_gait, add_output, add_robot, robot, trapezoid
 from ._types import int_in, output_file
 from .markers import COLOR_HELP
 from .tables import cycle_table
+from .track import led_disc
 
 
 def register(sub) -> None:
@@ -41,6 +42,10 @@ def register(sub) -> None:
     p.add_argument("--camera-calibration", type=Path, default=None, metavar="TOML",
                    help="the camera's calibration with a plane mapping (required with a "
                         "real camera; the simulated one brings its own)")
+    p.add_argument("--leds", nargs="*", type=led_disc, default=None, metavar="X,Y,R",
+                   help="a real camera's view of the sync LED discs in px, left then right: "
+                        "kept out of marker detection, and timed against the board's edges "
+                        "(the camera's latency)")
     p.add_argument("--cycles", type=int_in(1, 10000), default=2, help="gait cycles (default 2)")
     p.add_argument("--duty", type=int_in(0, 1000), default=750, metavar="PERMILLE",
                    help="PWM duty at full actuation (default 750)")
@@ -72,9 +77,9 @@ def run(args, out) -> int:
         f"sessions/run-{datetime.now().strftime('%Y%m%d-%H%M%S')}.mcap")
     rig: Rig
     if camera.startswith("scene://"):
-        if args.camera_calibration is not None:
-            raise UsageError("the simulated camera brings its own calibration: "
-                             "--camera-calibration is for a real camera")
+        if args.camera_calibration is not None or args.leds:
+            raise UsageError("the simulated camera brings its own calibration and LED "
+                             "positions: --camera-calibration and --leds are for a real camera")
         if not simulated_board:
             raise UsageError("the simulated camera films the simulated board only: give "
                              "--camera for a real board")
@@ -84,7 +89,8 @@ def run(args, out) -> int:
             raise UsageError("a real camera needs --camera-calibration (calibrate-camera "
                              "with --plane-view writes one)")
         cal = CameraCalibration.from_toml(args.camera_calibration)
-        rig = RealRig(args.port or "sim://", camera, cal, grey=spec.brightness is not None)
+        rig = RealRig(args.port or "sim://", camera, cal, grey=spec.brightness is not None,
+                      leds_px=tuple(args.leds or ()))
     sinks: list[Sink] = [SessionWriter(path)]
     if args.view or args.serve or args.rrd:
         from ..view.rerun_view import RerunView

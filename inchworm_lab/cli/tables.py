@@ -30,4 +30,8 @@ def cycle_table(res) -> str:
     lines.append(f"{res.frames} frames ({res.frames_dropped} dropped, {res.fits_failed} fits "
                  f"failed) over {res.session_s:.1f} s in {res.wall_s:.1f} s; exit status "
                  f"{res.exit_status}" + (f": {res.message}" if res.message else ""))
+    video = getattr(res, "video_to_board", None)
+    if video:
+        lines.append(f"camera against board (sync LED, {video['matched_edges']} edges): "
+                     f"latency {video['latency_ms']:.1f} ms")
     return "\n".join(lines)

@@ -234,10 +234,10 @@ class RealRig:
     """A board on a serial port and a camera, on the host clock."""
 
     simulated = False
-    leds_px: tuple = ()
 
     def __init__(self, board_url: str, camera: str, calibration: CameraCalibration,
-                 grey: bool = True, fps: float | None = None):
+                 grey: bool = True, fps: float | None = None, leds_px: tuple = ()):
+        self.leds_px = tuple(leds_px)
         self.epoch_offset_ns = time.time_ns() - time.monotonic_ns()
         self.calibration = calibration
         self.board = Board.open(board_url, clock_ns=self.now_ns)

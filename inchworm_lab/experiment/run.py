@@ -27,10 +27,11 @@ import tomli_w
 
 from .. import __version__
 from .. import events as ev
-from ..board.driver import BoardError, LedEdge, Telemetry
+from ..board.driver import BoardError
 from ..board.protocol import GaitCommand
 from ..camera.markers import MarkerSpec
-from ..camera.track import TrackConfig, Tracker
+from ..camera.sync import SyncError, match_edges
+from ..camera.track import TrackConfig, Tracker, led_edges
 from ..errors import InchwormError
 from ..jsonable import jsonable
 from ..model.locomotion import Locomotion
@@ -82,6 +83,9 @@ class RunResult:
     coils_off_confirmed: bool
     #: simulated rigs: the twin's hidden parameters and how the fit compares with its truth
     twin: dict | None = None
+    #: the camera's clock against the board's, from the sync LED seen in the frames and the
+    #: board's own edges (offset = the camera's latency), where the LED discs are known
+    video_to_board: dict | None = None
 
     @property
     def ok(self) -> bool:
@@ -135,6 +139,9 @@ def run_experiment(rig: Rig, robot: RobotParams, cfg: RunConfig, sinks: Sequence
     frame_ns = int(1e9 / (rig.camera.fps or 30.0))
     end_ns: int | None = None
     twin_err: list[tuple[float, float, float, float]] = []
+    lead = 0 if cfg.gait.direction == 1 else 1
+    led_seen: list[tuple[int, float]] = []   # (t_ns, the leading LED's level in the frame)
+    board_rising: list[int] = []             # the leading LED's rising edges, board µs
     task = progress.task("run", None, "frames")
 
     def emit(e: ev.Event) -> None:
@@ -170,6 +177,8 @@ def run_experiment(rig: Rig, robot: RobotParams, cfg: RunConfig, sinks: Sequence
                          time.time_ns())
             emit(e)
             cycles.frame(e)
+            if len(row.led_level) > lead:
+                led_seen.append((frame.t_ns, float(row.led_level[lead])))
             counts["frames"] += 1
             counts["failed"] += not fit.ok
             counts["missing"] += int(row.missing.sum())
@@ -178,12 +187,11 @@ def run_experiment(rig: Rig, robot: RobotParams, cfg: RunConfig, sinks: Sequence
                     item = inbox.get_nowait()
                 except queue.Empty:
                     break
-                if isinstance(item, Telemetry):
-                    emit(ev.Telemetry(item.host_ns, item.board_us, item.cycle, item.phase_ms,
-                                      item.duty_left, item.duty_right, item.leds, item.faults))
-                elif isinstance(item, LedEdge):
-                    emit(ev.LedEdge(item.host_ns, item.board_us, item.led, item.level))
+                emit(item)  # the driver's Telemetry and LedEdge are events already
+                if isinstance(item, ev.LedEdge):
                     cycles.edge(item.board_us, item.led, item.level)
+                    if item.led == lead and item.level == 1:
+                        board_rising.append(item.board_us)
             if rig.simulated:
                 t_ns, al, ar, foot = rig.truth[-1]  # type: ignore[attr-defined]
                 emit(ev.TwinState(t_ns, al, ar, foot))
@@ -241,10 +249,11 @@ def run_experiment(rig: Rig, robot: RobotParams, cfg: RunConfig, sinks: Sequence
     twin = None
     if rig.simulated:
         twin = _twin_report(rig, twin_err)
+    video = _video_clock(led_seen, [cycles.to_host_ns(b) for b in board_rising])
     return RunResult(status, message, session, rig.simulated, list(cycles.done), open_loop,
                      counts["frames"], counts["dropped"], counts["failed"], counts["missing"],
                      (rig.now_ns() - start_ns) / 1e9, time.monotonic() - wall0,
-                     robot.length_cm * 10.0, confirmed, twin)
+                     robot.length_cm * 10.0, confirmed, twin, video)
 
 
 def _clock(board):
@@ -285,6 +294,28 @@ def _describe(task, cycles: CycleBook, cfg: RunConfig, fit, row, counts, wall0, 
     task.describe(f"cycle {c}/{cfg.cycles} | {fps:.0f} fps | markers "
                   f"{int((~row.missing).sum())}/{cfg.n_markers} | A=({fit.a_left:.2f}, "
                   f"{fit.a_right:.2f}) | x {disp:+.2f} mm")
+
+
+def _video_clock(led_seen: list[tuple[int, float]], board_ns: list[int | None]
+                 ) -> dict | None:
+    """Video time against board time from the leading LED: its rising edges in the frames
+    (timed between frames by the disc's brightness, halfway between its dark and lit
+    levels) matched to the board's (on the session clock)."""
+    board = [b for b in board_ns if b is not None]
+    if len(led_seen) < 3 or len(board) < 2:
+        return None
+    t0 = led_seen[0][0]
+    t = np.array([(s[0] - t0) / 1e9 for s in led_seen])
+    level = np.array([s[1] for s in led_seen])
+    if np.ptp(level) < 20:  # the LED never shows: its disc is not where we look
+        return None
+    rising = [v for v, s in led_edges(t, level, 0.5 * (level.min() + level.max())) if s == 1]
+    try:
+        tm = match_edges(rising, (np.array(board, float) - t0) / 1e9)
+    except SyncError:
+        return None
+    return {"latency_ms": -tm.offset_s * 1e3, "drift_ppm": tm.drift_ppm,
+            "matched_edges": tm.matched, "residual_rms_ms": tm.residual_rms_s * 1e3}
 
 
 def _twin_report(rig, errs) -> dict:
