@@ -83,7 +83,8 @@ def run(args, out) -> int:
         if not simulated_board:
             raise UsageError("the simulated camera films the simulated board only: give "
                              "--camera for a real board")
-        rig = SimulatedRig(params, SceneOptions.parse(camera), args.port or "sim://")
+        rig = SimulatedRig(params, SceneOptions.parse(camera), args.port or "sim://",
+                           out.progress)
     else:
         if args.camera_calibration is None:
             raise UsageError("a real camera needs --camera-calibration (calibrate-camera "

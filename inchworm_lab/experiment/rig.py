@@ -32,9 +32,11 @@ from ..camera.calibration import CameraCalibration
 from ..camera.scene import SceneCamera, SceneStyle, render
 from ..camera.sources import Frame, FrameSource, SourceError, open_source
 from ..errors import UsageError
+from ..model import kernels
 from ..model.params import RobotParams
 from ..model.shape_fit import ShapeFitter
 from ..model.surrogate import load_surrogate
+from ..progress import SILENT, Progress
 from .twin import DEFAULT_HIDDEN, Twin, hidden_params
 
 
@@ -124,7 +126,7 @@ class SimulatedRig:
     simulated = True
 
     def __init__(self, robot: RobotParams, scene: SceneOptions | None = None,
-                 board_url: str = "sim://?clock=virtual"):
+                 board_url: str = "sim://?clock=virtual", progress: Progress = SILENT):
         if "clock=virtual" not in board_url:
             board_url += ("&" if "?" in board_url else "?") + "clock=virtual"
         self.robot, self.scene = robot, scene or SceneOptions()
@@ -134,7 +136,9 @@ class SimulatedRig:
         self.port = self.board.port        # the sim:// serial: its clock and SMA state
         for sma in self.port.sma:
             sma.a_sat = robot.a_max_cm
-        sur = load_surrogate(robot)
+        if not kernels.is_compiled():
+            progress.note(kernels.COMPILING_NOTE)
+        sur = load_surrogate(robot, progress=progress)
         self.hidden = hidden_params(robot, self.scene.f_gnd_mm, self.scene.c_min_mm,
                                     self.scene.mu_low_scale, self.scene.mu_high_scale)
         self.twin = Twin(self.hidden, self.scene.x_start_mm, sur)
@@ -142,6 +146,7 @@ class SimulatedRig:
         self.style = SceneStyle(noise=self.scene.noise, ss=self.scene.ss)
         self.calibration = self.cam.calibration()
         self.fitter = ShapeFitter(sur)
+        self.fitter.prepare(progress)  # the scene renders its markers from their surrogate
         scale = self.cam.focal_px / self.cam.distance_mm
         self.leds_px = tuple((*self.cam.project(np.array([xz]))[0].tolist(),
                               self.style.led_radius_mm * scale + 1.0)

@@ -34,6 +34,7 @@ from ..camera.sync import SyncError, match_edges
 from ..camera.track import TrackConfig, Tracker, led_edges
 from ..errors import InchwormError
 from ..jsonable import jsonable
+from ..model import kernels
 from ..model.locomotion import Locomotion
 from ..model.params import RobotParams
 from ..model.shape_fit import ShapeFitter
@@ -121,6 +122,8 @@ def run_experiment(rig: Rig, robot: RobotParams, cfg: RunConfig, sinks: Sequence
         raise RunError(f"cycles must be 1..10000, got {cfg.cycles}")
     wall0 = time.monotonic()
     board = rig.board
+    if not kernels.is_compiled():
+        progress.note(kernels.COMPILING_NOTE)
     sur = load_surrogate(robot, progress=progress)
     loc = Locomotion(robot, sur)
     fitter = ShapeFitter(sur, np.linspace(0.0, 1.0, cfg.n_markers))
