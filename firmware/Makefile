@@ -1,6 +1,8 @@
 # make test : the portable core and its unit tests on the host (warnings are errors, ASan+UBSan)
 # make fil  : the core on a pseudo-terminal (firmware in the loop for the driver tests)
 # make size : the core cross-compiled for the XIAO's Cortex-M0+, flash/RAM against its limits
+# make xiao : the sketch compiled and linked with the board's real Arduino core (vendored in
+#             ../../shared/vendor/seeed-xiao-samd21, flags from its boards.txt and platform.txt)
 CXX ?= g++
 ARM_CXX ?= arm-none-eabi-g++
 ARM_SIZE ?= arm-none-eabi-size
@@ -12,7 +14,7 @@ FUZZ_FRAMES ?= 1000000
 FLASH_LIMIT := 253952
 RAM_LIMIT := 32768
 
-.PHONY: test size fil clean
+.PHONY: test size fil clean xiao
 
 fil: $(BUILD)/fil
 
@@ -49,3 +51,64 @@ clean:
 .PHONY: sketch
 sketch:
 	cp core/*.h core/*.cpp inchworm/
+
+# -- the XIAO build against the vendored Seeed core ---------------------------------------------
+XIAO_CORE ?= $(abspath ../../shared/vendor/seeed-xiao-samd21)
+ARM_CC ?= arm-none-eabi-gcc
+XB := $(BUILD)/xiao
+# boards.txt seeed_XIAO_m0.build.* and platform.txt compiler.* (Arduino USB stack, no TinyUSB)
+XIAO_DEFS := -DF_CPU=48000000L -DARDUINO=10819 -DARDUINO_SEEED_XIAO_M0 -DARDUINO_ARCH_SAMD \
+	-DARDUINO_SAMD_ZERO -D__SAMD21__ -D__SAMD21G18A__ -DARM_MATH_CM0PLUS -DSEEED_XIAO_M0 \
+	-DUSB_VID=0x2886 -DUSB_PID=0x802F -DUSBCON -DUSB_CONFIG_POWER=100 \
+	'-DUSB_MANUFACTURER="Seeed"' '-DUSB_PRODUCT="Seeed XIAO M0"'
+XIAO_INC := -I$(XIAO_CORE)/cmsis/CMSIS/Core/Include \
+	-I$(XIAO_CORE)/cmsis-atmel/CMSIS-Atmel/CMSIS/Device/ATMEL \
+	-I$(XIAO_CORE)/cores/arduino -I$(XIAO_CORE)/variants/XIAO_m0
+XIAO_COMMON := -mcpu=cortex-m0plus -mthumb -Os -ffunction-sections -fdata-sections -nostdlib \
+	--param max-inline-insns-single=500 $(XIAO_DEFS)
+XIAO_CFLAGS := $(XIAO_COMMON) $(XIAO_INC) -std=gnu11 -w
+XIAO_CXXFLAGS := $(XIAO_COMMON) $(XIAO_INC) -std=gnu++14 -fno-threadsafe-statics -fno-rtti \
+	-fno-exceptions -w
+# our code: C++17 and our own warnings (the vendored headers as system headers)
+XIAO_OURFLAGS := $(XIAO_COMMON) $(subst -I,-isystem ,$(XIAO_INC)) -std=gnu++17 \
+	-fno-threadsafe-statics -fno-rtti -fno-exceptions $(WARN) -Icore
+# math_helper.c needs CMSIS-DSP, which the vendored core leaves out (see its README)
+XIAO_SRC := $(filter-out %/math_helper.c,$(shell find $(XIAO_CORE)/cores/arduino \
+	$(XIAO_CORE)/variants/XIAO_m0 -name '*.c' -o -name '*.cpp' -o -name '*.S' 2>/dev/null))
+XIAO_OBJ := $(patsubst $(XIAO_CORE)/%,$(XB)/vendor/%.o,$(XIAO_SRC))
+OUR_OBJ := $(patsubst core/%.cpp,$(XB)/core/%.o,$(CORE)) $(XB)/inchworm.ino.o
+
+xiao: $(XB)/inchworm.elf
+	@arm-none-eabi-size $<
+	@arm-none-eabi-size $< | awk -v fl=$(FLASH_LIMIT) -v rl=$(RAM_LIMIT) 'NR==2 { \
+		flash=$$1+$$2; ram=$$2+$$3; \
+		printf "XIAO build (vendored Seeed core): flash %d of %d bytes (%.1f%%), RAM %d of %d bytes (%.1f%%)\n", \
+			flash, fl, 100*flash/fl, ram, rl, 100*ram/rl }'
+
+$(XB)/inchworm.elf: $(XIAO_OBJ) $(OUR_OBJ)
+	@test -d $(XIAO_CORE)/cores/arduino || { echo "no Seeed core at $(XIAO_CORE)"; exit 1; }
+	$(ARM_CXX) -mcpu=cortex-m0plus -mthumb -Os -Wl,--gc-sections --specs=nano.specs \
+		--specs=nosys.specs -T$(XIAO_CORE)/variants/XIAO_m0/linker_scripts/gcc/flash_with_bootloader.ld \
+		-Wl,--check-sections -Wl,--unresolved-symbols=report-all -Wl,--warn-common \
+		-Wl,--wrap,_write -u __wrap__write -Wl,-Map,$(XB)/inchworm.map \
+		-Wl,--start-group $^ -lm -Wl,--end-group -o $@
+
+$(XB)/vendor/%.c.o: $(XIAO_CORE)/%.c
+	@mkdir -p $(dir $@)
+	$(ARM_CC) $(XIAO_CFLAGS) -c $< -o $@
+
+$(XB)/vendor/%.cpp.o: $(XIAO_CORE)/%.cpp
+	@mkdir -p $(dir $@)
+	$(ARM_CXX) $(XIAO_CXXFLAGS) -c $< -o $@
+
+$(XB)/vendor/%.S.o: $(XIAO_CORE)/%.S
+	@mkdir -p $(dir $@)
+	$(ARM_CC) -mcpu=cortex-m0plus -mthumb -x assembler-with-cpp $(XIAO_DEFS) $(XIAO_INC) -c $< -o $@
+
+$(XB)/core/%.o: core/%.cpp core/*.h
+	@mkdir -p $(dir $@)
+	$(ARM_CXX) $(XIAO_OURFLAGS) -c $< -o $@
+
+$(XB)/inchworm.ino.o: inchworm/inchworm.ino core/*.h
+	@mkdir -p $(dir $@)
+	$(ARM_CXX) $(XIAO_OURFLAGS) -x c++ -include Arduino.h -c $< -o $@

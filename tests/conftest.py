@@ -62,8 +62,14 @@ FIRMWARE = Path(__file__).resolve().parents[1] / "firmware"
 
 
 @pytest.fixture(scope="session")
-def fil_port():
-    """Build and start the firmware-in-the-loop executable; yields its pty path."""
+def fil_port(fil_process):
+    """The firmware-in-the-loop's pty path."""
+    return fil_process[1]
+
+
+@pytest.fixture(scope="session")
+def fil_process():
+    """Build and start the firmware-in-the-loop executable; yields (process, pty path)."""
     import shutil
     import subprocess
     if shutil.which("g++") is None or shutil.which("make") is None:
@@ -72,7 +78,7 @@ def fil_port():
     proc = subprocess.Popen([str(FIRMWARE / "build" / "fil")], stdin=subprocess.PIPE,
                             stdout=subprocess.PIPE, text=True)
     path = proc.stdout.readline().strip()
-    yield path
+    yield proc, path
     proc.stdin.close()  # the firmware-in-the-loop exits when its stdin closes
     proc.wait(timeout=5)
     proc.stdout.close()

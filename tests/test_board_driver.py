@@ -1,19 +1,22 @@
 """One driver suite for every board: sim://, the firmware-in-the-loop pty, and with
 `pytest --port /dev/ttyACM0` a real XIAO (short gaits, low duty: safe on the bench)."""
 
+import os
 import time
+from pathlib import Path
 
 import pytest
 
 from inchworm_lab.board.driver import Board, BoardError, GaitCommand
 
-SHORT = GaitCommand(rise_ms=100, on_ms=200, fall_ms=0, phase_ms=100, period_ms=400,
-                    duty_permille=500)
+# each coil on for 200 ms and off for 1100 ms: the board's cool-down floor is 1000 ms
+SHORT = GaitCommand.symmetric(rise_ms=100, on_ms=200, fall_ms=0, phase_ms=100,
+                              period_ms=1300, duty_permille=500)
 
 
 def test_handshake_and_status(board_url):
     with Board.open(board_url) as b:
-        assert b.info["protocol"] == 1 and b.info["capabilities"] & 1
+        assert b.info["protocol"] == 2 and b.info["capabilities"] == 0xFF
         st = b.status()
         assert st["state"] == "idle" and st["faults"] == []  # reset flag cleared on open
         assert b.ping() < 0.5
@@ -21,7 +24,7 @@ def test_handshake_and_status(board_url):
 
 def test_run_gait_and_telemetry(board_url):
     with Board.open(board_url) as b:
-        b.set_limits(min_cool_ms=100)
+        b.set_limits(min_cool_ms=1000)
         st = b.run_gait(SHORT, 2).status
         assert st["state"] == "idle" and st["cycle"] == 2
         duties = [t.duty_left for t in b.telemetry]
@@ -44,7 +47,7 @@ def test_run_gait_and_telemetry(board_url):
 def test_invalid_gait_is_refused_clearly(board_url):
     with Board.open(board_url) as b:
         with pytest.raises(BoardError, match="refused SET_GAIT: bad_value"):
-            b.set_gait(GaitCommand(rise_ms=500, on_ms=200))
+            b.set_gait(GaitCommand.symmetric(rise_ms=500, on_ms=200))
         with pytest.raises(BoardError, match="refused START: bad_value"):
             b.start(0)
 
@@ -52,9 +55,9 @@ def test_invalid_gait_is_refused_clearly(board_url):
 def test_host_silence_turns_the_coils_off(board_url):
     b = Board.open(board_url, heartbeat_s=None)  # no heartbeat thread
     try:
-        b.set_limits(min_cool_ms=100)
-        b.set_gait(GaitCommand(rise_ms=50, on_ms=2000, phase_ms=0, period_ms=3000,
-                               duty_permille=400))
+        b.set_limits(min_cool_ms=1000)
+        b.set_gait(GaitCommand.symmetric(rise_ms=50, on_ms=2000, phase_ms=0,
+                                         period_ms=3000, duty_permille=400))
         b.start(1)
         time.sleep(0.6)  # silent: the board's 200 ms watchdog must fire
         st = b.status()
@@ -66,6 +69,7 @@ def test_host_silence_turns_the_coils_off(board_url):
             off = [e.board_us for e in b.led_edges if e.led == led and e.level == 0]
             assert on and off and 0 < (off[-1] - on[-1]) / 1000 <= 250
     finally:
+        b.clear_faults()  # leave the board as the next test expects it
         b.close()
 
 
@@ -90,7 +94,7 @@ def test_no_board_is_a_clear_error():
 # -- sim-only fault injection ------------------------------------------------------------------
 def test_unplugged_mid_run_fails_within_a_second():
     with pytest.raises(BoardError, match="connection lost.*unplug") as info:
-        b = Board.open("sim://?unplug_at_s=0.5")
+        b = Board.open("sim://unplug?unplug_at_s=0.5")
         b.set_gait(SHORT)
         b.start(10)
         t0 = time.monotonic()
@@ -105,7 +109,7 @@ def test_unplugged_mid_run_fails_within_a_second():
 
 
 def test_garbage_and_dropped_bytes_are_counted_not_fatal():
-    with Board.open("sim://?seed=3&garbage=0.3&drop=0.002", timeout_s=2.0) as b:
+    with Board.open("sim://garbage?seed=3&garbage=0.3&drop=0.002", timeout_s=2.0) as b:
         b.set_gait(SHORT)
         try:
             b.start(2)
@@ -117,7 +121,7 @@ def test_garbage_and_dropped_bytes_are_counted_not_fatal():
 
 
 def test_board_reset_mid_run_is_detected():
-    with Board.open("sim://?reset_at_s=0.4") as b:
+    with Board.open("sim://reset?reset_at_s=0.4") as b:
         b.set_gait(SHORT)
         b.start(10)
         time.sleep(0.7)
@@ -131,10 +135,125 @@ def test_run_gait_returns_what_the_run_saw(board_url, tmp_path):
     from inchworm_lab.board.edges import read_rising_edges_us, write_edges
 
     with Board.open(board_url) as b:
-        b.set_limits(min_cool_ms=100)
+        b.set_limits(min_cool_ms=1000)
         b.run_gait(SHORT, 1)
         run = b.run_gait(SHORT, 3)
     rising = run.rising_edges_us(0)
     assert run.cycles == 3 and run.status["cycle"] == 3 and len(rising) == 3
-    assert all(abs(d - 400_000) <= 2_000 for d in (rising[1] - rising[0], rising[2] - rising[1]))
+    assert all(abs(d - 1_300_000) <= 2_000 for d in (rising[1] - rising[0], rising[2] - rising[1]))
     assert read_rising_edges_us(write_edges(tmp_path / "e.json", run.led_edges)) == rising
+
+
+# -- a real bench: faults, sharing, lossy links, hostile devices ---------------------------------
+def test_a_latched_fault_survives_a_reconnect_and_is_reported(board_url):
+    with Board.open(board_url) as b:
+        b.set_gait(SHORT)
+        b.start(5)
+        time.sleep(0.1)
+        b.estop()
+    with Board.open(board_url) as b:  # a new session: the ESTOP is still latched, and said
+        assert b.faults_at_open == ["estop"]
+        with pytest.raises(BoardError, match="fault_active.*estop.*clear-faults"):
+            b.start(1)
+        assert b.clear_faults() == ["estop"]  # explicit, and it says what it cleared
+        assert b.status()["faults"] == []
+    with Board.open(board_url) as b:
+        assert b.faults_at_open == []
+
+
+def test_two_sessions_cannot_share_a_board(board_url):
+    with Board.open(board_url) as b:
+        with pytest.raises(BoardError, match="cannot open the port"):
+            Board.open(board_url)
+        assert b.ping() < 0.5  # the first session is undisturbed
+    with Board.open(board_url):  # free again once closed
+        pass
+
+
+def test_a_hundred_runs_over_a_lossy_link_complete_and_losses_are_counted():
+    url = "sim://lossy?seed=5&drop=0.01&garbage=0.05&lose=0.02"
+    tiny = GaitCommand.symmetric(rise_ms=40, on_ms=100, fall_ms=0, phase_ms=50, period_ms=200,
+                                 duty_permille=400)
+    with Board.open(url, timeout_s=0.8, heartbeat_s=0.02, attempts=8) as b:
+        b.set_limits(min_cool_ms=1000)
+        b.set_gait(tiny)
+        for _ in range(100):
+            assert b.run_gait(tiny, 1).status["cycle"] == 1
+        time.sleep(0.05)
+        st = b.status()
+        sim = b.port.lost_frames
+    # every telemetry sample and LED edge the link lost is counted by the host
+    assert st["lost_telemetry"] == sim.get(0x90, 0) > 0
+    assert st["lost_led_edges"] == sim.get(0x91, 0)
+    assert st["retries"] > 0 and st["host_rx_errors"] > 0
+
+
+def test_clock_sync_under_concurrent_appends_and_a_board_reset():
+    import threading
+
+    from inchworm_lab.board.driver import ClockSync
+
+    clock = ClockSync()
+    stop = threading.Event()
+
+    def feed():
+        t = 0
+        while not stop.is_set() and t < 2_000_000_000:  # board µs, well inside 32 bits
+            t += 200
+            clock.add(clock.unwrap(t), 5_000_000_000 + t * 1000)
+
+    th = threading.Thread(target=feed)
+    th.start()
+    try:
+        errors, fits = 0, 0
+        deadline = time.monotonic() + 1.0
+        while time.monotonic() < deadline:
+            try:
+                clock.to_host_ns(1_000_000)
+                fits += 1
+            except BoardError:
+                pass  # fewer than two samples yet
+            except RuntimeError:
+                errors += 1
+    finally:
+        stop.set()
+        th.join()
+    assert errors == 0 and fits > 10
+    # the board restarts: its time goes back; the clock model starts again from there
+    clock.unwrap(1_000)
+    assert clock.resets == 1 and len(clock.samples) == 0
+    clock.add(clock.unwrap(6_000), 9_000_000_000)
+    clock.add(clock.unwrap(26_000), 9_000_020_000)
+    assert clock.to_host_ns(16_000) == 9_000_010_000
+
+
+def test_an_echoing_device_is_not_taken_for_a_board():
+    with pytest.raises(BoardError, match="echoed HELLO"):
+        Board.open("loop://")
+
+
+@pytest.mark.parametrize("url,match", [
+    ("sim://old?protocol=1", "speaks protocol 1"),
+    ("sim://bare?caps=0", "lacks telemetry, led_edges"),
+])
+def test_incompatible_firmware_is_refused_clearly(url, match):
+    with pytest.raises(BoardError, match=match):
+        Board.open(url)
+
+
+def test_the_fil_board_idles_after_a_client_leaves(fil_process):
+    """The firmware-in-the-loop process sleeps between ticks when nobody is connected."""
+    proc, path = fil_process
+    with Board.open(path) as b:
+        b.ping()
+
+    def cpu_s():
+        stat = Path(f"/proc/{proc.pid}/stat").read_text()
+        fields = stat.rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+    time.sleep(0.2)
+    c0, t0 = cpu_s(), time.monotonic()
+    time.sleep(1.5)
+    share = (cpu_s() - c0) / (time.monotonic() - t0)
+    assert share < 0.3, f"{share:.0%} of a core while idle"

@@ -84,12 +84,12 @@ def test_help_explains(capsys):
 
 def test_board_commands_against_the_simulated_board(capsys):
     code, out, _ = run(capsys, "board", "info", "--json")
-    assert code == 0 and json.loads(out)["protocol"] == 1
+    assert code == 0 and json.loads(out)["protocol"] == 2
     code, out, _ = run(capsys, "board", "run-gait", "--rise-time", "0.1", "--actuation-time",
                        "0.2", "--phase-shift", "0.1", "--period", "0.4", "--cycles", "2",
                        "--duty", "600", "--json")
     d = json.loads(out)
-    assert code == 0 and d["status"]["cycle"] == 2 and d["gait"]["duty_permille"] == 600
+    assert code == 0 and d["status"]["cycle"] == 2 and d["gait"]["left"]["duty_permille"] == 600
     assert d["led_edges"] >= 2
 
 

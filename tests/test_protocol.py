@@ -11,8 +11,10 @@ from inchworm_lab.board.protocol import (
     MAX_PAYLOAD,
     FrameDecoder,
     FrameError,
+    GaitCommand,
     Msg,
     Packet,
+    SideGait,
     cobs_decode,
     cobs_encode,
     crc16,
@@ -60,8 +62,14 @@ def test_invalid_frames_are_counted(name, wire):
 
 
 def test_layouts_round_trip():
-    p = make(Msg.SET_GAIT, 7, 2000, 4000, 0, 2000, 12000, 750, -1)
-    assert decode_frame(encode(p)[:-1]).fields() == (2000, 4000, 0, 2000, 12000, 750, -1)
+    g = GaitCommand(11000, SideGait(0, 1500, 3500, 500, 700), SideGait(2500, 2500, 4500, 0, 820))
+    p = make(Msg.SET_GAIT, 7, *g.values())
+    assert len(p.payload) == 40
+    assert GaitCommand.from_values(decode_frame(encode(p)[:-1]).fields()) == g
+    assert g.valid() and g.direction == 1 and g.lead == 0
+    rev = GaitCommand.symmetric(2000, 4000, 0, 2000, 12000, 750, -1)
+    assert rev.direction == -1 and rev.right.start_ms == 0 and rev.left.start_ms == 2000
+    assert GaitCommand.from_dict(__import__("dataclasses").asdict(rev)) == rev
 
 
 packets = st.builds(Packet, st.integers(0, 255), st.integers(0, 255),

@@ -25,8 +25,8 @@ from inchworm_lab.session.reader import read_session
 from inchworm_lab.session.writer import SessionWriter
 
 # a short gait: 3.2 s cycles, each side on for 1 s (2.2 s cooling > the board's 2 s minimum)
-SHORT = GaitCommand(rise_ms=500, on_ms=1000, fall_ms=0, phase_ms=500, period_ms=3200,
-                    duty_permille=750)
+SHORT = GaitCommand.symmetric(rise_ms=500, on_ms=1000, fall_ms=0, phase_ms=500,
+                              period_ms=3200, duty_permille=750)
 RERUN = shutil.which("rerun") or str(Path(sys.executable).parent / "rerun")
 
 

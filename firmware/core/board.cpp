@@ -2,22 +2,47 @@
 
 namespace iw {
 
-void BoardCore::begin(uint32_t now_us) {
+bool limits_valid(const Limits& l) {
+  return l.duty_cap_permille <= kCeilDutyPermille && l.max_on_ms >= 100 &&
+         l.max_on_ms <= kCeilOnMs && l.min_cool_ms >= kFloorCoolMs &&
+         l.min_cool_ms <= 600000u && l.heartbeat_ms >= kMinHeartbeatMs &&
+         l.heartbeat_ms <= kMaxHeartbeatMs && l.heat_permille <= kCeilHeatPermille;
+}
+
+void BoardCore::begin(uint32_t now_us, bool watchdog_reset) {
+  last_raw_ = now_us;
+  t_ = now_us;
   state_ = kIdle;
-  faults_ = kFaultReset;
+  faults_ = uint16_t(kFaultReset | (watchdog_reset ? kFaultWatchdog : 0));
   for (int s = 0; s < 2; ++s) {
     duty_[s] = 1;  // force the first write
-    set_output(s, 0, now_us);
+    set_output(s, 0, t_);
     led_[s] = false;
     hal_.set_led(s, false);
     ever_on_[s] = false;
+    for (uint32_t b = 0; b < kHeatBuckets; ++b) heat_[s][b] = 0;
+    heat_sum_[s] = 0;
   }
-  last_tel_us_ = now_us;
+  heat_bucket_ = t_ / (kHeatBucketMs * 1000u);
+  last_tel_ = last_tick_ = last_host_ = t_;
+  last_type_ = last_seq_ = last_err_ = 0;
+}
+
+uint64_t BoardCore::extend(uint32_t now_us) {
+  // signed difference: a byte stamped just before the last tick is a little earlier, not
+  // 71 minutes later
+  int32_t d = int32_t(now_us - last_raw_);
+  if (d > 0) {
+    t_ += uint32_t(d);
+    last_raw_ = now_us;
+    return t_;
+  }
+  return t_ - uint32_t(-int64_t(d));
 }
 
 void BoardCore::on_byte(uint8_t b, uint32_t now_us) {
   Packet p;
-  if (reader_.push(b, p)) handle(p, now_us);
+  if (reader_.push(b, p)) handle(p, extend(now_us));
 }
 
 void BoardCore::send(uint8_t type, uint8_t seq, const uint8_t* payload, uint8_t len) {
@@ -32,62 +57,113 @@ void BoardCore::send(uint8_t type, uint8_t seq, const uint8_t* payload, uint8_t 
 }
 
 void BoardCore::ack(uint8_t type, uint8_t seq, uint8_t err) {
+  if (seq != 0) {  // remembered: the same command again (a retry) gets the same answer
+    last_type_ = type;
+    last_seq_ = seq;
+    last_err_ = err;
+  }
   uint8_t pl[2] = {type, err};
   send(kAck, seq, pl, 2);
 }
 
-void BoardCore::set_output(int side, uint16_t duty, uint32_t now_us) {
+void BoardCore::set_output(int side, uint16_t duty, uint64_t t) {
   if (duty == duty_[side]) return;
   bool was_on = duty_[side] > 0, on = duty > 0;
-  if (on && !was_on) on_since_us_[side] = now_us;
-  if (!on && was_on) off_since_us_[side] = now_us;
+  if (on && !was_on) on_since_[side] = t;
+  if (!on && was_on) off_since_[side] = t;
   if (on) ever_on_[side] = true;
   duty_[side] = duty;
   hal_.set_duty(side, duty);
   if (on != led_[side]) {
     led_[side] = on;
     hal_.set_led(side, on);
-    uint8_t pl[6];
-    put_u32(pl, now_us);
+    uint8_t pl[8];
+    put_u32(pl, uint32_t(t));
     pl[4] = uint8_t(side);
     pl[5] = on ? 1 : 0;
-    send(kLedEdge, 0, pl, 6);
+    put_u16(pl + 6, edge_count_++);
+    send(kLedEdge, 0, pl, 8);
   }
 }
 
-void BoardCore::all_off(uint32_t now_us) {
-  set_output(0, 0, now_us);
-  set_output(1, 0, now_us);
+void BoardCore::all_off(uint64_t t) {
+  set_output(0, 0, t);
+  set_output(1, 0, t);
 }
 
-void BoardCore::raise(uint16_t flag, uint32_t now_us) {
-  all_off(now_us);
+void BoardCore::raise(uint16_t flag, uint64_t t) {
+  all_off(t);
   faults_ |= flag;
   state_ = kFaulted;
 }
 
-void BoardCore::handle(const Packet& p, uint32_t now_us) {
-  last_host_us_ = now_us;  // any valid frame proves the host alive
+uint16_t BoardCore::heat_permille(int side) const {
+  return uint16_t(heat_sum_[side] / (uint64_t(kHeatWindowMs) * 1000u));
+}
+
+void BoardCore::integrate_heat(uint64_t t) {
+  // the duty held since the last tick, into its bucket(s); buckets that leave the window are
+  // subtracted from the running sum
+  const uint64_t bucket_us = uint64_t(kHeatBucketMs) * 1000u;
+  uint64_t from = last_tick_;
+  while (from < t) {
+    uint64_t idx = from / bucket_us;
+    if (idx != heat_bucket_) {
+      uint64_t steps = idx - heat_bucket_;
+      if (steps > kHeatBuckets) steps = kHeatBuckets;
+      for (uint64_t k = 1; k <= steps; ++k) {
+        uint32_t b = uint32_t((heat_bucket_ + k) % kHeatBuckets);
+        for (int s = 0; s < 2; ++s) {
+          heat_sum_[s] -= heat_[s][b];
+          heat_[s][b] = 0;
+        }
+      }
+      heat_bucket_ = idx;
+    }
+    uint64_t to = (idx + 1) * bucket_us;
+    if (to > t) to = t;
+    uint32_t b = uint32_t(idx % kHeatBuckets);
+    for (int s = 0; s < 2; ++s) {
+      uint64_t e = uint64_t(duty_[s]) * (to - from);
+      heat_[s][b] += e;
+      heat_sum_[s] += e;
+    }
+    from = to;
+  }
+  last_tick_ = t;
+}
+
+void BoardCore::handle(const Packet& p, uint64_t t) {
+  last_host_ = t;  // any valid frame proves the host alive
   const uint8_t* d = p.payload;
+  const bool acked = p.type != kHello && p.type != kStatus;  // commands answered by ACK
+  if (acked && p.seq != 0 && p.type == last_type_ && p.seq == last_seq_) {
+    return ack(p.type, p.seq, last_err_);  // a retry of a command already done
+  }
   switch (p.type) {
     case kHello: {
-      uint8_t pl[9] = {kProtocolVersion, kFwMajor, kFwMinor};
+      if (p.len != 0) return ack(p.type, p.seq, kBadLength);
+      last_type_ = last_seq_ = 0;  // a new session: its commands are not retries of the last
+      uint8_t pl[25] = {kProtocolVersion, kFwMajor, kFwMinor};
       put_u32(pl + 3, board_id_);
       put_u16(pl + 7, kCapabilities);
-      if (p.len != 0) return ack(p.type, p.seq, kBadLength);
-      return send(kHelloAck, p.seq, pl, 9);
+      put_u16(pl + 9, kCeilDutyPermille);
+      put_u32(pl + 11, kCeilOnMs);
+      put_u32(pl + 15, kFloorCoolMs);
+      put_u32(pl + 19, kHeatWindowMs);
+      put_u16(pl + 23, kCeilHeatPermille);
+      return send(kHelloAck, p.seq, pl, 25);
     }
     case kSetGait: {
-      if (p.len != 23) return ack(p.type, p.seq, kBadLength);
+      if (p.len != 40) return ack(p.type, p.seq, kBadLength);
       if (state_ == kRunning) return ack(p.type, p.seq, kBusy);
       Gait g;
-      g.rise_ms = get_u32(d);
-      g.on_ms = get_u32(d + 4);
-      g.fall_ms = get_u32(d + 8);
-      g.phase_ms = get_u32(d + 12);
-      g.period_ms = get_u32(d + 16);
-      g.duty_permille = get_u16(d + 20);
-      g.direction = int8_t(d[22]);
+      g.period_ms = get_u32(d);
+      for (int s = 0; s < 2; ++s) {
+        const uint8_t* q = d + 4 + 18 * s;
+        g.side[s] = SideGait{get_u32(q), get_u32(q + 4), get_u32(q + 8), get_u32(q + 12),
+                             get_u16(q + 16)};
+      }
       if (!gait_valid(g)) return ack(p.type, p.seq, kBadValue);
       gait_ = g;
       return ack(p.type, p.seq, kOk);
@@ -95,42 +171,43 @@ void BoardCore::handle(const Packet& p, uint32_t now_us) {
     case kStart: {
       if (p.len != 2) return ack(p.type, p.seq, kBadLength);
       uint16_t n = get_u16(d);
-      if (n == 0 || n > 10000) return ack(p.type, p.seq, kBadValue);
+      if (n == 0 || n > kMaxCycles) return ack(p.type, p.seq, kBadValue);
       if (state_ == kRunning) return ack(p.type, p.seq, kBusy);
       if (faults_) return ack(p.type, p.seq, kFaultActive);
       cycles_total_ = n;
       cycle_ = 0;
-      start_us_ = now_us;
+      start_ = t;
       state_ = kRunning;
       return ack(p.type, p.seq, kOk);
     }
     case kStop:
       if (p.len != 0) return ack(p.type, p.seq, kBadLength);
-      all_off(now_us);
+      all_off(t);
       if (state_ == kRunning) state_ = kIdle;
       return ack(p.type, p.seq, kOk);
     case kStatus: {
       if (p.len != 0) return ack(p.type, p.seq, kBadLength);
-      uint8_t pl[11];
+      uint8_t pl[15];
       pl[0] = state_;
       put_u16(pl + 1, faults_);
       put_u16(pl + 3, cycle_);
-      put_u32(pl + 5, now_us);
+      put_u32(pl + 5, uint32_t(t));
       uint32_t errs = reader_.errors();
       put_u16(pl + 9, uint16_t(errs > 0xFFFF ? 0xFFFF : errs));  // saturating
-      return send(kStatusReply, p.seq, pl, 11);
+      put_u16(pl + 11, tel_count_);   // what was sent so far: the host counts what it lost
+      put_u16(pl + 13, edge_count_);
+      return send(kStatusReply, p.seq, pl, 15);
     }
     case kSetLimits: {
-      if (p.len != 12) return ack(p.type, p.seq, kBadLength);
+      if (p.len != 14) return ack(p.type, p.seq, kBadLength);
       if (state_ == kRunning) return ack(p.type, p.seq, kBusy);
       Limits l;
       l.duty_cap_permille = get_u16(d);
       l.max_on_ms = get_u32(d + 2);
       l.min_cool_ms = get_u32(d + 6);
       l.heartbeat_ms = get_u16(d + 10);
-      if (l.duty_cap_permille > 1000 || l.max_on_ms < 100 || l.max_on_ms > 60000 ||
-          l.heartbeat_ms < 10 || l.heartbeat_ms > 240)
-        return ack(p.type, p.seq, kBadValue);
+      l.heat_permille = get_u16(d + 12);
+      if (!limits_valid(l)) return ack(p.type, p.seq, kBadValue);
       limits_ = l;
       return ack(p.type, p.seq, kOk);
     }
@@ -138,7 +215,7 @@ void BoardCore::handle(const Packet& p, uint32_t now_us) {
       if (p.len != 0) return ack(p.type, p.seq, kBadLength);
       return ack(p.type, p.seq, kOk);
     case kEstop:
-      raise(kFaultEstop, now_us);
+      raise(kFaultEstop, t);
       return ack(p.type, p.seq, kOk);
     case kClearFaults:
       if (p.len != 0) return ack(p.type, p.seq, kBadLength);
@@ -150,54 +227,66 @@ void BoardCore::handle(const Packet& p, uint32_t now_us) {
   }
 }
 
-void BoardCore::telemetry(uint32_t now_us, uint32_t phase_ms) {
-  uint8_t pl[17];
-  put_u32(pl, now_us);
+void BoardCore::telemetry(uint64_t t, uint32_t phase_ms) {
+  uint8_t pl[23];
+  put_u32(pl, uint32_t(t));
   put_u16(pl + 4, cycle_);
   put_u32(pl + 6, phase_ms);
   put_u16(pl + 10, duty_[0]);
   put_u16(pl + 12, duty_[1]);
   pl[14] = uint8_t((led_[0] ? 1 : 0) | (led_[1] ? 2 : 0));
   put_u16(pl + 15, faults_);
-  send(kTelemetry, 0, pl, 17);
-  last_tel_us_ = now_us;
+  put_u16(pl + 17, heat_permille(0));
+  put_u16(pl + 19, heat_permille(1));
+  put_u16(pl + 21, tel_count_++);
+  send(kTelemetry, 0, pl, 23);
+  last_tel_ = t;
 }
 
+// b - a, or 0 when a is later (a command stamped just after the last tick)
+static inline uint64_t since(uint64_t b, uint64_t a) { return b > a ? b - a : 0; }
+
 void BoardCore::tick(uint32_t now_us) {
+  hal_.feed_watchdog();
+  const uint64_t t = extend(now_us);
+  integrate_heat(t);
+  const uint64_t heat_limit = uint64_t(limits_.heat_permille) * kHeatWindowMs * 1000u;
+  for (int s = 0; s < 2; ++s) {
+    if (heat_sum_[s] > heat_limit) raise(s == 0 ? kFaultHeatLeft : kFaultHeatRight, t);
+  }
   uint32_t phase_ms = 0;
   if (state_ == kRunning) {
-    // signed: a frame stamped just after the last tick must not look 71 minutes old
-    if (int32_t(now_us - last_host_us_) > int32_t(limits_.heartbeat_ms) * 1000) {
-      raise(kFaultHeartbeat, now_us);
+    if (since(t, last_host_) > uint64_t(limits_.heartbeat_ms) * 1000u) {
+      raise(kFaultHeartbeat, t);
     } else {
-      uint32_t elapsed_ms = (now_us - start_us_) / 1000u;
-      uint32_t cyc = elapsed_ms / gait_.period_ms;
+      const uint64_t elapsed_ms = since(t, start_) / 1000u;
+      const uint64_t cyc = elapsed_ms / gait_.period_ms;
       if (cyc >= cycles_total_) {
-        all_off(now_us);
+        all_off(t);
         state_ = kIdle;
         cycle_ = cycles_total_;
       } else {
         cycle_ = uint16_t(cyc);
-        phase_ms = elapsed_ms % gait_.period_ms;
+        phase_ms = uint32_t(elapsed_ms % gait_.period_ms);
         for (int s = 0; s < 2; ++s) {
           uint32_t want = gait_duty(gait_, phase_ms, s);
           if (want > limits_.duty_cap_permille) want = limits_.duty_cap_permille;
           bool cooling = duty_[s] == 0 && ever_on_[s] &&
-                         now_us - off_since_us_[s] < limits_.min_cool_ms * 1000u;
+                         since(t, off_since_[s]) < uint64_t(limits_.min_cool_ms) * 1000u;
           if (cooling) want = 0;
-          set_output(s, uint16_t(want), now_us);
-          if (duty_[s] > 0 && now_us - on_since_us_[s] > limits_.max_on_ms * 1000u) {
-            raise(s == 0 ? kFaultOnTimeLeft : kFaultOnTimeRight, now_us);
+          set_output(s, uint16_t(want), t);
+          if (duty_[s] > 0 && since(t, on_since_[s]) > uint64_t(limits_.max_on_ms) * 1000u) {
+            raise(s == 0 ? kFaultOnTimeLeft : kFaultOnTimeRight, t);
             break;
           }
         }
       }
     }
   } else {
-    all_off(now_us);
+    all_off(t);
   }
-  uint32_t every_us = state_ == kRunning ? 20000u : 500000u;
-  if (now_us - last_tel_us_ >= every_us) telemetry(now_us, phase_ms);
+  const uint64_t every_us = state_ == kRunning ? 20000u : 500000u;
+  if (since(t, last_tel_) >= every_us) telemetry(t, phase_ms);
 }
 
 }  // namespace iw

@@ -1,6 +1,12 @@
 // Board logic: command handling, board-timed gait, LEDs, telemetry and the safety supervisor.
-// The hardware (PWM pins, LEDs, serial) is passed in as a Hal; the clock as now_us arguments,
-// so the same code runs on the XIAO, in host unit tests and in the firmware-in-the-loop build.
+// The hardware (PWM pins, LEDs, serial, watchdog) is passed in as a Hal; the clock as now_us
+// arguments, so the same code runs on the XIAO, in host unit tests and in the
+// firmware-in-the-loop build.
+//
+// Safety does not depend on the host: outputs are off at boot, whenever the state is not
+// running and on every fault; the compile-time ceilings below can only be tightened by
+// SET_LIMITS; every fault is latched until CLEAR_FAULTS. Time is kept in 64-bit microseconds
+// (the 32-bit argument is extended tick by tick), so a run of days never wraps.
 #pragma once
 #include <stddef.h>
 #include <stdint.h>
@@ -11,13 +17,29 @@
 namespace iw {
 
 constexpr uint8_t kFwMajor = 0;
-constexpr uint8_t kFwMinor = 1;
-constexpr uint16_t kCapabilities = 0x000F;  // telemetry, LED edges, fall time, limits
+constexpr uint8_t kFwMinor = 2;
+// telemetry, LED edges, fall time, limits, per-side gait, heat budget, sequence counters,
+// watchdog
+constexpr uint16_t kCapabilities = 0x00FF;
+
+// -- compile-time ceilings: the host can only tighten these -------------------------------------
+constexpr uint16_t kCeilDutyPermille = 900;    // PWM duty of a coil
+constexpr uint32_t kCeilOnMs = 8000;           // continuous on-time of a coil
+constexpr uint32_t kFloorCoolMs = 1000;        // off-time after a coil turns off
+constexpr uint16_t kMinHeartbeatMs = 10, kMaxHeartbeatMs = 240;
+// heat budget (an I^2 t-style limit for a PWM-driven heater, whose mean power is the duty):
+// the mean duty of each coil over the last kHeatWindowMs, in kHeatBuckets buckets
+constexpr uint16_t kCeilHeatPermille = 600;
+constexpr uint32_t kHeatWindowMs = 20000;
+constexpr uint32_t kHeatBucketMs = 250;
+constexpr uint32_t kHeatBuckets = kHeatWindowMs / kHeatBucketMs;
+constexpr uint16_t kMaxCycles = 10000;
 
 struct Hal {
   virtual void set_duty(int side, uint16_t permille) = 0;  // 0 = off, 1000 = fully on
   virtual void set_led(int led, bool on) = 0;
   virtual void write(const uint8_t* data, size_t len) = 0;
+  virtual void feed_watchdog() {}  // every tick; a loop that stops ticking is reset
   virtual ~Hal() = default;
 };
 
@@ -26,19 +48,24 @@ struct Limits {
   uint32_t max_on_ms = 6000;
   uint32_t min_cool_ms = 2000;
   uint16_t heartbeat_ms = 200;
+  uint16_t heat_permille = 500;  // the largest mean duty over the heat window
 };
+
+// True when `l` is no looser than the ceilings.
+bool limits_valid(const Limits& l);
 
 enum State : uint8_t { kIdle = 0, kRunning = 1, kFaulted = 2 };
 enum FaultFlag : uint16_t {
   kFaultHeartbeat = 1, kFaultOnTimeLeft = 2, kFaultOnTimeRight = 4, kFaultEstop = 8,
-  kFaultReset = 16,
+  kFaultReset = 16, kFaultHeatLeft = 32, kFaultHeatRight = 64, kFaultWatchdog = 128,
 };
 
 class BoardCore {
  public:
   BoardCore(Hal& hal, uint32_t board_id) : hal_(hal), board_id_(board_id) {}
-  // Power-on: every output off, the reset flag raised until the host clears it.
-  void begin(uint32_t now_us);
+  // Power-on: every output off, the reset flag (and the watchdog flag after a watchdog
+  // reset) raised until the host clears it.
+  void begin(uint32_t now_us, bool watchdog_reset = false);
   void on_byte(uint8_t b, uint32_t now_us);
   // Run the supervisor and the waveform; call at least once per millisecond.
   void tick(uint32_t now_us);
@@ -49,15 +76,21 @@ class BoardCore {
   bool led(int i) const { return led_[i]; }
   uint16_t cycle() const { return cycle_; }
   uint32_t rx_errors() const { return reader_.errors(); }
+  const Limits& limits() const { return limits_; }
+  uint64_t time_us() const { return t_; }
+  // The mean duty (permille) of a coil over the heat window so far.
+  uint16_t heat_permille(int side) const;
 
  private:
-  void handle(const Packet& p, uint32_t now_us);
+  uint64_t extend(uint32_t now_us);
+  void handle(const Packet& p, uint64_t t);
   void send(uint8_t type, uint8_t seq, const uint8_t* payload, uint8_t len);
   void ack(uint8_t type, uint8_t seq, uint8_t err);
-  void set_output(int side, uint16_t duty, uint32_t now_us);
-  void all_off(uint32_t now_us);
-  void raise(uint16_t flag, uint32_t now_us);
-  void telemetry(uint32_t now_us, uint32_t phase_ms);
+  void set_output(int side, uint16_t duty, uint64_t t);
+  void all_off(uint64_t t);
+  void raise(uint16_t flag, uint64_t t);
+  void integrate_heat(uint64_t t);
+  void telemetry(uint64_t t, uint32_t phase_ms);
 
   Hal& hal_;
   uint32_t board_id_;
@@ -66,12 +99,21 @@ class BoardCore {
   Limits limits_;
   State state_ = kIdle;
   uint16_t faults_ = kFaultReset;
-  uint32_t start_us_ = 0, last_host_us_ = 0, last_tel_us_ = 0;
+  uint64_t t_ = 0;              // board time, µs, 64-bit
+  uint32_t last_raw_ = 0;       // the last 32-bit time seen
+  uint64_t start_ = 0, last_host_ = 0, last_tel_ = 0, last_tick_ = 0;
   uint16_t cycles_total_ = 0, cycle_ = 0;
   uint16_t duty_[2] = {0, 0};
   bool led_[2] = {false, false};
-  uint32_t on_since_us_[2] = {0, 0}, off_since_us_[2] = {0, 0};
+  uint64_t on_since_[2] = {0, 0}, off_since_[2] = {0, 0};
   bool ever_on_[2] = {false, false};
+  // heat: duty x µs per bucket, the running sum over the window, the current bucket
+  uint64_t heat_[2][kHeatBuckets] = {};
+  uint64_t heat_sum_[2] = {0, 0};
+  uint64_t heat_bucket_ = 0;
+  // the last command's (type, seq) and the ACK it got: a retry is answered, not redone
+  uint8_t last_type_ = 0, last_seq_ = 0, last_err_ = 0;
+  uint16_t tel_count_ = 0, edge_count_ = 0;
 };
 
 }  // namespace iw

@@ -56,10 +56,14 @@ int main() {
   iw::BoardCore board(hal, 0x46494C);  // "FIL"
   board.begin(now_us());
   uint32_t last = now_us();
+  bool hung_up = false;
   for (;;) {
-    pollfd fds[2] = {{g_fd, POLLIN, 0}, {0, POLLIN, 0}};
-    poll(fds, 2, 1);
-    if (fds[1].revents & (POLLIN | POLLHUP)) {
+    // with no client on the pty, the master reports POLLHUP at once: poll only stdin then,
+    // so an idle loop still sleeps a millisecond instead of spinning
+    pollfd fds[2] = {{0, POLLIN, 0}, {g_fd, POLLIN, 0}};
+    poll(fds, hung_up ? 1 : 2, 1);
+    hung_up = !hung_up && (fds[1].revents & POLLHUP);
+    if (fds[0].revents & (POLLIN | POLLHUP)) {
       char c;
       if (read(0, &c, 1) <= 0) return 0;  // parent gone: exit
     }

@@ -7,7 +7,7 @@ COBS paper's examples and do not depend on this codec.
 
 from pathlib import Path
 
-from inchworm_lab.board.protocol import Msg, Packet, encode, make
+from inchworm_lab.board.protocol import GaitCommand, Msg, Packet, SideGait, encode, make
 
 OUT = Path(__file__).with_name("protocol_vectors.txt")
 
@@ -27,18 +27,21 @@ lines = [
 ]
 oks = [
     ("hello", make(Msg.HELLO, 1)),
-    ("set_gait_paper", make(Msg.SET_GAIT, 2, 2000, 4000, 0, 2000, 12000, 750, 1)),
-    ("set_gait_reverse", make(Msg.SET_GAIT, 3, 2000, 4000, 500, 2000, 12000, 600, -1)),
+    ("set_gait_paper", make(Msg.SET_GAIT, 2, *GaitCommand().values())),
+    ("set_gait_reverse", make(Msg.SET_GAIT, 3, *GaitCommand.symmetric(
+        2000, 4000, 500, 2000, 12000, 600, -1).values())),
+    ("set_gait_per_side", make(Msg.SET_GAIT, 10, *GaitCommand(
+        11000, SideGait(0, 1500, 3500, 500, 700), SideGait(2500, 2500, 4500, 0, 820)).values())),
     ("start_3", make(Msg.START, 4, 3)),
     ("stop", make(Msg.STOP, 5)),
     ("status", make(Msg.STATUS, 6)),
-    ("limits", make(Msg.SET_LIMITS, 7, 800, 6000, 2000, 200)),
+    ("limits", make(Msg.SET_LIMITS, 7, 800, 6000, 2000, 200, 500)),
     ("heartbeat", make(Msg.HEARTBEAT, 255)),
     ("estop", make(Msg.ESTOP, 0)),
     ("ack_ok", make(Msg.ACK, 2, 0x02, 0)),
-    ("hello_ack", make(Msg.HELLO_ACK, 1, 1, 0, 1, 0xC0FFEE, 0x000F)),
-    ("telemetry", make(Msg.TELEMETRY, 0, 123456789, 2, 4321, 750, 0, 1, 0)),
-    ("led_edge", make(Msg.LED_EDGE, 0, 2000000, 1, 1)),
+    ("hello_ack", make(Msg.HELLO_ACK, 1, 2, 0, 2, 0xC0FFEE, 0x00FF, 900, 8000, 1000, 20000, 600)),
+    ("telemetry", make(Msg.TELEMETRY, 0, 123456789, 2, 4321, 750, 0, 1, 0, 250, 0, 65535)),
+    ("led_edge", make(Msg.LED_EDGE, 0, 2000000, 1, 1, 17)),
     ("zeros_payload", Packet(0x7E, 0, bytes(40))),
 ]
 for name, p in oks:

@@ -6,6 +6,7 @@
 #include <string.h>
 
 #include <algorithm>
+#include <memory>
 #include <fstream>
 #include <cmath>
 #include <random>
@@ -42,10 +43,12 @@ struct FakeHal : Hal {
   bool led[2] = {false, false};
   std::vector<uint8_t> tx;
   uint32_t max_duty_seen = 0;
+  long feeds = 0;
   void set_duty(int side, uint16_t d) override {
     duty[side] = d;
     if (d > max_duty_seen) max_duty_seen = d;
   }
+  void feed_watchdog() override { ++feeds; }
   void set_led(int i, bool on) override { led[i] = on; }
   void write(const uint8_t* d, size_t n) override { tx.insert(tx.end(), d, d + n); }
   std::vector<Packet> replies() {
@@ -74,11 +77,23 @@ static Packet pkt(uint8_t type, uint8_t seq, std::vector<uint8_t> pl = {}) {
 }
 
 static Packet gait_packet(const Gait& g, uint8_t seq) {
-  std::vector<uint8_t> pl(23);
-  put_u32(&pl[0], g.rise_ms); put_u32(&pl[4], g.on_ms); put_u32(&pl[8], g.fall_ms);
-  put_u32(&pl[12], g.phase_ms); put_u32(&pl[16], g.period_ms);
-  put_u16(&pl[20], g.duty_permille); pl[22] = uint8_t(g.direction);
+  std::vector<uint8_t> pl(40);
+  put_u32(&pl[0], g.period_ms);
+  for (int s = 0; s < 2; ++s) {
+    uint8_t* q = &pl[4 + 18 * s];
+    const SideGait& d = g.side[s];
+    put_u32(q, d.start_ms); put_u32(q + 4, d.rise_ms); put_u32(q + 8, d.on_ms);
+    put_u32(q + 12, d.fall_ms); put_u16(q + 16, d.duty_permille);
+  }
   return pkt(kSetGait, seq, pl);
+}
+
+static Packet limits_packet(const Limits& l, uint8_t seq) {
+  std::vector<uint8_t> pl(14);
+  put_u16(&pl[0], l.duty_cap_permille); put_u32(&pl[2], l.max_on_ms);
+  put_u32(&pl[6], l.min_cool_ms); put_u16(&pl[10], l.heartbeat_ms);
+  put_u16(&pl[12], l.heat_permille);
+  return pkt(kSetLimits, seq, pl);
 }
 
 static Packet start_packet(uint16_t cycles, uint8_t seq) {
@@ -148,31 +163,39 @@ static void test_waveform() {
   CHECK(gait_valid(g));
   for (uint32_t t = 0; t < g.period_ms; ++t) {
     // the specification, written independently in floating point
-    double a = g.duty_permille;
+    double a = 750;
     auto spec = [&](double s) -> double {
       if (s < 0) return 0;
-      if (s < g.rise_ms) return a * s / g.rise_ms;
-      if (s < g.on_ms) return a;
+      if (s < 2000) return a * s / 2000;
+      if (s < 4000) return a;
       return 0;
     };
-    double l = spec(t), r = spec(double(t) - g.phase_ms);
+    double l = spec(t), r = spec(double(t) - 2000);
     CHECK(fabs(gait_duty(g, t, 0) - l) <= 0.5);
     CHECK(fabs(gait_duty(g, t, 1) - r) <= 0.5);
   }
-  Gait f = g;
-  f.fall_ms = 1000;
+  Gait f = symmetric_gait(2000, 4000, 1000, 2000, 12000, 750, 1);
   CHECK(gait_valid(f));
-  CHECK(trapezoid_duty(f, 4500) == 375 && trapezoid_duty(f, 5000) == 0);
-  Gait rev = g;
-  rev.direction = -1;
-  CHECK(gait_duty(rev, 1000, 1) == gait_duty(g, 1000, 0) && gait_duty(rev, 3000, 0) == gait_duty(g, 3000, 1));
+  CHECK(trapezoid_duty(f.side[0], 4500) == 375 && trapezoid_duty(f.side[0], 5000) == 0);
+  Gait rev = symmetric_gait(2000, 4000, 0, 2000, 12000, 750, -1);
+  CHECK(gait_duty(rev, 1000, 1) == gait_duty(g, 1000, 0) &&
+        gait_duty(rev, 3000, 0) == gait_duty(g, 3000, 1));
+  // each side its own timing and amplitude (the paper's two sides differ)
+  Gait own;
+  own.side[0] = SideGait{0, 1500, 3500, 500, 700};
+  own.side[1] = SideGait{2500, 2500, 4500, 0, 820};
+  CHECK(gait_valid(own) && gait_duty(own, 1500, 0) == 700 && gait_duty(own, 3750, 0) == 350);
+  CHECK(gait_duty(own, 2499, 1) == 0 && gait_duty(own, 5000, 1) == 820);
   Gait bad = g;
-  bad.rise_ms = 5000;
+  bad.side[1].rise_ms = 5000;
   CHECK(!gait_valid(bad));
   bad = g;
   bad.period_ms = 5000;
   CHECK(!gait_valid(bad));
-  printf("waveform: every ms of a cycle matches the trapezoid\n");
+  bad = g;
+  bad.side[0].start_ms = 0xFFFFFFFFu;  // start + on + fall overflows 32 bits: still refused
+  CHECK(!gait_valid(bad));
+  printf("waveform: every ms of a cycle matches the trapezoid, per side\n");
 }
 
 // Run the board at 1 kHz ticks with heartbeats every `hb_ms` until `until_ms`.
@@ -201,7 +224,8 @@ static void test_board() {
   send(b, pkt(kHello, 3), now);
   r = hal.replies();
   CHECK(r.size() == 2 && r[1].type == kHelloAck && r[1].payload[0] == kProtocolVersion &&
-        get_u32(r[1].payload + 3) == 0xC0FFEE);
+        get_u32(r[1].payload + 3) == 0xC0FFEE && r[1].len == 25 &&
+        get_u16(r[1].payload + 9) == kCeilDutyPermille && get_u32(r[1].payload + 11) == kCeilOnMs);
   // paper gait, one cycle, duty within the cap, period exact on the board clock
   Gait g;
   send(b, gait_packet(g, 4), now);
@@ -217,9 +241,13 @@ static void test_board() {
   size_t off_at = 0;
   for (size_t i = 1; i < left.size(); ++i) if (left[i - 1] > 0 && left[i] == 0) off_at = i;
   CHECK(off_at + 1 == 4000);
-  // LED edges were reported: on/off for each side
+  // LED edges were reported: on/off for each side, numbered without gaps
   int edges = 0;
-  for (auto& p : hal.replies()) edges += p.type == kLedEdge;
+  for (auto& p : hal.replies()) {
+    if (p.type != kLedEdge) continue;
+    CHECK(p.len == 8 && get_u16(p.payload + 6) == edges);
+    ++edges;
+  }
   CHECK(edges == 4);
 
   // host goes silent mid-run: outputs off within the heartbeat timeout (200 ms) + 1 tick
@@ -253,8 +281,7 @@ static void test_board() {
 
   // a gait longer than the on-time limit trips the on-time fault
   send(b, pkt(kClearFaults, 11), now);
-  Gait longg;
-  longg.rise_ms = 1000; longg.on_ms = 8000; longg.phase_ms = 0; longg.period_ms = 12000;
+  Gait longg = symmetric_gait(1000, 8000, 0, 0, 12000, 750, 1);
   send(b, gait_packet(longg, 12), now);
   send(b, start_packet(1, 13), now);
   run(b, hal, now, now / 1000 + 9000, 50);  // up to 2 s cool-down, then 6 s on-time
@@ -265,7 +292,7 @@ static void test_board() {
   // bad values and lengths are refused
   send(b, pkt(kClearFaults, 14), now);
   Gait bad = g;
-  bad.rise_ms = 0;
+  bad.side[0].rise_ms = 0;
   hal.replies();
   send(b, gait_packet(bad, 15), now);
   send(b, pkt(kStart, 16, {1}), now);
@@ -356,6 +383,310 @@ static void test_fuzz(long n_frames) {
          n_frames, b.rx_errors(), accepted);
 }
 
+
+static uint8_t last_ack(FakeHal& hal) {
+  auto r = hal.replies();
+  return r.empty() || r.back().type != kAck ? 0xFF : r.back().payload[1];
+}
+
+static void test_limits_only_tighten() {
+  FakeHal hal;
+  BoardCore b(hal, 1);
+  uint32_t now = 0;
+  b.begin(now);
+  send(b, pkt(kClearFaults, 1), now);
+  hal.replies();
+  // the loosest request (1000 permille, 60 s on, 0 ms cool-down) and each ceiling
+  // crossed alone are refused; the ceilings themselves and tighter values are accepted
+  Limits loose{1000, 60000, 0, 200, 500};
+  send(b, limits_packet(loose, 2), now);
+  CHECK(last_ack(hal) == kBadValue);
+  Limits l;
+  Limits over[] = {l, l, l, l, l, l};
+  over[0].duty_cap_permille = kCeilDutyPermille + 1;
+  over[1].max_on_ms = kCeilOnMs + 1;
+  over[2].min_cool_ms = kFloorCoolMs - 1;
+  over[3].min_cool_ms = 4294968u;  // once overflowed `min_cool_ms * 1000u` to ~0.7 ms
+  over[4].heat_permille = kCeilHeatPermille + 1;
+  over[5].heartbeat_ms = kMaxHeartbeatMs + 1;
+  uint8_t seq = 3;
+  for (const Limits& o : over) {
+    send(b, limits_packet(o, seq++), now);
+    CHECK(last_ack(hal) == kBadValue);
+  }
+  Limits ceil{kCeilDutyPermille, kCeilOnMs, kFloorCoolMs, kMaxHeartbeatMs, kCeilHeatPermille};
+  send(b, limits_packet(ceil, seq++), now);
+  CHECK(last_ack(hal) == kOk && b.limits().duty_cap_permille == kCeilDutyPermille);
+  // a 3000 ms on / 1 ms off gait: the cool-down floor keeps each coil off for >= 1 s
+  Gait g = symmetric_gait(100, 3000, 0, 0, 3001, 1000, 1);
+  send(b, gait_packet(g, seq++), now);
+  send(b, start_packet(20, seq++), now);
+  hal.replies();
+  uint32_t on_ms = 0, max_on = 0, off_ms = 0, min_off = 0xFFFFFFFF, max_duty = 0;
+  bool was_on = false;
+  for (int ms = 0; ms < 60000; ++ms) {
+    now += 1000;
+    if (ms % 100 == 0) send(b, pkt(kHeartbeat, 0), now);
+    b.tick(now);
+    bool on = hal.duty[0] > 0;
+    if (hal.duty[0] > max_duty) max_duty = hal.duty[0];
+    if (on) { ++on_ms; if (!was_on && off_ms && off_ms < min_off) min_off = off_ms; off_ms = 0; }
+    else { if (was_on && on_ms > max_on) max_on = on_ms; on_ms = 0; ++off_ms; }
+    was_on = on;
+    if (ms % 1000 == 0) hal.replies();
+  }
+  CHECK(max_duty <= kCeilDutyPermille && max_on <= kCeilOnMs && min_off >= kFloorCoolMs);
+  printf("limits: only tightened; 100%% asked ran at %u permille, off >= %u ms between pulses\n",
+         max_duty, min_off);
+}
+
+// A random host: any command with random fields (valid and not) at random times, heartbeats
+// most of the time. Whatever it does, no coil exceeds the ceilings or its heat budget.
+static void test_no_host_can_overheat_a_coil(int runs) {
+  std::mt19937 rng32(777);
+  auto rng = [&rng32]() { return uint32_t(rng32()); };
+  long worst_heat = 0, worst_on = 0;
+  uint32_t worst_duty = 0;
+  for (int run = 0; run < runs; ++run) {
+    FakeHal hal;
+    BoardCore b(hal, 1);
+    uint32_t now = rng();  // any start time, wrap included
+    b.begin(now);
+    std::vector<uint16_t> log[2];
+    uint8_t seq = 1;
+    for (int ms = 0; ms < 90000; ++ms) {
+      now += 1000;
+      if (rng() % 2500 == 0) {
+        Packet p;
+        switch (rng() % 8) {
+          case 0: {  // mostly valid gaits, many of them hot
+            Gait g;
+            g.period_ms = 500 + rng() % 20000;
+            for (auto& s : g.side) {
+              s.start_ms = rng() % (g.period_ms / 4 + 1);
+              s.fall_ms = rng() % 2 ? 0 : rng() % 1000;
+              uint32_t room = g.period_ms - s.start_ms - s.fall_ms;
+              s.on_ms = 1 + rng() % (room + (rng() % 8 == 0 ? 500 : 0));
+              s.rise_ms = 1 + rng() % s.on_ms;
+              s.duty_permille = uint16_t(rng() % 3 ? 1000 - rng() % 200 : rng() % 1100);
+            }
+            p = gait_packet(g, seq++);
+            break;
+          }
+          case 1: {  // limits at or near the ceilings, some beyond
+            Limits l{uint16_t(kCeilDutyPermille + 60 - rng() % 200), 100 + rng() % 9000,
+                     kFloorCoolMs - 100 + rng() % 2000, uint16_t(rng() % 300),
+                     uint16_t(kCeilHeatPermille + 60 - rng() % 300)};
+            p = limits_packet(l, seq++);
+            break;
+          }
+          case 2: p = start_packet(uint16_t(rng() % 20), seq++); break;
+          case 3: p = pkt(kClearFaults, seq++); break;
+          case 6: p = pkt(kClearFaults, seq++); break;
+          case 7: p = start_packet(uint16_t(1 + rng() % 20), seq++); break;
+          case 4: p = pkt(kStop, seq++); break;
+          default: p = pkt(kEstop, seq++); break;
+        }
+        if (seq == 0) seq = 1;
+        send(b, p, now);
+      }
+      if (ms % 50 == 0 && (run % 4 || rng() % 8)) send(b, pkt(kHeartbeat, 0), now);
+      b.tick(now);
+      for (int s = 0; s < 2; ++s) log[s].push_back(hal.duty[s]);
+      if (ms % 1000 == 0) hal.tx.clear();
+    }
+    for (int s = 0; s < 2; ++s) {
+      long window = 0, on = 0;
+      for (size_t i = 0; i < log[s].size(); ++i) {
+        window += log[s][i];
+        if (i >= kHeatWindowMs) window -= log[s][i - kHeatWindowMs];
+        worst_heat = std::max(worst_heat, window);
+        on = log[s][i] ? on + 1 : 0;
+        worst_on = std::max(worst_on, on);
+        worst_duty = std::max<uint32_t>(worst_duty, log[s][i]);
+      }
+    }
+  }
+  // the board's window is bucketed (250 ms): a true 20 s window may hold one bucket more
+  const long budget = long(kCeilHeatPermille) * kHeatWindowMs +
+                      long(kCeilDutyPermille) * (kHeatBucketMs + 1);
+  CHECK(worst_duty <= kCeilDutyPermille && worst_on <= long(kCeilOnMs) + 1 &&
+        worst_heat <= budget);
+  printf("random hosts: %d x 90 s; worst duty %u, on-time %ld ms, 20 s heat %.1f%% of the "
+         "ceiling's budget\n", runs, worst_duty, worst_on,
+         100.0 * worst_heat / (double(kCeilHeatPermille) * kHeatWindowMs));
+}
+
+static void test_heat_budget_trips() {
+  // a gait within every other limit but hotter than the budget: a 60% mean duty
+  FakeHal hal;
+  BoardCore b(hal, 1);
+  uint32_t now = 0;
+  b.begin(now);
+  send(b, pkt(kClearFaults, 1), now);
+  Limits l;  // default heat budget 50%
+  l.duty_cap_permille = 900;
+  l.min_cool_ms = 1000;
+  send(b, limits_packet(l, 2), now);
+  Gait g = symmetric_gait(100, 2400, 0, 0, 3400, 850, 1);  // 2.4 s of 85% every 3.4 s
+  send(b, gait_packet(g, 3), now);
+  send(b, start_packet(100, 4), now);
+  hal.replies();
+  uint32_t ms = 0;
+  for (; ms < 60000 && b.state() == kRunning; ++ms) {
+    now += 1000;
+    if (ms % 100 == 0) send(b, pkt(kHeartbeat, 0), now);
+    b.tick(now);
+    if (ms % 1000 == 0) hal.replies();
+  }
+  CHECK(b.state() == kFaulted && (b.faults() & kFaultHeatLeft) && hal.duty[0] == 0);
+  CHECK(ms > 10000);  // not at once: the budget is a mean over 20 s
+  send(b, start_packet(1, 5), now);
+  CHECK(last_ack(hal) == kFaultActive);  // latched until cleared
+  printf("heat: a 60%% mean-duty gait tripped the 50%% budget after %u ms\n", ms);
+}
+
+static void test_watchdog() {
+  // The MCU's watchdog, modelled: every tick feeds it; if it is not fed for 250 ms the chip
+  // resets (outputs released, held low by the bridge's pull-downs) and boots again.
+  FakeHal hal;
+  auto b = std::make_unique<BoardCore>(hal, 1);
+  uint32_t now = 0;
+  b->begin(now);
+  send(*b, pkt(kClearFaults, 1), now);
+  send(*b, gait_packet(Gait(), 2), now);
+  send(*b, start_packet(5, 3), now);
+  for (int ms = 0; ms < 3000; ++ms) {
+    now += 1000;
+    if (ms % 50 == 0) send(*b, pkt(kHeartbeat, 0), now);
+    b->tick(now);
+  }
+  CHECK(hal.duty[0] > 0 && hal.feeds >= 3000);
+  // the loop stalls (a hang, a HardFault spinning): no tick, no feed
+  long fed = hal.feeds;
+  uint32_t stall = now, reset_at = 0;
+  for (int ms = 0; ms < 1000 && !reset_at; ++ms) {
+    now += 1000;
+    if (hal.feeds == fed && now - stall > 250000) reset_at = now;
+  }
+  CHECK(reset_at != 0 && reset_at - stall <= 251000);
+  hal.duty[0] = hal.duty[1] = 0;  // the reset: pins released, pulled low
+  b = std::make_unique<BoardCore>(hal, 1);
+  b->begin(now, /*watchdog_reset=*/true);
+  CHECK(hal.duty[0] == 0 && hal.duty[1] == 0);
+  CHECK((b->faults() & kFaultWatchdog) && (b->faults() & kFaultReset));
+  send(*b, start_packet(1, 4), now);
+  CHECK(last_ack(hal) == kFaultActive);  // nothing runs until the host has seen the reset
+  printf("watchdog: a stalled loop is reset after %u ms, outputs off, reset reported\n",
+         (reset_at - stall) / 1000);
+}
+
+static void test_week_long_run() {
+  // 7 days of board time (a sped-up clock: 10 ms ticks): the cycle count never goes back
+  // and the gait ends at its requested cycle count (the 32-bit µs clock wraps 140 times)
+  FakeHal hal;
+  BoardCore b(hal, 1);
+  uint32_t now = 0xFFFF0000u;  // start just before a wrap
+  b.begin(now);
+  send(b, pkt(kClearFaults, 1), now);
+  Gait g = symmetric_gait(2000, 4000, 0, 2000, 61000, 750, 1);
+  send(b, gait_packet(g, 2), now);
+  const uint16_t cycles = 9915;  // 9915 x 61 s = 7.0 days
+  send(b, start_packet(cycles, 3), now);
+  hal.replies();
+  Packet hb = pkt(kHeartbeat, 0);
+  uint8_t wire[kMaxWire];
+  size_t n = encode_packet(hb, wire, sizeof(wire));
+  uint16_t last = 0;
+  bool monotone = true;
+  uint64_t ticks = 0;
+  while (b.state() == kRunning && ticks < 80000000ull) {
+    now += 10000;
+    ++ticks;
+    if (ticks % 10 == 0) for (size_t i = 0; i < n; ++i) b.on_byte(wire[i], now);
+    b.tick(now);
+    if (b.cycle() < last) monotone = false;
+    last = b.cycle();
+    if (ticks % 4096 == 0) hal.tx.clear();
+  }
+  const double days = double(ticks) * 0.01 / 86400.0;
+  CHECK(monotone && b.state() == kIdle && b.cycle() == cycles && b.faults() == 0);
+  CHECK(days > 6.99 && days < 7.01);
+  printf("week: %.3f days, %u cycles, ended idle, cycle count monotone\n", days, b.cycle());
+}
+
+static void test_retries_are_answered_not_redone() {
+  FakeHal hal;
+  BoardCore b(hal, 1);
+  uint32_t now = 0;
+  b.begin(now);
+  send(b, pkt(kClearFaults, 1), now);
+  send(b, gait_packet(Gait(), 2), now);
+  send(b, start_packet(3, 10), now);
+  CHECK(last_ack(hal) == kOk);
+  for (int ms = 0; ms < 1500; ++ms) {
+    now += 1000;
+    if (ms % 50 == 0) send(b, pkt(kHeartbeat, 0), now);
+    b.tick(now);
+  }
+  hal.replies();
+  uint16_t duty_before = hal.duty[0];
+  send(b, start_packet(3, 10), now);  // the host did not see the ACK and sends it again
+  CHECK(last_ack(hal) == kOk);        // answered as before, not BUSY
+  now += 1000;
+  b.tick(now);
+  CHECK(hal.duty[0] >= duty_before);  // still ramping: the gait was not restarted
+  send(b, start_packet(3, 11), now);  // a new START while running
+  CHECK(last_ack(hal) == kBusy);
+  send(b, pkt(kHello, 12), now);      // a new session forgets the last command
+  send(b, pkt(kStop, 11), now);
+  CHECK(last_ack(hal) == kOk && hal.duty[0] == 0);
+  printf("retries: a repeated (type, seq) is answered with its ACK and not redone\n");
+}
+
+static void test_command_payload_fuzz(long n) {
+  // every command with payload lengths around its own and fields at their bounds and beyond
+  std::mt19937 rng32(4242);
+  auto rng = [&rng32]() { return uint32_t(rng32()); };
+  FakeHal hal;
+  BoardCore b(hal, 1);
+  uint32_t now = 0;
+  b.begin(now);
+  const uint8_t types[] = {kHello, kSetGait, kStart, kStop, kStatus, kSetLimits, kHeartbeat,
+                           kEstop, kClearFaults, 0x0A, 0x7F, 0x80, 0xFF};
+  const uint32_t edge32[] = {0, 1, 2, 99, 100, 999, 1000, 1001, kFloorCoolMs, kCeilOnMs,
+                             kCeilOnMs + 1, 12000, 65535, 65536, 0x7FFFFFFF, 0xFFFFFFFE,
+                             0xFFFFFFFF};
+  long ok = 0;
+  uint8_t seq = 1;
+  for (long i = 0; i < n; ++i) {
+    uint8_t type = types[rng() % sizeof(types)];
+    size_t len = rng() % 4 == 0 ? rng() % (kMaxPayload + 1)
+                                : size_t(type == kSetGait ? 40 : type == kSetLimits ? 14
+                                         : type == kStart ? 2 : 0);
+    std::vector<uint8_t> pl(len);
+    for (size_t k = 0; k + 4 <= len; k += 4) put_u32(&pl[k], edge32[rng() % 17]);
+    for (size_t k = 0; k < len; ++k) if (rng() % 8 == 0) pl[k] = uint8_t(rng());
+    send(b, pkt(type, seq, pl), now);
+    seq = uint8_t(seq + 1 ? seq + 1 : 1);
+    int answers = 0;
+    for (auto& q : hal.replies()) {
+      if (q.type == kLedEdge || q.type == kTelemetry) continue;  // unsolicited
+      ++answers;
+      if (q.type == kAck && q.payload[1] == kOk) ++ok;
+    }
+    CHECK(answers == 1);  // every command gets exactly one answer
+    now += 1000 * (1 + rng() % 50);
+    if (rng() % 3) send(b, pkt(kHeartbeat, 0), now);
+    b.tick(now);
+    hal.replies();
+    CHECK(b.duty(0) <= kCeilDutyPermille && b.duty(1) <= kCeilDutyPermille);
+    CHECK(limits_valid(b.limits()));
+  }
+  printf("payload fuzz: %ld commands (%ld accepted), every one answered once, limits held\n",
+         n, ok);
+}
+
 int main(int argc, char** argv) {
   if (argc < 2) {
     fprintf(stderr, "usage: %s protocol_vectors.txt [fuzz_frames]\n", argv[0]);
@@ -365,6 +696,13 @@ int main(int argc, char** argv) {
   test_waveform();
   test_board();
   test_period_drift();
+  test_limits_only_tighten();
+  test_heat_budget_trips();
+  test_no_host_can_overheat_a_coil(40);
+  test_watchdog();
+  test_retries_are_answered_not_redone();
+  test_command_payload_fuzz(200000);
+  test_week_long_run();
   test_fuzz(argc > 2 ? atol(argv[2]) : 1000000);
   printf("%d checks, %d failures\n", g_checks, g_failures);
   printf("%d passed, %d failed\n", g_checks - g_failures, g_failures);

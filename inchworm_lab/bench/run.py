@@ -148,7 +148,8 @@ def realtime_rows(quick: bool = False) -> list[dict]:
     """A video of the scene at each target rate through the real-time path."""
     robot = RobotParams()
     fitter = ShapeFitter(load_surrogate(robot))
-    gait = GaitCommand(rise_ms=500, on_ms=1000, fall_ms=0, phase_ms=500, period_ms=3200)
+    gait = GaitCommand.symmetric(rise_ms=500, on_ms=1000, fall_ms=0, phase_ms=500,
+                                 period_ms=3200)
     rows = []
     for size, fps in TARGETS:
         opts = SceneOptions(fps=fps, size=size)

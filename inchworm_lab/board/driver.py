@@ -12,6 +12,7 @@ error names the port.
 from __future__ import annotations
 
 import logging
+import struct
 import threading
 import time
 from collections import deque
@@ -25,7 +26,11 @@ from ..errors import InchwormError
 from ..events import LedEdge, Telemetry  # what arrives: stamped t_ns (host), board_us
 from ..progress import SILENT, Progress, Task
 from .protocol import (
+    PROTOCOL_VERSION,
+    REQUIRED_CAPABILITIES,
     AckError,
+    Capability,
+    Fault,
     FrameDecoder,
     GaitCommand,
     Msg,
@@ -39,6 +44,8 @@ __all__ = ["Board", "BoardError", "ClockSync", "GaitCommand", "GaitRun", "regist
 
 #: the most cycles one START may ask for (docs/protocol.md)
 MAX_CYCLES = 10000
+#: the reply each command gets when it is not an ACK
+REPLY_TYPE = {Msg.HELLO: Msg.HELLO_ACK, Msg.STATUS: Msg.STATUS_REPLY}
 
 log = logging.getLogger(__name__)
 
@@ -121,9 +128,23 @@ class Board:
         self.telemetry: deque[Telemetry] = deque(maxlen=100_000)
         self.led_edges: deque[LedEdge] = deque(maxlen=100_000)
         self.info: dict = {}
+        #: faults the board had latched when this session opened it
+        self.faults_at_open: list[str] = []
+        #: unsolicited messages lost in transit (from the board's sequence counters)
+        self.lost = {"telemetry": 0, "led_edges": 0}
+        self._last_count: dict[str, int] = {}
+        self.received = {"telemetry": 0, "led_edges": 0}
+        #: the board's own counts, unwrapped from its u16 counters, and this host's, at the
+        #: first STATUS of the session: the baseline of the lost counts
+        self._sent: dict[str, list[int]] = {}
+        self._resets_seen = 0
+        self.malformed = 0
+        self.retries = 0
+        self.attempts = 4  # sends of a command before giving up (each a share of timeout_s)
+        self.heat_permille = (0, 0)
         #: called from the reader thread with every Telemetry and LedEdge as it arrives
         self.listeners: list[Callable[[Telemetry | LedEdge], None]] = []
-        self._replies: dict[int, Packet] = {}
+        self._replies: dict[int, tuple[Packet, dict[str, int]]] = {}
         self._cond = threading.Condition()
         self._seq = 0
         self._stop = threading.Event()
@@ -138,25 +159,35 @@ class Board:
     # -- lifecycle ---------------------------------------------------------------------------
     @classmethod
     def open(cls, url: str, timeout_s: float = 1.0, heartbeat_s: float | None = 0.05,
-             clear_reset: bool = True, clock_ns: Callable[[], int] = time.monotonic_ns
-             ) -> Board:
+             clear_faults: bool = False, clock_ns: Callable[[], int] = time.monotonic_ns,
+             attempts: int = 4) -> Board:
         """Open the port and handshake (the XIAO does not reset on open, so HELLO is retried
         until it answers or `timeout_s` passes). `heartbeat_s=None` sends no heartbeats (the
         caller feeds the board's watchdog with `heartbeat()`); `clock_ns` stamps what
-        arrives (host monotonic ns, or a simulated rig's virtual clock)."""
+        arrives (host monotonic ns, or a simulated rig's virtual clock).
+
+        The port is opened exclusively: a second session cannot share it. Faults the board
+        latched before (an emergency stop, an on-time, heat or watchdog fault of an earlier
+        session) are reported in `faults_at_open` and left latched unless `clear_faults`
+        (logged); a bare power-up reset flag is cleared (and logged)."""
         register_sim()
         try:
-            port = serial.serial_for_url(url, timeout=0.01, write_timeout=timeout_s)
-        except (serial.SerialException, ValueError) as exc:
-            raise BoardError(f"{url}: cannot open the port: {exc}") from None
+            port = serial.serial_for_url(url, timeout=0.01, write_timeout=timeout_s,
+                                         exclusive=True)
+        except (serial.SerialException, ValueError, OSError) as exc:
+            why = str(exc)
+            if "lock" in why.lower() or "busy" in why.lower():
+                why += " (another session has this board open)"
+            raise BoardError(f"{url}: cannot open the port: {why}") from None
         board = cls(port, url, timeout_s, heartbeat_s or 0.0, clock_ns)
+        board.attempts = attempts
         board._reader.start()
         try:
             board._handshake()
-            if clear_reset:
-                board.command(Msg.CLEAR_FAULTS)
-            board.command(Msg.STOP)
-            board.set_limits()  # a known, safe state whatever the last session left behind
+            board.command(Msg.STOP)  # outputs off, whatever the last session left behind
+            board._faults_at_open(clear_faults)
+            if board.status()["state"] != "running":
+                board.set_limits()  # the board's defaults: a known, safe state
         except BaseException:
             board.close()
             raise
@@ -209,6 +240,21 @@ class Board:
         """The error that ended the connection (None while it is alive)."""
         return self._failure
 
+    def _faults_at_open(self, clear: bool) -> None:
+        st = self.status()
+        flags = st["fault_flags"]
+        self.faults_at_open = describe_faults(flags)
+        if not flags:
+            return
+        if flags == Fault.RESET or clear:
+            log.info("%s: clearing the board's faults at open: %s", self.url,
+                     ", ".join(self.faults_at_open))
+            self.clear_faults()
+            return
+        log.warning("%s: the board has latched faults from before: %s (left latched; "
+                    "`inchworm-lab board clear-faults` clears them)", self.url,
+                    ", ".join(self.faults_at_open))
+
     def heartbeat(self) -> None:
         """Feed the board's watchdog without waiting for the reply."""
         self._send(make(Msg.HEARTBEAT, 0))
@@ -226,22 +272,48 @@ class Board:
                 self._failure = exc
             self._cond.notify_all()
 
+    def _count(self, kind: str, count: int) -> None:
+        """Sequence counters of unsolicited messages: a gap is messages lost in transit."""
+        last = self._last_count.get(kind)
+        if last is not None:
+            gap = (count - last - 1) & 0xFFFF
+            if gap and gap < 0x8000:
+                self.lost[kind] += gap
+        self._last_count[kind] = count
+
     def _dispatch(self, p: Packet, now_ns: int) -> None:
-        if p.type == Msg.TELEMETRY:
-            t_us, cycle, phase, dl, dr, leds, faults = p.fields()
-            board_us = self.clock.unwrap(t_us)
-            self.clock.add(board_us, now_ns)
-            tel = Telemetry(now_ns, board_us, cycle, phase, dl, dr, leds, faults)
-            self.telemetry.append(tel)
-            self._notify(tel)
-        elif p.type == Msg.LED_EDGE:
-            t_us, led, level = p.fields()
-            edge = LedEdge(now_ns, self.clock.unwrap(t_us), led, level)
-            self.led_edges.append(edge)
-            self._notify(edge)
+        if p.type in (Msg.TELEMETRY, Msg.LED_EDGE):
+            try:
+                fields = p.fields()
+            except struct.error:
+                self.malformed += 1  # another protocol's layout: not ours to read
+                return
+            if p.type == Msg.TELEMETRY:
+                t_us, cycle, phase, dl, dr, leds, faults, hl, hr, count = fields
+                board_us = self.clock.unwrap(t_us)
+                if self.clock.resets != self._resets_seen:  # the board restarted
+                    self._resets_seen = self.clock.resets
+                    self._last_count.clear()
+                    self._sent.clear()
+                self._count("telemetry", count)
+                self.received["telemetry"] += 1
+                self.clock.add(board_us, now_ns)
+                self.heat_permille = (hl, hr)
+                tel = Telemetry(now_ns, board_us, cycle, phase, dl, dr, leds, faults)
+                self.telemetry.append(tel)
+                self._notify(tel)
+            else:
+                t_us, led, level, count = fields
+                self._count("led_edges", count)
+                self.received["led_edges"] += 1
+                edge = LedEdge(now_ns, self.clock.unwrap(t_us), led, level)
+                self.led_edges.append(edge)
+                self._notify(edge)
         elif p.seq != 0:
             with self._cond:
-                self._replies[p.seq] = p
+                # with what had arrived before it (the board sends in order): a STATUS
+                # reply's counters are compared with exactly these
+                self._replies[p.seq] = (p, dict(self.received))
                 self._cond.notify_all()
 
     def _notify(self, item: Telemetry | LedEdge) -> None:
@@ -263,59 +335,122 @@ class Board:
             self._fail(failure)
             raise (self._failure or failure) from None
 
-    def command(self, msg: Msg, *values, timeout_s: float | None = None) -> Packet:
-        """Send a command and wait for its reply (ACK or the command's own reply); raises
-        BoardError on a timeout, an error code, or a lost connection."""
+    def command(self, msg: Msg, *values, timeout_s: float | None = None,
+                attempts: int | None = None) -> Packet:
+        """Send a command and wait for its reply (see `_exchange`)."""
+        return self._exchange(msg, *values, timeout_s=timeout_s, attempts=attempts)[0]
+
+    def _exchange(self, msg: Msg, *values, timeout_s: float | None = None,
+                  attempts: int | None = None) -> tuple[Packet, dict[str, int]]:
+        """Send a command and wait for its reply (ACK or the command's own reply), sending it
+        again with the same sequence number when no reply comes (the board answers a retry
+        without doing the command twice); raises BoardError on no reply after `attempts`,
+        an error code, a reply that does not fit, or a lost connection."""
         with self._cond:
             self._seq = self._seq % 255 + 1  # seq 0 is for unsolicited messages
             seq = self._seq
             self._replies.pop(seq, None)
-        self._send(make(msg, seq, *values))
-        deadline = time.monotonic() + (timeout_s or self.timeout_s)
-        with self._cond:
-            while seq not in self._replies:
-                if self._failure is not None:
-                    raise self._failure
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    raise BoardError(f"{self.url}: no reply to {msg.name} within "
-                                     f"{timeout_s or self.timeout_s:g} s")
-                self._cond.wait(left)
-            reply = self._replies.pop(seq)
+        packet = make(msg, seq, *values)
+        wait_s = timeout_s or self.timeout_s
+        attempts = attempts or self.attempts
+        reply: tuple[Packet, dict[str, int]] | None = None
+        for attempt in range(attempts):
+            if attempt:
+                self.retries += 1
+                log.debug("%s: no reply to %s (seq %d); sending it again", self.url,
+                          msg.name, seq)
+            self._send(packet)
+            deadline = time.monotonic() + wait_s / attempts
+            with self._cond:
+                while seq not in self._replies:
+                    if self._failure is not None:
+                        raise self._failure
+                    left = deadline - time.monotonic()
+                    if left <= 0:
+                        break
+                    self._cond.wait(left)
+                reply = self._replies.pop(seq, None)
+            if reply is not None:
+                break
+        if reply is None:
+            raise BoardError(f"{self.url}: no reply to {msg.name} within {wait_s:g} s "
+                             f"({attempts} attempts)")
+        return self._checked(msg, reply[0]), reply[1]
+
+    def _checked(self, msg: Msg, reply: Packet) -> Packet:
+        expected = REPLY_TYPE.get(msg, Msg.ACK)
+        if reply.type == msg:
+            raise BoardError(f"{self.url}: the device echoed {msg.name} back: a loopback or "
+                             "an echoing device, not an inchworm board")
+        if reply.type != expected:
+            name = Msg(reply.type).name if reply.type in Msg._value2member_map_ else \
+                f"type 0x{reply.type:02X}"
+            raise BoardError(f"{self.url}: {msg.name} was answered with {name}, not "
+                             f"{expected.name}: not an inchworm board, or incompatible firmware")
+        try:
+            fields = reply.fields()
+        except struct.error:
+            raise BoardError(f"{self.url}: a {expected.name} of {len(reply.payload)} bytes does "
+                             f"not fit protocol {PROTOCOL_VERSION}: incompatible firmware "
+                             "(flash firmware/inchworm)") from None
         if reply.type == Msg.ACK:
-            acked, err = reply.fields()
+            acked, err = fields
+            if acked != msg:
+                raise BoardError(f"{self.url}: the ACK to {msg.name} acknowledges type "
+                                 f"0x{acked:02X}")
             if err != AckError.OK:
                 why = (AckError(err).name.lower() if err in AckError._value2member_map_
                        else f"error {err}")
+                if err == AckError.FAULT_ACTIVE:
+                    why += f" ({', '.join(self.status()['faults'])}; clear with " \
+                           "`inchworm-lab board clear-faults` once the cause is understood)"
                 raise BoardError(f"{self.url}: board refused {msg.name}: {why}")
         return reply
 
     def _handshake(self) -> None:
+        """HELLO until it is answered (the XIAO does not reset when the port opens, but a
+        board just plugged in may still be booting), then check that this host can drive it."""
         deadline = time.monotonic() + self.timeout_s
-        last = None
-        while time.monotonic() < deadline:
+        last: Exception | None = None
+        reply = None
+        while reply is None and time.monotonic() < deadline:
             try:
-                reply = self.command(Msg.HELLO, timeout_s=min(0.2, self.timeout_s))
+                reply = self.command(Msg.HELLO, timeout_s=min(0.3, self.timeout_s))
             except BoardError as exc:
-                if self._failure is not None:
+                if self._failure is not None or "echoed" in str(exc) or \
+                        "answered with" in str(exc) or "does not fit" in str(exc):
                     raise
                 last = exc
-                continue
-            proto, major, minor, board_id, caps = reply.fields()
-            if proto != 1:
-                raise BoardError(f"{self.url}: board speaks protocol {proto}, this host 1")
-            self.info = {"port": self.url, "protocol": proto, "firmware": f"{major}.{minor}",
-                         "board_id": f"0x{board_id:06X}", "capabilities": caps}
-            return
-        raise BoardError(f"{self.url}: no answer to HELLO within {self.timeout_s:g} s "
-                         f"(is this an inchworm board? {last})")
+        if reply is None:
+            raise BoardError(f"{self.url}: no answer to HELLO within {self.timeout_s:g} s "
+                             f"(is this an inchworm board? {last})")
+        proto, major, minor, board_id, caps, ceil_duty, ceil_on, floor_cool, heat_win, \
+            ceil_heat = reply.fields()
+        if proto != PROTOCOL_VERSION:
+            raise BoardError(f"{self.url}: the board speaks protocol {proto}, this host "
+                             f"{PROTOCOL_VERSION}: flash firmware/inchworm of this version")
+        missing = [c.name.lower() for c in Capability if (REQUIRED_CAPABILITIES & c)
+                   and not (caps & c)]
+        if missing:
+            raise BoardError(f"{self.url}: firmware {major}.{minor} lacks "
+                             f"{', '.join(missing)}: flash firmware/inchworm of this version")
+        self.info = {"port": self.url, "protocol": proto, "firmware": f"{major}.{minor}",
+                     "board_id": f"0x{board_id:06X}", "capabilities": caps,
+                     "ceilings": {"duty_permille": ceil_duty, "on_ms": ceil_on,
+                                  "cool_ms": floor_cool, "heat_window_ms": heat_win,
+                                  "heat_permille": ceil_heat}}
 
     def set_gait(self, gait: GaitCommand) -> None:
         self.command(Msg.SET_GAIT, *gait.values())
 
     def set_limits(self, duty_cap_permille: int = 800, max_on_ms: int = 6000,
-                   min_cool_ms: int = 2000, heartbeat_ms: int = 200) -> None:
-        self.command(Msg.SET_LIMITS, duty_cap_permille, max_on_ms, min_cool_ms, heartbeat_ms)
+                   min_cool_ms: int = 2000, heartbeat_ms: int = 200,
+                   heat_permille: int = 500) -> None:
+        """Tighten the board's limits (it refuses anything looser than its compile-time
+        ceilings, `info["ceilings"]`): duty cap, continuous on-time, cool-down, heartbeat
+        timeout, and the heat budget (the largest mean duty over the heat window)."""
+        self.command(Msg.SET_LIMITS, duty_cap_permille, max_on_ms, min_cool_ms, heartbeat_ms,
+                     heat_permille)
 
     def start(self, cycles: int) -> None:
         self.command(Msg.START, cycles)
@@ -326,8 +461,12 @@ class Board:
     def estop(self) -> None:
         self.command(Msg.ESTOP)
 
-    def clear_faults(self) -> None:
+    def clear_faults(self) -> list[str]:
+        """Clear the board's latched faults (logged); returns what was cleared."""
+        faults = self.status()["faults"]
         self.command(Msg.CLEAR_FAULTS)
+        log.info("%s: cleared faults %s", self.url, ", ".join(faults) or "(none)")
+        return faults
 
     def ping(self) -> float:
         """Round trip of a HEARTBEAT in seconds."""
@@ -336,11 +475,24 @@ class Board:
         return time.perf_counter() - t
 
     def status(self) -> dict:
-        state, faults, cycle, t_us, rx_errors = self.command(Msg.STATUS).fields()
+        reply, got = self._exchange(Msg.STATUS)
+        state, faults, cycle, t_us, rx_errors, tel_sent, edges_sent = reply.fields()
+        for kind, count in (("telemetry", tel_sent), ("led_edges", edges_sent)):
+            entry = self._sent.get(kind)
+            if entry is None:  # baseline: [last raw count, sent since, received then]
+                self._sent[kind] = [count, 0, got[kind]]
+                continue
+            entry[1] += (count - entry[0]) & 0xFFFF
+            entry[0] = count
+            # exact (the sequence gaps miss a loss at the end of a burst until the next one)
+            self.lost[kind] = entry[1] - (got[kind] - entry[2])
         return {"state": ("idle", "running", "fault")[state] if state < 3 else state,
                 "faults": describe_faults(faults), "fault_flags": faults, "cycle": cycle,
                 "board_time_us": t_us, "rx_errors": rx_errors,
-                "host_rx_errors": self.decoder.errors}
+                "host_rx_errors": self.decoder.errors, "retries": self.retries,
+                "lost_telemetry": self.lost["telemetry"],
+                "lost_led_edges": self.lost["led_edges"],
+                "heat_permille": list(self.heat_permille)}
 
     def wait_idle(self, timeout_s: float, task: Task | None = None) -> dict:
         """Poll STATUS until the board is no longer running (advancing `task` by completed

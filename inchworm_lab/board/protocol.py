@@ -1,4 +1,4 @@
-"""Wire protocol v1 (docs/protocol.md): COBS framing, CRC-16/CCITT-FALSE and message layouts.
+"""Wire protocol v2 (docs/protocol.md): COBS framing, CRC-16/CCITT-FALSE and message layouts.
 
 Pure functions and small classes over bytes; the same framing as firmware/core/protocol.cpp,
 checked against the shared vectors in firmware/test/protocol_vectors.txt.
@@ -10,7 +10,7 @@ import struct
 from dataclasses import dataclass
 from enum import IntEnum
 
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2
 MAX_PAYLOAD = 64
 MAX_PACKET = MAX_PAYLOAD + 4
 MAX_WIRE = MAX_PACKET + MAX_PACKET // 254 + 2
@@ -48,6 +48,24 @@ class Fault(IntEnum):
     ON_TIME_RIGHT = 4
     ESTOP = 8
     RESET = 16
+    HEAT_LEFT = 32
+    HEAT_RIGHT = 64
+    WATCHDOG = 128
+
+
+class Capability(IntEnum):
+    TELEMETRY = 1
+    LED_EDGES = 2
+    FALL_TIME = 4
+    LIMITS = 8
+    PER_SIDE_GAIT = 16
+    HEAT_BUDGET = 32
+    SEQUENCE_COUNTERS = 64
+    WATCHDOG = 128
+
+
+#: what this host needs of a board (firmware 0.2 and later)
+REQUIRED_CAPABILITIES = 0x00FF
 
 
 def describe_faults(flags: int) -> list[str]:
@@ -56,46 +74,97 @@ def describe_faults(flags: int) -> list[str]:
 
 #: payload layouts (little-endian struct formats)
 LAYOUT = {
-    Msg.SET_GAIT: "<IIIIIHb",
+    Msg.SET_GAIT: "<I" + "IIIIH" * 2,     # period, then per side start, rise, on, fall, duty
     Msg.START: "<H",
-    Msg.SET_LIMITS: "<HIIH",
+    Msg.SET_LIMITS: "<HIIHH",             # duty cap, max on, min cool, heartbeat, heat
     Msg.ACK: "<BB",
-    Msg.HELLO_ACK: "<BBBIH",
-    Msg.STATUS_REPLY: "<BHHIH",
-    Msg.TELEMETRY: "<IHIHHBH",
-    Msg.LED_EDGE: "<IBB",
+    Msg.HELLO_ACK: "<BBBIHHIIIH",          # protocol, fw, id, caps, then the ceilings
+    Msg.STATUS_REPLY: "<BHHIHHH",          # ..., telemetry and LED edges sent so far
+    Msg.TELEMETRY: "<IHIHHBHHHH",          # ..., heat left, heat right, count
+    Msg.LED_EDGE: "<IBBH",                 # ..., count
 }
 
 
 @dataclass(frozen=True)
-class GaitCommand:
-    """The board's trapezoid as SET_GAIT carries it (docs/protocol.md): integer ms, permille."""
+class SideGait:
+    """One side's trapezoid, as the board runs it: from start_ms into the cycle, a ramp to
+    duty_permille over rise_ms, held until on_ms (ramp included), a fall over fall_ms."""
 
+    start_ms: int = 0
     rise_ms: int = 2000
     on_ms: int = 4000
     fall_ms: int = 0
-    phase_ms: int = 2000
-    period_ms: int = 12000
     duty_permille: int = 750
-    direction: int = 1
 
-    def valid(self) -> bool:
-        """The constraints the board enforces (it answers BAD_VALUE otherwise)."""
-        return (0 < self.rise_ms <= self.on_ms and self.period_ms > 0
-                and self.duty_permille <= 1000 and self.direction in (1, -1)
-                and self.phase_ms + self.on_ms + self.fall_ms <= self.period_ms)
+    def valid(self, period_ms: int) -> bool:
+        return (0 < self.rise_ms <= self.on_ms and 0 <= self.duty_permille <= 1000
+                and min(self.start_ms, self.fall_ms) >= 0
+                and self.start_ms + self.on_ms + self.fall_ms <= period_ms)
 
-    def values(self) -> tuple:
-        return (self.rise_ms, self.on_ms, self.fall_ms, self.phase_ms, self.period_ms,
-                self.duty_permille, self.direction)
+
+@dataclass(frozen=True)
+class GaitCommand:
+    """The gait as SET_GAIT carries it (docs/protocol.md): integer ms, permille, each side
+    its own timing and amplitude (the paper's two sides differ)."""
+
+    period_ms: int = 12000
+    left: SideGait = SideGait(0)
+    right: SideGait = SideGait(2000)
+
+    @classmethod
+    def symmetric(cls, rise_ms: int = 2000, on_ms: int = 4000, fall_ms: int = 0,
+                  phase_ms: int = 2000, period_ms: int = 12000, duty_permille: int = 750,
+                  direction: int = 1) -> GaitCommand:
+        """Both sides alike, the second phase_ms after the first; direction +1 leads with the
+        left side, -1 with the right (the paper's asymmetric trapezoid, Fig. 6b)."""
+        lead = SideGait(0, rise_ms, on_ms, fall_ms, duty_permille)
+        follow = SideGait(phase_ms, rise_ms, on_ms, fall_ms, duty_permille)
+        return cls(period_ms, lead, follow) if direction == 1 else cls(period_ms, follow, lead)
 
     @classmethod
     def from_trapezoid(cls, trap, duty_permille: int) -> GaitCommand:
         """From a model Trapezoid (seconds) at a given duty."""
         def ms(s: float) -> int:
             return int(round(s * 1000))
-        return cls(ms(trap.rise_time_s), ms(trap.actuation_time_s), ms(trap.fall_time_s),
-                   ms(trap.phase_shift_s), ms(trap.period_s), duty_permille, trap.direction)
+        return cls.symmetric(ms(trap.rise_time_s), ms(trap.actuation_time_s),
+                             ms(trap.fall_time_s), ms(trap.phase_shift_s), ms(trap.period_s),
+                             duty_permille, trap.direction)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> GaitCommand:
+        """From `dataclasses.asdict` of one (a session's metadata, a gait file's tables), or
+        the symmetric form sessions of protocol 1 recorded (rise_ms, ..., direction)."""
+        if "left" not in d:
+            return cls.symmetric(**d)
+        return cls(int(d["period_ms"]), SideGait(**d["left"]), SideGait(**d["right"]))
+
+    @property
+    def sides(self) -> tuple[SideGait, SideGait]:
+        return self.left, self.right
+
+    @property
+    def direction(self) -> int:
+        """+1 when the left side starts first (or with the right), else -1."""
+        return 1 if self.left.start_ms <= self.right.start_ms else -1
+
+    @property
+    def lead(self) -> int:
+        """The side (0 left, 1 right) whose LED rises at the start of each cycle."""
+        return 0 if self.direction == 1 else 1
+
+    def valid(self) -> bool:
+        """The constraints the board enforces (it answers BAD_VALUE otherwise)."""
+        return self.period_ms > 0 and all(s.valid(self.period_ms) for s in self.sides)
+
+    def values(self) -> tuple:
+        return (self.period_ms, *(v for s in self.sides for v in
+                                  (s.start_ms, s.rise_ms, s.on_ms, s.fall_ms,
+                                   s.duty_permille)))
+
+    @classmethod
+    def from_values(cls, values) -> GaitCommand:
+        v = list(values)
+        return cls(v[0], SideGait(*v[1:6]), SideGait(*v[6:11]))
 
 
 def crc16(data: bytes) -> int:

@@ -11,6 +11,9 @@ monotonic clock, times `speed`; the board is advanced in 1 ms ticks whenever the
 * garbage: probability per board frame that a random garbage burst precedes it
 * reset_at_s: the board resets (as on a brown-out) at this board time
 * unplug_at_s: from this board time on the port raises SerialException, as when unplugged
+* lose: probability that a frame from the board (telemetry, LED edge, reply) is lost whole;
+  `lost_frames` counts them by message type, for checking what the host counted
+* protocol, caps: what HELLO_ACK claims (an incompatible board, for the handshake's checks)
 * clock=virtual: board time does not follow the host clock but moves only when the simulated
   rig calls `advance_to_us` (a run faster than real time; the rig feeds the watchdog)
 """
@@ -26,7 +29,29 @@ from collections import deque
 from serial.serialutil import PortNotOpenError, SerialBase, SerialException
 
 from ..model.sma import SmaModel
+from .protocol import decode_frame
 from .sim import SimBoardCore
+
+#: simulated boards open with exclusive=True, by name (sim://NAME?...; "" for sim://)
+_OPEN: set[str] = set()
+_OPEN_LOCK = threading.Lock()
+
+
+class _Device:
+    """One simulated board: it stays powered between connections (as a XIAO does when its
+    port is closed and opened again), so latched faults survive a reconnect."""
+
+    def __init__(self) -> None:
+        self.board = SimBoardCore()
+        self.sma = [SmaModel(), SmaModel()]
+        #: the coils' actuation at every 1 ms tick: (board µs, A_L, A_R), for a twin physics
+        self.actuation_history: deque[tuple[int, float, float]] = deque(maxlen=20_000)
+        self.t0 = time.monotonic()
+        self.tick_us = 0
+
+
+#: host-clock boards by name (a virtual-clock board belongs to its simulated rig alone)
+_DEVICES: dict[str, _Device] = {}
 
 
 class Serial(SerialBase):
@@ -38,28 +63,50 @@ class Serial(SerialBase):
         if self.is_open:  # type: ignore[has-type]  # set by SerialBase.__init__
             raise SerialException("Port is already open.")
         opts = self.from_url(self._port)
+        self._name = urllib.parse.urlsplit(self._port).netloc
+        if self._exclusive:
+            with _OPEN_LOCK:
+                if self._name in _OPEN:
+                    raise SerialException(f"{self._port}: the simulated board is busy (another "
+                                          "session has it open exclusively)")
+                _OPEN.add(self._name)
+        self._held = bool(self._exclusive)
         self._rng = random.Random(opts["seed"])
         self._opts = opts
         self._lock = threading.RLock()
         self._readable = threading.Condition(self._lock)  # notified when bytes arrive
-        self.board = SimBoardCore()
-        self.sma = [SmaModel(), SmaModel()]
-        #: the coils' actuation at every 1 ms tick: (board µs, A_L, A_R), for a twin physics
-        self.actuation_history: deque[tuple[int, float, float]] = deque(maxlen=20_000)
+        if opts["clock"] == "virtual":
+            self.dev = _Device()
+        else:
+            with _OPEN_LOCK:
+                self.dev = _DEVICES.setdefault(self._name, _Device())
+        self.board, self.sma = self.dev.board, self.dev.sma
+        if opts["protocol"] is not None:
+            self.board.protocol = opts["protocol"]
+        if opts["caps"] is not None:
+            self.board.capabilities = opts["caps"]
+        self.lost_frames: dict[int, int] = {}
+        self.actuation_history = self.dev.actuation_history
         self._virtual_us = 0
-        self._t0 = time.monotonic()
-        self._tick_us = 0
         self._pending: deque[tuple[float, bytes]] = deque()
         self._rx = bytearray()
         self._reset_done = False
         self.is_open = True
+        # the device idled while nobody was connected: one late tick catches it up (what it
+        # sent meanwhile went nowhere, as on a USB port without a reader)
+        self._opened_us = self.board_time_us()
+        if self.dev.tick_us + 1000 < self._opened_us:
+            self.dev.tick_us = self._opened_us - self._opened_us % 1000
+            self.board.tick(self.dev.tick_us)
+            self.board.out.clear()
 
     def from_url(self, url: str) -> dict:
         parts = urllib.parse.urlsplit(url)
         if parts.scheme != "sim":
             raise SerialException(f"expected a sim:// URL, got {url!r}")
-        opts = {"seed": 0, "latency_ms": 0.0, "drop": 0.0, "garbage": 0.0,
-                "reset_at_s": None, "unplug_at_s": None, "speed": 1.0, "clock": "host"}
+        opts = {"seed": 0, "latency_ms": 0.0, "drop": 0.0, "garbage": 0.0, "lose": 0.0,
+                "reset_at_s": None, "unplug_at_s": None, "speed": 1.0, "clock": "host",
+                "protocol": None, "caps": None}
         for key, values in urllib.parse.parse_qs(parts.query, strict_parsing=False).items():
             if key not in opts:
                 raise SerialException(f"{url}: unknown option {key!r}; known: {sorted(opts)}")
@@ -69,7 +116,8 @@ class Serial(SerialBase):
                 opts[key] = values[-1]
                 continue
             try:
-                opts[key] = int(values[-1]) if key == "seed" else float(values[-1])
+                opts[key] = int(values[-1], 0) if key in ("seed", "protocol", "caps") else \
+                    float(values[-1])
             except ValueError:
                 raise SerialException(
                     f"{url}: option {key}={values[-1]!r} is not a number") from None
@@ -79,6 +127,10 @@ class Serial(SerialBase):
         pass
 
     def close(self) -> None:
+        if self.is_open and getattr(self, "_held", False):
+            with _OPEN_LOCK:
+                _OPEN.discard(self._name)
+            self._held = False
         self.is_open = False
 
     # -- time -------------------------------------------------------------------------------
@@ -89,7 +141,7 @@ class Serial(SerialBase):
     def board_time_us(self) -> int:
         if self.virtual:
             return self._virtual_us
-        return int((time.monotonic() - self._t0) * 1e6 * self._opts["speed"])
+        return int((time.monotonic() - self.dev.t0) * 1e6 * self._opts["speed"])
 
     def advance_to_us(self, t_us: int) -> None:
         """Move a virtual clock forward to board time `t_us` (ticking the board through it)."""
@@ -103,19 +155,22 @@ class Serial(SerialBase):
         if not self.is_open:
             raise PortNotOpenError()
         now = self.board_time_us()
+        since_open = now - (0 if self.virtual else self._opened_us)  # fault times: from open
         unplug = self._opts["unplug_at_s"]
-        if unplug is not None and now >= unplug * 1e6:
+        if unplug is not None and since_open >= unplug * 1e6:
             raise SerialException(f"{self._port}: device disconnected (simulated unplug)")
         reset = self._opts["reset_at_s"]
-        while self._tick_us + 1000 <= now:
-            self._tick_us += 1000
-            if reset is not None and not self._reset_done and self._tick_us >= reset * 1e6:
+        dev = self.dev
+        while dev.tick_us + 1000 <= now:
+            dev.tick_us += 1000
+            if reset is not None and not self._reset_done and \
+                    dev.tick_us - (now - since_open) >= reset * 1e6:
                 self._reset_done = True
-                self.board.begin(self._tick_us)
-            self.board.tick(self._tick_us)
+                self.board.begin(dev.tick_us)
+            self.board.tick(dev.tick_us)
             for side in (0, 1):
                 self.sma[side].step(self.board.duty[side] / 1000.0, 1e-3 / self._opts["speed"])
-            self.actuation_history.append((self._tick_us, self.sma[0].a, self.sma[1].a))
+            self.actuation_history.append((dev.tick_us, self.sma[0].a, self.sma[1].a))
             self._flush_board()
         ready = time.monotonic()
         if self._pending and self._pending[0][0] <= ready:
@@ -128,6 +183,17 @@ class Serial(SerialBase):
             return
         data = bytes(self.board.out)
         self.board.out.clear()
+        if self._opts["lose"]:
+            kept = []
+            for frame in data.split(b"\x00")[:-1]:
+                if self._rng.random() < self._opts["lose"]:
+                    kind = decode_frame(frame).type
+                    self.lost_frames[kind] = self.lost_frames.get(kind, 0) + 1
+                else:
+                    kept.append(frame + b"\x00")
+            data = b"".join(kept)
+            if not data:
+                return
         if self._opts["garbage"] and self._rng.random() < self._opts["garbage"]:
             data = self._rng.randbytes(self._rng.randrange(1, 12)) + b"\x00" + data
         self._pending.append((time.monotonic() + self._opts["latency_ms"] / 1000.0, data))
@@ -179,7 +245,9 @@ class Serial(SerialBase):
             drop = self._opts["drop"]
             if drop:
                 data = bytes(b for b in data if self._rng.random() >= drop)
-            self.board.on_bytes(bytes(data), self.board_time_us())
+            # stamped with the last tick's time, as the firmware-in-the-loop does
+            self.board.on_bytes(bytes(data), self.dev.tick_us if not self.virtual
+                                else self.board_time_us())
             self._flush_board()
             self._advance()  # replies without latency become readable at once
         return len(data)

@@ -1,7 +1,10 @@
-"""The simulated board: the firmware's behaviour in Python, plus the SMA coils' thermal lag.
+"""The simulated board: the firmware's behaviour in Python.
 
 `SimBoardCore` mirrors firmware/core/board.cpp command for command (the same driver test suite
-runs against both, and against the firmware-in-the-loop build of the C++ core). The coils'
+runs against both, and against the firmware-in-the-loop build of the C++ core): the board-timed
+gait, the compile-time ceilings the host can only tighten, the heat budget, latched faults,
+retried commands answered without being redone, numbered telemetry and LED edges. Board time
+is a Python int (the firmware's 64-bit µs); the wire carries its low 32 bits. The coils'
 thermal response is the model's (`model.sma.SmaModel`); `protocol_sim` drives it from the duty.
 """
 
@@ -18,11 +21,23 @@ from .protocol import (
     GaitCommand,
     Msg,
     Packet,
+    SideGait,
     encode,
 )
 
-FW_VERSION = (0, 1)
-CAPABILITIES = 0x000F
+FW_VERSION = (0, 2)
+CAPABILITIES = 0x00FF
+
+# the firmware's compile-time ceilings (firmware/core/board.h)
+CEIL_DUTY_PERMILLE = 900
+CEIL_ON_MS = 8000
+FLOOR_COOL_MS = 1000
+HEARTBEAT_MS_RANGE = (10, 240)
+CEIL_HEAT_PERMILLE = 600
+HEAT_WINDOW_MS = 20000
+HEAT_BUCKET_MS = 250
+HEAT_BUCKETS = HEAT_WINDOW_MS // HEAT_BUCKET_MS
+MAX_CYCLES = 10000
 
 
 @dataclass
@@ -31,29 +46,37 @@ class Limits:
     max_on_ms: int = 6000
     min_cool_ms: int = 2000
     heartbeat_ms: int = 200
+    heat_permille: int = 500
+
+    def valid(self) -> bool:
+        """No looser than the ceilings (the board answers BAD_VALUE otherwise)."""
+        return (self.duty_cap_permille <= CEIL_DUTY_PERMILLE
+                and 100 <= self.max_on_ms <= CEIL_ON_MS
+                and FLOOR_COOL_MS <= self.min_cool_ms <= 600_000
+                and HEARTBEAT_MS_RANGE[0] <= self.heartbeat_ms <= HEARTBEAT_MS_RANGE[1]
+                and self.heat_permille <= CEIL_HEAT_PERMILLE)
 
 
-def trapezoid_duty(g: GaitCommand, t: int) -> int:
-    """One side's duty (permille) t ms after it starts, integer-rounded as the firmware."""
-    a = g.duty_permille
-    if t < g.rise_ms:
-        return (a * t + g.rise_ms // 2) // g.rise_ms
-    if t < g.on_ms:
+def trapezoid_duty(s: SideGait, t: int) -> int:
+    """One side's duty (permille) t ms after its start, integer-rounded as the firmware."""
+    a = s.duty_permille
+    if t < s.rise_ms:
+        return (a * t + s.rise_ms // 2) // s.rise_ms
+    if t < s.on_ms:
         return a
-    if t < g.on_ms + g.fall_ms:
-        return (a * (g.on_ms + g.fall_ms - t) + g.fall_ms // 2) // g.fall_ms
+    if t < s.on_ms + s.fall_ms:
+        return (a * (s.on_ms + s.fall_ms - t) + s.fall_ms // 2) // s.fall_ms
     return 0
 
 
 def gait_duty(g: GaitCommand, t_ms: int, side: int) -> int:
-    """Duty of `side` (0 left, 1 right) t_ms into the cycle; direction -1 leads right."""
-    leads = (side == 0) == (g.direction == 1)
-    if leads:
-        return trapezoid_duty(g, t_ms)
-    return 0 if t_ms < g.phase_ms else trapezoid_duty(g, t_ms - g.phase_ms)
+    """Duty of `side` (0 left, 1 right) t_ms into the cycle."""
+    s = g.sides[side]
+    return 0 if t_ms < s.start_ms else trapezoid_duty(s, t_ms - s.start_ms)
 
 
 IDLE, RUNNING, FAULTED = 0, 1, 2
+ANSWERED_BY_ACK = {m for m in Msg if m < 0x80} - {Msg.HELLO, Msg.STATUS}
 
 
 @dataclass
@@ -62,23 +85,34 @@ class SimBoardCore:
 
     board_id: int = 0x53494D  # "SIM"
     out: bytearray = field(default_factory=bytearray)
+    protocol: int = PROTOCOL_VERSION
+    capabilities: int = CAPABILITIES
 
     def __post_init__(self) -> None:
         self.reader = FrameDecoder()
         self.begin(0)
 
-    def begin(self, now_us: int) -> None:
+    def begin(self, now_us: int, watchdog_reset: bool = False) -> None:
         self.gait, self.limits = GaitCommand(), Limits()
-        self.state, self.faults = IDLE, int(Fault.RESET)
+        self.state = IDLE
+        self.faults = int(Fault.RESET) | (int(Fault.WATCHDOG) if watchdog_reset else 0)
         self.duty, self.led = [0, 0], [False, False]
         self.on_since, self.off_since, self.ever_on = [0, 0], [0, 0], [False, False]
-        self.start_us = self.last_host_us = 0
-        self.last_tel_us = now_us
+        self.start_us = self.last_host_us = now_us
+        self.last_tel_us = self.last_tick_us = now_us
         self.cycles_total = self.cycle = 0
+        self.heat = [[0] * HEAT_BUCKETS, [0] * HEAT_BUCKETS]
+        self.heat_sum = [0, 0]
+        self.heat_bucket = now_us // (HEAT_BUCKET_MS * 1000)
+        self.last_cmd: tuple[int, int, int] | None = None  # (type, seq, error) of the last ACK
+        self.tel_count = self.edge_count = 0
 
     @property
     def rx_errors(self) -> int:
         return self.reader.errors
+
+    def heat_permille(self, side: int) -> int:
+        return self.heat_sum[side] // (HEAT_WINDOW_MS * 1000)
 
     # -- bytes in and out ------------------------------------------------------------------
     def on_bytes(self, data: bytes, now_us: int) -> None:
@@ -89,6 +123,8 @@ class SimBoardCore:
         self.out += encode(Packet(int(msg), seq, payload))
 
     def ack(self, p: Packet, err: AckError) -> None:
+        if p.seq:
+            self.last_cmd = (p.type, p.seq, int(err))
         self.send(Msg.ACK, p.seq, bytes([p.type, int(err)]))
 
     # -- outputs ---------------------------------------------------------------------------
@@ -105,7 +141,9 @@ class SimBoardCore:
         self.duty[side] = duty
         if on != self.led[side]:
             self.led[side] = on
-            self.send(Msg.LED_EDGE, 0, struct.pack("<IBB", now_us & 0xFFFFFFFF, side, int(on)))
+            self.send(Msg.LED_EDGE, 0, struct.pack("<IBBH", now_us & 0xFFFFFFFF, side, int(on),
+                                                   self.edge_count & 0xFFFF))
+            self.edge_count += 1
 
     def all_off(self, now_us: int) -> None:
         self.set_output(0, 0, now_us)
@@ -121,17 +159,23 @@ class SimBoardCore:
         self.last_host_us = now_us
         n = len(p.payload)
         t = p.type
+        if (t in ANSWERED_BY_ACK and p.seq and self.last_cmd is not None
+                and self.last_cmd[:2] == (t, p.seq)):
+            return self.ack(p, AckError(self.last_cmd[2]))  # a retry: answered, not redone
         if t == Msg.HELLO:
             if n:
                 return self.ack(p, AckError.BAD_LENGTH)
+            self.last_cmd = None  # a new session
             return self.send(Msg.HELLO_ACK, p.seq, struct.pack(
-                "<BBBIH", PROTOCOL_VERSION, *FW_VERSION, self.board_id, CAPABILITIES))
+                "<BBBIHHIIIH", self.protocol, *FW_VERSION, self.board_id, self.capabilities,
+                CEIL_DUTY_PERMILLE, CEIL_ON_MS, FLOOR_COOL_MS, HEAT_WINDOW_MS,
+                CEIL_HEAT_PERMILLE))
         if t == Msg.SET_GAIT:
-            if n != 23:
+            if n != 40:
                 return self.ack(p, AckError.BAD_LENGTH)
             if self.state == RUNNING:
                 return self.ack(p, AckError.BUSY)
-            g = GaitCommand(*struct.unpack("<IIIIIHb", p.payload))
+            g = GaitCommand.from_values(struct.unpack("<I" + "IIIIH" * 2, p.payload))
             if not g.valid():
                 return self.ack(p, AckError.BAD_VALUE)
             self.gait = g
@@ -140,7 +184,7 @@ class SimBoardCore:
             if n != 2:
                 return self.ack(p, AckError.BAD_LENGTH)
             (cycles,) = struct.unpack("<H", p.payload)
-            if not 1 <= cycles <= 10000:
+            if not 1 <= cycles <= MAX_CYCLES:
                 return self.ack(p, AckError.BAD_VALUE)
             if self.state == RUNNING:
                 return self.ack(p, AckError.BUSY)
@@ -160,16 +204,16 @@ class SimBoardCore:
             if n:
                 return self.ack(p, AckError.BAD_LENGTH)
             return self.send(Msg.STATUS_REPLY, p.seq, struct.pack(
-                "<BHHIH", self.state, self.faults, self.cycle, now_us & 0xFFFFFFFF,
-                min(self.rx_errors, 0xFFFF)))
+                "<BHHIHHH", self.state, self.faults, self.cycle, now_us & 0xFFFFFFFF,
+                min(self.rx_errors, 0xFFFF), self.tel_count & 0xFFFF,
+                self.edge_count & 0xFFFF))
         if t == Msg.SET_LIMITS:
-            if n != 12:
+            if n != 14:
                 return self.ack(p, AckError.BAD_LENGTH)
             if self.state == RUNNING:
                 return self.ack(p, AckError.BUSY)
-            lim = Limits(*struct.unpack("<HIIH", p.payload))
-            if (lim.duty_cap_permille > 1000 or not 100 <= lim.max_on_ms <= 60000
-                    or not 10 <= lim.heartbeat_ms <= 240):
+            lim = Limits(*struct.unpack("<HIIHH", p.payload))
+            if not lim.valid():
                 return self.ack(p, AckError.BAD_VALUE)
             self.limits = lim
             return self.ack(p, AckError.OK)
@@ -188,14 +232,40 @@ class SimBoardCore:
         return self.ack(p, AckError.UNKNOWN_TYPE)
 
     # -- the 1 kHz tick ----------------------------------------------------------------------
+    def _integrate_heat(self, now_us: int) -> None:
+        bucket_us = HEAT_BUCKET_MS * 1000
+        t = self.last_tick_us
+        while t < now_us:
+            idx = t // bucket_us
+            if idx != self.heat_bucket:
+                for k in range(1, min(idx - self.heat_bucket, HEAT_BUCKETS) + 1):
+                    b = (self.heat_bucket + k) % HEAT_BUCKETS
+                    for s in (0, 1):
+                        self.heat_sum[s] -= self.heat[s][b]
+                        self.heat[s][b] = 0
+                self.heat_bucket = idx
+            end = min((idx + 1) * bucket_us, now_us)
+            b = idx % HEAT_BUCKETS
+            for s in (0, 1):
+                e = self.duty[s] * (end - t)
+                self.heat[s][b] += e
+                self.heat_sum[s] += e
+            t = end
+        self.last_tick_us = max(self.last_tick_us, now_us)
+
     def tick(self, now_us: int) -> None:
-        phase_ms = 0
+        self._integrate_heat(now_us)
         lim = self.limits
+        budget = lim.heat_permille * HEAT_WINDOW_MS * 1000
+        for s, flag in ((0, Fault.HEAT_LEFT), (1, Fault.HEAT_RIGHT)):
+            if self.heat_sum[s] > budget:
+                self.raise_fault(flag, now_us)
+        phase_ms = 0
         if self.state == RUNNING:
             if now_us - self.last_host_us > lim.heartbeat_ms * 1000:
                 self.raise_fault(Fault.HEARTBEAT, now_us)
             else:
-                elapsed_ms = (now_us - self.start_us) // 1000
+                elapsed_ms = max(now_us - self.start_us, 0) // 1000
                 cyc = elapsed_ms // self.gait.period_ms
                 if cyc >= self.cycles_total:
                     self.all_off(now_us)
@@ -218,6 +288,8 @@ class SimBoardCore:
         if now_us - self.last_tel_us >= every:
             leds = int(self.led[0]) | (int(self.led[1]) << 1)
             self.send(Msg.TELEMETRY, 0, struct.pack(
-                "<IHIHHBH", now_us & 0xFFFFFFFF, self.cycle, phase_ms, self.duty[0],
-                self.duty[1], leds, self.faults))
+                "<IHIHHBHHHH", now_us & 0xFFFFFFFF, self.cycle, phase_ms, self.duty[0],
+                self.duty[1], leds, self.faults, self.heat_permille(0), self.heat_permille(1),
+                self.tel_count & 0xFFFF))
+            self.tel_count += 1
             self.last_tel_us = now_us

@@ -8,6 +8,9 @@ import argparse
 import sys
 from typing import Any
 
+from ..board.gait_file import read_gait
+from ..board.protocol import GaitCommand
+from ..errors import UsageError
 from ..jsonable import to_json
 from ..model.gait import Trapezoid
 from ..model.params import RobotParams, load_params
@@ -65,6 +68,18 @@ def trapezoid(args, params: RobotParams | None = None) -> Trapezoid:
         amp = params.a_max_cm if params is not None else Trapezoid().amplitude
     return Trapezoid(args.actuation_time, args.rise_time, args.phase_shift, args.period, amp,
                      args.fall_time, 1 if args.direction == "forward" else -1)
+
+
+def command_gait(args):
+    """The gait the board runs: from `--gait FILE`, or the trapezoid options at `--duty`; both
+    at once is refused (the trapezoid options would be ignored)."""
+    trap = trapezoid(args)
+    if args.gait is None:
+        return GaitCommand.from_trapezoid(trap, args.duty)
+    if trap != Trapezoid() or args.duty != 750:
+        raise UsageError("--gait gives the whole gait: leave out the trapezoid options and "
+                         "--duty")
+    return read_gait(args.gait)
 
 
 # -- output -------------------------------------------------------------------------------------

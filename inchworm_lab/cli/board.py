@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import statistics
 
-from ..board.driver import MAX_CYCLES, Board, GaitCommand
+from ..board.driver import MAX_CYCLES, Board
 from ..board.edges import write_edges
-from ._common import add_gait, add_output, trapezoid
-from ._types import float_in, int_in, output_file
+from ._common import add_gait, add_output, command_gait
+from ._types import existing_file, float_in, int_in, output_file
 
 
 def register(sub) -> None:
@@ -15,7 +15,10 @@ def register(sub) -> None:
                        description="Drive the board over any pyserial URL: /dev/ttyACM0, "
                                    "COM5, or sim://[?options] for the built-in simulated "
                                    "board. The coils are switched off on every exit.")
-    p.add_argument("action", choices=("info", "ping", "status", "run-gait", "stop"))
+    p.add_argument("action", choices=("info", "ping", "status", "run-gait", "stop",
+                                      "clear-faults"),
+                   help="clear-faults clears the board's latched faults (say why they happened "
+                        "first: an emergency stop, an on-time, heat or watchdog fault)")
     p.add_argument("--port", default="sim://", metavar="URL",
                    help="serial port or URL (default sim://, the simulated board)")
     p.add_argument("--timeout", type=float_in(0.0, 60.0, lo_open=True), default=1.0,
@@ -29,6 +32,9 @@ def register(sub) -> None:
     p.add_argument("--edges", type=output_file, default=None, metavar="JSON",
                    help="write the LED edges the board reported (run-gait), for "
                         "`track --board-edges`")
+    p.add_argument("--gait", type=existing_file, default=None, metavar="TOML",
+                   help="a gait file, each side its own timing and duty (run-gait; instead of "
+                        "the trapezoid options below)")
     add_gait(p, amplitude=False)
     add_output(p)
     p.set_defaults(func=run)
@@ -47,14 +53,17 @@ def run(args, out) -> int:
         elif args.action == "status":
             data = board.status()
             text = "\n".join(f"{k}: {v}" for k, v in data.items())
+        elif args.action == "clear-faults":
+            data = {"port": args.port, "cleared": board.clear_faults()}
+            text = f"{args.port}: cleared " + (", ".join(data["cleared"]) or "nothing")
         elif args.action == "stop":
             board.stop()
             data = {"port": args.port, "stopped": True}
             text = f"{args.port}: outputs off"
         else:
-            gait = GaitCommand.from_trapezoid(trapezoid(args), args.duty)
+            gait = command_gait(args)
             res = board.run_gait(gait, args.cycles, out.progress)
-            data = {"port": args.port, "gait": vars(gait), "status": res.status,
+            data = {"port": args.port, "gait": gait, "status": res.status,
                     "telemetry_samples": len(res.telemetry), "led_edges": len(res.led_edges)}
             text = (f"{args.port}: {res.status['cycle']} cycles done, {len(res.telemetry)} "
                     f"telemetry samples, {len(res.led_edges)} LED edges")

@@ -7,7 +7,6 @@ import sys
 from datetime import datetime
 from pathlib import Path
 
-from ..board.protocol import GaitCommand
 from ..camera.calibration import CameraCalibration
 from ..camera.markers import MarkerSpec
 from ..errors import UsageError
@@ -16,8 +15,8 @@ from ..experiment.rig import RealRig, Rig, SceneOptions, SimulatedRig
 from ..experiment.run import RunConfig, run_experiment
 from ..paths import default_output
 from ..session.writer import SessionWriter
-from ._common import add_gait, add_output, add_robot, robot, trapezoid
-from ._types import int_in, output_file
+from ._common import add_gait, add_output, add_robot, command_gait, robot
+from ._types import existing_file, int_in, output_file
 from .markers import COLOR_HELP
 from .tables import cycle_table
 from .track import led_disc
@@ -49,6 +48,9 @@ def register(sub) -> None:
     p.add_argument("--cycles", type=int_in(1, 10000), default=2, help="gait cycles (default 2)")
     p.add_argument("--duty", type=int_in(0, 1000), default=750, metavar="PERMILLE",
                    help="PWM duty at full actuation (default 750)")
+    p.add_argument("--gait", type=existing_file, default=None, metavar="TOML",
+                   help="a gait file, each side its own timing and duty (instead of the "
+                        "trapezoid options)")
     add_gait(p, amplitude=False)
     p.add_argument("--markers", type=int_in(3, 64), default=7, help="markers on the body")
     p.add_argument("--color", default="bright:160", help="marker colour: " + COLOR_HELP)
@@ -71,7 +73,7 @@ def run(args, out) -> int:
     params = robot(args)
     simulated_board = args.port is None or args.port.startswith("sim://")
     camera = args.camera or "scene://"
-    gait = GaitCommand.from_trapezoid(trapezoid(args), args.duty)
+    gait = command_gait(args)
     spec = MarkerSpec.parse(args.color, count=args.markers, max_area_px=args.max_area)
     path = args.out or default_output(
         f"sessions/run-{datetime.now().strftime('%Y%m%d-%H%M%S')}.mcap")

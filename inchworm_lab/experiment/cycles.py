@@ -26,7 +26,7 @@ class CycleBook:
                  twin_delta: Callable[[int, int], float] | None = None):
         self.loc, self.cycles, self.open_loop = loc, cycles, open_loop
         self.to_host_ns, self.twin_delta = to_host_ns, twin_delta
-        self.lead = 0 if gait.direction == 1 else 1
+        self.lead = gait.lead
         self.period_us = gait.period_ms * 1000
         self.first_us: int | None = None
         self.t: list[int] = []

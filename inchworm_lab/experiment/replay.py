@@ -134,7 +134,7 @@ def _cycles(session: Session, robot: RobotParams, frames: list[ev.Frame]
             ) -> list[ev.CycleSummary]:
     """The per-cycle comparison recomputed from the (new) fits and the recorded board."""
     meta = session.metadata.get("session", {})
-    gait = GaitCommand(**json.loads(meta["gait_json"]))
+    gait = GaitCommand.from_dict(json.loads(meta["gait_json"]))
     cycles = int(meta.get("cycles", 1))
     clock = ClockSync(keep=10**6)
     for t in session.of(ev.Telemetry):

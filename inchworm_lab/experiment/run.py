@@ -142,7 +142,7 @@ def run_experiment(rig: Rig, robot: RobotParams, cfg: RunConfig, sinks: Sequence
     frame_ns = int(1e9 / (rig.camera.fps or 30.0))
     end_ns: int | None = None
     twin_err: list[tuple[float, float, float, float]] = []
-    lead = 0 if cfg.gait.direction == 1 else 1
+    lead = cfg.gait.lead
     led_seen: list[tuple[int, float]] = []   # (t_ns, the leading LED's level in the frame)
     board_rising: list[int] = []             # the leading LED's rising edges, board µs
     task = progress.task("run", None, "frames")
@@ -203,7 +203,8 @@ def run_experiment(rig: Rig, robot: RobotParams, cfg: RunConfig, sinks: Sequence
             for s in cycles.ready(frame_ns):
                 emit(s)
             since = frame.t_ns - started_ns
-            if cycles.first_us is None and since > 2e9 + cfg.gait.rise_ms * 1e6:
+            first_rise_ms = max(s.start_ms + s.rise_ms for s in cfg.gait.sides)
+            if cycles.first_us is None and since > 2e9 + first_rise_ms * 1e6:
                 raise RunError("no LED edge from the board 2 s after START: is the gait "
                                "running? (check the board's faults with `board status`)")
             if fit.ok:
