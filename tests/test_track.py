@@ -107,3 +107,29 @@ def test_sma_lagged_scene_is_tracked(tmp_path, capsys):
     code, out, rows = _track(capsys, folder, truth)
     assert code == 0 and out["fits_failed"] == 0
     assert np.sqrt(np.mean((rows["a_left"] - truth["a_left"]) ** 2)) < 3e-3
+
+
+def test_a_board_run_filmed_maps_video_time_to_board_time(tmp_path, capsys):
+    """board run-gait --edges, a scene filmed of that run, and track --board-edges: the
+    video-to-board clock, with its residual in the JSON."""
+    gait = ["--rise-time", "0.3", "--actuation-time", "0.6", "--phase-shift", "0.3",
+            "--period", "2.7"]
+    edges = tmp_path / "edges.json"
+    assert main(["board", "run-gait", "--cycles", "3", "--port", "sim://filmed", *gait,
+                 "--edges", str(edges), "--json", "--quiet"]) == 0
+    board = json.loads(edges.read_text())
+    assert len(board["rising_edges_us"]) == 3
+    scene = tmp_path / "scene"
+    assert main(["synth", str(scene), "--cycles", "3", "--fps", "10", *gait, "--board-edges",
+                 str(edges), "--quiet", "--json"]) == 0
+    truth = json.loads((scene / "truth.json").read_text())
+    capsys.readouterr()
+    code = main(["track", str(scene), "--fps", "10", "--leds", *_leds(truth),
+                 "--board-edges", str(edges), "--json", "--quiet"])
+    out = json.loads(capsys.readouterr().out)
+    sync = out["video_to_board_time"]
+    assert code == 0 and sync["matched_edges"] >= 2
+    # the video starts 0.5 s before the board's first edge
+    first_s = board["rising_edges_us"][0] / 1e6
+    assert sync["offset_s"] == pytest.approx(first_s - 0.5, abs=0.1)
+    assert sync["residual_rms_s"] < 0.1  # within a frame at 10 fps

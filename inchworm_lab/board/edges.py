@@ -38,6 +38,20 @@ def read_rising_edges_us(path: str | Path) -> list[int]:
     return sorted(int(v) for v in data)
 
 
+def read_edges(path: str | Path) -> list[tuple[int, int, int]]:
+    """Every edge (board µs, led, level) of an edges file written by `write_edges`."""
+    p = Path(path)
+    read_rising_edges_us(p)  # the same checks and messages
+    data = json.loads(p.read_text(encoding="utf-8"))
+    if not isinstance(data, dict) or not isinstance(data.get("edges"), list):
+        raise EdgesFileError(f"{p}: has rising edges only; `board run-gait --edges` writes "
+                             "every edge")
+    try:
+        return [(int(e["board_us"]), int(e["led"]), int(e["level"])) for e in data["edges"]]
+    except (KeyError, TypeError, ValueError):
+        raise EdgesFileError(f"{p}: an edge needs board_us, led and level") from None
+
+
 def write_edges(path: str | Path, edges: Iterable, port: str = "") -> Path:
     """Write LED edges (objects with board_us, led, level) as an edges file."""
     rows = [{"board_us": int(e.board_us), "led": int(e.led), "level": int(e.level)}

@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+from ..board.edges import read_edges
 from ..camera.scene import SceneStyle
 from ..model.locomotion import Locomotion
 from ..model.surrogate import load_surrogate
 from ..studies.synth import synthesize
 from ._common import add_gait, add_output, add_robot, robot, trapezoid
-from ._types import float_in, int_in, output_folder
+from ._types import existing_file, float_in, int_in, output_folder
 
 
 def register(sub) -> None:
@@ -28,6 +29,9 @@ def register(sub) -> None:
     p.add_argument("--sma", action="store_true",
                    help="shape follows the SMA thermal model's lagged actuation (as the real "
                         "coils do, paper Fig. 8) instead of the command")
+    p.add_argument("--board-edges", type=existing_file, default=None, metavar="JSON",
+                   help="film a board run: the LEDs switch as the board's did (`board "
+                        "run-gait --edges`), the video starting 0.5 s before its first edge")
     p.add_argument("--overwrite", action="store_true",
                    help="replace the scene an earlier synth wrote into this folder")
     add_robot(p)
@@ -39,8 +43,9 @@ def run(args, out) -> int:
     params = robot(args)
     style = SceneStyle(noise=args.noise, blur_px=args.blur, tether_x_mm=args.tether_x)
     loc = Locomotion(params, load_surrogate(params, progress=out.progress))
+    edges = read_edges(args.board_edges) if args.board_edges else None
     r = synthesize(args.out, loc, trapezoid(args, params).gait(), args.cycles, args.fps,
                    style=style, seed=args.seed, sma=args.sma, overwrite=args.overwrite,
-                   progress=out.progress)
+                   board_edges=edges, progress=out.progress)
     out.emit(r, f"{r.frames} frames written to {r.out} (truth.json, camera.toml beside them)")
     return 0

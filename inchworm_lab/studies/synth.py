@@ -35,6 +35,18 @@ class SynthResult:
     truth: Path
 
 
+def _led_levels(edges: list[tuple[int, int, int]], led: int, board_us: np.ndarray
+                ) -> np.ndarray:
+    """An LED's level (0/1) at board times, from its edges (off before the first)."""
+    mine = sorted((b, level) for b, which, level in edges if which == led)
+    if not mine:
+        return np.zeros(board_us.size)
+    times = np.array([m[0] for m in mine], float)
+    levels = np.array([m[1] for m in mine], float)
+    idx = np.searchsorted(times, board_us, side="right") - 1
+    return np.where(idx >= 0, levels[np.clip(idx, 0, None)], 0.0)
+
+
 def frame_count(gait: Gait, cycles: int, fps: float) -> int:
     period = gait.period_s or gait.duration_s
     return int(round(cycles * period * fps)) + 1
@@ -66,11 +78,14 @@ def synthesize(out_dir: str | Path, locomotion: Locomotion, gait: Gait, cycles: 
                fps: float = 10.0, cam: SceneCamera | None = None,
                style: SceneStyle | None = None, seed: int = 0, x_start_mm: float = 15.0,
                sma: bool = False, overwrite: bool = False,
-               progress: Progress = SILENT) -> SynthResult:
+               board_edges: list[tuple[int, int, int]] | None = None,
+               board_lead_s: float = 0.5, progress: Progress = SILENT) -> SynthResult:
     """Render `cycles` gait cycles into `out_dir` with `truth.json` (A(t), foot x(t), marker
     px, LED states) and `camera.toml`. The motion comes from the dynamic model; with `sma` the
     shape follows the SMA-lagged actuation instead of the command (paper Fig. 8), while the
-    LEDs still mark the command."""
+    LEDs still mark the command. With `board_edges` ((board µs, led, level), from `board
+    run-gait --edges`), the LEDs switch when the board's did, the video starting
+    `board_lead_s` before the board's first edge: a film of that board run."""
     if cycles < 1:
         raise UsageError(f"cycles must be >= 1, got {cycles}")
     if not 0 < fps <= 1000:
@@ -89,6 +104,10 @@ def synthesize(out_dir: str | Path, locomotion: Locomotion, gait: Gait, cycles: 
                              samples_per_piece=4 if sma else 40)
     t = np.arange(n) / fps
     cmd_l, cmd_r = gait.at(t)
+    if board_edges:
+        b0 = min(e[0] for e in board_edges)
+        board_t = b0 + (t - board_lead_s) * 1e6
+        cmd_l, cmd_r = (_led_levels(board_edges, led, board_t) for led in (0, 1))
     al, ar = shape_gait.at(t)
     foot = np.interp(t, sim.t_s, sim.foot_x_cm) * 10.0 + x_start_mm
     rng = np.random.default_rng(seed)
