@@ -34,3 +34,63 @@ def test_sma_lags_with_asymmetric_time_constants():
     assert b[-1] == pytest.approx(a[-1] * np.exp(-1), rel=1e-2)
     assert sma.steady(0.5) < 0.5 * sma.a_sat * 1.6  # saturating, monotone
     assert sma.steady(0.25) < sma.steady(0.5) < sma.steady(1.0) == pytest.approx(sma.a_sat)
+
+
+# the simulated board keeps the firmware's promises too (firmware/test/test_core.cpp holds the
+# C++ to the same): no sequence of host commands exceeds a ceiling or the heat budget
+def _commands():
+    from hypothesis import strategies as st
+
+    from inchworm_lab.board.protocol import Msg, SideGait, make
+
+    u32 = st.one_of(st.integers(0, 20000), st.sampled_from([0, 1, 2**31, 2**32 - 1]))
+    side = st.builds(SideGait, u32, st.integers(1, 9000), st.integers(1, 20000), u32,
+                     st.integers(0, 1000))
+    gait = st.builds(lambda p, a, b: make(Msg.SET_GAIT, 1, p, *[
+        v for s in (a, b) for v in (s.start_ms, s.rise_ms, s.on_ms, s.fall_ms,
+                                    s.duty_permille)]), st.integers(1, 30000), side, side)
+    limits = st.builds(lambda *v: make(Msg.SET_LIMITS, 2, *v), st.integers(0, 1100),
+                       st.integers(0, 70000), st.integers(0, 5000), st.integers(0, 300),
+                       st.integers(0, 1000))
+    simple = st.sampled_from([make(Msg.START, 3, 5), make(Msg.STOP, 4),
+                              make(Msg.CLEAR_FAULTS, 5), make(Msg.ESTOP, 6)])
+    return st.lists(st.tuples(st.one_of(gait, limits, simple), st.integers(10, 4000)),
+                    min_size=1, max_size=25)
+
+
+@pytest.mark.slow
+def test_no_command_sequence_gets_a_coil_past_its_limits():
+    from hypothesis import given, settings
+
+    from inchworm_lab.board import sim as S
+    from inchworm_lab.board.protocol import Msg, encode, make
+
+    @settings(max_examples=40, deadline=None)
+    @given(_commands())
+    def check(cmds):
+        core = S.SimBoardCore()
+        now = 0
+        core.on_bytes(encode(make(Msg.CLEAR_FAULTS, 9)), now)
+        duty = [[], []]
+        for packet, wait_ms in cmds:
+            core.on_bytes(encode(packet), now)
+            for _ in range(wait_ms):
+                now += 1000
+                if now % 50_000 == 0:
+                    core.on_bytes(encode(make(Msg.HEARTBEAT, 0)), now)
+                core.tick(now)
+                duty[0].append(core.duty[0])
+                duty[1].append(core.duty[1])
+            core.out.clear()
+        budget = S.CEIL_HEAT_PERMILLE * S.HEAT_WINDOW_MS + S.CEIL_DUTY_PERMILLE * (
+            S.HEAT_BUCKET_MS + 1)
+        for d in duty:
+            a = np.array(d)
+            assert a.max() <= S.CEIL_DUTY_PERMILLE
+            run = np.diff(np.flatnonzero(np.diff(np.r_[0, a > 0, 0])))[::2]
+            assert run.size == 0 or run.max() <= S.CEIL_ON_MS + 1
+            window = np.convolve(a, np.ones(S.HEAT_WINDOW_MS), "valid") if a.size >= \
+                S.HEAT_WINDOW_MS else np.array([a.sum()])
+            assert window.max() <= budget
+
+    check()
