@@ -24,6 +24,18 @@ def _isolated_cache(tmp_path_factory):
         os.environ["INCHWORM_LAB_CACHE"] = old
 
 
+@pytest.fixture(scope="session", autouse=True)
+def _nothing_lands_in_the_working_folder():
+    """No command run by a test writes into the folder pytest runs in (the checkout): a bad
+    value such as "abc" is still a valid relative output path, and once such files got
+    committed."""
+    cwd = Path.cwd()
+    before = {p.name for p in cwd.iterdir()}
+    yield
+    new = sorted({p.name for p in cwd.iterdir()} - before - {".pytest_cache", ".hypothesis"})
+    assert not new, f"tests wrote into {cwd}: {new}"
+
+
 @pytest.fixture(autouse=True)
 def _numpy_errors_raise():
     with np.errstate(divide="raise", over="raise", invalid="raise", under="ignore"):

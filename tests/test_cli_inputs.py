@@ -2,6 +2,7 @@
 result, never a traceback; JSON output strict (no NaN or Infinity)."""
 
 import argparse
+import contextlib
 import json
 from pathlib import Path
 
@@ -103,7 +104,10 @@ def test_every_option_of_every_command_survives_bad_values(work, capsys, data):
         dir=work["root"], file=work["a_file"])
     if command == "bench" and value in ("model", "track"):
         return
-    _check(capsys, _argv(work["base"][command], action, value))
+    # a bad value may still be a valid relative output path ("0", "abc"): run in the
+    # scratch folder so nothing lands in the checkout
+    with contextlib.chdir(work["root"]):
+        _check(capsys, _argv(work["base"][command], action, value))
 
 
 def test_the_base_invocations_work(work, capsys):
@@ -123,7 +127,7 @@ def test_the_base_invocations_work(work, capsys):
     (["simulate", "--cycles", "-1"], "--cycles"),
     (["simulate", "--rtol", "0"], "--rtol"),
     (["simulate", "--tol", "0"], "--tol"),
-    (["simulate", "--plot", "{root}/missing/x.png"], "does not exist"),
+    (["simulate", "--plot", "{root}/no-such-folder/x.png"], "does not exist"),
     (["calibrate-camera", "{file}", "--square-mm", "25", "--board", "0x0"], "--board"),
     (["calibrate-camera", "{file}", "--square-mm", "25", "--output", "{dir}"], "is a folder"),
     (["track", "{scene}", "--fps", "1", "--csv", "{dir}"], "is a folder"),
