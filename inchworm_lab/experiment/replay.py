@@ -27,7 +27,7 @@ from ..errors import InchwormError
 from ..jsonable import no_json
 from ..model.locomotion import Locomotion
 from ..model.params import RobotParams
-from ..model.shape_fit import ShapeFitter
+from ..model.shape_fit import ShapeFitter, marker_fractions
 from ..model.surrogate import load_surrogate
 from ..progress import SILENT, Progress
 from ..session.reader import Session, read_session
@@ -87,7 +87,7 @@ def _refit_frames(session: Session, robot: RobotParams, spec: MarkerSpec | None,
     meta = session.metadata.get("session", {})
     cal = _camera(session)
     n = int(meta.get("markers", 7))
-    fitter = ShapeFitter(load_surrogate(robot, progress=progress), np.linspace(0.0, 1.0, n))
+    fitter = ShapeFitter(load_surrogate(robot, progress=progress), marker_fractions(robot, n))
     fitter.prepare(progress)
     if spec is None:
         spec = MarkerSpec(**json.loads(meta["marker_spec_json"])) if "marker_spec_json" in \

@@ -37,7 +37,7 @@ from ..jsonable import jsonable
 from ..model import kernels
 from ..model.locomotion import Locomotion
 from ..model.params import RobotParams
-from ..model.shape_fit import ShapeFitter
+from ..model.shape_fit import ShapeFitter, marker_fractions
 from ..model.surrogate import load_surrogate
 from ..progress import SILENT, Progress
 from .cycles import CycleBook
@@ -126,7 +126,7 @@ def run_experiment(rig: Rig, robot: RobotParams, cfg: RunConfig, sinks: Sequence
         progress.note(kernels.COMPILING_NOTE)
     sur = load_surrogate(robot, progress=progress)
     loc = Locomotion(robot, sur)
-    fitter = ShapeFitter(sur, np.linspace(0.0, 1.0, cfg.n_markers))
+    fitter = ShapeFitter(sur, marker_fractions(robot, cfg.n_markers))
     fitter.prepare(progress)
     tracker = Tracker(fitter, rig.calibration, TrackConfig(cfg.spec, n_markers=cfg.n_markers,
                                                            leds_px=tuple(rig.leds_px)))

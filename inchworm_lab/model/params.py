@@ -68,6 +68,9 @@ class RobotParams:
     dfm_critical_angle_deg: float = 53.13010235415598
     gain_left: float = 0.75
     gain_right: float = 0.75
+    #: the markers' arclength positions along the body, 0 at the left foot, 1 at the right;
+    #: empty: seven equally spaced from foot to foot
+    marker_fractions: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -107,6 +110,13 @@ class RobotParams:
             raise ParameterError(
                 f"friction_rule must be one of {FRICTION_RULES}, got {self.friction_rule!r}"
             )
+        fr = tuple(self.marker_fractions)
+        if not all(isinstance(v, (int, float)) and not isinstance(v, bool) and
+                   math.isfinite(v) and 0.0 <= v <= 1.0 for v in fr) or (fr and (
+                len(fr) < 3 or any(b <= a for a, b in zip(fr, fr[1:], strict=False)))):
+            raise ParameterError("marker_fractions must be 3 or more increasing numbers in "
+                                 f"[0, 1] (or empty), got {list(fr)}")
+        object.__setattr__(self, "marker_fractions", tuple(float(v) for v in fr))
         if not 0.0 < self.dfm_critical_angle_deg < 90.0:
             raise ParameterError("dfm_critical_angle_deg must lie in (0, 90)")
 

@@ -24,6 +24,7 @@ noise.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 from scipy.integrate import cumulative_simpson
@@ -31,7 +32,8 @@ from scipy.optimize import least_squares
 
 from ..progress import SILENT, Progress
 from . import kernels
-from .shape import InfeasibleActuation
+from .params import RobotParams
+from .shape import InfeasibleActuation, ShapeModel
 from .surrogate import ShapeSurrogate, load_or_build
 
 GRID = 401
@@ -39,7 +41,16 @@ MARKER_TOL_CM = 2e-5
 MARKER_DEGREE = 10
 
 
-def marker_body_points_cm(sur: ShapeSurrogate, fractions: np.ndarray, a_left, a_right
+class ShapeSource(Protocol):
+    """A shape and its feet offset: a certified surrogate, or the exact model."""
+
+    shape: ShapeModel
+    params: RobotParams
+
+    def delta_lambda(self, a_left, a_right) -> np.ndarray: ...
+
+
+def marker_body_points_cm(sur: ShapeSource, fractions: np.ndarray, a_left, a_right
                           ) -> np.ndarray:
     """Reference marker positions (M, K, 2), cm, left-foot body frame, for M shapes.
 
@@ -66,7 +77,11 @@ def marker_body_points_cm(sur: ShapeSurrogate, fractions: np.ndarray, a_left, a_
         width = b[:, None] - a
         sig_p = a + width * (u * u * (3.0 - 2.0 * u))
         slope = shape.slope(sig_p, al[:, None], ar[:, None], d[:, None])
-        g = np.sqrt(1.0 + slope * slope) * width * (6.0 * u * (1.0 - u))
+        with np.errstate(invalid="ignore"):
+            g = np.sqrt(1.0 + slope * slope) * width * (6.0 * u * (1.0 - u))
+        # at a bump's end with an exponent below 2 the slope is infinite while g' = 0: the
+        # integrand's limit there is 0 for exponents > 1.5 (f' ~ x**(e-2), x ~ u**2)
+        g = np.where(np.isfinite(g), g, 0.0)
         cum_p = offset + cumulative_simpson(g, dx=1.0 / (n - 1), axis=1, initial=0.0)
         offset = cum_p[:, -1:]
         keep = slice(0 if i == 0 else 1, None)  # shared end nodes once
@@ -140,6 +155,13 @@ class FitResult:
         return float(np.sqrt(self.covariance[0, 0])), float(np.sqrt(self.covariance[1, 1]))
 
 
+def marker_fractions(params: RobotParams, n: int) -> np.ndarray:
+    """The markers' arclength fractions: the robot calibration's when it has n, else n
+    equally spaced from foot to foot."""
+    fr = params.marker_fractions
+    return np.array(fr, float) if len(fr) == n else np.linspace(0.0, 1.0, n)
+
+
 class ShapeFitter:
     """Fits frames for one robot; `fractions` are the markers' arclength positions in [0, 1]."""
 
@@ -147,7 +169,7 @@ class ShapeFitter:
         self.sur = surrogate
         self.shape = surrogate.shape
         self.params = surrogate.params
-        self.fractions = (np.linspace(0.0, 1.0, 7) if fractions is None
+        self.fractions = (marker_fractions(self.params, 7) if fractions is None
                           else np.asarray(fractions, float))
         self.max_rms_mm = max_rms_mm
         self._markers: MarkerSurrogate | None = None

@@ -20,7 +20,7 @@ from ..errors import InchwormError
 from ..jsonable import no_json
 from ..model import kernels
 from ..model.params import RobotParams
-from ..model.shape_fit import ShapeFitter
+from ..model.shape_fit import ShapeFitter, marker_fractions
 from ..model.surrogate import load_surrogate
 from ..progress import SILENT, Progress
 
@@ -85,7 +85,7 @@ def track_video(source: FrameSource, params: RobotParams, camera: CameraCalibrat
     if not kernels.is_compiled():
         progress.note(kernels.COMPILING_NOTE)
     fitter = ShapeFitter(load_surrogate(params, progress=progress),
-                         np.linspace(0.0, 1.0, n_markers))
+                         marker_fractions(params, n_markers))
     fitter.prepare(progress)
     tracker = Tracker(fitter, camera, TrackConfig(spec, n_markers=n_markers,
                                                    leds_px=tuple(leds_px)))
