@@ -5,8 +5,9 @@ from __future__ import annotations
 from ..board.edges import read_edges
 from ..camera.scene import SceneStyle
 from ..model.locomotion import Locomotion
+from ..model.shape_fit import ShapeFitter
 from ..model.surrogate import load_surrogate
-from ..studies.synth import synthesize
+from ..studies.synth import synthesize, synthesize_stills
 from ._common import add_gait, add_output, add_robot, robot, trapezoid
 from ._types import existing_file, float_in, int_in, output_folder
 
@@ -14,7 +15,9 @@ from ._types import existing_file, float_in, int_in, output_folder
 def register(sub) -> None:
     p = sub.add_parser("synth", help="render a simulated camera scene of the robot",
                        description="Render side-view frames of the simulated robot walking "
-                                   "the gait (PNG folder), with truth.json and camera.toml.")
+                                   "the gait (PNG folder), with truth.json and camera.toml; "
+                                   "with --stills, the four calibration stills `inchworm-lab "
+                                   "calibrate` reads instead.")
     p.add_argument("out", type=output_folder, help="output folder (new or empty)")
     add_gait(p)
     p.add_argument("--cycles", type=int_in(1, 1000), default=1, help="gait cycles (default 1)")
@@ -32,6 +35,9 @@ def register(sub) -> None:
     p.add_argument("--board-edges", type=existing_file, default=None, metavar="JSON",
                    help="film a board run: the LEDs switch as the board's did (`board "
                         "run-gait --edges`), the video starting 0.5 s before its first edge")
+    p.add_argument("--stills", action="store_true",
+                   help="render left.png, both.png, right.png and relaxed.png (each SMA fully "
+                        "on at the robot's gains, both on, relaxed) for `inchworm-lab calibrate`")
     p.add_argument("--overwrite", action="store_true",
                    help="replace the scene an earlier synth wrote into this folder")
     add_robot(p)
@@ -42,7 +48,17 @@ def register(sub) -> None:
 def run(args, out) -> int:
     params = robot(args)
     style = SceneStyle(noise=args.noise, blur_px=args.blur, tether_x_mm=args.tether_x)
-    loc = Locomotion(params, load_surrogate(params, progress=out.progress))
+    sur = load_surrogate(params, progress=out.progress)
+    if args.stills:
+        s = synthesize_stills(args.out, ShapeFitter(sur), style=style, seed=args.seed,
+                              overwrite=args.overwrite)
+        out.emit(s, f"stills written to {s.out}: " + ", ".join(p.name for p in s.images.values())
+                 + f" (camera.toml, truth.json beside them); calibrate with\n  inchworm-lab "
+                   f"calibrate {s.images['left']} {s.images['both']} {s.images['right']} "
+                   f"--relaxed {s.images['relaxed']} --camera-calibration "
+                   f"{s.camera_calibration}")
+        return 0
+    loc = Locomotion(params, sur)
     edges = read_edges(args.board_edges) if args.board_edges else None
     r = synthesize(args.out, loc, trapezoid(args, params).gait(), args.cycles, args.fps,
                    style=style, seed=args.seed, sma=args.sma, overwrite=args.overwrite,

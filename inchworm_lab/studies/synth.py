@@ -21,7 +21,8 @@ from ..progress import SILENT, Progress
 #: the most frames one call renders (a guard against a frame rate typed in the wrong unit)
 MAX_FRAMES = 100_000
 #: what synthesize writes (and so what it may remove when told to overwrite)
-OUTPUTS = ("frame*.png", "truth.json", "camera.toml")
+OUTPUTS = ("frame*.png", "truth.json", "camera.toml", "left.png", "both.png", "right.png",
+           "relaxed.png")
 
 
 @dataclass(frozen=True)
@@ -139,3 +140,49 @@ def synthesize(out_dir: str | Path, locomotion: Locomotion, gait: Gait, cycles: 
     cam.calibration().to_toml(out / "camera.toml")
     return SynthResult(out, n, fps, truth["displacement_per_cycle_mm"], truth["leds_px"],
                        out / "camera.toml", out / "truth.json")
+
+
+#: the calibration stills `synthesize_stills` writes, in `inchworm-lab calibrate`'s order
+STILLS = ("left", "both", "right", "relaxed")
+
+
+@dataclass(frozen=True)
+class StillsResult:
+    out: Path
+    images: dict[str, Path]             # role -> PNG
+    actuation: dict[str, list[float]]   # role -> (A_L, A_R) rendered
+    camera_calibration: Path
+    truth: Path
+
+
+def synthesize_stills(out_dir: str | Path, fitter: ShapeFitter,
+                      full_left: float | None = None, full_right: float | None = None,
+                      cam: SceneCamera | None = None, style: SceneStyle | None = None,
+                      seed: int = 0, x_start_mm: float = 15.0, overwrite: bool = False
+                      ) -> StillsResult:
+    """Render the calibration stills of paper Fig. 7a (left SMA fully on, both on, right on,
+    relaxed) of `fitter`'s robot into `out_dir`, with `camera.toml` and `truth.json` (the
+    robot's shape parameters, marker fractions and each still's A): stills to try `inchworm-lab
+    calibrate` on, and to check it against. Full actuation defaults to the robot's gains."""
+    p = fitter.params
+    al = p.gain_left if full_left is None else full_left
+    ar = p.gain_right if full_right is None else full_right
+    out = Path(out_dir)
+    prepare_folder(out, overwrite)
+    out.mkdir(parents=True, exist_ok=True)
+    cam, style = cam or SceneCamera(), style or SceneStyle()
+    rng = np.random.default_rng(seed)
+    act = {"left": (al, 0.0), "both": (al, ar), "right": (0.0, ar), "relaxed": (0.0, 0.0)}
+    images = {}
+    for role in STILLS:
+        img, _ = render(fitter, cam, style, *act[role], x_start_mm, rng=rng)
+        images[role] = out / f"{role}.png"
+        cv2.imwrite(str(images[role]), img)
+    truth = {"stills": {r: str(images[r].name) for r in STILLS},
+             "actuation": {r: list(a) for r, a in act.items()},
+             "alpha": p.alpha, "beta": p.beta, "sigma_min_mm": p.sigma_min_cm * 10,
+             "length_mm": p.length_cm * 10, "marker_fractions": fitter.fractions.tolist()}
+    (out / "truth.json").write_text(json.dumps(truth, indent=1))
+    cam.calibration().to_toml(out / "camera.toml")
+    return StillsResult(out, images, {r: list(a) for r, a in act.items()},
+                        out / "camera.toml", out / "truth.json")
