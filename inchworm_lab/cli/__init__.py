@@ -16,6 +16,7 @@ from ..errors import InchwormError
 from . import (
     bench,
     board,
+    calibrate,
     calibrate_camera,
     markers,
     replay,
@@ -27,7 +28,8 @@ from . import (
 )
 from ._common import Output, Parser
 
-COMMANDS = (run, replay, shape, simulate, board, calibrate_camera, markers, synth, track, bench)
+COMMANDS = (run, replay, shape, simulate, board, calibrate, calibrate_camera, markers, synth,
+            track, bench)
 
 
 def build_parser() -> Parser:
