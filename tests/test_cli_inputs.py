@@ -162,6 +162,8 @@ def test_the_base_invocations_work(work, capsys):
 def test_the_inputs_the_architecture_issue_lists(work, capsys, argv, needle):
     empty = work["root"] / "empty.toml"
     empty.write_text("")
+    # the property test may have written a valid output over it ("run --out {file}")
+    work["a_file"].write_text("not an image, not TOML = [")
     names = {"file": work["a_file"], "dir": work["root"], "root": work["root"],
              "scene": work["root"] / "scene", "empty": empty, "sample": SAMPLE}
     code, _, err = _check(capsys, [a.format(**names) for a in argv])
