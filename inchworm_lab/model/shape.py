@@ -172,8 +172,10 @@ class ShapeModel:
             if p.alpha != 2.0:
                 gl = gl * np.power(x_l, p.alpha - 2.0)
                 gr = gr * np.power(x_r, p.alpha - 2.0)
-        sl, sr = al * gl, ar * gr
-        inter = _excess_of_slope(sl - sr) - _excess_of_slope(sl) - _excess_of_slope(sr)
+            # no overlap (width 0, when L - sigma_min exceeds sigma_min) gives 0 * inf here:
+            # masked to 0 below
+            sl, sr = al * gl, ar * gr
+            inter = _excess_of_slope(sl - sr) - _excess_of_slope(sl) - _excess_of_slope(sr)
         inter = np.where((width > 0) & (al > 0) & (ar > 0), inter, 0.0)
         total = np.sum(r.weight * inter, axis=-1) * width[..., 0]
         if not moment:
@@ -246,10 +248,10 @@ class ShapeModel:
             t = float(self.boundary_scale(al[i], ar[i])[0])
             raise InfeasibleActuation(
                 f"actuation A=({al[i]:.6g}, {ar[i]:.6g}) is infeasible: the two bumps fully "
-                f"overlapped already need {p.sigma_min_cm + g0[i] + p.max_stretch_cm:.6g} cm of "
-                f"arclength but the body is {p.length_cm} cm long. Along this direction the "
-                f"feasible region ends at A=({t * al[i]:.6g}, {t * ar[i]:.6g}) "
-                f"({t:.6g} x the requested amplitude)."
+                f"overlapped already need {10 * g0[i]:.3g} mm more arclength than the body's "
+                f"{p.length_cm:g} cm. Along this direction the feasible region ends at "
+                f"A=({t * al[i]:.6g}, {t * ar[i]:.6g}), {100 * (1 - t):.3g}% below the "
+                f"requested amplitude."
             )
         # g(d) = d - (L - sigma_min) + E_1(A_L) + E_1(A_R) + I(d): only I depends on d
         base = self.single_excess(al) + self.single_excess(ar) - p.max_stretch_cm
