@@ -4,8 +4,8 @@ and driven by the A(t) the camera measured (the paper's comparison, Figs. 8-9).
 Both use the quasi-static shape-centric model (the paper's assumption, Sec. III-B) with the
 robot calibration: the displacement over a piece of the shape path is the line integral
 -int K grad(Delta-lambda) . dA (locomotion.Locomotion.qs_legs) along straight legs between
-samples of A(t). The open-loop A(t) is the command through the SMA model (model/sma.py),
-stepped every board millisecond exactly as the firmware's integer trapezoid (board/sim.py).
+samples of A(t). The open-loop A(t) is the command through the robot's SMA response
+(board/response.py), stepped every board millisecond exactly as the firmware's trapezoid.
 """
 
 from __future__ import annotations
@@ -13,33 +13,9 @@ from __future__ import annotations
 import numpy as np
 
 from ..board.protocol import GaitCommand
-from ..board.sim import gait_duty
+from ..board.response import commanded_actuation
 from ..model.gait import Leg
 from ..model.locomotion import Locomotion
-from ..model.sma import SmaModel
-
-KNOT_MS = 20  # the commanded A(t) is smooth on this scale (the SMA's time constants: 0.35-1.2 s)
-
-
-def commanded_actuation(gait: GaitCommand, cycles: int, a_max: float, duty_cap: int = 800,
-                        sma: SmaModel | None = None) -> tuple[np.ndarray, np.ndarray,
-                                                              np.ndarray]:
-    """(t_s, A_L, A_R) every KNOT_MS over `cycles` cycles: each side's duty (permille, capped
-    at the board's limit) through the SMA thermal response, from cold."""
-    proto = sma or SmaModel(a_sat=a_max)
-    models = [SmaModel(proto.a_sat, proto.d_sat, proto.tau_heat_s, proto.tau_cool_s),
-              SmaModel(proto.a_sat, proto.d_sat, proto.tau_heat_s, proto.tau_cool_s)]
-    n = cycles * gait.period_ms
-    out = np.zeros((n // KNOT_MS + 1, 3))
-    for ms in range(n + 1):
-        phase = ms % gait.period_ms
-        if ms % KNOT_MS == 0:
-            out[ms // KNOT_MS] = (ms / 1000.0, models[0].a, models[1].a)
-        if ms < n:
-            for side in (0, 1):
-                duty = min(gait_duty(gait, phase, side), duty_cap)
-                models[side].step(duty / 1000.0, 1e-3)
-    return out[:, 0], out[:, 1], out[:, 2]
 
 
 def displacement_between(loc: Locomotion, t_s: np.ndarray, a_left: np.ndarray,
@@ -64,6 +40,6 @@ def displacement_between(loc: Locomotion, t_s: np.ndarray, a_left: np.ndarray,
 def open_loop_per_cycle(loc: Locomotion, gait: GaitCommand, cycles: int,
                         duty_cap: int = 800) -> list[float]:
     """The displacement per cycle (mm) the model expects from the commanded gait."""
-    t, al, ar = commanded_actuation(gait, cycles, loc.params.a_max_cm, duty_cap)
+    g = commanded_actuation(gait, cycles, loc.params, duty_cap).gait
     bounds = np.arange(cycles + 1) * gait.period_ms / 1000.0
-    return [float(v) for v in displacement_between(loc, t, al, ar, bounds)]
+    return [float(v) for v in displacement_between(loc, g.t_s, g.a_left, g.a_right, bounds)]

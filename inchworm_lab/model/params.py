@@ -20,6 +20,9 @@ import tomli_w
 from ..errors import InchwormError
 
 FRICTION_RULES = ("contact-length", "tangent-angle")
+#: "viscous": the paper's law, force = mu * velocity * contact length (eqs. 13-16);
+#: "coulomb": rate-independent, force = mu_c * normal load, the load spread over the contact
+FRICTION_LAWS = ("viscous", "coulomb")
 #: what a robot calibration file must state: the parameters the paper measures (the others
 #: have documented defaults, docs/model.md "Unstated parameters")
 REQUIRED = ("alpha", "beta", "sigma_min_cm", "length_cm", "rho0_g_per_cm", "a_max_cm",
@@ -50,8 +53,18 @@ class RobotParams:
             slides on its low-friction element) or "tangent-angle" (paper sec. II: the foot
             tangent angle against the critical DFM angle).
         dfm_critical_angle_deg: psi*, used by the "tangent-angle" rule.
-        gain_left, gain_right: actuation amplitude A per unit of normalised command (duty)
-            on each side, so A = gain * command; used when a board signal drives the model.
+        gain_left, gain_right: the actuation A each side's coil settles at under full duty
+            (the SMA response, model/sma.py); A at duty u settles at gain * s(u) / s(1),
+            s(u) = 1 - exp(-u / sma_duty_saturation).
+        sma_tau_heat_s, sma_tau_cool_s: the coils' first-order time constants while A rises
+            (heating) and falls (cooling): the paper's shape trails its stepped current
+            (Sec. V-B, Fig. 8) because the alloy cools slowly.
+        sma_duty_saturation: the duty scale of the settled A's saturation.
+        friction_law: "viscous" (the paper's) or "coulomb" (rate-independent; see
+            docs/model.md): each contact point resists sliding with coulomb_mu times its
+            share of the weight, the weight spread evenly over the contact length.
+        coulomb_mu_high, coulomb_mu_low: the Coulomb friction coefficients (dimensionless)
+            of the high- and low-friction state (the same friction rule picks them).
     """
 
     alpha: float = 2.0
@@ -68,6 +81,12 @@ class RobotParams:
     dfm_critical_angle_deg: float = 53.13010235415598
     gain_left: float = 0.75
     gain_right: float = 0.75
+    sma_tau_heat_s: float = 0.35
+    sma_tau_cool_s: float = 1.2
+    sma_duty_saturation: float = 0.5
+    friction_law: str = "viscous"
+    coulomb_mu_high: float = 0.8
+    coulomb_mu_low: float = 0.2
     #: the markers' arclength positions along the body, 0 at the left foot, 1 at the right;
     #: empty: seven equally spaced from foot to foot
     marker_fractions: tuple[float, ...] = ()
@@ -94,7 +113,8 @@ class RobotParams:
                 f"length_cm ({self.length_cm}) must exceed sigma_min_cm ({self.sigma_min_cm})"
             )
         for name in ("rho0_g_per_cm", "a_max_cm", "mu_high_g_per_cm_s", "mu_low_g_per_cm_s",
-                     "gain_left", "gain_right"):
+                     "gain_left", "gain_right", "sma_tau_heat_s", "sma_tau_cool_s",
+                     "sma_duty_saturation", "coulomb_mu_high", "coulomb_mu_low"):
             if getattr(self, name) <= 0:
                 raise ParameterError(f"{name} must be > 0, got {getattr(self, name)}")
         if self.mu_low_g_per_cm_s > self.mu_high_g_per_cm_s:
@@ -102,8 +122,19 @@ class RobotParams:
                 f"mu_low_g_per_cm_s ({self.mu_low_g_per_cm_s}) exceeds mu_high_g_per_cm_s "
                 f"({self.mu_high_g_per_cm_s})"
             )
+        if self.coulomb_mu_low > self.coulomb_mu_high:
+            raise ParameterError(f"coulomb_mu_low ({self.coulomb_mu_low}) exceeds "
+                                 f"coulomb_mu_high ({self.coulomb_mu_high})")
         if self.f_gnd_cm < 0 or self.c_min_cm < 0:
             raise ParameterError("f_gnd_cm and c_min_cm must be >= 0")
+        if self.f_gnd_cm == 0 and self.c_min_cm == 0:
+            raise ParameterError(
+                "f_gnd_cm = 0 and c_min_cm = 0 give the feet zero contact length, so no "
+                "friction holds the robot: set c_min_cm > 0 (the feet's minimum contact) or "
+                "f_gnd_cm > 0")
+        if self.friction_law not in FRICTION_LAWS:
+            raise ParameterError(
+                f"friction_law must be one of {FRICTION_LAWS}, got {self.friction_law!r}")
         if self.c_min_cm >= 0.5 * (self.length_cm - self.sigma_min_cm) + self.sigma_min_cm / 2:
             raise ParameterError(f"c_min_cm ({self.c_min_cm}) is longer than half the body")
         if self.friction_rule not in FRICTION_RULES:

@@ -100,7 +100,7 @@ def synthesize(out_dir: str | Path, locomotion: Locomotion, gait: Gait, cycles: 
     cam, style = cam or SceneCamera(), style or SceneStyle()
     fitter = ShapeFitter(locomotion.surrogate)
     period = gait.period_s or gait.duration_s
-    shape_gait = sma_actuation(gait, cycles, locomotion.params.a_max_cm) if sma else gait
+    shape_gait = sma_actuation(gait, cycles, locomotion.params) if sma else gait
     sim = locomotion.dynamic(shape_gait, 1 if sma else cycles,
                              samples_per_piece=4 if sma else 40)
     t = np.arange(n) / fps
