@@ -12,9 +12,11 @@ def register(sub) -> None:
     p = sub.add_parser("bench", help="speed against error benchmarks",
                        description="Benchmarks that print speed and error side by side. "
                                    "Run with OMP_NUM_THREADS=1 for one-core numbers.")
-    p.add_argument("target", choices=("model", "track", "run"),
+    p.add_argument("target", choices=("model", "track", "run", "solver"),
                    help="model: the shape and locomotion computations; track: markers and "
-                        "the A(t) fit; run: the live pipeline's budget per frame")
+                        "the A(t) fit; run: the live pipeline's budget per frame; solver: "
+                        "the auto solver's inertia estimate against the measured effect over "
+                        "masses, gait speeds and both friction laws")
     p.add_argument("--quick", action="store_true", help="fewer repetitions (for CI)")
     add_robot(p)
     add_output(p)
@@ -22,6 +24,17 @@ def register(sub) -> None:
 
 
 def run(args, out) -> int:
+    if args.target == "solver":
+        from ..bench.solver import MASSES_G, solver_rows
+        from ._common import robot
+        laws = ("viscous",) if args.quick else ("viscous", "coulomb")
+        solver = solver_rows(robot(args), laws=laws,
+                           masses=(1e-3, 1.0, 42.72) if args.quick else
+                           MASSES_G,
+                           speeds=(1.0,) if args.quick else (0.5, 1.0, 2.0),
+                           progress=out.progress)
+        out.emit({"rows": solver}, _solver_text(solver))
+        return 0
     if args.target in ("track", "run") and args.robot_calibration is not None:
         raise UsageError(f"bench {args.target} renders the paper's robot; "
                          "--robot-calibration applies to bench model only")
@@ -40,6 +53,22 @@ def run(args, out) -> int:
     rows = model_rows(robot(args), args.quick)
     out.emit({"rows": rows}, _model_text(rows))
     return 0
+
+
+def _solver_text(rows) -> str:
+    head = (f"{'law':<8} {'mass g':>8} {'period s':>8} {'tau s':>9} {'bound mm':>9} "
+            f"{'measured mm':>11} {'bound/meas':>10} {'choice':>12} {'QS s':>6} {'dyn s':>6}")
+    lines = [head, "-" * len(head)]
+    for r in rows:
+        ratio = r.bound_mm / r.measured_mm if r.measured_mm > 0 else math.inf
+        lines.append(f"{r.friction_law:<8} {r.mass_g:8.3g} {r.period_s:8.3g} "
+                     f"{r.time_constant_s:9.3g} {r.bound_mm:9.2e} {r.measured_mm:11.2e} "
+                     f"{ratio:10.3g} {r.choice:>12} {r.quasi_static_s:6.2f} "
+                     f"{r.dynamic_s:6.2f}" + ("" if r.sound else "  BOUND BELOW MEASURED"))
+    sound = sum(r.sound for r in rows)
+    lines.append(f"bound >= measured in {sound} of {len(rows)} cells; the choice at --tol "
+                 f"1e-3 mm is right in {sum(r.choice_right for r in rows)} of {len(rows)}")
+    return "\n".join(lines)
 
 
 def _model_text(rows: list[dict]) -> str:

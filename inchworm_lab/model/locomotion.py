@@ -25,22 +25,37 @@ quasi-static integral and the step impulses) or by Chebyshev interpolation of c 
 from __future__ import annotations
 
 import functools
+import math
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.polynomial import chebyshev as C
 from numpy.polynomial import legendre
-from scipy.integrate import odeint
+from scipy.integrate import ODEintWarning, odeint, solve_ivp
 
+from ..errors import InchwormError
 from . import kernels
-from .contact import friction, kernel_consts
+from .contact import coulomb_consts, friction, kernel_consts
 from .gait import Gait, Leg
 from .kernels import LEG_COUPLING, LEG_DAMPING, LEG_GRAD_COM, LEG_GRAD_DL
 from .params import RobotParams
 from .shape import ShapeModel
 from .surrogate import ShapeSurrogate, load_surrogate
 
-GL_NODES = 10
+
+class DynamicsError(InchwormError, RuntimeError):
+    """The body-frame dynamics could not be integrated to the requested tolerance."""
+
+
+GL_NODES = 20
+COULOMB_SCAN = 33
+#: the regularised Coulomb dynamics' accuracy floor per cycle: over rtol 1e-7..1e-11 the
+#: paper gait's cycle scatters by 1.3e-5 cm (stick-slip at eps-wide layers; docs/model.md)
+COULOMB_FLOOR_CM = 1e-4
+INERTIA_NODES = 6
+#: standard gravity, cm/s^2 (the Coulomb law's normal load is the weight)
+G_CM_S2 = 980.665
 SWITCH_TOL = 1e-12
 SAMPLES_PER_LEG = 17
 
@@ -149,7 +164,11 @@ class Locomotion:
     # -- quasi-static ------------------------------------------------------------------------
     def qs_legs(self, legs: list[Leg]) -> list[tuple[float, float]]:
         """Foot displacement over each leg with inertia neglected, and its error estimate:
-        the line integral -int K grad(Delta-lambda) . dA, K = k / c."""
+        the line integral -int K grad(Delta-lambda) . dA, with K = k / c under the viscous
+        law and K = K_C (a weighted median, contact.coulomb) under the Coulomb law."""
+        if self.params.friction_law == "coulomb":
+            return self.qs_legs_coulomb(legs)
+
         def integrand(f):
             return -f[:, LEG_COUPLING] / f[:, LEG_DAMPING] * f[:, LEG_GRAD_DL]
 
@@ -187,6 +206,275 @@ class Locomotion:
         return LocomotionResult("quasi-static", t_arr, np.array(x), [cycle] * cycles, err,
                                 *gait.at(t_arr))
 
+    # -- Coulomb-type friction (rate-independent) -------------------------------------------
+    @property
+    def _coulomb_consts(self):
+        return coulomb_consts(self.params, self.shape)
+
+    def _coulomb_points(self, legs: list[Leg], leg_of: np.ndarray, s: np.ndarray):
+        a0, a1 = _leg_ends(legs)
+        return kernels.coulomb_leg_points(self._kernel_surrogate, self._coulomb_consts, a0,
+                                          a1 - a0, np.ascontiguousarray(leg_of, np.int64),
+                                          np.ascontiguousarray(s, float))
+
+    def coulomb_switches(self, legs: list[Leg]) -> list[np.ndarray]:
+        """Leg fractions where the Coulomb law changes which point holds (the class of
+        contact.coulomb: the left foot, the right foot, or inside the body): a scan at
+        COULOMB_SCAN points, then bisection of every changing bracket to SWITCH_TOL (all
+        brackets at once). Two changes within one scan step can hide each other."""
+        if not legs:
+            return []
+        n = COULOMB_SCAN
+        grid = np.linspace(0.0, 1.0, n)
+        owner = np.repeat(np.arange(len(legs)), n)
+        cls = self._coulomb_points(legs, owner, np.tile(grid, len(legs)))[:, 1]
+        cls = cls.reshape(len(legs), n)
+        li, ji = np.nonzero(cls[:, 1:] != cls[:, :-1])
+        lo, hi = grid[ji].copy(), grid[ji + 1].copy()
+        left = cls[li, ji]
+        while lo.size and np.max(hi - lo) > SWITCH_TOL:
+            mid = 0.5 * (lo + hi)
+            same = self._coulomb_points(legs, li, mid)[:, 1] == left
+            lo, hi = np.where(same, mid, lo), np.where(same, hi, mid)
+        out: list[list[float]] = [[] for _ in legs]
+        for i, x in zip(li, 0.5 * (lo + hi), strict=True):
+            out[i].append(float(x))
+        return [np.array(sorted(v)) for v in out]
+
+    def qs_legs_coulomb(self, legs: list[Leg]) -> list[tuple[float, float]]:
+        """-int K_C dDelta-lambda along each leg: K_C is 0 while the left foot holds (no
+        travel), 1 while the right foot holds (the foot travels -dDelta-lambda, exactly), and
+        in between only while a point inside the body holds (Gauss-Legendre there, the error
+        estimated by the half rule). Pieces split at the class changes and the friction
+        switches (a foot's mu branch). Error: the quadrature's plus each switch's location
+        (SWITCH_TOL) times |dDelta-lambda/ds|."""
+        moving = [leg for leg in legs if leg.moves]
+        if not moving:
+            return [(0.0, 0.0) for _ in legs]
+        cuts = [np.union1d(a, b) for a, b in zip(self.coulomb_switches(moving),
+                                                   self.switch_points_many(moving),
+                                                   strict=True)]
+        pieces = [(i, a, b) for i, c in enumerate(cuts)
+                  for a, b in zip(np.r_[0.0, c], np.r_[c, 1.0], strict=True) if b > a]
+        owner = np.array([i for i, _, _ in pieces])
+        lo = np.array([a for _, a, _ in pieces])
+        hi = np.array([b for _, _, b in pieces])
+        ends = self._coulomb_points(moving, np.r_[owner, owner, owner],
+                                    np.r_[lo, hi, 0.5 * (lo + hi)])
+        n = len(pieces)
+        d_lo, d_hi, cls = ends[:n, 2], ends[n:2 * n, 2], ends[2 * n:, 1]
+        dx = np.where(cls == 2, -(d_hi - d_lo), 0.0)
+        err = np.full(n, SWITCH_TOL) * np.abs(ends[n:2 * n, 3])
+        inside = np.nonzero(cls == 1)[0]
+        if inside.size:
+            tau, wt, is_fine = _embedded_rule(self.gl_nodes)
+            width = (hi - lo)[inside]
+            s_all = (lo[inside, None] + width[:, None] * _smoothstep(tau)[None, :]).ravel()
+            rows = self._coulomb_points(moving, np.repeat(owner[inside], tau.size), s_all)
+            vals = (-rows[:, 0] * rows[:, 3]).reshape(inside.size, tau.size) \
+                * width[:, None] * wt[None, :]
+            fine, coarse = vals[:, is_fine].sum(axis=1), vals[:, ~is_fine].sum(axis=1)
+            dx[inside] = fine
+            err[inside] += np.abs(fine - coarse)
+        per = np.bincount(owner, dx, minlength=len(moving))
+        per_err = np.bincount(owner, err, minlength=len(moving))
+        res = iter(zip(per.tolist(), per_err.tolist(), strict=True))
+        return [next(res) if leg.moves else (0.0, 0.0) for leg in legs]
+
+    def _dynamic_coulomb(self, gait: Gait, cycles: int, rtol: float, m: float,
+                         samples_per_piece: int) -> LocomotionResult:
+        """The body-frame dynamics under Coulomb-type friction, sign(v) regularised to
+        tanh(v / eps): per timed leg, LSODA (Radau where it stalls; the regularised law is
+        stiff) with the compiled right-hand side and Jacobian. A step (instant shape change)
+        moves the feet around a continuous CoM with no friction impulse (the force is
+        bounded).
+        eps = rtol times the fastest foot speed of the gait (floor 1e-12 cm/s): a holding
+        point creeps at most ~3 eps while its load is below 99.5% of its capacity, which is
+        the regularisation's error, eps * 3 * duration, added to the estimate, with the
+        measured accuracy floor COULOMB_FLOOR_CM per cycle."""
+        legs = gait.legs()
+        span = gait.period_s or gait.duration_s
+        timed = [leg for leg in legs if not leg.is_step and leg.moves]
+        v_max = 0.0
+        if timed:
+            s = np.linspace(0, 1, 5)
+            a = np.concatenate([np.stack(leg.at(s), axis=1) for leg in timed])
+            _, gl, gr = self.surrogate.evaluate(a[:, 0], a[:, 1], gradient=True)
+            rates = np.repeat([(np.subtract(leg.a1, leg.a0)) / (leg.t1_s - leg.t0_s)
+                               for leg in timed], s.size, axis=0)
+            v_max = float(np.max(np.abs(gl[:, 0] * rates[:, 0] + gr[:, 0] * rates[:, 1])))
+        eps = max(rtol * v_max, 1e-12)
+        weight = m * G_CM_S2
+        x_com = float(self.surrogate.com_x(gait.a_left[0], gait.a_right[0]))
+        omega = 0.0
+        t_out, x_out = [float(gait.t_s[0])], [0.0]
+        per_cycle, cyc_start = [], 0.0
+        runs = self._coulomb_runs(legs)
+        eps_used = eps
+        for c in range(cycles):
+            off = c * span
+            for run in runs:
+                if isinstance(run, Leg):  # a step: X_com continuous, no friction impulse
+                    t_out.append(off + run.t1_s)
+                    x_out.append(x_com - float(self.surrogate.com_x(*run.a1)))
+                    continue
+                kt, kal, kar = run
+                t_eval = np.linspace(kt[0], kt[-1], samples_per_piece + 1)
+                y0 = np.array([x_com, omega])
+                ys, used = self._coulomb_piece(kt, kal, kar, y0, t_eval, eps, rtol, m,
+                                               weight, max(v_max, 1e-9))
+                if ys is None:
+                    raise DynamicsError(
+                        f"the Coulomb dynamics could not be integrated on [{off + kt[0]:.6g}, "
+                        f"{off + kt[-1]:.6g}] s even with the friction regularised at "
+                        f"{used:.2g} cm/s; try --solver quasi-static")
+                eps_used = max(eps_used, used)
+                x_com, omega = float(ys[-1, 0]), float(ys[-1, 1])
+                a_l, a_r = np.interp(t_eval, kt, kal), np.interp(t_eval, kt, kar)
+                t_out.extend(off + t_eval[1:])
+                x_out.extend((ys[:, 0] - self.surrogate.com_x(a_l, a_r))[1:])
+            per_cycle.append(x_out[-1] - cyc_start)
+            cyc_start = x_out[-1]
+        t_arr = np.array(t_out)
+        err = (self._surrogate_error(gait) * cycles + 3.0 * eps_used * cycles * span
+               + 10.0 * rtol * float(np.sum(np.abs(np.diff(x_out))))
+               + COULOMB_FLOOR_CM * cycles)
+        res = LocomotionResult("dynamic", t_arr, np.array(x_out), per_cycle, err,
+                               *gait.at(t_arr))
+        res.notes.append(f"mass {m:g} g, Coulomb friction regularised at {eps_used:.2g} cm/s, "
+                         f"Radau rtol {rtol:g}")
+        return res
+
+    def _coulomb_piece(self, kt, kal, kar, y0, t_eval, eps, rtol, m, weight, v_scale):
+        """One piece of the Coulomb dynamics: LSODA, then Radau where it stalls, then both
+        with the regularisation eps widened 10x (up to 1000x) where the stick-slip layer is
+        too thin for either. Returns (states at t_eval or None, the eps used)."""
+        S, k = self._kernel_surrogate, self._coulomb_consts
+        atol = rtol * 1e-3 * v_scale
+        # in the piece's own time and CoM offset: a 13 ms piece at t = 15.66 s, or a CoM at
+        # 4.5 cm under rtol 1e-10, would otherwise ask for steps below the float spacing
+        kt, t_eval = kt - kt[0], t_eval - kt[0]
+        x0, y0 = y0[0], np.array([0.0, y0[1]])
+        for widen in (1.0, 10.0, 100.0, 1000.0):
+            args = (kt, kal, kar, S, k, eps * widen, m, weight)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", ODEintWarning)
+                ys, info = odeint(kernels.coulomb_gait_rhs, y0, t_eval, args=args,
+                                  Dfun=kernels.coulomb_gait_jac, rtol=rtol, atol=atol,
+                                  full_output=True, mxstep=100000, tfirst=True)
+            if info["message"] == "Integration successful.":
+                return ys + np.array([x0, 0.0]), eps * widen
+            with np.errstate(all="ignore"):  # Radau divides by a zero error norm
+                sol = solve_ivp(kernels.coulomb_gait_rhs, (0.0, kt[-1]), y0,
+                                method="Radau", t_eval=t_eval, jac=kernels.coulomb_gait_jac,
+                                args=args, rtol=rtol, atol=atol)
+            if sol.success:
+                return sol.y.T + np.array([x0, 0.0]), eps * widen
+        return None, eps * 1000.0
+
+    def _coulomb_runs(self, legs: list[Leg]) -> list:
+        """The gait as pieces (knot arrays kt, A_L, A_R) one ODE solve each, where the
+        regularised force is continuous in time: every leg (dA/dt jumps between legs) split
+        where a foot's mu branch flips; steps are kept as Legs."""
+        cuts = iter(self._pieces_many([leg for leg in legs if leg.moves and not leg.is_step]))
+        runs: list = []
+        for leg in legs:
+            if leg.is_step:
+                runs.append(leg)
+                continue
+            for a, b in (next(cuts) if leg.moves else [(0.0, 1.0)]):
+                kt = leg.t0_s + np.array([a, b]) * (leg.t1_s - leg.t0_s)
+                if kt[1] > kt[0]:
+                    runs.append((kt, *leg.at(np.array([a, b]))))
+        return runs
+
+    def coulomb_inertia_estimate(self, gait: Gait) -> float:
+        """Estimate of |dynamic - quasi-static| per cycle (cm) under the Coulomb law.
+
+        Where the holding foot changes (a class switch of K_C) the quasi-static model lets
+        xi jump by dK q (q = dDelta-lambda/dt); a body of mass m needs the friction imbalance,
+        which grows from 0 at the rate r (in units of the weight), to change its velocity:
+        the switch takes t* = sqrt(2 |dK q| / (g r)), and the foot travels (2/3) |dK q| t*
+        more than the quasi-static model says (independent of m: friction and inertia both
+        scale with it). Summed over the switches of one pass of the gait. Near a tie (both
+        feet of almost equal capacity) r is small and the estimate large: that is where the
+        quasi-static Coulomb model is not to be trusted. Infinite for a gait with steps."""
+        legs = gait.legs()
+        if any(leg.is_step and leg.moves for leg in legs):
+            return math.inf
+        moving = [leg for leg in legs if leg.moves]
+        sw = self.coulomb_switches(moving)
+        li = np.array([i for i, v in enumerate(sw) for _ in v], dtype=np.int64)
+        if not li.size:
+            return 0.0
+        x = np.concatenate([v for v in sw if v.size])
+        h = 1e-6
+        rows = self._coulomb_points(moving, np.r_[li, li],
+                                    np.r_[np.clip(x - h, 0, 1), np.clip(x + h, 0, 1)])
+        n = li.size
+        before, after = rows[:n], rows[n:]
+        dur = np.array([leg.t1_s - leg.t0_s for leg in moving])[li]
+        q = 0.5 * (before[:, 3] + after[:, 3]) / dur
+        jump = np.abs((after[:, 0] - before[:, 0]) * q)
+        rate = np.abs(after[:, 4] - before[:, 4]) / (2 * h * dur)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t_star = np.sqrt(2 * jump / (G_CM_S2 * rate))
+        each = np.where(jump > 0, 2.0 / 3.0 * jump * np.nan_to_num(t_star, nan=np.inf,
+                                                                  posinf=np.inf), 0.0)
+        return float(np.sum(each))
+
+    # -- the quasi-static model's inertia error ----------------------------------------------
+    def inertia_estimate(self, gait: Gait, mass_g: float | None = None) -> float:
+        """First-order estimate of |dynamic - quasi-static| per cycle (cm), viscous law.
+
+        With tau = m / c small against the gait's phases, the momentum trails its
+        quasi-static value: Omega - Omega_qs ~ -(m / c) dOmega_qs / dt, so the foot travel
+        differs by dX ~ -int (m / c) dOmega_qs, a Stieltjes sum over Omega_qs sampled along
+        every smooth piece of every leg (including the jumps at the gait's corners and at
+        friction switches, each weighted with the damping after it; the first cycle starts at
+        rest). For a periodic gait the larger of the first and a later cycle. Infinite when
+        the gait has steps (an impulse relaxes with the post-step damping at every mass:
+        the limits m -> 0 and fall time -> 0 do not commute, docs/model.md)."""
+        m = self.params.mass_g if mass_g is None else float(mass_g)
+        legs = gait.legs()
+        if any(leg.is_step and leg.moves for leg in legs):
+            return math.inf
+        timed = [leg for leg in legs if leg.moves]
+        pieces = self._pieces_many(timed)
+        frac = np.linspace(0.0, 1.0, INERTIA_NODES)
+        # points just inside each piece's ends: a jump at a switch shows between two of them
+        inner = np.clip(frac, 1e-9, 1 - 1e-9)
+        rows = [(i, j, a + (b - a) * f) for j, (i, a, b) in enumerate(
+            (i, a, b) for i, p in enumerate(pieces) for a, b in p) for f in inner]
+        omega: list[float] = []
+        damp: list[float] = []
+        if rows:
+            leg_of = np.array([i for i, _, _ in rows])
+            piece = np.array([j for _, j, _ in rows])
+            s = np.array([x for _, _, x in rows])
+            f = self.leg_fields(timed, leg_of, s, piece)
+            dur = np.array([leg.t1_s - leg.t0_s for leg in timed])[leg_of]
+            w = (f[:, LEG_GRAD_COM] - f[:, LEG_COUPLING] / f[:, LEG_DAMPING]
+                 * f[:, LEG_GRAD_DL]) / dur
+            by_leg = iter(np.split(np.c_[w, f[:, LEG_DAMPING]],
+                                   np.cumsum(np.bincount(leg_of, minlength=len(timed)))[:-1]))
+        held = [leg.a0 for leg in legs if not leg.moves]
+        c_held = iter(self.fields(*np.array(held).T)[3].damping_g_per_s if held else [])
+        for leg in legs:
+            if leg.moves:
+                blk = next(by_leg)
+                omega.extend(blk[:, 0])
+                damp.extend(blk[:, 1])
+            else:
+                omega.append(0.0)
+                damp.append(float(next(c_held)))
+        om, cc = np.array(omega), np.array(damp)
+        first = -np.sum(m / cc * np.diff(np.r_[0.0, om]))
+        if gait.period_s is None:
+            return float(abs(first))
+        later = -np.sum(m / cc * np.diff(np.r_[om[-1], om]))
+        return float(max(abs(first), abs(later)))
+
     # -- dynamic -------------------------------------------------------------------------------
     def step_impulses(self, legs: list[Leg]) -> list[tuple[float, float]]:
         """m * (jump of Omega) across each instantaneous leg, and its error estimate."""
@@ -201,6 +489,8 @@ class Locomotion:
         """Integrate the body-frame dynamics over `cycles` repetitions of a periodic gait (or
         once over a non-periodic one), starting at rest with the left foot at x = 0."""
         m = self.params.mass_g if mass_g is None else float(mass_g)
+        if self.params.friction_law == "coulomb":
+            return self._dynamic_coulomb(gait, cycles, rtol, m, samples_per_piece)
         legs = gait.legs()
         span = gait.period_s or gait.duration_s
         com0 = float(self.surrogate.com_x(gait.a_left[0], gait.a_right[0]))
@@ -277,15 +567,29 @@ class Locomotion:
         small m) on one smooth piece, with the analytic Jacobian. `coef` holds the Chebyshev
         coefficients in tau (t = t0 + (t1 - t0) smoothstep(tau)) of c, q and g."""
         coef = np.ascontiguousarray(coef, dtype=float)
-        args = (float(t0), float(t1 - t0), coef, float(m))
-        t_eval = np.linspace(t0, t1, samples + 1)
-        ys, info = odeint(kernels.piece_rhs, np.array(y0, dtype=float), t_eval, args=args,
-                          Dfun=kernels.piece_jac, rtol=rtol, atol=rtol * 1e-3,
-                          full_output=True, mxstep=100000)
-        if info["message"] != "Integration successful.":
-            raise RuntimeError(f"dynamic integration failed on [{t0}, {t1}] s: "
-                               f"{info['message']}")
-        return t_eval, ys
+        # in the piece's own time, from 0: a piece of 1e-12 s at t = 4 s is resolved
+        dur = float(t1 - t0)
+        args = (0.0, dur, coef, float(m))
+        t_eval = np.linspace(0.0, dur, samples + 1)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ODEintWarning)
+            ys, info = odeint(kernels.piece_rhs, np.array(y0, dtype=float), t_eval, args=args,
+                              Dfun=kernels.piece_jac, rtol=rtol, atol=rtol * 1e-3,
+                              full_output=True, mxstep=100000)
+        if info["message"] == "Integration successful.":
+            return t0 + t_eval, ys
+        # LSODA can stall on an extremely stiff piece (m/c of 1e-11 s against seconds) or an
+        # extremely short one; Radau (implicit, L-stable) takes those in a few steps
+        with np.errstate(all="ignore"):  # Radau divides by a zero error norm
+            sol = solve_ivp(lambda t, y: kernels.piece_rhs(y, t, *args), (0.0, dur),
+                            np.array(y0, dtype=float), method="Radau", t_eval=t_eval,
+                            jac=lambda t, y: kernels.piece_jac(y, t, *args), rtol=rtol,
+                            atol=rtol * 1e-3)
+        if not sol.success:
+            raise DynamicsError(f"the dynamic model could not be integrated on [{t0:.6g}, "
+                                f"{t1:.6g}] s (m = {m:.3g} g): {sol.message}; try "
+                                "--solver quasi-static or a looser --rtol")
+        return t0 + t_eval, sol.y.T
 
     def _surrogate_error(self, gait: Gait) -> float:
         """Displacement error from the surrogate's gradient error along the path."""
@@ -335,33 +639,61 @@ def _chop(coef: np.ndarray, rel: float = 1e-15) -> np.ndarray:
 @dataclass(frozen=True)
 class SolverChoice:
     solver: str
+    #: m / min c over the gait (viscous law); under the Coulomb law the stopping time of the
+    #: fastest foot, v / (mu_low g)
     time_constant_s: float
     shortest_phase_s: float
+    #: the bound on |dynamic - quasi-static| per cycle the choice used (inf: a step)
     qs_error_estimate_cm: float
     reason: str
 
 
+#: the estimate's safety factor: on the validation grid (docs/model.md, "Solver choice") the
+#: first-order viscous estimate is within 0.6x-1.4x of the measured error
+SAFETY = 2.0
+
+
 def choose_solver(loc: Locomotion, gait: Gait, tol_cm: float, qs: LocomotionResult
                   ) -> SolverChoice:
-    """Quasi-static when inertia cannot matter at `tol_cm`: the slowest momentum decay
-    tau = m / min c over the gait, against its shortest timed phase T. The quasi-static error
-    is first order in tau / T (dynamic result tends to QS linearly in m), estimated as
-    (tau / T) * |displacement| + the path-quadrature error; steps always need the dynamic
-    model when tau is not negligible, since an impulse relaxes with the post-step damping."""
+    """Quasi-static where inertia cannot matter at `tol_cm`: its error, bounded by SAFETY
+    times the first-order estimate (Locomotion.inertia_estimate, viscous law, or
+    coulomb_inertia_estimate) plus the quadrature error, is within the tolerance. A gait with
+    steps always needs the dynamic model (an impulse relaxes over a distance independent of
+    the mass)."""
     legs = gait.legs()
     timed = [leg.t1_s - leg.t0_s for leg in legs
              if not leg.is_step and np.any(np.subtract(leg.a1, leg.a0))]
     shortest = min(timed) if timed else gait.duration_s
     s = np.linspace(0, 1, 9)
     a = np.concatenate([np.stack(leg.at(s), axis=1) for leg in legs])
-    c_min = float(np.min(loc.fields(a[:, 0], a[:, 1])[3].damping_g_per_s))
-    tau = loc.params.mass_g / c_min
-    disp = abs(qs.displacement_per_cycle_cm[0]) if qs.displacement_per_cycle_cm else 0.0
-    has_step = any(leg.is_step for leg in legs)
-    estimate = (tau / shortest) * max(disp, loc.params.max_stretch_cm) + qs.estimated_error_cm
-    if estimate <= tol_cm and not (has_step and tau / shortest > 1e-3):
-        return SolverChoice("quasi-static", tau, shortest, estimate,
-                            f"tau = m/c = {tau:.3g} s << shortest phase {shortest:.3g} s")
-    return SolverChoice("dynamic", tau, shortest, estimate,
-                        f"tau = m/c = {tau:.3g} s is not negligible against the shortest "
-                        f"phase {shortest:.3g} s (quasi-static error ~{estimate:.2g} cm)")
+    coulomb = loc.params.friction_law == "coulomb"
+    if coulomb:
+        moving = [leg for leg in legs if leg.moves and not leg.is_step]
+        speed = 0.0
+        if moving:
+            dl = [abs(float(np.subtract(*loc.surrogate.delta_lambda(
+                np.array([leg.a1[0], leg.a0[0]]), np.array([leg.a1[1], leg.a0[1]])))))
+                / (leg.t1_s - leg.t0_s) for leg in moving]
+            speed = max(dl)
+        tau = speed / (loc.params.coulomb_mu_low * G_CM_S2)
+        first = loc.coulomb_inertia_estimate(gait)
+        what = f"stopping time v/(mu_low g) = {tau:.3g} s"
+    else:
+        c_min = float(np.min(loc.fields(a[:, 0], a[:, 1])[3].damping_g_per_s))
+        tau = loc.params.mass_g / c_min
+        first = loc.inertia_estimate(gait)
+        what = f"tau = m/c = {tau:.3g} s"
+    bound = SAFETY * first + qs.estimated_error_cm
+    mm = 10.0 * bound
+    if math.isinf(bound):
+        return SolverChoice("dynamic", tau, shortest, bound,
+                            "the gait has steps (an instant switch-off): the quasi-static model "
+                            "cannot represent the impulse")
+    if bound <= tol_cm:
+        return SolverChoice("quasi-static", tau, shortest, bound,
+                            f"{what}: inertia changes the displacement by at most "
+                            f"{mm:.2g} mm per cycle, within --tol {10 * tol_cm:.2g} mm")
+    return SolverChoice("dynamic", tau, shortest, bound,
+                        f"{what}: inertia is not negligible at --tol {10 * tol_cm:.2g} mm "
+                        f"(the bound on what it changes, twice the first-order estimate, is "
+                        f"{mm:.2g} mm per cycle)")
