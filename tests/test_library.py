@@ -79,10 +79,11 @@ def test_shape_at_zero_actuation_is_strict_json(paper):
 def test_simulate_returns_a_result_and_reports_progress(paper, tmp_path, monkeypatch):
     monkeypatch.setenv("INCHWORM_LAB_CACHE", str(tmp_path))  # a cold cache: a build
     rec = Recorder()
-    r = simulate(paper, Trapezoid(fall_time_s=1.0), cycles=1, solver="quasi-static",
+    r = simulate(paper, ideal=Trapezoid(fall_time_s=1.0), cycles=1, solver="quasi-static",
                  tol_mm=1e-3, progress=rec)
     assert r.solver == "quasi-static" and len(r.displacement_per_cycle_mm) == 1
-    assert r.displacement_per_cycle_mm[0] == pytest.approx(r.quasi_static_displacement_per_cycle_mm)
+    assert r.dynamic is None and r.gait_source == "ideal"
+    assert r.displacement_per_cycle_mm == r.quasi_static.displacement_per_cycle_mm
     assert r.trajectory.t_s.size > 2 and "trajectory" not in jsonable(r)
     assert any(e[0] == "task" and "ShapeSurrogate" in e[1] for e in rec.events)
     assert rec.events[-1][0] == "close"
@@ -92,7 +93,7 @@ def test_simulate_returns_a_result_and_reports_progress(paper, tmp_path, monkeyp
                                       ({"rtol": 0.0}, "rtol"), ({"solver": "magic"}, "solver")])
 def test_simulate_refuses_bad_requests(paper, kw, match):
     with pytest.raises(UsageError, match=match):
-        simulate(paper, Trapezoid(), **kw)
+        simulate(paper, ideal=Trapezoid(), **kw)
 
 
 def test_every_user_error_is_an_inchworm_error():

@@ -65,3 +65,6 @@ def test_solver_choice(paper, surrogate, locomotion):
     choice = choose_solver(light, RAMP, 1e-4, light.quasi_static(RAMP))
     assert choice.solver == "quasi-static"
     assert choice.qs_error_estimate_cm < 1e-4
+    # a step (instant switch-off) is an impulse: dynamic at every mass
+    step = Trapezoid().gait()
+    assert choose_solver(light, step, 1.0, light.quasi_static(step)).solver == "dynamic"

@@ -2,28 +2,53 @@
 
 from __future__ import annotations
 
+from ..errors import UsageError
 from ..jsonable import jsonable
+from ..model.gait import Trapezoid
+from ..model.params import FRICTION_LAWS
 from ..studies.sensitivity import sensitivity_grid
 from ..studies.simulate import SOLVERS, simulate
 from ..view.plots import plot_simulation
-from ._common import add_gait, add_output, add_robot, robot, trapezoid
-from ._types import figure_file, float_in, int_in
+from ._common import add_gait, add_output, add_robot, command_gait, robot, trapezoid
+from ._types import existing_file, figure_file, float_in, int_in
 
 
 def register(sub) -> None:
-    p = sub.add_parser("simulate", help="predict displacement per gait cycle",
-                       description="Simulate the robot under a trapezoid gait with the "
-                                   "shape-centric model (quasi-static line integral or "
-                                   "body-frame dynamics).")
+    p = sub.add_parser(
+        "simulate", help="predict displacement per gait cycle",
+        description="Predict the displacement per gait cycle from what the board commands: "
+                    "the gait's duty, millisecond by millisecond, through each coil's SMA "
+                    "response (heating and cooling lag, the robot calibration's sma_* and "
+                    "gain_* fields) into A(t), then the shape-centric model, quasi-static "
+                    "(the paper's assumption) and dynamic side by side. --ideal drives the "
+                    "model with the paper's idealised trapezoid in A instead.")
+    p.add_argument("--gait", type=existing_file, default=None, metavar="TOML",
+                   help="a board gait file, each side its own timing and duty (instead of "
+                        "the trapezoid options)")
+    p.add_argument("--duty", type=int_in(0, 1000), default=750, metavar="PERMILLE",
+                   help="PWM duty at full actuation, as `run` and `board run-gait` "
+                        "(default 750)")
+    p.add_argument("--duty-cap", type=int_in(0, 1000), default=800, metavar="PERMILLE",
+                   help="the board's duty limit (default 800, the firmware's)")
+    p.add_argument("--ideal", action="store_true",
+                   help="drive the model with the idealised trapezoid in A (--amplitude, "
+                        "--fall-time) instead of the command through the SMA response")
     add_gait(p)
     p.add_argument("--cycles", type=int_in(1, 1000), default=3, help="gait cycles (default 3)")
+    p.add_argument("--friction-law", choices=FRICTION_LAWS, default=None,
+                   help="viscous (the paper's, force ~ velocity) or coulomb (rate-independent,"
+                        " force ~ normal load); default: the robot calibration's")
     p.add_argument("--solver", choices=SOLVERS, default="auto",
-                   help="auto picks quasi-static only where inertia is negligible at --tol")
-    p.add_argument("--tol", type=float_in(1e-9, 10.0), default=1e-6, metavar="MM",
-                   help="requested displacement accuracy in mm (default 1e-6, range "
-                        "1e-9..10); sets the surrogate resolution and the solver choice")
-    p.add_argument("--rtol", type=float_in(1e-13, 1e-2), default=1e-8,
-                   help="ODE relative tolerance of the dynamic model (1e-13..1e-2)")
+                   help="which model is the result: auto takes the quasi-static one where "
+                        "inertia changes it by less than --tol (both are computed); "
+                        "quasi-static skips the dynamic model")
+    p.add_argument("--tol", type=float_in(1e-9, 10.0), default=1e-3, metavar="MM",
+                   help="requested displacement accuracy in mm (default 1e-3, range "
+                        "1e-9..10); sets the solver choice, the ODE tolerance and the "
+                        "surrogate resolution")
+    p.add_argument("--rtol", type=float_in(1e-13, 1e-2), default=None,
+                   help="ODE relative tolerance of the dynamic model (1e-13..1e-2; default "
+                        "from --tol)")
     p.add_argument("--plot", type=figure_file, default=None, metavar="PNG",
                    help="save A(t) and the left-foot position (like the paper's Fig. 9)")
     p.add_argument("--sensitivity", action="store_true",
@@ -36,26 +61,78 @@ def register(sub) -> None:
 
 def run(args, out) -> int:
     params = robot(args)
-    trap = trapezoid(args, params)
+    if args.friction_law:
+        params = params.replace(friction_law=args.friction_law)
     if args.sensitivity:
-        return _sensitivity(params, trap, out)
-    r = simulate(params, trap, args.cycles, args.solver, args.tol, args.rtol,
-                 samples_per_leg=8 if args.plot else 0, progress=out.progress)
+        return _sensitivity(params, trapezoid(args, params), out)
+    if args.ideal:
+        if args.gait is not None:
+            raise UsageError("--ideal drives the model with the trapezoid options; a --gait "
+                             "file is a board command (leave out --ideal)")
+        command, ideal = None, trapezoid(args, params)
+    else:
+        if args.amplitude is not None:
+            raise UsageError("--amplitude sets the idealised A(t) (with --ideal); the "
+                             "command's amplitude is its --duty")
+        command, ideal = command_gait(args), None
+    r = simulate(params, command, ideal, args.cycles, args.solver, args.tol, args.rtol,
+                 args.duty_cap, samples_per_leg=8 if args.plot else 0, progress=out.progress)
     data = jsonable(r)
     if args.plot:
-        data["plot"] = str(plot_simulation(r.trajectory, args.plot))
-    text = (f"solver: {r.solver} ({'auto: ' if args.solver == 'auto' else ''}"
-            f"{r.solver_reason})\n"
-            "displacement per cycle: "
-            + ", ".join(f"{v:.6f} mm" for v in r.displacement_per_cycle_mm)
-            + f"  ({100 * r.displacement_per_cycle_body_lengths[-1]:.3f}% of the body length)\n"
-            f"estimated error: {r.estimated_error_mm:.2g} mm (surrogate tolerance "
-            f"{r.surrogate_tol_mm:.0e} mm)")
-    out.emit(data, text)
+        data["plot"] = str(plot_simulation(r.trajectory, args.plot,
+                                           r.displacement_per_cycle_mm))
+    out.emit(data, _text(r))
     return 0
 
 
-def _sensitivity(params, trap, out) -> int:
+def _cycles(mm: list[float]) -> str:
+    return ", ".join(f"{v:.4f}" for v in mm) + " mm"
+
+
+def _text(r) -> str:
+    act = r.actuation
+    if r.gait_source == "command":
+        c = r.command
+        src = (f"gait: the board's command (duty {c['left']['duty_permille']}/"
+               f"{c['right']['duty_permille']} permille, cap {c['duty_cap_permille']}) "
+               f"through the SMA response (heating {act['sma']['tau_heat_s']:g} s, cooling "
+               f"{act['sma']['tau_cool_s']:g} s): A peaks at {act['peak'][0]:.3f} / "
+               f"{act['peak'][1]:.3f}")
+    else:
+        src = (f"gait: idealised trapezoid in A (amplitude {r.ideal['amplitude']:g}, fall "
+               f"{r.ideal['fall_time_s']:g} s)")
+    qs, dyn = r.quasi_static, r.dynamic
+    lines = [src,
+             f"quasi-static (inertia neglected, the paper's assumption, Sec. III-B): "
+             f"{_cycles(qs.displacement_per_cycle_mm)}  "
+             f"({100 * qs.displacement_per_cycle_body_lengths[-1]:.2f}% of L)"]
+    if r.friction_law == "viscous":
+        inertia = (f"m = {r.mass_g:.3g} g, m/c up to {r.time_constant_s:.3g} s with mu in "
+                   f"{r.friction_units}")
+    else:
+        inertia = (f"m = {r.mass_g:.3g} g, Coulomb friction (mu {r.friction_units}), "
+                   f"stopping time {r.time_constant_s:.3g} s")
+    if dyn is not None:
+        lines.append(f"dynamic ({inertia}): {_cycles(dyn.displacement_per_cycle_mm)}  "
+                     f"({100 * dyn.displacement_per_cycle_body_lengths[-1]:.2f}% of L)")
+    else:
+        lines.append(f"dynamic: not computed (--solver quasi-static; {inertia})")
+    holds = r.solver_reason.startswith("quasi") or "within --tol" in r.solver_reason
+    lines.append("the paper's assumption " + ("holds here: inertia is negligible at --tol"
+                                              if holds else
+                                              "does not hold for this mass and friction: "
+                                              "the dynamic figure is the model's prediction"))
+    lines.append(f"the result: {r.solver} ({'auto: ' if r.solver_requested == 'auto' else ''}"
+                 f"{r.solver_reason}); computation error <= {r.estimated_error_mm:.2g} mm "
+                 "per cycle")
+    if r.estimated_error_mm > r.tol_mm:
+        lines.append(f"note: that is more than --tol {r.tol_mm:.2g} mm"
+                     + (" (the regularised Coulomb dynamics resolve about 1e-3 mm per cycle)"
+                        if r.friction_law == "coulomb" and r.solver == "dynamic" else ""))
+    return "\n".join(lines)
+
+
+def _sensitivity(params, trap: Trapezoid, out) -> int:
     r = sensitivity_grid(params, trap.gait(), progress=out.progress)
     head = (f"{'f_GND mm':>8} {'c_min mm':>8} {'rule':>14} {'mu units':>9} "
             f"{'QS mm':>8} {'dyn mm':>8} {'dyn %L':>7}")

@@ -18,16 +18,19 @@ def _pyplot():
     return plt
 
 
-def plot_simulation(res: LocomotionResult, path: str | Path) -> Path:
-    """A(t) and the left-foot position, like the paper's Fig. 9."""
+def plot_simulation(res: LocomotionResult, path: str | Path,
+                    per_cycle_mm: list[float] | None = None) -> Path:
+    """A(t) and the left-foot position, like the paper's Fig. 9; the title gives the mean of
+    `per_cycle_mm` (default: the result's own cycles)."""
     plt = _pyplot()
     fig, (ax1, ax2) = plt.subplots(2, 1, sharex=True, figsize=(8, 5.5))
     ax1.plot(res.t_s, res.a_left, color="tab:red", label="$A^L$")
     ax1.plot(res.t_s, res.a_right, color="tab:blue", label="$A^R$")
     ax1.set_ylabel("actuation A")
     ax1.legend(loc="upper right")
-    ax1.set_title(f"{res.solver} simulation, {np.mean(res.displacement_per_cycle_cm) * 10:.2f}"
-                  f" mm per cycle")
+    mean = (np.mean(per_cycle_mm) if per_cycle_mm
+            else np.mean(res.displacement_per_cycle_cm) * CM_TO_MM)
+    ax1.set_title(f"{res.solver} simulation, {mean:.2f} mm per cycle")
     ax2.plot(res.t_s, res.foot_x_cm * CM_TO_MM, color="k")
     ax2.set_xlabel("time (s)")
     ax2.set_ylabel("left foot x (mm)")
