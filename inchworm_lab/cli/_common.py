@@ -15,7 +15,7 @@ from ..jsonable import to_json
 from ..model.gait import Trapezoid
 from ..model.params import RobotParams, load_params
 from ..progress import SILENT, Progress
-from ._types import SECONDS, SECONDS_OR_ZERO, existing_file, float_in
+from ._types import SECONDS, SECONDS_OR_ZERO, existing_file, float_in, int_in
 
 
 class Parser(argparse.ArgumentParser):
@@ -60,6 +60,18 @@ def add_gait(p: argparse.ArgumentParser, amplitude: bool = True) -> None:
                    help="deactivation time; 0 is the paper's step (default 0)")
     g.add_argument("--direction", choices=("forward", "reverse"), default="forward",
                    help="forward leads with the left SMA; reverse swaps the phase order")
+
+
+def add_command(p: argparse.ArgumentParser, where: str = "") -> None:
+    """--duty and --gait: the board's command (what `command_gait` reads); `where` names the
+    subcommand they apply to in the help."""
+    at = f"{where}; " if where else ""
+    p.add_argument("--duty", type=int_in(0, 1000), default=750, metavar="PERMILLE",
+                   help=f"PWM duty at full actuation, 0-1000 ({at}default 750); the board "
+                        "caps it at its duty limit (default 800)")
+    p.add_argument("--gait", type=existing_file, default=None, metavar="TOML",
+                   help=f"a board gait file, each side its own timing and duty ({at}instead "
+                        "of the trapezoid options)")
 
 
 def trapezoid(args, params: RobotParams | None = None) -> Trapezoid:

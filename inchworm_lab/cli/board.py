@@ -6,8 +6,8 @@ import statistics
 
 from ..board.driver import MAX_CYCLES, Board
 from ..board.edges import write_edges
-from ._common import add_gait, add_output, command_gait
-from ._types import existing_file, float_in, int_in, output_file
+from ._common import add_command, add_gait, add_output, command_gait
+from ._types import float_in, int_in, output_file
 
 
 def register(sub) -> None:
@@ -26,15 +26,10 @@ def register(sub) -> None:
     p.add_argument("--count", type=int_in(1, 10_000), default=10, help="pings to send (ping)")
     p.add_argument("--cycles", type=int_in(1, MAX_CYCLES), default=1,
                    help="gait cycles (run-gait)")
-    p.add_argument("--duty", type=int_in(0, 1000), default=750, metavar="PERMILLE",
-                   help="PWM duty at full actuation, 0-1000 (run-gait; default 750); the "
-                        "board caps it at its duty limit (default 800)")
     p.add_argument("--edges", type=output_file, default=None, metavar="JSON",
                    help="write the LED edges the board reported (run-gait), for "
                         "`track --board-edges`")
-    p.add_argument("--gait", type=existing_file, default=None, metavar="TOML",
-                   help="a gait file, each side its own timing and duty (run-gait; instead of "
-                        "the trapezoid options below)")
+    add_command(p, "run-gait")
     add_gait(p, amplitude=False)
     add_output(p)
     p.set_defaults(func=run)

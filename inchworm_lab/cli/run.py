@@ -15,8 +15,8 @@ from ..experiment.rig import RealRig, Rig, SceneOptions, SimulatedRig
 from ..experiment.run import RunConfig, run_experiment
 from ..paths import default_output
 from ..session.writer import SessionWriter
-from ._common import add_gait, add_output, add_robot, command_gait, robot
-from ._types import existing_file, int_in, output_file
+from ._common import add_command, add_gait, add_output, add_robot, command_gait, robot
+from ._types import int_in, output_file
 from .markers import COLOR_HELP
 from .tables import cycle_table
 from .track import led_disc
@@ -46,11 +46,7 @@ def register(sub) -> None:
                         "kept out of marker detection, and timed against the board's edges "
                         "(the camera's latency)")
     p.add_argument("--cycles", type=int_in(1, 10000), default=2, help="gait cycles (default 2)")
-    p.add_argument("--duty", type=int_in(0, 1000), default=750, metavar="PERMILLE",
-                   help="PWM duty at full actuation (default 750)")
-    p.add_argument("--gait", type=existing_file, default=None, metavar="TOML",
-                   help="a gait file, each side its own timing and duty (instead of the "
-                        "trapezoid options)")
+    add_command(p)
     add_gait(p, amplitude=False)
     p.add_argument("--markers", type=int_in(3, 64), default=7, help="markers on the body")
     p.add_argument("--color", default="bright:160", help="marker colour: " + COLOR_HELP)

@@ -9,8 +9,8 @@ from ..model.params import FRICTION_LAWS
 from ..studies.sensitivity import sensitivity_grid
 from ..studies.simulate import SOLVERS, simulate
 from ..view.plots import plot_simulation
-from ._common import add_gait, add_output, add_robot, command_gait, robot, trapezoid
-from ._types import existing_file, figure_file, float_in, int_in
+from ._common import add_command, add_gait, add_output, add_robot, command_gait, robot, trapezoid
+from ._types import figure_file, float_in, int_in
 
 
 def register(sub) -> None:
@@ -22,12 +22,7 @@ def register(sub) -> None:
                     "gain_* fields) into A(t), then the shape-centric model, quasi-static "
                     "(the paper's assumption) and dynamic side by side. --ideal drives the "
                     "model with the paper's idealised trapezoid in A instead.")
-    p.add_argument("--gait", type=existing_file, default=None, metavar="TOML",
-                   help="a board gait file, each side its own timing and duty (instead of "
-                        "the trapezoid options)")
-    p.add_argument("--duty", type=int_in(0, 1000), default=750, metavar="PERMILLE",
-                   help="PWM duty at full actuation, as `run` and `board run-gait` "
-                        "(default 750)")
+    add_command(p)
     p.add_argument("--duty-cap", type=int_in(0, 1000), default=800, metavar="PERMILLE",
                    help="the board's duty limit (default 800, the firmware's)")
     p.add_argument("--ideal", action="store_true",
