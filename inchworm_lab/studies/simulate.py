@@ -157,7 +157,11 @@ def simulate(params: RobotParams, command: GaitCommand | None = None,
         coarse = _per_cycle(loc.quasi_static(thinned, 1), bounds)
         knot_err_cm = max(abs(a - b) for a, b in zip(qs_cycles, coarse, strict=True)) / 3.0
     qs_err = qs.estimated_error_cm + knot_err_cm
-    choice = choose_solver(loc, gait, tol_mm / CM_TO_MM, qs)
+    if command is not None and cycles > 1:  # the choice's bound is per cycle: one, from cold
+        first = commanded_actuation(command, 1, params, duty_cap_permille).gait
+        choice = choose_solver(loc, first, tol_mm / CM_TO_MM, loc.quasi_static(first, 1))
+    else:
+        choice = choose_solver(loc, gait, tol_mm / CM_TO_MM, qs)
     body_mm = params.length_cm * CM_TO_MM
     qs_pred = _prediction("quasi-static", qs_cycles, qs_err, body_mm)
     dyn_pred, dyn = None, None
