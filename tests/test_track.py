@@ -133,3 +133,56 @@ def test_a_board_run_filmed_maps_video_time_to_board_time(tmp_path, capsys):
     first_s = board["rising_edges_us"][0] / 1e6
     assert sync["offset_s"] == pytest.approx(first_s - 0.5, abs=0.1)
     assert sync["residual_rms_s"] < 0.1  # within a frame at 10 fps
+
+
+@pytest.mark.parametrize("color", ["green", "red", "blue"])
+def test_coloured_markers_are_tracked_on_colour_frames(capsys, tmp_path, color):
+    """Issue 11: a colour video of coloured markers is read in colour and fitted on the
+    marker's own colour (saturation x value, linear in a marker's coverage over a grey body),
+    to the grey scene's accuracy (the bounds of test_track_recovers_shape_and_displacement)."""
+    folder = tmp_path / color
+    assert main(["synth", str(folder), "--cycles", "2", "--fps", "4", "--quiet", "--json",
+                 "--marker-color", color]) == 0
+    truth = json.loads((folder / "truth.json").read_text())
+    assert cv2.imread(str(folder / "frame00010.png"), cv2.IMREAD_UNCHANGED).ndim == 3
+    code, out, rows = _track(capsys, folder, truth, "--color", color)
+    assert code == 0 and out["frames"] == len(truth["t_s"])
+    assert out["markers_missing"] == 0 and out["fits_failed"] == 0
+    assert np.sqrt(np.mean((rows["a_left"] - truth["a_left"]) ** 2)) < 3e-3
+    assert np.max(np.abs(rows["foot_x_mm"] - truth["foot_x_mm"])) < 0.05
+    assert out["displacement_per_cycle_mm"][0] == pytest.approx(
+        truth["displacement_per_cycle_mm"][0], abs=0.05)
+
+
+@pytest.mark.parametrize("size,radius_px", [((640, 480), 1.5), ((640, 480), 15.0),
+                                            ((1920, 1080), 1.5), ((1920, 1080), 15.0)])
+def test_marker_sizes_come_from_the_robot_and_the_camera(capsys, tmp_path, paper, size,
+                                                        radius_px):
+    """Issue 11: markers of 1.5 to 15 px radius at 640x480 and 1920x1080 are found with the
+    default options: the accepted blob areas follow from the robot calibration's
+    marker_diameter_mm and the camera calibration's plane scale."""
+    from inchworm_lab.camera.scene import SceneCamera, SceneStyle
+    from inchworm_lab.model.gait import Trapezoid
+    from inchworm_lab.model.locomotion import Locomotion
+    from inchworm_lab.studies.synth import synthesize
+
+    w, h = size
+    focal = 900.0 * w / 640
+    cam = SceneCamera(w, h, focal, 300.0, origin_px=(60.0 * w / 640, 330.0 * h / 480))
+    px_per_mm = focal / 300.0
+    marker_mm = radius_px / px_per_mm
+    style = SceneStyle(marker_radius_mm=marker_mm, ss=4 if w < 1000 else 2)
+    robot = paper.replace(marker_diameter_mm=2 * marker_mm)
+    folder = tmp_path / "scene"
+    synthesize(folder, Locomotion(robot), Trapezoid(fall_time_s=1.0).gait(), 1, 0.5, cam=cam,
+               style=style)
+    calib = tmp_path / "robot.toml"
+    robot.to_toml(calib)
+    capsys.readouterr()
+    truth = json.loads((folder / "truth.json").read_text())
+    code = main(["track", str(folder), "--fps", "0.5", "--robot-calibration", str(calib),
+                 "--leds", *_leds(truth), "--json", "--quiet"])
+    out = json.loads(capsys.readouterr().out)
+    assert code == 0 and out["markers_missing"] == 0, out
+    lo, hi = out["marker_area_px"]
+    assert lo < np.pi * radius_px ** 2 < hi

@@ -61,6 +61,14 @@ PRESETS: dict[str, list[tuple[tuple[int, int, int], tuple[int, int, int]]]] = {
 }
 
 
+def areas_for_radius(radius_px: float) -> tuple[int, int]:
+    """The blob areas (px) a marker of this radius may show: from a third of its disc (a
+    small, dim marker thresholded near its peak) to three times the disc one pixel wider
+    (blur, a bright halo), at least 3 px."""
+    disc = np.pi * radius_px ** 2
+    return max(3, int(0.35 * disc)), max(12, int(np.ceil(3.0 * np.pi * (radius_px + 1) ** 2)))
+
+
 class MarkerSpecError(InchwormError, ValueError):
     """A marker specification (colour, sizes, sub-pixel mode) or image that cannot work."""
 

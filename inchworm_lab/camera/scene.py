@@ -75,8 +75,26 @@ class SceneStyle:
     tether_x_mm: float | None = None  # a dark vertical tether at this x (occludes markers)
     noise: float = 2.0
     blur_px: float = 0.0
+    #: coloured markers ("green", "red", "blue", or a BGR triple) on the grey scene: the
+    #: frame is then BGR, as a colour camera films coloured dots; None: bright grey markers
+    marker_color: str | tuple | None = None
     exposure_drift: float = 0.0  # relative gain change per second
     ss: int = 4
+
+
+#: the BGR of the named marker colours: saturated, inside markers.PRESETS' HSV ranges
+MARKER_BGR = {"green": (40.0, 200.0, 40.0), "red": (40.0, 40.0, 220.0),
+              "blue": (220.0, 70.0, 30.0)}
+
+
+def marker_bgr(color: str | tuple) -> tuple[float, float, float]:
+    if isinstance(color, str):
+        if color not in MARKER_BGR:
+            raise ValueError(f"marker colour {color!r}: use one of {sorted(MARKER_BGR)} or a "
+                             "BGR triple")
+        return MARKER_BGR[color]
+    b, g, r = (float(v) for v in color)
+    return b, g, r
 
 
 def render(fitter: ShapeFitter, cam: SceneCamera, style: SceneStyle, a_left: float,
@@ -84,9 +102,9 @@ def render(fitter: ShapeFitter, cam: SceneCamera, style: SceneStyle, a_left: flo
            rng: np.random.Generator | None = None, as_float: bool = False,
            markers: bool = True, body_points_mm: np.ndarray | None = None
            ) -> tuple[np.ndarray, np.ndarray]:
-    """One grey frame (uint8; float32 before noise and quantisation with as_float) and the true
-    marker pixel positions (7, 2); without `markers`, the scene behind them (for their
-    Cramér-Rao bound)."""
+    """One grey frame (uint8; float32 before noise and quantisation with as_float), or a BGR
+    one where the style's markers are coloured, and the true marker pixel positions (7, 2);
+    without `markers`, the scene behind them (for their Cramér-Rao bound)."""
     ss = style.ss
     w, h = cam.width * ss, cam.height * ss
     img: np.ndarray = np.full((h, w), style.background, np.float32)
@@ -128,10 +146,21 @@ def render(fitter: ShapeFitter, cam: SceneCamera, style: SceneStyle, a_left: flo
     if body_points_mm is None:  # the reference positions (a live scene passes its own)
         body_points_mm = fitter.body_points_mm(a_left, a_right)
     truth = cam.project(body_points_mm + [foot_x_mm, 0.0])
+    if style.marker_color is not None:  # the grey scene in three channels
+        img = np.repeat(img[..., None], 3, axis=2)
+        if tether is not None:
+            tether = tether[..., None]
     if markers:
         r = style.marker_radius_mm * scale_px / ss
-        for x, y in truth:
-            paint(img, float(x), float(y), r, style.marker)
+        if style.marker_color is None:
+            for x, y in truth:
+                paint(img, float(x), float(y), r, style.marker)
+        else:  # each channel its own plane (paint works on 2-D images)
+            planes = [np.ascontiguousarray(img[..., ch]) for ch in range(3)]
+            for plane, value in zip(planes, marker_bgr(style.marker_color), strict=True):
+                for x, y in truth:
+                    paint(plane, float(x), float(y), r, value)
+            img = np.stack(planes, axis=2)
     if tether is not None:
         img = img * (1.0 - tether) + style.background * tether
     if style.blur_px > 0:

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from ..board.edges import read_edges
-from ..camera.scene import SceneStyle
+from ..camera.scene import MARKER_BGR, SceneStyle
 from ..model.locomotion import Locomotion
 from ..model.shape_fit import ShapeFitter
 from ..model.surrogate import load_surrogate
@@ -29,6 +29,9 @@ def register(sub) -> None:
     p.add_argument("--tether-x", type=float_in(-1e4, 1e4), default=None, metavar="MM",
                    help="draw a tether crossing the scene at this x (occludes markers)")
     p.add_argument("--seed", type=int_in(0, 2**32 - 1), default=0)
+    p.add_argument("--marker-color", choices=sorted(MARKER_BGR), default=None,
+                   help="coloured markers on a BGR frame (default: bright grey markers on a "
+                        "grey frame); track them with `track --color COLOUR`")
     p.add_argument("--sma", action="store_true",
                    help="shape follows the SMA thermal model's lagged actuation (as the real "
                         "coils do, paper Fig. 8) instead of the command")
@@ -47,7 +50,8 @@ def register(sub) -> None:
 
 def run(args, out) -> int:
     params = robot(args)
-    style = SceneStyle(noise=args.noise, blur_px=args.blur, tether_x_mm=args.tether_x)
+    style = SceneStyle(noise=args.noise, blur_px=args.blur, tether_x_mm=args.tether_x,
+                       marker_color=args.marker_color)
     sur = load_surrogate(params, progress=out.progress)
     if args.stills:
         s = synthesize_stills(args.out, ShapeFitter(sur), style=style, seed=args.seed,

@@ -7,7 +7,7 @@ from pathlib import Path
 
 from ..board.edges import read_rising_edges_us
 from ..camera.calibration import CameraCalibration
-from ..camera.markers import MarkerSpec
+from ..camera.markers import MarkerSpec, areas_for_radius
 from ..camera.sources import open_source
 from ..errors import UsageError
 from ..studies.track_video import require_plane, track_video, write_track_csv
@@ -46,8 +46,12 @@ def register(sub) -> None:
                    help="frame rate of an image folder")
     p.add_argument("--markers", type=int_in(3, 64), default=7, help="markers on the body")
     p.add_argument("--color", default="bright:160", help="marker colour: " + COLOR_HELP)
-    p.add_argument("--max-area", type=int_in(1, 10**7), default=400,
-                   help="largest marker blob, px")
+    p.add_argument("--min-area", type=int_in(1, 10**7), default=None,
+                   help="smallest marker blob, px (default: from the robot calibration's "
+                        "marker_diameter_mm and the camera's plane scale)")
+    p.add_argument("--max-area", type=int_in(1, 10**7), default=None,
+                   help="largest marker blob, px (default: from the marker size, as "
+                        "--min-area)")
     add_subpixel(p)
     p.add_argument("--leds", nargs="*", type=led_disc, default=None, metavar="X,Y,R",
                    help="sync LED discs in px, left then right")
@@ -69,7 +73,11 @@ def run(args, out) -> int:
     cal_path = args.camera_calibration or (Path(args.video) / "camera.toml")
     cal = require_plane(CameraCalibration.from_toml(cal_path), str(cal_path))
     edges = read_rising_edges_us(args.board_edges) if args.board_edges else None
-    spec = MarkerSpec.parse(args.color, count=args.markers, max_area_px=args.max_area,
+    scale = cal.mm_per_px()
+    assert scale is not None  # require_plane
+    lo, hi = areas_for_radius(0.5 * params.marker_diameter_mm / scale)
+    spec = MarkerSpec.parse(args.color, count=args.markers,
+                            min_area_px=args.min_area or lo, max_area_px=args.max_area or hi,
                             subpixel=args.subpixel)
     with open_source(args.video, fps=args.fps, grey=spec.brightness is not None) as src:
         r = track_video(src, params, cal, spec, args.markers, tuple(args.leds or ()), edges,
@@ -77,7 +85,8 @@ def run(args, out) -> int:
     if args.csv:
         write_track_csv(r, args.csv)
     text = (f"{r.frames} frames at {r.fps_processed:.1f} fps, {r.markers_missing} "
-            f"marker-frames missing, {r.fits_failed} fits failed\n"
+            f"marker-frames missing, {r.fits_failed} fits failed (marker blobs of "
+            f"{spec.min_area_px}-{spec.max_area_px} px)\n"
             "displacement per cycle: "
             + (", ".join(f"{v:.3f} mm" for v in r.displacement_per_cycle_mm) or "-"))
     out.emit(r, text)

@@ -87,6 +87,9 @@ class RobotParams:
     friction_law: str = "viscous"
     coulomb_mu_high: float = 0.8
     coulomb_mu_low: float = 0.2
+    #: the markers' diameter (mm): with the camera's plane mapping it sets the blob sizes a
+    #: tracker accepts
+    marker_diameter_mm: float = 2.0
     #: the markers' arclength positions along the body, 0 at the left foot, 1 at the right;
     #: empty: seven equally spaced from foot to foot
     marker_fractions: tuple[float, ...] = ()
@@ -114,7 +117,8 @@ class RobotParams:
             )
         for name in ("rho0_g_per_cm", "a_max_cm", "mu_high_g_per_cm_s", "mu_low_g_per_cm_s",
                      "gain_left", "gain_right", "sma_tau_heat_s", "sma_tau_cool_s",
-                     "sma_duty_saturation", "coulomb_mu_high", "coulomb_mu_low"):
+                     "sma_duty_saturation", "coulomb_mu_high", "coulomb_mu_low",
+                     "marker_diameter_mm"):
             if getattr(self, name) <= 0:
                 raise ParameterError(f"{name} must be > 0, got {getattr(self, name)}")
         if self.mu_low_g_per_cm_s > self.mu_high_g_per_cm_s:

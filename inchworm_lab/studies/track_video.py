@@ -55,6 +55,8 @@ class TrackResult:
     dropped_frames: int
     duplicated_frames: list[int]
     video_to_board_time: ClockMap | None
+    #: the blob areas (px) accepted as markers, smallest and largest
+    marker_area_px: list[int]
     rows: list[FrameResult] = no_json()
 
 
@@ -128,7 +130,8 @@ def track_video(source: FrameSource, params: RobotParams, camera: CameraCalibrat
         _summary(np.array([r.fit.a_left for r in rows])),
         _summary(np.array([r.fit.a_right for r in rows])), rising,
         {"first": float(foot[0]), "last": float(foot[-1])}, timing.dropped,
-        sorted(set(duplicated) | set(timing.duplicated)), sync, rows)
+        sorted(set(duplicated) | set(timing.duplicated)), sync,
+        [spec.min_area_px, spec.max_area_px], rows)
 
 
 def write_track_csv(result: TrackResult, path: str | Path) -> Path:
