@@ -265,3 +265,27 @@ def test_disc_fit_under_optical_blur_is_no_worse_than_the_refinement_by_much():
             frame = np.round(cv2.GaussianBlur(img, (0, 0), blur)).astype(np.uint8)
             errs.append(detect(frame, MarkerSpec(brightness=160)).centres_px[0] - c)
         assert np.sqrt(np.mean(np.sum(np.square(errs), axis=1))) < bound
+
+
+@pytest.mark.skipif(not FRAME.exists(), reason="shared/data/real not present")
+@pytest.mark.parametrize("name", ["frame-640x480-red.jpg", "frame-640x480-blue.jpg",
+                                  "frame-1080p.jpg"])
+def test_the_lab_s_real_frames_give_eight_of_eight_against_reference_centres(capsys, name):
+    """Issue 11: real webcam frames nobody here made (dark, JPEG 4:2:0, marker cores of 3-5 px
+    at 640x480): `markers --count 8` with the right colour finds all eight and nothing else,
+    each within a pixel of the hand-made reference centres (tests/data)."""
+    ref = json.loads((Path(__file__).parent / "data" / "msoro_reference_centres.json")
+                     .read_text())["frames"][name]
+    capsys.readouterr()
+    code = main(["markers", str(FRAME.parent / name), "--color", ref["color"],
+                 "--count", "8", "--json"])
+    found = np.array(json.loads(capsys.readouterr().out)[name]["markers_px"])
+    truth = np.array(ref["centres_px"])
+    assert code == 0 and found.shape == (8, 2)
+    d = np.linalg.norm(found[:, None] - truth[None], axis=2)
+    nearest = d.argmin(axis=1)
+    assert sorted(nearest) == list(range(8))  # one to one: no false positive, none missed
+    err = d[np.arange(8), nearest]
+    rms = float(np.sqrt(np.mean(err ** 2)))
+    print(f"{name}: 8/8, RMS {rms:.3f} px, max {err.max():.3f} px against the references")
+    assert err.max() < 1.0 and rms < 0.45

@@ -276,7 +276,86 @@ def detect(image: np.ndarray, spec: MarkerSpec, roi: tuple[int, int, int, int] |
         fast = _detect_grey(image, spec, x0, y0, blank)
         if fast is not None:
             return fast
-    return _detect_contours(image, spec, x0, y0, blank)
+    found = _detect_contours(image, spec, x0, y0, blank)
+    if spec.count and found.count < spec.count and spec.hsv and image.ndim == 3:
+        # markers too small or dim for their colour range (cores of 3 px in a dark JPEG):
+        # the matched-filter detector on the marker's own colour
+        small = detect_small(image, spec, x0, y0, blank)
+        if small.count >= found.count:
+            return small
+    return found
+
+
+def _lit_channels(spec: MarkerSpec) -> np.ndarray:
+    """Which BGR channels the spec's hue lights (one, or two for yellow)."""
+    hues = [0.5 * (lo[0] + hi[0]) for lo, hi in spec.hsv]
+    ang = np.deg2rad(2.0 * np.array(hues))  # OpenCV hue is degrees / 2
+    h = (np.rad2deg(np.arctan2(np.sin(ang).mean(), np.cos(ang).mean())) % 360) / 2
+    ref = cv2.cvtColor(np.array([[[h, 255, 255]]], np.uint8), cv2.COLOR_HSV2BGR)[0, 0]
+    return ref >= 0.5 * ref.max()
+
+
+def colour_score(image: np.ndarray, spec: MarkerSpec) -> np.ndarray:
+    """How much of the marker's colour each pixel carries: the channels its hue lights
+    (red: R; yellow: R and G) in excess of the others (red: R - max(G, B)), clipped at 0. A
+    colour-distance image that is linear in a marker's coverage over a grey surround and 0 on
+    grey, dark or other-coloured surroundings (so a bandpass is not fooled by them)."""
+    inside = _lit_channels(spec)
+    px = image.astype(np.float32)
+    return np.maximum(px[..., inside].min(axis=2) - px[..., ~inside].max(axis=2), 0.0)
+
+
+#: the matched filter's noise threshold (in robust standard deviations of the filtered image)
+SMALL_SIGMAS = 5.0
+
+
+def detect_small(image: np.ndarray, spec: MarkerSpec, x0: int = 0, y0: int = 0,
+                 blank: tuple = ()) -> Detection:
+    """Small coloured markers (cores of 3 px and up) in a dark, compressed colour frame:
+    the colour score (colour_score) through a bandpass matched to the smallest marker
+    (Gaussian of sigma r/2 less a wide background, as trackpy does), local maxima above
+    SMALL_SIGMAS robust noise sigmas, the `count` strongest kept. Each centre is the
+    intensity-weighted centroid, in a disc, of the marker colour's own channel (bandpassed:
+    it holds the marker's white-hot core, which the colour score misses), iterated. A weaker
+    peak than the count-th one is listed as rejected (so an ambiguous count shows)."""
+    image = _blank(image, x0, y0, blank)
+    score = colour_score(image, spec)
+    r = max(math.sqrt(spec.min_area_px / math.pi), 1.0)
+    sig = max(0.5 * r, 0.7)
+    bp = cv2.GaussianBlur(score, (0, 0), sig) - cv2.GaussianBlur(score, (0, 0), 4 * sig + 2)
+    vals = bp[bp > 0]
+    noise = float(np.median(vals) * 1.4826) if vals.size else 0.0
+    size = int(2 * math.ceil(r) + 1)
+    peak = (bp == cv2.dilate(bp, np.ones((size, size), np.uint8))) & (bp > SMALL_SIGMAS * noise)
+    ys, xs = np.nonzero(peak)
+    strength = bp[ys, xs]
+    order = np.argsort(-strength)
+    keep = order[: spec.count] if spec.count else order
+    own = image[..., _lit_channels(spec)].astype(np.float32).min(axis=2)
+    bp = cv2.GaussianBlur(own, (0, 0), sig) - cv2.GaussianBlur(own, (0, 0), 4 * sig + 2)
+    half = int(math.ceil(r)) + 1
+    yy, xx = np.mgrid[-half:half + 1, -half:half + 1]
+    disc_mask = (xx ** 2 + yy ** 2) <= half ** 2
+    centres, areas = [], []
+    h, w = bp.shape
+    for i in keep:
+        cx, cy = float(xs[i]), float(ys[i])
+        for _ in range(3):
+            ix, iy = int(round(cx)), int(round(cy))
+            if not (half <= ix < w - half and half <= iy < h - half):
+                break
+            win = np.maximum(bp[iy - half:iy + half + 1, ix - half:ix + half + 1], 0) * disc_mask
+            tot = win.sum()
+            if tot <= 0:
+                break
+            cx, cy = ix + float((win * xx).sum() / tot), iy + float((win * yy).sum() / tot)
+        centres.append((cx + x0, cy + y0))
+        areas.append(float(np.count_nonzero(win > 0.5 * win.max())) if tot > 0 else 0.0)
+    rejected = [{"centre_px": [float(xs[i] + x0), float(ys[i] + y0)], "area_px": 0,
+                 "reason": f"weaker than the {spec.count} strongest ({strength[i]:.3g} vs "
+                           f"{strength[keep[-1]]:.3g})"}
+                for i in order[len(keep):len(keep) + 3]] if spec.count and len(keep) else []
+    return _ordered(np.array(centres, float).reshape(-1, 2), np.array(areas, float), rejected)
 
 
 def _detect_contours(image: np.ndarray, spec: MarkerSpec, x0: int, y0: int,
