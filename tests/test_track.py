@@ -186,3 +186,35 @@ def test_marker_sizes_come_from_the_robot_and_the_camera(capsys, tmp_path, paper
     assert code == 0 and out["markers_missing"] == 0, out
     lo, hi = out["marker_area_px"]
     assert lo < np.pi * radius_px ** 2 < hi
+
+
+def test_without_leds_cycles_come_from_a_and_the_last_one_is_flagged(scene, capsys,
+                                                                      tmp_path):
+    """Issue 11: track reports every cycle it can bound. Without --leds the cycle starts are
+    where the left side's fitted A rises; the cycle the video cuts short is reported as
+    partial, not dropped; frames it cannot use are counted by reason."""
+    folder, truth = scene
+    capsys.readouterr()
+    code = main(["track", str(folder), "--fps", str(truth["fps"]), "--json", "--quiet"])
+    out = json.loads(capsys.readouterr().out)
+    assert code == 0 and [c["bounded_by"] for c in out["cycles"]] == ["A(t)", "A(t)"]
+    assert out["displacement_per_cycle_mm"][0] == pytest.approx(
+        truth["displacement_per_cycle_mm"][0], abs=0.05)
+    first, last = out["cycles"]
+    assert first["complete"] and not last["complete"]
+    assert last["end_s"] == pytest.approx(truth["t_s"][-1])
+    # a video that starts mid-gait: the frames before the first complete one are counted
+    cut = tmp_path / "cut"
+    shutil.copytree(folder, cut)
+    frames = sorted(cut.glob("frame*.png"))
+    for f in frames[:3]:
+        img = cv2.imread(str(f), cv2.IMREAD_GRAYSCALE)
+        img[:, : img.shape[1] // 3] = 25  # the left markers out of view
+        cv2.imwrite(str(f), img)
+    capsys.readouterr()
+    code = main(["track", str(cut), "--fps", str(truth["fps"]), "--json", "--quiet"])
+    out = json.loads(capsys.readouterr().out)
+    # only the three cut frames are lost: in the frames after them the lit sync LEDs (not
+    # given as --leds) are two blobs too many, sorted out by the shape fit
+    assert code == 0 and sum(out["unusable_frames"].values()) == 3
+    assert all("4 of 7 markers" in why for why in out["unusable_frames"])

@@ -8,6 +8,7 @@ its position is then predicted from the shape fit and flagged as predicted.
 
 from __future__ import annotations
 
+import itertools
 import time
 from dataclasses import dataclass, field
 
@@ -17,6 +18,9 @@ from scipy.optimize import linear_sum_assignment
 from ..model.shape_fit import FitResult, ShapeFitter
 from .calibration import CameraCalibration
 from .markers import Detection, MarkerSpec, detect, detect_windows
+
+#: at most this many blobs beyond the markers are sorted out by the shape fit
+EXTRA_BLOBS = 3
 
 
 @dataclass
@@ -101,6 +105,11 @@ class Tracker:
             # inchworm never folds back in x), valid even across an instantaneous step
             px = det.centres_px[np.argsort(det.centres_px[:, 0])]
             self._radius_px = float(np.sqrt(np.max(det.areas_px) / np.pi))
+        elif self.last_px is None and k < det.count <= k + EXTRA_BLOBS:
+            # more blobs than markers before anything is known (lit sync LEDs not given as
+            # --leds, a reflection): the k, in order along x, that the body's shape fits best
+            px, why = self._best_subset(det.centres_px[np.argsort(det.centres_px[:, 0])])
+            notes.append(why)
         elif self.last_px is None:
             px = np.full((k, 2), np.nan)
             notes.append(f"{det.count} of {k} markers before the first complete frame")
@@ -136,6 +145,21 @@ class Tracker:
                 self.last_px = np.where(missing[:, None], self.last_px, px)
         return FrameResult(t_s, px, missing, fit, levels, notes)
 
+    def _best_subset(self, blobs: np.ndarray) -> tuple[np.ndarray, str]:
+        """The k of the blobs (ordered along x) whose shape fit has the smallest residual,
+        when that fit is good; else all NaN."""
+        k = self.cfg.n_markers
+        best, best_rms = None, np.inf
+        for keep in itertools.combinations(range(len(blobs)), k):
+            fit = self.fitter.fit(self.cal.pixels_to_plane_mm(blobs[list(keep)]))
+            if fit.ok and fit.residual_rms_mm < best_rms:
+                best, best_rms = blobs[list(keep)], fit.residual_rms_mm
+        if best is None:
+            return (np.full((k, 2), np.nan),
+                    f"{len(blobs)} of {k} markers and no {k} of them fit the body")
+        return best, (f"{len(blobs)} blobs for {k} markers: kept the {k} the body fits best "
+                      f"({best_rms:.3f} mm RMS); give the sync LEDs as --leds")
+
     def _predicted_px(self, fit: FitResult) -> np.ndarray:
         """Marker pixels predicted by a fit (plane mm -> distorted px)."""
         return self.cal.plane_mm_to_pixels(fit.predicted_mm)
@@ -149,6 +173,65 @@ def led_edges(t_s: np.ndarray, level: np.ndarray, threshold: float) -> list[tupl
         a, b = level[i], level[i + 1]
         frac = (threshold - a) / (b - a) if b != a else 0.5
         out.append((float(t_s[i] + frac * (t_s[i + 1] - t_s[i])), int(on[i + 1])))
+    return out
+
+
+@dataclass(frozen=True)
+class Cycle:
+    """One gait cycle the video bounds: from a start to the next (or to the video's end,
+    `complete` False when that is short of a period); `bounded_by` the LED edges or A(t)."""
+
+    start_s: float
+    end_s: float
+    displacement_mm: float
+    complete: bool
+    bounded_by: str
+
+
+def cycle_starts_from_a(t_s: np.ndarray, a_left: np.ndarray) -> list[float]:
+    """Cycle starts without LEDs: where the left side's fitted A rises through 10% of its
+    peak after being below 5% (the left coil switches on at each cycle's start), timed by
+    interpolation between frames."""
+    ok = np.isfinite(a_left)
+    if ok.sum() < 3:
+        return []
+    t, a = t_s[ok], a_left[ok]
+    top = float(np.max(a))
+    if not top > 0:
+        return []
+    hi, lo = 0.10 * top, 0.05 * top
+    starts, armed = [], a[0] < lo
+    for i in range(1, a.size):
+        if a[i] < lo:
+            armed = True
+        elif armed and a[i - 1] < hi <= a[i]:
+            frac = (hi - a[i - 1]) / (a[i] - a[i - 1])
+            starts.append(float(t[i - 1] + frac * (t[i] - t[i - 1])))
+            armed = False
+    return starts
+
+
+def cycle_table(t_s: np.ndarray, foot_x: np.ndarray, starts: list[float],
+                bounded_by: str) -> list[Cycle]:
+    """Every cycle from each start to the next; after the last start, to the last fitted
+    frame, complete when that spans the period (the median spacing of the starts)."""
+    ok = np.isfinite(foot_x)
+    if not starts or ok.sum() < 2:
+        return []
+    t, x = t_s[ok], foot_x[ok]
+    starts = [s for s in starts if t[0] <= s <= t[-1]]
+    if not starts:
+        return []
+    period = float(np.median(np.diff(starts))) if len(starts) > 1 else None
+    ends = list(starts[1:])
+    last_end = t[-1] if period is None else min(t[-1], starts[-1] + period)
+    if last_end > starts[-1]:
+        ends.append(float(last_end))
+    out = []
+    for s, e in zip(starts, ends, strict=False):
+        complete = e in starts or (period is not None and e - s >= period * (1 - 1e-6))
+        dx = float(np.interp(e, t, x) - np.interp(s, t, x))
+        out.append(Cycle(float(s), float(e), dx, bool(complete), bounded_by))
     return out
 
 

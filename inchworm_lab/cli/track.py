@@ -88,6 +88,14 @@ def run(args, out) -> int:
             f"marker-frames missing, {r.fits_failed} fits failed (marker blobs of "
             f"{spec.min_area_px}-{spec.max_area_px} px)\n"
             "displacement per cycle: "
-            + (", ".join(f"{v:.3f} mm" for v in r.displacement_per_cycle_mm) or "-"))
+            + (", ".join(f"{v:.3f} mm" for v in r.displacement_per_cycle_mm) or "-")
+            + (f" (cycles bounded by {r.cycles[0].bounded_by})" if r.cycles else ""))
+    partial = [c for c in r.cycles if not c.complete]
+    if partial:
+        text += "\n" + "; ".join(f"partial cycle from {c.start_s:.2f} s: {c.displacement_mm:.3f} "
+                                 f"mm over {c.end_s - c.start_s:.2f} s" for c in partial)
+    if r.unusable_frames:
+        text += "\nframes not used: " + "; ".join(f"{n} x {why}"
+                                                for why, n in r.unusable_frames.items())
     out.emit(r, text)
     return 0

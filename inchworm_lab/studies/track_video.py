@@ -15,7 +15,15 @@ from ..camera.calibration import CalibrationError, CameraCalibration
 from ..camera.markers import MarkerSpec
 from ..camera.sources import FrameSource, SourceError
 from ..camera.sync import frame_timing, match_edges
-from ..camera.track import FrameResult, TrackConfig, Tracker, cycle_displacements, led_edges
+from ..camera.track import (
+    Cycle,
+    FrameResult,
+    TrackConfig,
+    Tracker,
+    cycle_starts_from_a,
+    cycle_table,
+    led_edges,
+)
 from ..errors import InchwormError
 from ..jsonable import no_json
 from ..model import kernels
@@ -57,6 +65,11 @@ class TrackResult:
     video_to_board_time: ClockMap | None
     #: the blob areas (px) accepted as markers, smallest and largest
     marker_area_px: list[int]
+    #: every cycle the video bounds (LED edges, else where the left side's A rises), the
+    #: last one flagged incomplete when the video ends short of a period
+    cycles: list[Cycle]
+    #: why frames could not be used, with how many (a fit's reason or a tracking note)
+    unusable_frames: dict[str, int]
     rows: list[FrameResult] = no_json()
 
 
@@ -119,6 +132,13 @@ def track_video(source: FrameSource, params: RobotParams, camera: CameraCalibrat
     foot = np.array([r.fit.pose[0] if r.fit.ok else np.nan for r in rows])
     edges = led_edges(t, np.array([r.led_level[0] for r in rows]), 128.0) if leds_px else []
     rising = [e[0] for e in edges if e[1] == 1]
+    if rising:
+        cycles = cycle_table(t, foot, rising, "leds")
+    else:  # no LED edges: where the left side's fitted A rises
+        a_left = np.array([r.fit.a_left if r.fit.ok else np.nan for r in rows])
+        cycles = cycle_table(t, foot, cycle_starts_from_a(t, a_left), "A(t)")
+    unusable = Counter((r.notes[0] if r.notes else r.fit.reason) for r in rows
+                       if not r.fit.ok)
     timing = frame_timing(t)
     sync = None
     if board_rising_edges_us is not None:
@@ -126,12 +146,13 @@ def track_video(source: FrameSource, params: RobotParams, camera: CameraCalibrat
         sync = ClockMap(tm.scale, tm.offset_s, tm.drift_ppm, tm.matched, tm.residual_rms_s)
     return TrackResult(
         len(rows), len(rows) / elapsed, int(sum(r.missing.sum() for r in rows)),
-        int(sum(not r.fit.ok for r in rows)), cycle_displacements(t, foot, edges),
+        int(sum(not r.fit.ok for r in rows)),
+        [c.displacement_mm for c in cycles if c.complete],
         _summary(np.array([r.fit.a_left for r in rows])),
         _summary(np.array([r.fit.a_right for r in rows])), rising,
         {"first": float(foot[0]), "last": float(foot[-1])}, timing.dropped,
         sorted(set(duplicated) | set(timing.duplicated)), sync,
-        [spec.min_area_px, spec.max_area_px], rows)
+        [spec.min_area_px, spec.max_area_px], cycles, dict(unusable.most_common()), rows)
 
 
 def write_track_csv(result: TrackResult, path: str | Path) -> Path:
