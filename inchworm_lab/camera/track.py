@@ -233,13 +233,3 @@ def cycle_table(t_s: np.ndarray, foot_x: np.ndarray, starts: list[float],
         dx = float(np.interp(e, t, x) - np.interp(s, t, x))
         out.append(Cycle(float(s), float(e), dx, bool(complete), bounded_by))
     return out
-
-
-def cycle_displacements(t_s: np.ndarray, foot_x: np.ndarray, edges) -> list[float]:
-    """Foot displacement between consecutive rising edges of the left LED (cycle starts)."""
-    starts = [t for t, s in edges if s == 1]
-    ok = np.isfinite(foot_x)
-    if len(starts) < 2 or ok.sum() < 2:
-        return []
-    x = np.interp(starts, t_s[ok], foot_x[ok])
-    return [float(v) for v in np.diff(x)]
