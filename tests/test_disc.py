@@ -170,3 +170,59 @@ def test_stopping_early_costs_a_negligible_fraction_of_the_bound(tmp_path):
             f = fisher_xy(np.full(img.shape, 90.0), c[0], c[1], r, 235.0) / sigma ** 2
             bound.append(np.trace(np.linalg.inv(f)))
         assert np.sqrt(np.mean(np.square(gaps)) / np.mean(bound)) < 0.1
+
+
+@pytest.mark.parametrize("blur", [0.5, 1.0, 1.5])
+def test_a_blurred_disc_is_fitted_at_its_bound(blur):
+    """Issue 11: under a Gaussian lens blur the blurred-disc fit's centre error is within 1.3x
+    the Cramér-Rao bound of the blurred disc (uniform surround), where the sharp disc fit is
+    biased (2-5x at sigma 1-1.5 px)."""
+    import cv2
+
+    from inchworm_lab.camera import disc as D
+
+    rng = np.random.default_rng(3)
+    r, noise = 3.0, 2.0
+    blurred, sharp, bound = [], [], []
+    for _ in range(150):
+        cx, cy = 20 + rng.uniform(0, 1), 20 + rng.uniform(0, 1)
+        base = np.full((41, 41), 90.0)
+        img = base.copy()
+        D.paint(img, cx, cy, r, 235.0)
+        img = cv2.GaussianBlur(img, (0, 0), blur) + rng.normal(0, noise, base.shape)
+        fx, fy, _, _, _, ok = D.fit_blurred_disc(img, cx + 0.3, cy - 0.2, r, blur, 10, D.GL_X,
+                                                 D.GL_W)
+        sx, sy, _, _, _, sok = D.fit_disc(img, cx + 0.3, cy - 0.2, r, 4)
+        assert ok and sok
+        blurred.append(np.hypot(fx - cx, fy - cy))
+        sharp.append(np.hypot(sx - cx, sy - cy))
+        grads = []
+        for dx, dy in ((1e-3, 0.0), (0.0, 1e-3)):
+            p, q = base.copy(), base.copy()
+            D.paint(p, cx + dx, cy + dy, r, 235.0)
+            D.paint(q, cx - dx, cy - dy, r, 235.0)
+            grads.append(cv2.GaussianBlur((p - q) / 2e-3, (0, 0), blur).ravel())
+        g = np.array(grads)
+        bound.append(np.trace(np.linalg.inv(g @ g.T)) * noise ** 2)
+    crb = np.sqrt(np.mean(bound))
+    ours = np.sqrt(np.mean(np.square(blurred)))
+    print(f"blur {blur}: blurred fit {ours / crb:.2f}x, sharp fit "
+          f"{np.sqrt(np.mean(np.square(sharp))) / crb:.2f}x the bound")
+    assert ours < 1.3 * crb
+    if blur >= 1.0:
+        assert np.sqrt(np.mean(np.square(sharp))) > 2 * crb
+
+
+def test_bench_track_blur_rows_put_the_blurred_fit_near_its_bound():
+    from inchworm_lab.bench.track import blur_rows
+    from inchworm_lab.model.params import RobotParams
+    from inchworm_lab.model.shape_fit import ShapeFitter
+    from inchworm_lab.model.surrogate import load_surrogate
+
+    rows = blur_rows(ShapeFitter(load_surrogate(RobotParams())), np.random.default_rng(0),
+                     quick=True)
+    by = {(r["size"], r["method"].endswith("blur known")): r for r in rows}
+    for blur in ("0.5", "1", "1.5"):
+        known, sharp = by[(f"640x480 blur {blur}", True)], by[(f"640x480 blur {blur}", False)]
+        assert known["misses"] == known["false_positives"] == 0
+        assert known["rms_px"] < 1.5 * known["crb_px"] and known["rms_px"] < sharp["rms_px"]

@@ -18,8 +18,8 @@ from functools import partial
 import cv2
 import numpy as np
 
-from ..camera.disc import fisher_xy
-from ..camera.markers import SUBPIXEL, MarkerSpec, detect, detect_windows
+from ..camera.disc import fisher_xy, paint
+from ..camera.markers import SUBPIXEL, MarkerSpec, areas_for_radius, detect, detect_windows
 from ..camera.scene import SceneCamera, SceneStyle, render
 from ..model.params import RobotParams
 from ..model.shape_fit import ShapeFitter
@@ -124,6 +124,7 @@ def track_rows(quick: bool = False) -> list[dict]:
                              "rms_px": float(np.sqrt(np.mean(e ** 2))) if e.size else np.nan,
                              "max_px": float(e.max()) if e.size else np.nan,
                              "misses": miss, "false_positives": fp, "crb_px": crb})
+    rows += blur_rows(fitter, rng, quick)
     # the A(t) fit, warm-started, at 0.1 mm marker noise
     truth = np.array([0.6, 0.45, 100.0, 30.0, -0.02])
     clean = fitter.model_mm(truth)
@@ -141,6 +142,73 @@ def track_rows(quick: bool = False) -> list[dict]:
                  "ms_per_frame": dt * 1e3, "rms_px": float(np.max(rms / a_crb)),
                  "max_px": np.nan, "misses": 0, "false_positives": 0, "crb_px": np.nan,
                  "a_rms": rms.tolist(), "a_crb": a_crb.tolist()})
+    return rows
+
+
+#: the blur rows' body: 6 mm thick, so that every marker has a uniform surround as wide as its
+#: blurred edge reaches (r + 3 sigma + 1.5 px at sigma = 1.5 px), what a disc model assumes
+BLUR_BODY_MM = 6.0
+
+
+def _crb_sq_blurred(fitter, cam, style, a, foot, truth, noise) -> np.ndarray:
+    """_crb_sq for a disc blurred by the style's Gaussian: the Fisher information of the
+    blurred image's dependence on the centre, by central differences of the exactly painted
+    disc, blurred."""
+    sharp = dataclasses.replace(style, blur_px=0.0)
+    behind, _ = render(fitter, cam, sharp, a[0], a[1], foot, as_float=True, markers=False)
+    behind = behind.astype(np.float64)
+    r = style.marker_radius_mm * cam.focal_px / cam.distance_mm
+    h, out = 1e-3, []
+    for x, y in truth:
+        x0, y0 = int(x) - 20, int(y) - 20  # a patch: the blurred disc's whole reach
+        patch = behind[max(y0, 0):y0 + 41, max(x0, 0):x0 + 41]
+        grads = []
+        for dx, dy in ((h, 0.0), (0.0, h)):
+            p, q = patch.copy(), patch.copy()
+            paint(p, x - max(x0, 0) + dx, y - max(y0, 0) + dy, r, style.marker)
+            paint(q, x - max(x0, 0) - dx, y - max(y0, 0) - dy, r, style.marker)
+            grads.append(cv2.GaussianBlur((p - q) / (2 * h), (0, 0), style.blur_px).ravel())
+        g = np.array(grads)
+        out.append(np.trace(np.linalg.inv(g @ g.T)))
+    return np.array(out) * noise ** 2
+
+
+def blur_rows(fitter, rng, quick: bool = False) -> list[dict]:
+    """Markers under a Gaussian lens blur (sigma 0.5, 1, 1.5 px) at 640x480: the sharp disc
+    fit against the blurred-disc fit (sigma known), against the blurred disc's bound."""
+    cam = SceneCamera(640, 480, 900.0, origin_px=(64.0, 331.2))
+    r_px = SceneStyle().marker_radius_mm * cam.focal_px / cam.distance_mm
+    lo, hi = areas_for_radius(r_px)
+    rows = []
+    for blur in (0.5, 1.0, 1.5):
+        style = SceneStyle(noise=2.0, blur_px=blur, body_thickness_mm=BLUR_BODY_MM)
+        frames, truths, crbs = [], [], []
+        for _ in range(4 if quick else 12):
+            a = (float(rng.uniform(0, 0.7)), float(rng.uniform(0, 0.7)))
+            foot = float(rng.uniform(10, 30))
+            img, truth = render(fitter, cam, style, *a, foot, rng=rng)
+            frames.append(img)
+            truths.append(truth)
+            crbs.append(_crb_sq_blurred(fitter, cam, style, a, foot, truth, 2.0))
+        crb = float(np.sqrt(np.mean(np.concatenate(crbs))))
+        for name, b in (("ours, full frame, fit (sharp disc)", 0.0),
+                        ("ours, full frame, fit, blur known", blur)):
+            spec = MarkerSpec(brightness=160, min_area_px=lo, max_area_px=hi, blur_px=b)
+            detect(frames[0], spec)  # warm up
+            t0 = time.perf_counter()
+            found = [detect(im, spec).centres_px for im in frames]
+            dt = (time.perf_counter() - t0) / len(frames)
+            errs, miss, fp = [], 0, 0
+            for f, t in zip(found, truths, strict=True):
+                e, m, p = _match(f, t)
+                errs.append(e)
+                miss += m
+                fp += p
+            e = np.concatenate(errs)
+            rows.append({"size": f"640x480 blur {blur:g}", "noise": 2.0, "method": name,
+                         "ms_per_frame": dt * 1e3, "rms_px": float(np.sqrt(np.mean(e ** 2))),
+                         "max_px": float(e.max()), "misses": miss, "false_positives": fp,
+                         "crb_px": crb})
     return rows
 
 

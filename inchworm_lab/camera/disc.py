@@ -412,3 +412,110 @@ def fit_disc(img, cx, cy, r, iters):
         if not ramp and _converged(jtj, var, math.hypot(step[0], step[1])):
             break
     return p[0], p[1], p[2], p[3], p[4], True
+
+
+# -- a blurred disc: the point-spread function in the model (issue 11) --------------------------
+#: the nodes blurred_profile integrates the radial profile with
+GL_X, GL_W = np.polynomial.legendre.leggauss(40)
+#: a pixel's unit box has the variance of a Gaussian of this sigma squared: a blurred disc
+#: integrated over a pixel is modelled as blurred once more by it
+BOX_VAR = 1.0 / 12.0
+
+
+@njit(cache=True, inline="always")
+def _i0e(x):
+    """exp(-|x|) I0(x) (Abramowitz & Stegun 9.8.1-9.8.2, relative error < 2e-7)."""
+    ax = abs(x)
+    if ax < 3.75:
+        t = (x / 3.75) ** 2
+        return math.exp(-ax) * (1.0 + t * (3.5156229 + t * (3.0899424 + t * (
+            1.2067492 + t * (0.2659732 + t * (0.0360768 + t * 0.0045813))))))
+    t = 3.75 / ax
+    return (0.39894228 + t * (0.01328592 + t * (0.00225319 + t * (-0.00157565 + t * (
+        0.00916281 + t * (-0.02057706 + t * (0.02635537 + t * (-0.01647633
+                                                                + t * 0.00392377)))))))
+            ) / math.sqrt(ax)
+
+
+@njit(cache=True)
+def blurred_profile(d, r, s, gx, gw):
+    """The fraction of a Gaussian of sigma s centred d from the centre of a disc of radius r
+    that falls inside it: int_0^r (rho / s^2) exp(-(rho - d)^2 / 2 s^2) i0e(rho d / s^2)
+    drho (Gauss-Legendre on gx, gw), and its derivatives in d and r."""
+    s2 = s * s
+    p = 0.0
+    dp = 0.0
+    h = 1e-5
+    for k in range(gx.size):
+        rho = 0.5 * r * (gx[k] + 1.0)
+        w = 0.5 * r * gw[k] * rho / s2
+        p += w * math.exp(-(rho - d) ** 2 / (2 * s2)) * _i0e(rho * d / s2)
+        dp += w * (math.exp(-(rho - d - h) ** 2 / (2 * s2)) * _i0e(rho * (d + h) / s2)
+                   - math.exp(-(rho - d + h) ** 2 / (2 * s2)) * _i0e(rho * (d - h) / s2)
+                   ) / (2 * h)
+    dr = (r / s2) * math.exp(-(r - d) ** 2 / (2 * s2)) * _i0e(r * d / s2)
+    return p, dp, dr
+
+
+@njit(cache=True)
+def fit_blurred_disc(img, cx, cy, r, blur, iters, gx, gw):
+    """fit_disc with the disc blurred by a Gaussian of sigma `blur` px (the lens' point-spread
+    function, and the pixel's box as a Gaussian of variance 1/12): Gauss-Newton on
+    (cx, cy, r, b, m) over the pixels within r + 3 blur + 1.5 px of the start, b and m
+    starting at the means outside and inside. Returns (cx, cy, r, b, m, ok)."""
+    h, w = img.shape
+    s = math.sqrt(blur * blur + BOX_VAR)
+    ro = r + 3.0 * s + 1.5
+    x0, x1 = int(math.floor(cx - ro)), int(math.ceil(cx + ro))
+    y0, y1 = int(math.floor(cy - ro)), int(math.ceil(cy + ro))
+    if x0 < 0 or y0 < 0 or x1 >= w or y1 >= h or r <= 0.5:
+        return cx, cy, r, 0.0, 0.0, False
+    sx, sy = cx, cy
+    nin = nout = 0
+    sin = sout = 0.0
+    for y in range(y0, y1 + 1):
+        for x in range(x0, x1 + 1):
+            d = math.hypot(x - sx, y - sy)
+            if d > ro:
+                continue
+            if d < r - 2 * s:
+                sin += img[y, x]
+                nin += 1
+            elif d > r + 2 * s:
+                sout += img[y, x]
+                nout += 1
+    if nout == 0:
+        return cx, cy, r, 0.0, 0.0, False
+    b = sout / nout
+    m = sin / nin if nin else float(img[int(round(cy)), int(round(cx))])
+    p = np.array([cx, cy, r, b, m])
+    jtj = np.empty((5, 5))
+    jtr = np.empty(5)
+    for _ in range(iters):
+        jtj[:] = 0.0
+        jtr[:] = 0.0
+        for y in range(y0, y1 + 1):
+            for x in range(x0, x1 + 1):
+                if (x - sx) ** 2 + (y - sy) ** 2 > ro * ro:
+                    continue
+                dx, dy = x - p[0], y - p[1]
+                d = math.hypot(dx, dy)
+                c, dc_dd, dc_dr = blurred_profile(d, p[2], s, gx, gw)
+                k = p[4] - p[3]
+                res = img[y, x] - (p[3] + k * c)
+                g0 = -k * dc_dd * dx / d if d > 1e-12 else 0.0
+                g1 = -k * dc_dd * dy / d if d > 1e-12 else 0.0
+                g = (g0, g1, k * dc_dr, 1.0 - c, c)
+                for i in range(5):
+                    jtr[i] += g[i] * res
+                    for j in range(5):
+                        jtj[i, j] += g[i] * g[j]
+        if abs(np.linalg.det(jtj)) < 1e-300:
+            return cx, cy, r, 0.0, 0.0, False
+        step = np.linalg.solve(jtj, jtr)
+        p += step
+        if not (abs(p[0] - sx) < ro and abs(p[1] - sy) < ro and 0.3 < p[2] < ro):
+            return cx, cy, r, 0.0, 0.0, False
+        if abs(step[0]) < 1e-5 and abs(step[1]) < 1e-5:
+            break
+    return p[0], p[1], p[2], p[3], p[4], True

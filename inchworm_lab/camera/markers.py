@@ -89,10 +89,15 @@ class MarkerSpec:
     #: the noise limit) or "fit" (least-squares fit of an exactly rendered disc over its
     #: surround, at the Cramér-Rao bound where markers are uniform discs)
     subpixel: str = "fit"
+    #: the lens' blur (Gaussian sigma, px): with the "fit" subpixel mode each centre is then
+    #: fitted as a blurred disc (disc.fit_blurred_disc), unbiased where a sharp disc is not
+    blur_px: float = 0.0
 
     def __post_init__(self):
         if self.subpixel not in SUBPIXEL:
             raise MarkerSpecError(f"subpixel {self.subpixel!r}: use one of {list(SUBPIXEL)}")
+        if not (math.isfinite(self.blur_px) and 0.0 <= self.blur_px <= 20.0):
+            raise MarkerSpecError(f"blur {self.blur_px!r} px: use 0 (sharp) to 20")
 
     @classmethod
     def parse(cls, text: str, **kw) -> MarkerSpec:
@@ -275,8 +280,8 @@ def detect(image: np.ndarray, spec: MarkerSpec, roi: tuple[int, int, int, int] |
     if image.ndim == 2 and image.dtype == np.uint8:
         fast = _detect_grey(image, spec, x0, y0, blank)
         if fast is not None:
-            return fast
-    found = _detect_contours(image, spec, x0, y0, blank)
+            return _deblurred(image, spec, fast, (x0, y0))
+    found = _deblurred(image, spec, _detect_contours(image, spec, x0, y0, blank), (x0, y0))
     if spec.count and found.count < spec.count and spec.hsv and image.ndim == 3:
         # markers too small or dim for their colour range (cores of 3 px in a dark JPEG):
         # the matched-filter detector on the marker's own colour
@@ -293,6 +298,35 @@ def _lit_channels(spec: MarkerSpec) -> np.ndarray:
     h = (np.rad2deg(np.arctan2(np.sin(ang).mean(), np.cos(ang).mean())) % 360) / 2
     ref = cv2.cvtColor(np.array([[[h, 255, 255]]], np.uint8), cv2.COLOR_HSV2BGR)[0, 0]
     return ref >= 0.5 * ref.max()
+
+
+def _deblurred(image: np.ndarray, spec: MarkerSpec, det: Detection, offset) -> Detection:
+    """With spec.blur_px, each centre refitted as a blurred disc (image a view at `offset`);
+    a centre whose fit fails keeps its sharp estimate."""
+    if spec.blur_px <= 0 or spec.subpixel != "fit" or not det.count:
+        return det
+    inten = (image.astype(np.float64) if _is_grey(image, spec)
+             else _intensity(image, spec).astype(np.float64))
+    radii = np.sqrt(np.maximum(det.areas_px, 1.0) / np.pi)
+    out = det.centres_px - np.asarray(offset, float)
+    _refit_blurred(inten, out, radii, spec.blur_px)
+    return Detection(out + np.asarray(offset, float), det.areas_px, det.rejected)
+
+
+def _refit_blurred(inten: np.ndarray, centres: np.ndarray, radii: np.ndarray, blur: float):
+    """disc.fit_blurred_disc of each centre (in place; NaN rows and failed fits left)."""
+    for i in range(centres.shape[0]):
+        x, y = centres[i]
+        if not (math.isfinite(x) and math.isfinite(y)):
+            continue
+        fx, fy, _, _, _, ok = disc.fit_blurred_disc(inten, x, y, max(radii[i], 0.8), blur,
+                                                    BLUR_ITERS, disc.GL_X, disc.GL_W)
+        if ok:
+            centres[i] = fx, fy
+
+
+#: Gauss-Newton iterations of the blurred-disc fit (it stops at 1e-5 px steps)
+BLUR_ITERS = 8
 
 
 def colour_score(image: np.ndarray, spec: MarkerSpec) -> np.ndarray:
@@ -598,7 +632,7 @@ def detect_windows(image: np.ndarray, spec: MarkerSpec, predicted_px: np.ndarray
         out = np.empty((k, 2))
         found = _windows_grey(image, pred, half_px, _threshold(spec), spec.min_area_px,
                               spec.max_area_px, SUBPIXEL[spec.subpixel], out)
-        return out, found
+        return _windows_deblurred(image, spec, out), found
     out = np.full((k, 2), np.nan)
     h_img, w_img = image.shape[:2]
     corner = np.round(pred).astype(int) - half_px
@@ -636,7 +670,19 @@ def detect_windows(image: np.ndarray, spec: MarkerSpec, predicted_px: np.ndarray
     out[idx, 0], out[idx, 1] = cx[good], cy[good]
     found = np.zeros(k, bool)
     found[idx] = True
-    return out, found
+    return _windows_deblurred(image, spec, out), found
+
+
+def _windows_deblurred(image: np.ndarray, spec: MarkerSpec, out: np.ndarray) -> np.ndarray:
+    """detect_windows' centres refitted as blurred discs (with spec.blur_px), the radius
+    started from the spec's largest area (areas_for_radius' inverse)."""
+    if spec.blur_px <= 0 or spec.subpixel != "fit":
+        return out
+    inten = (image.astype(np.float64) if _is_grey(image, spec)
+             else _intensity(image, spec).astype(np.float64))
+    r0 = max(math.sqrt(spec.max_area_px / (3.0 * math.pi)) - 1.0, 0.8)
+    _refit_blurred(inten, out, np.full(len(out), r0), spec.blur_px)
+    return out
 
 
 @njit(cache=True)

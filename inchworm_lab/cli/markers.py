@@ -5,7 +5,7 @@ from __future__ import annotations
 from ..camera.markers import SUBPIXEL, MarkerSpec
 from ..studies.stills import markers_on_stills
 from ._common import add_output
-from ._types import int_in, output_folder
+from ._types import float_in, int_in, output_folder
 
 
 def add_subpixel(p) -> None:
@@ -14,6 +14,10 @@ def add_subpixel(p) -> None:
                         "over its surround, at the noise limit where markers are round dots "
                         "with a ring of uniform surround >= 1.5 px wide; refine re-centres "
                         "the background-subtracted intensity; centroid is the fastest")
+    p.add_argument("--blur", type=float_in(0.0, 20.0), default=0.0, metavar="PX",
+                   help="the lens' blur, a Gaussian sigma in px (default 0: sharp): with "
+                        "--subpixel fit each centre is fitted as a blurred disc, unbiased "
+                        "where a sharp disc fit is not (bench track's blur rows)")
 
 
 COLOR_HELP = ("blue, green, yellow, red, bright:N (grey threshold) or H,S,V-H,S,V "
@@ -39,7 +43,8 @@ def register(sub) -> None:
 
 def run(args, out) -> int:
     spec = MarkerSpec.parse(args.color, count=args.count, min_area_px=args.min_area,
-                            max_area_px=args.max_area, subpixel=args.subpixel)
+                            max_area_px=args.max_area, subpixel=args.subpixel,
+                            blur_px=args.blur)
     results = markers_on_stills(args.images, spec, args.overlay)
     lines = []
     for r in results:

@@ -78,7 +78,7 @@ def run(args, out) -> int:
     lo, hi = areas_for_radius(0.5 * params.marker_diameter_mm / scale)
     spec = MarkerSpec.parse(args.color, count=args.markers,
                             min_area_px=args.min_area or lo, max_area_px=args.max_area or hi,
-                            subpixel=args.subpixel)
+                            subpixel=args.subpixel, blur_px=args.blur)
     with open_source(args.video, fps=args.fps, grey=spec.brightness is not None) as src:
         r = track_video(src, params, cal, spec, args.markers, tuple(args.leds or ()), edges,
                         out.progress)
