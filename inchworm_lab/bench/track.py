@@ -40,6 +40,17 @@ def _match(found: np.ndarray, truth: np.ndarray, radius: float = 3.0):
     return np.array(errs), len(truth) - len(used), len(found) - len(used)
 
 
+def _score(found: list[np.ndarray], truths: list[np.ndarray]) -> tuple[np.ndarray, int, int]:
+    """_match over frames: all errors, misses and false positives."""
+    errs, miss, fp = [], 0, 0
+    for f, t in zip(found, truths, strict=True):
+        e, m, p = _match(f, t)
+        errs.append(e)
+        miss += m
+        fp += p
+    return (np.concatenate(errs) if errs else np.empty(0)), miss, fp
+
+
 def _blob_detector(area_px: float):
     p = cv2.SimpleBlobDetector.Params()
     p.filterByColor, p.blobColor = True, 255
@@ -112,13 +123,7 @@ def track_rows(quick: bool = False) -> list[dict]:
                     t0 = time.perf_counter()
                     found = [fn(im, p) for im, p in zip(frames, preds, strict=True)]
                     best = min(best, (time.perf_counter() - t0) / len(frames))
-                errs, miss, fp = [], 0, 0
-                for f, t in zip(found, truths, strict=True):
-                    e, m, p = _match(f, t)
-                    errs.append(e)
-                    miss += m
-                    fp += p
-                e = np.concatenate(errs) if errs else np.empty(0)
+                e, miss, fp = _score(found, truths)
                 rows.append({"size": f"{width}x{height}", "noise": noise, "method": name,
                              "ms_per_frame": best * 1e3,
                              "rms_px": float(np.sqrt(np.mean(e ** 2))) if e.size else np.nan,
@@ -198,13 +203,7 @@ def blur_rows(fitter, rng, quick: bool = False) -> list[dict]:
             t0 = time.perf_counter()
             found = [detect(im, spec).centres_px for im in frames]
             dt = (time.perf_counter() - t0) / len(frames)
-            errs, miss, fp = [], 0, 0
-            for f, t in zip(found, truths, strict=True):
-                e, m, p = _match(f, t)
-                errs.append(e)
-                miss += m
-                fp += p
-            e = np.concatenate(errs)
+            e, miss, fp = _score(found, truths)
             rows.append({"size": f"640x480 blur {blur:g}", "noise": 2.0, "method": name,
                          "ms_per_frame": dt * 1e3, "rms_px": float(np.sqrt(np.mean(e ** 2))),
                          "max_px": float(e.max()), "misses": miss, "false_positives": fp,
