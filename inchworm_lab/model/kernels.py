@@ -1053,24 +1053,10 @@ def _coulomb_leg_force(t, omega, a0l, a0r, vl, vr, S, k, eps, weight):
 
 
 @njit(cache=True)
-def _gait_state(t, kt, kal, kar):
-    """A and dA/dt at time t of the piecewise-linear gait through the knots (kt ascending,
-    no zero-length legs): the leg containing t (the later one at a knot)."""
-    i = np.searchsorted(kt, t, side="right") - 1
-    i = min(max(i, 0), kt.size - 2)
-    dt = kt[i + 1] - kt[i]
-    vl = (kal[i + 1] - kal[i]) / dt
-    vr = (kar[i + 1] - kar[i]) / dt
-    return kal[i] + (t - kt[i]) * vl, kar[i] + (t - kt[i]) * vr, vl, vr
-
-
-@njit(cache=True)
-def coulomb_gait_rhs(t, y, kt, kal, kar, S, k, eps, m, weight):
-    """(X_com, Omega)' under regularised Coulomb friction at time t of a gait given by its
-    knots (a run of timed legs, integrated in one go: the right-hand side is continuous
-    at the knots)."""
-    al, ar, vl, vr = _gait_state(t, kt, kal, kar)
-    f = _coulomb_leg_force(0.0, y[1], al, ar, vl, vr, S, k, eps, weight)[0]
+def coulomb_leg_rhs(t, y, a0l, a0r, vl, vr, S, k, eps, m, weight):
+    """(X_com, Omega)' under regularised Coulomb friction at time t of a piece of a leg that
+    starts at A = (a0l, a0r) at t = 0 and moves at dA/dt = (vl, vr)."""
+    f = _coulomb_leg_force(t, y[1], a0l, a0r, vl, vr, S, k, eps, weight)[0]
     out = np.empty(2)
     out[0] = y[1]
     out[1] = f / m
@@ -1078,9 +1064,8 @@ def coulomb_gait_rhs(t, y, kt, kal, kar, S, k, eps, m, weight):
 
 
 @njit(cache=True)
-def coulomb_gait_jac(t, y, kt, kal, kar, S, k, eps, m, weight):
-    al, ar, vl, vr = _gait_state(t, kt, kal, kar)
-    df = _coulomb_leg_force(0.0, y[1], al, ar, vl, vr, S, k, eps, weight)[1]
+def coulomb_leg_jac(t, y, a0l, a0r, vl, vr, S, k, eps, m, weight):
+    df = _coulomb_leg_force(t, y[1], a0l, a0r, vl, vr, S, k, eps, weight)[1]
     jac = np.zeros((2, 2))
     jac[0, 1] = 1.0
     jac[1, 1] = df / m

@@ -309,30 +309,29 @@ class Locomotion:
         omega = 0.0
         t_out, x_out = [float(gait.t_s[0])], [0.0]
         per_cycle, cyc_start = [], 0.0
-        runs = self._coulomb_runs(legs)
+        pieces = self._coulomb_pieces(legs)
         eps_used = eps
         for c in range(cycles):
             off = c * span
-            for run in runs:
-                if isinstance(run, Leg):  # a step: X_com continuous, no friction impulse
-                    t_out.append(off + run.t1_s)
-                    x_out.append(x_com - float(self.surrogate.com_x(*run.a1)))
+            for piece in pieces:
+                if isinstance(piece, Leg):  # a step: X_com continuous, no friction impulse
+                    t_out.append(off + piece.t1_s)
+                    x_out.append(x_com - float(self.surrogate.com_x(*piece.a1)))
                     continue
-                kt, kal, kar = run
-                t_eval = np.linspace(kt[0], kt[-1], samples_per_piece + 1)
-                y0 = np.array([x_com, omega])
-                ys, used = self._coulomb_piece(kt, kal, kar, y0, t_eval, eps, rtol, m,
+                t0, dur, a0, v = piece
+                t_eval = np.linspace(0.0, dur, samples_per_piece + 1)
+                ys, used = self._coulomb_piece(a0, v, x_com, omega, t_eval, eps, rtol, m,
                                                weight, max(v_max, 1e-9))
                 if ys is None:
                     raise DynamicsError(
-                        f"the Coulomb dynamics could not be integrated on [{off + kt[0]:.6g}, "
-                        f"{off + kt[-1]:.6g}] s even with the friction regularised at "
+                        f"the Coulomb dynamics could not be integrated on [{off + t0:.6g}, "
+                        f"{off + t0 + dur:.6g}] s even with the friction regularised at "
                         f"{used:.2g} cm/s; try --solver quasi-static")
                 eps_used = max(eps_used, used)
                 x_com, omega = float(ys[-1, 0]), float(ys[-1, 1])
-                a_l, a_r = np.interp(t_eval, kt, kal), np.interp(t_eval, kt, kar)
-                t_out.extend(off + t_eval[1:])
-                x_out.extend((ys[:, 0] - self.surrogate.com_x(a_l, a_r))[1:])
+                t_out.extend(off + t0 + t_eval[1:])
+                x_out.extend((ys[:, 0] - self.surrogate.com_x(a0[0] + v[0] * t_eval,
+                                                              a0[1] + v[1] * t_eval))[1:])
             per_cycle.append(x_out[-1] - cyc_start)
             cyc_start = x_out[-1]
         t_arr = np.array(t_out)
@@ -342,51 +341,54 @@ class Locomotion:
         res = LocomotionResult("dynamic", t_arr, np.array(x_out), per_cycle, err,
                                *gait.at(t_arr))
         res.notes.append(f"mass {m:g} g, Coulomb friction regularised at {eps_used:.2g} cm/s, "
-                         f"Radau rtol {rtol:g}")
+                         f"LSODA/Radau rtol {rtol:g}")
         return res
 
-    def _coulomb_piece(self, kt, kal, kar, y0, t_eval, eps, rtol, m, weight, v_scale):
-        """One piece of the Coulomb dynamics: LSODA, then Radau where it stalls, then both
-        with the regularisation eps widened 10x (up to 1000x) where the stick-slip layer is
-        too thin for either. Returns (states at t_eval or None, the eps used)."""
+    def _coulomb_piece(self, a0, v, x_com, omega, t_eval, eps, rtol, m, weight, v_scale):
+        """One piece of the Coulomb dynamics, in its own time from 0 (A = a0 + v t) and its
+        own CoM offset (a 13 ms piece at t = 15.66 s, or a CoM at 4.5 cm under rtol 1e-10,
+        would otherwise ask for steps below the float spacing): LSODA, then Radau where it
+        stalls, then both with the regularisation eps widened 10x (up to 1000x) where the
+        stick-slip layer is too thin for either. Returns (states at t_eval or None, the eps
+        used)."""
         S, k = self._kernel_surrogate, self._coulomb_consts
         atol = rtol * 1e-3 * v_scale
-        # in the piece's own time and CoM offset: a 13 ms piece at t = 15.66 s, or a CoM at
-        # 4.5 cm under rtol 1e-10, would otherwise ask for steps below the float spacing
-        kt, t_eval = kt - kt[0], t_eval - kt[0]
-        x0, y0 = y0[0], np.array([0.0, y0[1]])
+        y0, shift = np.array([0.0, omega]), np.array([x_com, 0.0])
         for widen in (1.0, 10.0, 100.0, 1000.0):
-            args = (kt, kal, kar, S, k, eps * widen, m, weight)
+            args = (float(a0[0]), float(a0[1]), float(v[0]), float(v[1]), S, k, eps * widen,
+                    m, weight)
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", ODEintWarning)
-                ys, info = odeint(kernels.coulomb_gait_rhs, y0, t_eval, args=args,
-                                  Dfun=kernels.coulomb_gait_jac, rtol=rtol, atol=atol,
+                ys, info = odeint(kernels.coulomb_leg_rhs, y0, t_eval, args=args,
+                                  Dfun=kernels.coulomb_leg_jac, rtol=rtol, atol=atol,
                                   full_output=True, mxstep=100000, tfirst=True)
             if info["message"] == "Integration successful.":
-                return ys + np.array([x0, 0.0]), eps * widen
+                return ys + shift, eps * widen
             with np.errstate(all="ignore"):  # Radau divides by a zero error norm
-                sol = solve_ivp(kernels.coulomb_gait_rhs, (0.0, kt[-1]), y0,
-                                method="Radau", t_eval=t_eval, jac=kernels.coulomb_gait_jac,
+                sol = solve_ivp(kernels.coulomb_leg_rhs, (0.0, t_eval[-1]), y0,
+                                method="Radau", t_eval=t_eval, jac=kernels.coulomb_leg_jac,
                                 args=args, rtol=rtol, atol=atol)
             if sol.success:
-                return sol.y.T + np.array([x0, 0.0]), eps * widen
+                return sol.y.T + shift, eps * widen
         return None, eps * 1000.0
 
-    def _coulomb_runs(self, legs: list[Leg]) -> list:
-        """The gait as pieces (knot arrays kt, A_L, A_R) one ODE solve each, where the
+    def _coulomb_pieces(self, legs: list[Leg]) -> list:
+        """The gait as pieces (t0, duration, A at t0, dA/dt), one ODE solve each, where the
         regularised force is continuous in time: every leg (dA/dt jumps between legs) split
         where a foot's mu branch flips; steps are kept as Legs."""
         cuts = iter(self._pieces_many([leg for leg in legs if leg.moves and not leg.is_step]))
-        runs: list = []
+        pieces: list = []
         for leg in legs:
             if leg.is_step:
-                runs.append(leg)
+                pieces.append(leg)
                 continue
+            dur = leg.t1_s - leg.t0_s
+            v = np.subtract(leg.a1, leg.a0) / dur
             for a, b in (next(cuts) if leg.moves else [(0.0, 1.0)]):
-                kt = leg.t0_s + np.array([a, b]) * (leg.t1_s - leg.t0_s)
-                if kt[1] > kt[0]:
-                    runs.append((kt, *leg.at(np.array([a, b]))))
-        return runs
+                if b > a:
+                    pieces.append((leg.t0_s + a * dur, (b - a) * dur,
+                                   np.add(leg.a0, a * dur * v), v))
+        return pieces
 
     def coulomb_inertia_estimate(self, gait: Gait) -> float:
         """Estimate of |dynamic - quasi-static| per cycle (cm) under the Coulomb law.
@@ -648,8 +650,9 @@ class SolverChoice:
     reason: str
 
 
-#: the estimate's safety factor: on the validation grid (docs/model.md, "Solver choice") the
-#: first-order viscous estimate is within 0.6x-1.4x of the measured error
+#: the estimate's safety factor: on bench solver's grid (docs/model.md §10) the first-order
+#: viscous estimate equals the measured error to a few percent where tau <= 25 ms and only
+#: over-estimates beyond; on an idealised trapezoid with corners it came out 17% low
 SAFETY = 2.0
 
 
