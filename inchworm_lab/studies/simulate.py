@@ -136,18 +136,17 @@ def simulate(params: RobotParams, command: GaitCommand | None = None,
         progress.note(kernels.COMPILING_NOTE)
     sur = load_surrogate(params, surrogate_tol_cm(tol_mm), progress=progress)
     loc = Locomotion(params, sur)
+    knot_err_cm = 0.0
     if ideal is not None:
         gait = ideal.gait()
-        period, knot_err_cm, thinned = ideal.period_s, 0.0, None
+        period, thinned = ideal.period_s, None
         actuation = _samples(gait, {"knot_error": 0.0})
-        _feasible(loc, gait)
     else:
         assert command is not None
         ca = commanded_actuation(command, cycles, params, duty_cap_permille)
         gait, period, thinned = ca.gait, ca.period_s, ca.thinned()
         actuation = _samples(gait, {"knot_error": ca.knot_error, "sma": _sma(params)})
-        _feasible(loc, gait)
-        knot_err_cm = 0.0
+    _feasible(loc, gait)
     # the gait over the whole run: a periodic one repeats, a commanded one is the run itself
     run_cycles = cycles if gait.period_s is not None else 1
     bounds = np.arange(cycles + 1) * period + float(gait.t_s[0])
@@ -157,8 +156,8 @@ def simulate(params: RobotParams, command: GaitCommand | None = None,
         coarse = _per_cycle(loc.quasi_static(thinned, 1), bounds)
         knot_err_cm = max(abs(a - b) for a, b in zip(qs_cycles, coarse, strict=True)) / 3.0
     qs_err = qs.estimated_error_cm + knot_err_cm
-    if command is not None and cycles > 1:  # the choice's bound is per cycle: one, from cold
-        first = commanded_actuation(command, 1, params, duty_cap_permille).gait
+    if gait.period_s is None and cycles > 1:  # the bound is per cycle: the first, from cold
+        first = _first_cycle(gait, period)
         choice = choose_solver(loc, first, tol_mm / CM_TO_MM, loc.quasi_static(first, 1))
     else:
         choice = choose_solver(loc, gait, tol_mm / CM_TO_MM, qs)
@@ -168,7 +167,7 @@ def simulate(params: RobotParams, command: GaitCommand | None = None,
     if solver != "quasi-static":
         if params.friction_law == "coulomb":
             progress.note("dynamic model under Coulomb friction: a stiff solve per leg "
-                          "(about 2 s per cycle)")
+                          "(about 1-2 s per cycle)")
         dyn = loc.dynamic(gait, run_cycles, rtol=rtol)
         dyn_pred = _prediction("dynamic", _per_cycle(dyn, bounds),
                                dyn.estimated_error_cm + knot_err_cm, body_mm)
@@ -200,6 +199,13 @@ def _per_cycle(res: LocomotionResult, bounds: np.ndarray) -> list[float]:
     so cycle bounds that are knots are exact)."""
     x = np.interp(bounds, res.t_s, res.foot_x_cm)
     return [float(v) for v in np.diff(x)]
+
+
+def _first_cycle(gait: Gait, period_s: float) -> Gait:
+    """The knots of a run's first period (its end is a knot: commanded_actuation puts one at
+    every cycle bound)."""
+    n = int(np.searchsorted(gait.t_s, gait.t_s[0] + period_s, side="right"))
+    return Gait.from_samples(gait.t_s[:n], gait.a_left[:n], gait.a_right[:n], gait.name)
 
 
 def _samples(gait: Gait, extra: dict) -> dict:
