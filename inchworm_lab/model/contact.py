@@ -128,15 +128,14 @@ def coulomb_consts(params: RobotParams, shape: ShapeModel) -> np.ndarray:
 @dataclass(frozen=True)
 class CoulombFriction:
     """Coulomb-type friction of N shapes: capacities (mu_c times the share of the weight on
-    it) of the left foot, the right foot and the interior contact (the loads from the
-    rigid-body pressure profile, kernels.coulomb_loads), the contact length (cm), and the
-    quasi-static
-    ratio K_C (xi = -K_C dDelta-lambda/dt) with its class (0: the left foot holds, 2: the
-    right foot holds, 1: a point inside the body holds)."""
+    it, dimensionless) of the left foot, the right foot and the interior contact (the loads
+    from the rigid-body pressure profile, kernels.coulomb_loads), the contact length (cm),
+    and the quasi-static ratio K_C (xi = -K_C dDelta-lambda/dt) with its class (0: the left
+    foot holds, 2: the right foot holds, 1: a point inside the body holds)."""
 
-    left_cm: np.ndarray
-    right_cm: np.ndarray
-    interior_cm: np.ndarray
+    left_capacity: np.ndarray
+    right_capacity: np.ndarray
+    interior_capacity: np.ndarray
     contact_len_cm: np.ndarray
     ratio: np.ndarray
     holds: np.ndarray

@@ -41,13 +41,15 @@ class SmaModel:
         return cls((params.gain_left, params.gain_right)[side], params.sma_duty_saturation,
                    params.sma_tau_heat_s, params.sma_tau_cool_s)
 
-    def steady(self, duty: float) -> float:
-        return self.a_sat * (1 - math.exp(-duty / self.d_sat)) / (1 - math.exp(-1 / self.d_sat))
+    def steady(self, duty):
+        """A_ss of a duty, or of an array of duties."""
+        return self.a_sat * (1 - np.exp(-np.asarray(duty, float) / self.d_sat)) / (
+            1 - math.exp(-1 / self.d_sat))
 
     def step(self, duty: float, dt_s: float) -> float:
         target = self.steady(duty)
         tau = self.tau_heat_s if target > self.a else self.tau_cool_s
-        self.a = target + (self.a - target) * math.exp(-dt_s / tau)  # exact for constant duty
+        self.a = float(target + (self.a - target) * math.exp(-dt_s / tau))  # exact, duty held
         return self.a
 
 
@@ -58,9 +60,8 @@ def respond(params: RobotParams, duty: np.ndarray, dt_s: float) -> np.ndarray:
     out = np.zeros((duty.shape[0] + 1, 2))
     for side in (0, 1):
         coil = SmaModel.of(params, side)
-        # the lag is exact per step; only duty changes need a new target and decay factor
-        target = coil.a_sat * (1 - np.exp(-duty[:, side] / coil.d_sat)) / (
-            1 - math.exp(-1 / coil.d_sat))
+        # SmaModel.step unrolled: the targets at once, then the sequential lag
+        target = coil.steady(duty[:, side])
         heat, cool = math.exp(-dt_s / coil.tau_heat_s), math.exp(-dt_s / coil.tau_cool_s)
         a, col = 0.0, out[:, side]
         for i, tgt in enumerate(target.tolist()):
