@@ -9,7 +9,7 @@ from ..paths import default_output
 from ..studies.calibrate_robot import calibrate_robot, plot_calibration
 from ._common import add_output, add_robot, robot
 from ._types import existing_file, figure_file, float_in, int_in, output_file
-from .markers import COLOR_HELP
+from .markers import add_body_markers
 
 
 def register(sub) -> None:
@@ -30,8 +30,7 @@ def register(sub) -> None:
                    help="the body's length, measured along it, instead of a relaxed still")
     p.add_argument("--camera-calibration", type=existing_file, required=True, metavar="TOML",
                    help="the camera's calibration, with its locomotion-plane mapping")
-    p.add_argument("--markers", type=int_in(3, 64), default=7, help="markers on the body")
-    p.add_argument("--color", default="bright:160", help="marker colour: " + COLOR_HELP)
+    add_body_markers(p)
     p.add_argument("--max-area", type=int_in(1, 10**7), default=8000,
                    help="largest marker blob, px")
     p.add_argument("--out", type=output_file, default=None, metavar="TOML",

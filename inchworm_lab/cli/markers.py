@@ -24,6 +24,12 @@ COLOR_HELP = ("blue, green, yellow, red, bright:N (grey threshold) or H,S,V-H,S,
               "(OpenCV HSV)")
 
 
+def add_body_markers(p) -> None:
+    """--markers and --color: the robot's markers, for the commands that film it."""
+    p.add_argument("--markers", type=int_in(3, 64), default=7, help="markers on the body")
+    p.add_argument("--color", default="bright:160", help="marker colour: " + COLOR_HELP)
+
+
 def register(sub) -> None:
     p = sub.add_parser("markers", help="detect markers on still images (tune colours)",
                        description="Detect markers on stills, to tune the colour settings on "

@@ -17,7 +17,7 @@ from ..paths import default_output
 from ..session.writer import SessionWriter
 from ._common import add_command, add_gait, add_output, add_robot, command_gait, robot
 from ._types import int_in, output_file
-from .markers import COLOR_HELP
+from .markers import add_body_markers
 from .tables import cycle_table
 from .track import led_disc
 
@@ -48,8 +48,7 @@ def register(sub) -> None:
     p.add_argument("--cycles", type=int_in(1, 10000), default=2, help="gait cycles (default 2)")
     add_command(p)
     add_gait(p, amplitude=False)
-    p.add_argument("--markers", type=int_in(3, 64), default=7, help="markers on the body")
-    p.add_argument("--color", default="bright:160", help="marker colour: " + COLOR_HELP)
+    add_body_markers(p)
     p.add_argument("--max-area", type=int_in(1, 10**7), default=4000,
                    help="largest marker blob, px")
     p.add_argument("--out", type=output_file, default=None, metavar="MCAP",

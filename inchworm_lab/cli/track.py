@@ -13,7 +13,7 @@ from ..errors import UsageError
 from ..studies.track_video import require_plane, track_video, write_track_csv
 from ._common import add_output, add_robot, robot
 from ._types import existing_file, float_in, int_in, output_file
-from .markers import COLOR_HELP, add_subpixel
+from .markers import add_body_markers, add_subpixel
 
 
 def led_disc(text: str) -> tuple[float, float, float]:
@@ -44,8 +44,7 @@ def register(sub) -> None:
                         "the image folder)")
     p.add_argument("--fps", type=float_in(0.0, 10_000.0, lo_open=True), default=None,
                    help="frame rate of an image folder")
-    p.add_argument("--markers", type=int_in(3, 64), default=7, help="markers on the body")
-    p.add_argument("--color", default="bright:160", help="marker colour: " + COLOR_HELP)
+    add_body_markers(p)
     p.add_argument("--min-area", type=int_in(1, 10**7), default=None,
                    help="smallest marker blob, px (default: from the robot calibration's "
                         "marker_diameter_mm and the camera's plane scale)")
