@@ -281,14 +281,14 @@ def detect(image: np.ndarray, spec: MarkerSpec, roi: tuple[int, int, int, int] |
         fast = _detect_grey(image, spec, x0, y0, blank)
         if fast is not None:
             return _deblurred(image, spec, fast, (x0, y0))
-    found = _deblurred(image, spec, _detect_contours(image, spec, x0, y0, blank), (x0, y0))
+    found = _detect_contours(image, spec, x0, y0, blank)
     if spec.count and found.count < spec.count and spec.hsv and image.ndim == 3:
         # markers too small or dim for their colour range (cores of 3 px in a dark JPEG):
         # the matched-filter detector on the marker's own colour
         small = detect_small(image, spec, x0, y0, blank)
         if small.count >= found.count:
-            return small
-    return found
+            found = small
+    return _deblurred(image, spec, found, (x0, y0))
 
 
 def _lit_channels(spec: MarkerSpec) -> np.ndarray:
@@ -305,12 +305,17 @@ def _deblurred(image: np.ndarray, spec: MarkerSpec, det: Detection, offset) -> D
     a centre whose fit fails keeps its sharp estimate."""
     if spec.blur_px <= 0 or spec.subpixel != "fit" or not det.count:
         return det
-    inten = (image.astype(np.float64) if _is_grey(image, spec)
-             else _intensity(image, spec).astype(np.float64))
+    inten = _fit_intensity(image, spec)
     radii = np.sqrt(np.maximum(det.areas_px, 1.0) / np.pi)
     out = det.centres_px - np.asarray(offset, float)
     _refit_blurred(inten, out, radii, spec.blur_px)
     return Detection(out + np.asarray(offset, float), det.areas_px, det.rejected)
+
+
+def _fit_intensity(image: np.ndarray, spec: MarkerSpec) -> np.ndarray:
+    """What the blurred-disc fit reads: the grey level, or a colour marker's intensity."""
+    return (image.astype(np.float64) if _is_grey(image, spec)
+            else _intensity(image, spec).astype(np.float64))
 
 
 def _refit_blurred(inten: np.ndarray, centres: np.ndarray, radii: np.ndarray, blur: float):
@@ -366,25 +371,28 @@ def detect_small(image: np.ndarray, spec: MarkerSpec, x0: int = 0, y0: int = 0,
     order = np.argsort(-strength)
     keep = order[: spec.count] if spec.count else order
     own = image[..., _lit_channels(spec)].astype(np.float32).min(axis=2)
-    bp = cv2.GaussianBlur(own, (0, 0), sig) - cv2.GaussianBlur(own, (0, 0), 4 * sig + 2)
+    bp_own = cv2.GaussianBlur(own, (0, 0), sig) - cv2.GaussianBlur(own, (0, 0), 4 * sig + 2)
     half = int(math.ceil(r)) + 1
     yy, xx = np.mgrid[-half:half + 1, -half:half + 1]
     disc_mask = (xx ** 2 + yy ** 2) <= half ** 2
     centres, areas = [], []
-    h, w = bp.shape
+    h, w = bp_own.shape
     for i in keep:
         cx, cy = float(xs[i]), float(ys[i])
+        area = 0.0  # a peak at the frame's edge keeps its integer place and no area
         for _ in range(3):
             ix, iy = int(round(cx)), int(round(cy))
             if not (half <= ix < w - half and half <= iy < h - half):
                 break
-            win = np.maximum(bp[iy - half:iy + half + 1, ix - half:ix + half + 1], 0) * disc_mask
+            win = np.maximum(bp_own[iy - half:iy + half + 1, ix - half:ix + half + 1],
+                             0) * disc_mask
             tot = win.sum()
             if tot <= 0:
                 break
             cx, cy = ix + float((win * xx).sum() / tot), iy + float((win * yy).sum() / tot)
+            area = float(np.count_nonzero(win > 0.5 * win.max()))
         centres.append((cx + x0, cy + y0))
-        areas.append(float(np.count_nonzero(win > 0.5 * win.max())) if tot > 0 else 0.0)
+        areas.append(area)
     rejected = [{"centre_px": [float(xs[i] + x0), float(ys[i] + y0)], "area_px": 0,
                  "reason": f"weaker than the {spec.count} strongest ({strength[i]:.3g} vs "
                            f"{strength[keep[-1]]:.3g})"}
@@ -678,8 +686,7 @@ def _windows_deblurred(image: np.ndarray, spec: MarkerSpec, out: np.ndarray) -> 
     started from the spec's largest area (areas_for_radius' inverse)."""
     if spec.blur_px <= 0 or spec.subpixel != "fit":
         return out
-    inten = (image.astype(np.float64) if _is_grey(image, spec)
-             else _intensity(image, spec).astype(np.float64))
+    inten = _fit_intensity(image, spec)
     r0 = max(math.sqrt(spec.max_area_px / (3.0 * math.pi)) - 1.0, 0.8)
     _refit_blurred(inten, out, np.full(len(out), r0), spec.blur_px)
     return out
