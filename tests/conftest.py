@@ -4,11 +4,20 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import settings
 
 sys.path.insert(0, str(Path(__file__).parent))  # for mp_reference
 
 from inchworm_lab.model.params import RobotParams  # noqa: E402
 from inchworm_lab.model.shape import ShapeModel  # noqa: E402
+
+# The suite draws the same examples on every run, so what passes here passes in CI (a random
+# draw there once found what no run here had). `pytest --hypothesis-profile explore` draws
+# afresh each run: search with it after changing a model or a parser, and turn what it finds
+# into a fixed test (tests/test_locomotion.py's sub-resolution fall came from such a draw).
+settings.register_profile("fixed", derandomize=True)
+settings.register_profile("explore", derandomize=False)
+settings.load_profile("fixed")
 
 
 @pytest.fixture(scope="session", autouse=True)

@@ -68,3 +68,15 @@ def test_solver_choice(paper, surrogate, locomotion):
     # a step (instant switch-off) is an impulse: dynamic at every mass
     step = Trapezoid().gait()
     assert choose_solver(light, step, 1.0, light.quasi_static(step)).solver == "dynamic"
+
+
+@pytest.mark.parametrize("contact", [{}, {"f_gnd_cm": 0.0}])
+def test_a_fall_shorter_than_the_clock_resolution_is_a_step(paper, surrogate, contact):
+    """A 1e-9 s fall at t = 4 s splits into contact pieces shorter than the resolution of t
+    (an end time t0 + dur rounds to t0; CI found the zero duration as a ZeroDivisionError):
+    each piece keeps its own length, and the result tends to the step gait's."""
+    loc = Locomotion(paper.replace(**contact), surrogate)
+    step = loc.dynamic(STEP, 1).displacement_per_cycle_cm[0]
+    short = loc.dynamic(Trapezoid(fall_time_s=1e-9).gait(), 1)
+    assert np.all(np.isfinite(short.foot_x_cm))
+    assert short.displacement_per_cycle_cm[0] == pytest.approx(step, abs=1e-6)

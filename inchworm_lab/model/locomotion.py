@@ -53,6 +53,10 @@ COULOMB_SCAN = 33
 #: the regularised Coulomb dynamics' accuracy floor per cycle: over rtol 1e-7..1e-11 the
 #: paper gait's cycle scatters by 1.3e-5 cm (stick-slip at eps-wide layers; docs/model.md)
 COULOMB_FLOOR_CM = 1e-4
+#: the tightest ODE tolerance the Coulomb dynamics is run at: below it the floor above
+#: dominates the error, and the tanh layer (eps = rtol x foot speed) grows so thin that an
+#: rtol of 1e-12 ran for over ten minutes on one leg (a property test's draw)
+COULOMB_RTOL_MIN = 1e-10
 INERTIA_NODES = 6
 #: standard gravity, cm/s^2 (the Coulomb law's normal load is the weight)
 G_CM_S2 = 980.665
@@ -291,7 +295,10 @@ class Locomotion:
         eps = rtol times the fastest foot speed of the gait (floor 1e-12 cm/s): a holding
         point creeps at most ~3 eps while its load is below 99.5% of its capacity, which is
         the regularisation's error, eps * 3 * duration, added to the estimate, with the
-        measured accuracy floor COULOMB_FLOOR_CM per cycle."""
+        measured accuracy floor COULOMB_FLOOR_CM per cycle. rtol is raised to
+        COULOMB_RTOL_MIN where it is tighter (said in the notes)."""
+        asked = rtol
+        rtol = max(rtol, COULOMB_RTOL_MIN)
         legs = gait.legs()
         span = gait.period_s or gait.duration_s
         timed = [leg for leg in legs if not leg.is_step and leg.moves]
@@ -342,6 +349,9 @@ class Locomotion:
                                *gait.at(t_arr))
         res.notes.append(f"mass {m:g} g, Coulomb friction regularised at {eps_used:.2g} cm/s, "
                          f"LSODA/Radau rtol {rtol:g}")
+        if asked < rtol:
+            res.notes.append(f"rtol {asked:.2g} raised to {rtol:g}: the Coulomb model's accuracy "
+                             f"floor ({COULOMB_FLOOR_CM * 10:g} mm per cycle) dominates below it")
         return res
 
     def _coulomb_piece(self, a0, v, x_com, omega, t_eval, eps, rtol, m, weight, v_scale):
@@ -513,8 +523,8 @@ class Locomotion:
                     t_out.append(off + leg.t1_s)
                     x_out.append(x_com - com_after)
                     continue
-                for t0, t1, coef in plan:
-                    ts, ys = self._integrate_piece(t0, t1, coef, m, (x_com, omega), rtol,
+                for t0, dur, coef in plan:
+                    ts, ys = self._integrate_piece(t0, dur, coef, m, (x_com, omega), rtol,
                                                    samples_per_piece)
                     x_com, omega = ys[-1]
                     a_l, a_r = leg.at((ts - leg.t0_s) / (leg.t1_s - leg.t0_s))
@@ -559,20 +569,27 @@ class Locomotion:
                 leg = timed[i]
                 t_len = leg.t1_s - leg.t0_s
                 coef = _chop(C.chebfit(nodes, vals[j], nodes.size - 1))
-                plans[i].append((leg.t0_s + a_ * t_len, leg.t0_s + b_ * t_len, coef))
+                # (start, duration): a piece shorter than the start time's resolution keeps its
+                # length instead of rounding to zero as an end time would
+                plans[i].append((leg.t0_s + a_ * t_len, (b_ - a_) * t_len, coef))
         timed_plans = iter(plans)
         return [next(impulses) if leg.is_step else next(timed_plans) for leg in legs]
 
     @staticmethod
-    def _integrate_piece(t0, t1, coef, m, y0, rtol, samples):
+    def _integrate_piece(t0, dur, coef, m, y0, rtol, samples):
         """LSODA (scipy's odeint: switches to BDF when the problem is stiff, which it is for
-        small m) on one smooth piece, with the analytic Jacobian. `coef` holds the Chebyshev
-        coefficients in tau (t = t0 + (t1 - t0) smoothstep(tau)) of c, q and g."""
+        small m) on one smooth piece of `dur` seconds from t0, with the analytic Jacobian.
+        `coef` holds the Chebyshev coefficients in tau (t = t0 + dur smoothstep(tau)) of c, q
+        and g."""
         coef = np.ascontiguousarray(coef, dtype=float)
         # in the piece's own time, from 0: a piece of 1e-12 s at t = 4 s is resolved
-        dur = float(t1 - t0)
-        args = (0.0, dur, coef, float(m))
+        dur = float(dur)
         t_eval = np.linspace(0.0, dur, samples + 1)
+        if not dur > 0.0:
+            # a smooth piece of no duration (a switch at a leg's end, say) moves nothing:
+            # the right-hand side is bounded, so the state changes by O(dur)
+            return t0 + t_eval, np.tile(np.asarray(y0, dtype=float), (samples + 1, 1))
+        args = (0.0, dur, coef, float(m))
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", ODEintWarning)
             ys, info = odeint(kernels.piece_rhs, np.array(y0, dtype=float), t_eval, args=args,
@@ -589,7 +606,7 @@ class Locomotion:
                             atol=rtol * 1e-3)
         if not sol.success:
             raise DynamicsError(f"the dynamic model could not be integrated on [{t0:.6g}, "
-                                f"{t1:.6g}] s (m = {m:.3g} g): {sol.message}; try "
+                                f"{t0 + dur:.6g}] s (m = {m:.3g} g): {sol.message}; try "
                                 "--solver quasi-static or a looser --rtol")
         return t0 + t_eval, sol.y.T
 
