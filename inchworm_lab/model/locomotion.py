@@ -301,15 +301,7 @@ class Locomotion:
         rtol = max(rtol, COULOMB_RTOL_MIN)
         legs = gait.legs()
         span = gait.period_s or gait.duration_s
-        timed = [leg for leg in legs if not leg.is_step and leg.moves]
-        v_max = 0.0
-        if timed:
-            s = np.linspace(0, 1, 5)
-            a = np.concatenate([np.stack(leg.at(s), axis=1) for leg in timed])
-            _, gl, gr = self.surrogate.evaluate(a[:, 0], a[:, 1], gradient=True)
-            rates = np.repeat([(np.subtract(leg.a1, leg.a0)) / (leg.t1_s - leg.t0_s)
-                               for leg in timed], s.size, axis=0)
-            v_max = float(np.max(np.abs(gl[:, 0] * rates[:, 0] + gr[:, 0] * rates[:, 1])))
+        v_max = self.fastest_foot_speed(gait)
         eps = max(rtol * v_max, 1e-12)
         weight = m * G_CM_S2
         x_com = float(self.surrogate.com_x(gait.a_left[0], gait.a_right[0]))
@@ -399,6 +391,20 @@ class Locomotion:
                     pieces.append((leg.t0_s + a * dur, (b - a) * dur,
                                    np.add(leg.a0, a * dur * v), v))
         return pieces
+
+    def fastest_foot_speed(self, gait: Gait) -> float:
+        """The largest |dDelta-lambda/dt| = |grad Delta-lambda . dA/dt| (cm/s) over the gait's
+        timed legs, at five points of each: how fast the feet part or close in the body
+        frame (the Coulomb law's velocity scale). 0 for a gait that does not move."""
+        timed = [leg for leg in gait.legs() if not leg.is_step and leg.moves]
+        if not timed:
+            return 0.0
+        s = np.linspace(0, 1, 5)
+        a = np.concatenate([np.stack(leg.at(s), axis=1) for leg in timed])
+        _, gl, gr = self.surrogate.evaluate(a[:, 0], a[:, 1], gradient=True)
+        rates = np.repeat([(np.subtract(leg.a1, leg.a0)) / (leg.t1_s - leg.t0_s)
+                           for leg in timed], s.size, axis=0)
+        return float(np.max(np.abs(gl[:, 0] * rates[:, 0] + gr[:, 0] * rates[:, 1])))
 
     def coulomb_inertia_estimate(self, gait: Gait) -> float:
         """Estimate of |dynamic - quasi-static| per cycle (cm) under the Coulomb law.
@@ -688,14 +694,7 @@ def choose_solver(loc: Locomotion, gait: Gait, tol_cm: float, qs: LocomotionResu
     a = np.concatenate([np.stack(leg.at(s), axis=1) for leg in legs])
     coulomb = loc.params.friction_law == "coulomb"
     if coulomb:
-        moving = [leg for leg in legs if leg.moves and not leg.is_step]
-        speed = 0.0
-        if moving:
-            dl = [abs(float(np.subtract(*loc.surrogate.delta_lambda(
-                np.array([leg.a1[0], leg.a0[0]]), np.array([leg.a1[1], leg.a0[1]])))))
-                / (leg.t1_s - leg.t0_s) for leg in moving]
-            speed = max(dl)
-        tau = speed / (loc.params.coulomb_mu_low * G_CM_S2)
+        tau = loc.fastest_foot_speed(gait) / (loc.params.coulomb_mu_low * G_CM_S2)
         first = loc.coulomb_inertia_estimate(gait)
         what = f"stopping time v/(mu_low g) = {tau:.3g} s"
     else:
