@@ -305,10 +305,9 @@ def _deblurred(image: np.ndarray, spec: MarkerSpec, det: Detection, offset) -> D
     a centre whose fit fails keeps its sharp estimate."""
     if spec.blur_px <= 0 or spec.subpixel != "fit" or not det.count:
         return det
-    inten = _fit_intensity(image, spec)
     radii = np.sqrt(np.maximum(det.areas_px, 1.0) / np.pi)
     out = det.centres_px - np.asarray(offset, float)
-    _refit_blurred(inten, out, radii, spec.blur_px)
+    _refit_blurred(image, spec, out, radii)
     return Detection(out + np.asarray(offset, float), det.areas_px, det.rejected)
 
 
@@ -318,16 +317,29 @@ def _fit_intensity(image: np.ndarray, spec: MarkerSpec) -> np.ndarray:
             else _intensity(image, spec).astype(np.float64))
 
 
-def _refit_blurred(inten: np.ndarray, centres: np.ndarray, radii: np.ndarray, blur: float):
-    """disc.fit_blurred_disc of each centre (in place; NaN rows and failed fits left)."""
+def _refit_blurred(image: np.ndarray, spec: MarkerSpec, centres: np.ndarray,
+                   radii: np.ndarray):
+    """disc.fit_blurred_disc of each centre (in place; NaN rows and failed fits left), each on
+    the intensity of just the box the fit reads (r + 3 s + 1.5 px around the start, and a
+    pixel more): converting the whole frame to float (HSV for colour) cost more than the fits
+    of a few markers. A box cut by the frame's edge fails as the fit on the whole frame does."""
+    blur = spec.blur_px
+    reach = 3.0 * math.sqrt(blur * blur + disc.BOX_VAR) + 1.5
+    h, w = image.shape[:2]
     for i in range(centres.shape[0]):
         x, y = centres[i]
         if not (math.isfinite(x) and math.isfinite(y)):
             continue
-        fx, fy, _, _, _, ok = disc.fit_blurred_disc(inten, x, y, max(radii[i], 0.8), blur,
+        r = max(radii[i], 0.8)
+        bx0, by0 = max(math.floor(x - r - reach) - 1, 0), max(math.floor(y - r - reach) - 1, 0)
+        bx1, by1 = min(math.ceil(x + r + reach) + 2, w), min(math.ceil(y + r + reach) + 2, h)
+        if bx1 <= bx0 or by1 <= by0:
+            continue
+        inten = _fit_intensity(image[by0:by1, bx0:bx1], spec)
+        fx, fy, _, _, _, ok = disc.fit_blurred_disc(inten, x - bx0, y - by0, r, blur,
                                                     BLUR_ITERS, disc.GL_X, disc.GL_W)
         if ok:
-            centres[i] = fx, fy
+            centres[i] = fx + bx0, fy + by0
 
 
 #: Gauss-Newton iterations of the blurred-disc fit (it stops at 1e-5 px steps)
@@ -686,9 +698,8 @@ def _windows_deblurred(image: np.ndarray, spec: MarkerSpec, out: np.ndarray) -> 
     started from the spec's largest area (areas_for_radius' inverse)."""
     if spec.blur_px <= 0 or spec.subpixel != "fit":
         return out
-    inten = _fit_intensity(image, spec)
     r0 = max(math.sqrt(spec.max_area_px / (3.0 * math.pi)) - 1.0, 0.8)
-    _refit_blurred(inten, out, np.full(len(out), r0), spec.blur_px)
+    _refit_blurred(image, spec, out, np.full(len(out), r0))
     return out
 
 
