@@ -170,15 +170,17 @@ def test_the_coulomb_line_integral_against_a_dense_sum(coulomb_loc, model):
 
 def test_the_coulomb_dynamics_tend_to_the_line_integral_on_slow_gaits(coulomb_loc):
     """Two independent computations: the regularised ODE (force balance through inertia)
-    and the weighted median's line integral; slower gaits leave inertia less time to act."""
+    and the weighted median's line integral; slower gaits leave inertia less time to act.
+    (At 30x the 60 s fall ends a rounding below A = 0 in a + v t, which once stopped the
+    run with "actuation amplitudes must be finite and >= 0".)"""
     diffs = []
-    for scale in (1, 10):
+    for scale in (1, 10, 30):
         g = Trapezoid(4 * scale, 2 * scale, 2 * scale, 12 * scale, 0.75, 2 * scale).gait()
         qs = coulomb_loc.quasi_static(g, 1).displacement_per_cycle_cm[0]
         dyn = coulomb_loc.dynamic(g, 1).displacement_per_cycle_cm[0]
         diffs.append(abs(dyn - qs))
         assert coulomb_loc.coulomb_inertia_estimate(g) >= diffs[-1]
-    assert diffs[1] < diffs[0] / 50 and diffs[1] < 1e-4
+    assert diffs[1] < diffs[0] / 50 and diffs[1] < 1e-4 and diffs[2] < diffs[1] / 2
 
 
 def test_a_coulomb_step_has_no_friction_impulse(coulomb_loc):

@@ -329,8 +329,10 @@ class Locomotion:
                 eps_used = max(eps_used, used)
                 x_com, omega = float(ys[-1, 0]), float(ys[-1, 1])
                 t_out.extend(off + t0 + t_eval[1:])
-                x_out.extend((ys[:, 0] - self.surrogate.com_x(a0[0] + v[0] * t_eval,
-                                                              a0[1] + v[1] * t_eval))[1:])
+                # A as the compiled force reads it: a0 + v t, which may end a rounding below 0
+                # on a leg that falls to 0 (a 60 s fall did), clamped there
+                a_l, a_r = (np.maximum(a0[j] + v[j] * t_eval, 0.0) for j in (0, 1))
+                x_out.extend((ys[:, 0] - self.surrogate.com_x(a_l, a_r))[1:])
             per_cycle.append(x_out[-1] - cyc_start)
             cyc_start = x_out[-1]
         t_arr = np.array(t_out)
