@@ -98,7 +98,7 @@ def _check(capsys, argv, valid):
 def test_simulate_ends_in_a_result_or_one_line(tmp_path_factory, capsys, data):
     tmp = tmp_path_factory.mktemp("sim")
     f, valid = _calibration(tmp, data, FRICTION, "robot.toml")
-    period = data.draw(st.sampled_from([2.0, 4.0, 12.0]), label="period")
+    period = data.draw(st.sampled_from([2.0, 4.0, 12.0, 360.0]), label="period")
     rise = data.draw(st.sampled_from([0.001, 0.5, period / 8]), label="rise")
     on = data.draw(st.sampled_from([rise, period / 4, period / 3]), label="on")
     argv = ["simulate", "--robot-calibration", str(f), "--cycles", "1", "--json", "--quiet",
@@ -107,7 +107,8 @@ def test_simulate_ends_in_a_result_or_one_line(tmp_path_factory, capsys, data):
             "--tol", str(data.draw(st.sampled_from([1e-9, 1e-3, 10.0]), label="tol")),
             "--duty", str(data.draw(st.sampled_from([0, 1, 750, 1000]), label="duty"))]
     if data.draw(st.booleans(), label="ideal"):
-        argv += ["--ideal", "--fall-time", str(data.draw(st.sampled_from([0.0, 1e-9, 0.5])))]
+        argv += ["--ideal", "--fall-time",
+                 str(data.draw(st.sampled_from([0.0, 1e-9, 0.5, period / 6])))]
         if data.draw(st.booleans(), label="amplitude"):
             argv += ["--amplitude", str(data.draw(st.sampled_from([0.0, 1e-9, 0.3, 3.0])))]
     argv += ["--solver", data.draw(st.sampled_from(["auto", "quasi-static"]), label="solver")]
