@@ -15,7 +15,7 @@ from inchworm_lab.board.sim import gait_duty
 from inchworm_lab.model import kernels
 from inchworm_lab.model.contact import coulomb, coulomb_consts, find_contacts, friction
 from inchworm_lab.model.gait import Leg, Trapezoid
-from inchworm_lab.model.locomotion import Locomotion, choose_solver
+from inchworm_lab.model.locomotion import COULOMB_RTOL_MIN, Locomotion, choose_solver
 from inchworm_lab.model.sma import respond
 
 
@@ -181,6 +181,17 @@ def test_the_coulomb_dynamics_tend_to_the_line_integral_on_slow_gaits(coulomb_lo
         diffs.append(abs(dyn - qs))
         assert coulomb_loc.coulomb_inertia_estimate(g) >= diffs[-1]
     assert diffs[1] < diffs[0] / 50 and diffs[1] < 1e-4 and diffs[2] < diffs[1] / 2
+
+
+def test_a_coulomb_rtol_below_the_floor_is_raised_and_said(coulomb_loc):
+    """rtol 1e-12 thinned the tanh layer until one leg ran for minutes (a property test's
+    draw); below COULOMB_RTOL_MIN the run is the floor's, and the notes say so."""
+    g = Trapezoid(fall_time_s=2.0).gait()
+    tight = coulomb_loc.dynamic(g, 1, rtol=1e-12)
+    floor = coulomb_loc.dynamic(g, 1, rtol=COULOMB_RTOL_MIN)
+    assert tight.displacement_per_cycle_cm == floor.displacement_per_cycle_cm
+    assert any("raised to" in n for n in tight.notes)
+    assert not any("raised to" in n for n in floor.notes)
 
 
 def test_a_coulomb_step_has_no_friction_impulse(coulomb_loc):

@@ -12,7 +12,7 @@ friction units they assume; `solver` says which one is *the* prediction and why.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
@@ -46,6 +46,9 @@ class Prediction:
     displacement_per_cycle_mm: list[float]
     displacement_per_cycle_body_lengths: list[float]
     estimated_error_mm: float
+    #: how the solver ran (mass, ODE tolerance, the Coulomb regularisation, a tolerance it
+    #: had to raise)
+    notes: list[str] = field(default_factory=list)
 
 
 @dataclass(frozen=True)
@@ -170,7 +173,7 @@ def simulate(params: RobotParams, command: GaitCommand | None = None,
                           "(about 1-2 s per cycle)")
         dyn = loc.dynamic(gait, run_cycles, rtol=rtol)
         dyn_pred = _prediction("dynamic", _per_cycle(dyn, bounds),
-                               dyn.estimated_error_cm + knot_err_cm, body_mm)
+                               dyn.estimated_error_cm + knot_err_cm, body_mm, dyn.notes)
     chosen = choice.solver if solver == "auto" else solver
     primary, traj = (qs_pred, qs) if chosen == "quasi-static" else (dyn_pred, dyn)
     assert primary is not None and traj is not None
@@ -188,10 +191,11 @@ def simulate(params: RobotParams, command: GaitCommand | None = None,
         sur.tol_cm * CM_TO_MM, cycles, params.as_dict(), traj)
 
 
-def _prediction(model: str, per_cycle_cm: list[float], err_cm: float, body_mm: float
-                ) -> Prediction:
+def _prediction(model: str, per_cycle_cm: list[float], err_cm: float, body_mm: float,
+                notes: list[str] | None = None) -> Prediction:
     mm = [v * CM_TO_MM for v in per_cycle_cm]
-    return Prediction(model, mm, [v / body_mm for v in mm], err_cm * CM_TO_MM)
+    return Prediction(model, mm, [v / body_mm for v in mm], err_cm * CM_TO_MM,
+                      list(notes or []))
 
 
 def _per_cycle(res: LocomotionResult, bounds: np.ndarray) -> list[float]:
