@@ -195,7 +195,8 @@ def test_without_leds_cycles_come_from_a_and_the_last_one_is_flagged(scene, caps
     partial, not dropped; frames it cannot use are counted by reason."""
     folder, truth = scene
     capsys.readouterr()
-    code = main(["track", str(folder), "--fps", str(truth["fps"]), "--json", "--quiet"])
+    code = main(["track", str(folder), "--fps", str(truth["fps"]), "--leds", "--json",
+                 "--quiet"])
     out = json.loads(capsys.readouterr().out)
     assert code == 0 and [c["bounded_by"] for c in out["cycles"]] == ["A(t)", "A(t)"]
     assert out["displacement_per_cycle_mm"][0] == pytest.approx(
@@ -212,9 +213,79 @@ def test_without_leds_cycles_come_from_a_and_the_last_one_is_flagged(scene, caps
         img[:, : img.shape[1] // 3] = 25  # the left markers out of view
         cv2.imwrite(str(f), img)
     capsys.readouterr()
-    code = main(["track", str(cut), "--fps", str(truth["fps"]), "--json", "--quiet"])
+    code = main(["track", str(cut), "--fps", str(truth["fps"]), "--leds", "--json",
+                 "--quiet"])
     out = json.loads(capsys.readouterr().out)
     # only the three cut frames are lost: in the frames after them the lit sync LEDs (not
     # given as --leds) are two blobs too many, sorted out by the shape fit
     assert code == 0 and sum(out["unusable_frames"].values()) == 3
     assert all("4 of 7 markers" in why for why in out["unusable_frames"])
+
+
+def test_the_sync_leds_are_found_where_not_given(scene, capsys):
+    """Issue 11: without --leds, track finds the two discs that switch as a whole; the
+    cycles are then bounded by their edges as with the discs given."""
+    folder, truth = scene
+    code, given, _ = _track(capsys, folder, truth)
+    capsys.readouterr()
+    assert main(["track", str(folder), "--fps", str(truth["fps"]), "--json", "--quiet"]) == 0
+    found = json.loads(capsys.readouterr().out)
+    assert found["leds"]["source"] == "found" and given["leds"]["source"] == "given"
+    np.testing.assert_allclose(np.array(found["leds"]["discs_px"])[:, :2],
+                               np.array(truth["leds_px"])[:, :2], atol=0.05)
+    assert [c["bounded_by"] for c in found["cycles"]] == ["leds", "leds"]
+    np.testing.assert_allclose(found["led_edges_s"], given["led_edges_s"], atol=0.02)
+    assert found["displacement_per_cycle_mm"] == pytest.approx(
+        given["displacement_per_cycle_mm"], abs=1e-3)
+
+
+def _real_background_video(path, leds, flicker, mover=True, n=48, fps=12.0):
+    """A real webcam frame (shared/data/real, very dark, JPEG) as the background of a
+    synthetic MJPG video: two discs that switch together on a schedule, a lamp flicker of
+    `flicker` levels over the whole frame, a bright dot moving across like a marker."""
+    from pathlib import Path
+    bg = cv2.imread(str(Path(__file__).parents[2] / "shared/data/real/msoro-top-view/"
+                        "frame-640x480-red.jpg"))
+    if bg is None:
+        pytest.skip("shared/data/real is not beside the checkout")
+    wr = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), fps, (640, 480))
+    for i in range(n):
+        img = cv2.add(bg, np.full_like(bg, flicker if i % 2 else 0))
+        if mover:  # one crossing the frame, one jiggling about its place (a round path)
+            cv2.circle(img, (100 + 8 * i, 120 + 3 * i), 4, (230, 230, 230), -1, cv2.LINE_AA)
+            cv2.circle(img, (300 + round(4 * np.cos(i)), 300 + round(4 * np.sin(i))), 4,
+                       (230, 230, 230), -1, cv2.LINE_AA)
+        for j, (x, y, r) in enumerate(leds):
+            if (i // 6 + j) % 3:  # on for 12 of 18 frames, the two out of step
+                cv2.circle(img, (round(x * 16), round(y * 16)), round(r * 16), (60, 255, 60),
+                           -1, cv2.LINE_AA, shift=4)
+        wr.write(img)
+    wr.release()
+
+
+def test_the_led_search_on_a_real_background_takes_no_marker_or_flicker_for_an_led(tmp_path):
+    """On ground not made here (a real, dark JPEG webcam frame, re-encoded as MJPG): the two
+    LEDs are found within a fraction of a pixel, through a lamp flicker of 15 levels and past
+    marker-like dots (one crossing the frame, one jiggling in a round path); without the
+    LEDs, neither dot is taken for one, nor a flicker of 60 levels over the whole frame."""
+    from inchworm_lab.camera.sources import VideoFileSource
+    from inchworm_lab.camera.sync import find_led_discs
+
+    leds = [(412.3, 88.6, 3.5), (441.8, 90.2, 3.5)]
+    video = tmp_path / "leds.avi"
+    _real_background_video(video, leds, flicker=15)
+    with VideoFileSource(video) as src:
+        got = find_led_discs(lambda: (f.image for f in src.frames()))
+    assert len(got.discs_px) == 2, got.reason
+    np.testing.assert_allclose(np.array(got.discs_px)[:, :2], np.array(leds)[:, :2], atol=0.3)
+    # the radius at half the step: MJPG's 4:2:0 chroma spreads a green disc by ~0.6 px
+    np.testing.assert_allclose(np.array(got.discs_px)[:, 2], 3.5, atol=0.75)
+    for flicker, why in ((15, "0 discs switched on and off together"),
+                         (60, "no round blob changed")):
+        plain = tmp_path / f"plain{flicker}.avi"
+        _real_background_video(plain, [], flicker=flicker)
+        with VideoFileSource(plain) as src:
+            none = find_led_discs(lambda s=src: (f.image for f in s.frames()))
+        assert none.discs_px == () and why in none.reason, none
+        if flicker == 15:
+            assert none.candidates >= 1  # the jiggling dot's round path, rejected as partial

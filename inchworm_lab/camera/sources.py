@@ -127,8 +127,15 @@ class VideoFileSource(_Closing):
         n = int(self.cap.get(cv2.CAP_PROP_FRAME_COUNT))
         self.frame_count: int | None = n if n > 0 else None
         self.grey, self.realtime = grey, realtime
+        self._used = False
 
     def frames(self) -> Iterator[Frame]:
+        """The frames from the first, each call (a second pass reopens the file: seeking
+        back is not exact in every container)."""
+        if self._used:
+            self.cap.release()
+            self.cap = cv2.VideoCapture(str(self.path))
+        self._used = True
         start = time.monotonic_ns()
         i = 0
         while True:

@@ -53,7 +53,9 @@ def register(sub) -> None:
                         "--min-area)")
     add_subpixel(p)
     p.add_argument("--leds", nargs="*", type=led_disc, default=None, metavar="X,Y,R",
-                   help="sync LED discs in px, left then right")
+                   help="sync LED discs in px, left then right; without discs: the video "
+                        "has no LEDs; default: found in the first 600 frames (fixed round "
+                        "discs that switch on and off as a whole)")
     p.add_argument("--csv", type=output_file, default=None, help="per-frame fits as CSV")
     p.add_argument("--board-edges", type=existing_file, default=None, metavar="JSON",
                    help="the board's LED edges (`board run-gait --edges`, or a JSON list of "
@@ -79,7 +81,8 @@ def run(args, out) -> int:
                             min_area_px=args.min_area or lo, max_area_px=args.max_area or hi,
                             subpixel=args.subpixel, blur_px=args.blur)
     with open_source(args.video, fps=args.fps, grey=spec.brightness is not None) as src:
-        r = track_video(src, params, cal, spec, args.markers, tuple(args.leds or ()), edges,
+        r = track_video(src, params, cal, spec, args.markers,
+                        None if args.leds is None else tuple(args.leds), edges,
                         out.progress)
     if args.csv:
         write_track_csv(r, args.csv)
@@ -89,6 +92,11 @@ def run(args, out) -> int:
             "displacement per cycle: "
             + (", ".join(f"{v:.3f} mm" for v in r.displacement_per_cycle_mm) or "-")
             + (f" (cycles bounded by {r.cycles[0].bounded_by})" if r.cycles else ""))
+    if r.leds["source"] == "found":
+        text += "\nsync LEDs found at " + ", ".join(
+            f"({x:.1f}, {y:.1f}) r {rad:.1f} px" for x, y, rad in r.leds["discs_px"])
+    elif r.leds["source"] == "none" and args.leds is None:
+        text += f"\nsync LEDs not found: {r.leds['finding']}"
     partial = [c for c in r.cycles if not c.complete]
     if partial:
         text += "\n" + "; ".join(f"partial cycle from {c.start_s:.2f} s: {c.displacement_mm:.3f} "

@@ -4,6 +4,7 @@ edges, per-cycle displacement, dropped and duplicated frames, and the video-to-b
 from __future__ import annotations
 
 import csv
+import itertools
 import time
 from collections import Counter
 from dataclasses import dataclass
@@ -14,7 +15,7 @@ import numpy as np
 from ..camera.calibration import CalibrationError, CameraCalibration
 from ..camera.markers import MarkerSpec
 from ..camera.sources import FrameSource, SourceError
-from ..camera.sync import frame_timing, match_edges
+from ..camera.sync import LED_SEARCH_FRAMES, find_led_discs, frame_timing, match_edges
 from ..camera.track import (
     Cycle,
     FrameResult,
@@ -70,6 +71,9 @@ class TrackResult:
     cycles: list[Cycle]
     #: why frames could not be used, with how many (a fit's reason or a tracking note)
     unusable_frames: dict[str, int]
+    #: the sync LED discs used: how they were known ("given", "found" or "none"), the discs
+    #: (x, y, r) px, left then right, and the search's finding
+    leds: dict
     rows: list[FrameResult] = no_json()
 
 
@@ -88,15 +92,19 @@ def require_plane(cal: CameraCalibration, where: str) -> CameraCalibration:
 
 
 def track_video(source: FrameSource, params: RobotParams, camera: CameraCalibration,
-                spec: MarkerSpec, n_markers: int = 7, leds_px: tuple = (),
+                spec: MarkerSpec, n_markers: int = 7, leds_px: tuple | None = None,
                 board_rising_edges_us: list[int] | None = None,
                 progress: Progress = SILENT) -> TrackResult:
     """Track every frame of `source`; `leds_px` are the sync LED discs (x, y, r) px, left
-    then right; `board_rising_edges_us` the board's left-LED rising edges, to map video time
-    to board time."""
+    then right: () for none, None to find them (camera.sync.find_led_discs over the first
+    LED_SEARCH_FRAMES frames; `source.frames()` must restart, as files do);
+    `board_rising_edges_us` the board's left-LED rising edges, to map video time to board
+    time."""
     if n_markers < 3:
         raise SourceError(f"the fit needs at least 3 markers, got {n_markers}")
     require_plane(camera, source.name)
+    leds = _leds(source, leds_px, progress)
+    leds_px = tuple(leds["discs_px"])
     if not kernels.is_compiled():
         progress.note(kernels.COMPILING_NOTE)
     fitter = ShapeFitter(load_surrogate(params, progress=progress),
@@ -152,7 +160,31 @@ def track_video(source: FrameSource, params: RobotParams, camera: CameraCalibrat
         _summary(np.array([r.fit.a_right for r in rows])), rising,
         {"first": float(foot[0]), "last": float(foot[-1])}, timing.dropped,
         sorted(set(duplicated) | set(timing.duplicated)), sync,
-        [spec.min_area_px, spec.max_area_px], cycles, dict(unusable.most_common()), rows)
+        [spec.min_area_px, spec.max_area_px], cycles, dict(unusable.most_common()), leds, rows)
+
+
+def _leds(source: FrameSource, leds_px: tuple | None, progress: Progress) -> dict:
+    """The LED discs given, or found in the video's first frames (left to right in the image:
+    the left side's LED is the first, as the rig and synth place them)."""
+    if leds_px is not None:
+        return {"source": "given" if leds_px else "none", "discs_px": [list(d) for d in leds_px],
+                "finding": "given as --leds" if leds_px else "no LEDs (--leds without discs)"}
+    n = min(source.frame_count or LED_SEARCH_FRAMES, LED_SEARCH_FRAMES)
+    task = progress.task("finding the sync LEDs", 2 * n, "frames")
+
+    def frames():
+        for f in itertools.islice(source.frames(), n):
+            task.advance()
+            yield f.image
+
+    try:
+        found = find_led_discs(frames)
+    finally:
+        task.close()
+    if not found.discs_px:
+        progress.note(f"sync LEDs not found: {found.reason}")
+    return {"source": "found" if found.discs_px else "none",
+            "discs_px": [list(d) for d in found.discs_px], "finding": found.reason}
 
 
 def write_track_csv(result: TrackResult, path: str | Path) -> Path:
