@@ -289,3 +289,52 @@ def test_the_lab_s_real_frames_give_eight_of_eight_against_reference_centres(cap
     rms = float(np.sqrt(np.mean(err ** 2)))
     print(f"{name}: 8/8, RMS {rms:.3f} px, max {err.max():.3f} px against the references")
     assert err.max() < 1.0 and rms < 0.45
+
+
+@pytest.mark.skipif(not FRAME.exists(), reason="shared/data/real not present")
+@pytest.mark.parametrize("name", ["frame-640x480-red.jpg", "frame-640x480-blue.jpg",
+                                  "frame-1080p.jpg"])
+def test_learn_proposes_each_real_frame_s_marker_colour(capsys, name):
+    """Issue 11, `markers --learn`: on the real frames (where a yellow cable, red and yellow
+    limbs and a red body also carry colour), the proposed colour is the markers', and its
+    eight markers are the reference ones (strict JSON)."""
+    ref = json.loads((Path(__file__).parent / "data" / "msoro_reference_centres.json")
+                     .read_text())["frames"][name]
+    capsys.readouterr()
+    code = main(["markers", str(FRAME.parent / name), "--learn", "--count", "8", "--json"])
+    out = json.loads(capsys.readouterr().out,
+                     parse_constant=lambda c: pytest.fail(f"not JSON: {c}"))
+    assert code == 0 and out["proposed_color"] == ref["color"], out["candidates"]
+    found = np.array(out["markers"]["markers_px"])
+    d = np.linalg.norm(found[:, None] - np.array(ref["centres_px"])[None], axis=2)
+    assert sorted(d.argmin(axis=1)) == list(range(8)) and d.min(axis=1).max() < 1.0
+
+
+@pytest.mark.parametrize("colour", ["green", "red", "blue"])
+def test_learn_proposes_the_colour_of_a_rendered_scene(tmp_path, colour):
+    """On a rendered colour scene (noise 2 levels, where another colour's score has noise
+    peaks of up to 4.4 levels in the marker-like shape): the scene's colour, its seven
+    markers at the truth."""
+    from inchworm_lab.camera.markers import propose_colour
+    out = tmp_path / colour
+    assert main(["synth", str(out), "--cycles", "1", "--fps", "1", "--noise", "2",
+                 "--marker-color", colour, "--quiet", "--json"]) == 0
+    truth = json.loads((out / "truth.json").read_text())
+    i = 6  # mid-gait, the body arched
+    prop = propose_colour(cv2.imread(str(sorted(out.glob("frame*.png"))[i])), 7)
+    assert prop.colour == colour
+    t = np.array(truth["markers_px"][i])
+    np.testing.assert_allclose(prop.centres_px, t[np.argsort(t[:, 0])], atol=0.1)
+    assert all(c.contrast == 0 for c in prop.candidates if c.colour != colour)
+
+
+@pytest.mark.skipif(not FRAME.exists(), reason="shared/data/real not present")
+def test_learn_on_a_frame_without_markers_says_what_each_colour_showed(capsys):
+    """A real checkerboard view (no markers): one line naming every colour's showing."""
+    board = sorted((FRAME.parents[1] / "checkerboard-640x480").glob("*.png"))[0]
+    capsys.readouterr()
+    assert main(["markers", str(board), "--learn", "--count", "7"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no colour shows 7 round, isolated markers" in err[0]
+    assert all(c in err[0] for c in ("blue:", "green:", "yellow:", "red:"))
+    assert main(["markers", str(board), "--learn"]) == 2  # --count is needed

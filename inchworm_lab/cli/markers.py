@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 from ..camera.markers import SUBPIXEL, MarkerSpec
-from ..studies.stills import markers_on_stills
+from ..errors import UsageError
+from ..studies.stills import learn_marker_colour, markers_on_stills
 from ._common import add_output
 from ._types import float_in, int_in, output_folder
 
@@ -43,11 +44,35 @@ def register(sub) -> None:
     add_subpixel(p)
     p.add_argument("--overlay", type=output_folder, default=None, metavar="DIR",
                    help="write annotated images into this folder")
+    p.add_argument("--learn", action="store_true",
+                   help="propose the marker colour from one image (needs --count): the "
+                        "named colour whose COUNT most marker-like blobs (round, isolated, "
+                        "distinct) stand out most; prints every colour's showing")
     add_output(p)
     p.set_defaults(func=run)
 
 
+def _learn(args, out) -> int:
+    if args.count is None or len(args.images) != 1:
+        raise UsageError("--learn takes one image and --count N (the markers it shows)")
+    r = learn_marker_colour(args.images[0], args.count, args.min_area, args.max_area,
+                            args.subpixel, args.overlay)
+    lines = [f"{r.image}: proposed --color {r.proposed_color}"]
+    lines += [f"  {c['color']:>6}: {c['marker_like']} of {c['blobs']} blobs marker-like"
+              + (f", the weakest of {args.count} at {c['contrast']:g} levels"
+                 if c["contrast"] else "")
+              for c in r.candidates]
+    m = r.markers
+    lines.append(f"{m.count} markers with --color {r.proposed_color}"
+                 + (f" ({m.warning})" if m.warning else "")
+                 + "".join(f"\n  ({x:.2f}, {y:.2f}) px" for x, y in m.markers_px))
+    out.emit(r, "\n".join(lines))
+    return 0 if m.ok else 1
+
+
 def run(args, out) -> int:
+    if args.learn:
+        return _learn(args, out)
     spec = MarkerSpec.parse(args.color, count=args.count, min_area_px=args.min_area,
                             max_area_px=args.max_area, subpixel=args.subpixel,
                             blur_px=args.blur)

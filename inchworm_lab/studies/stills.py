@@ -8,7 +8,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ..camera.markers import MarkerSpec, detect, draw_overlay
+from ..camera.markers import MarkerSpec, MarkerSpecError, detect, draw_overlay, propose_colour
 
 
 @dataclass(frozen=True)
@@ -55,3 +55,31 @@ def markers_on_stills(images: list[str | Path], spec: MarkerSpec,
                                     [int(a) for a in det.areas_px], det.rejected, None,
                                     warning, overlay))
     return results
+
+
+@dataclass(frozen=True)
+class ColourLearned:
+    """markers --learn: the proposed colour (use it as --color), every named colour's showing
+    on the frame, and the markers the proposed colour then finds."""
+
+    image: str
+    proposed_color: str
+    candidates: list[dict]
+    markers: StillMarkers
+
+
+def learn_marker_colour(image: str | Path, count: int, min_area_px: int = 6,
+                        max_area_px: int = 5000, subpixel: str = "fit",
+                        overlay_dir: str | Path | None = None) -> ColourLearned:
+    """Propose the marker colour from one frame (camera.markers.propose_colour), then detect
+    with it (and write the overlay) as `markers --color` would."""
+    img = cv2.imread(str(image), cv2.IMREAD_COLOR)
+    if img is None:
+        raise MarkerSpecError(f"{image}: not a readable image")
+    prop = propose_colour(img, count, min_area_px, max_area_px)
+    spec = MarkerSpec.parse(prop.colour, count=count, min_area_px=min_area_px,
+                            max_area_px=max_area_px, subpixel=subpixel)
+    found = markers_on_stills([image], spec, overlay_dir)[0]
+    cands = [{"color": c.colour, "blobs": c.blobs, "marker_like": c.marker_like,
+              "contrast": round(c.contrast, 1)} for c in prop.candidates]
+    return ColourLearned(Path(image).name, prop.colour, cands, found)
