@@ -106,6 +106,8 @@ def frame_timing(t_s, frames=None) -> FrameTiming:
 LED_MIN_CONTRAST = 40
 #: frames the LED search reads from the start of a video (20 s at 30 fps: over a gait period)
 LED_SEARCH_FRAMES = 600
+#: round changing blobs followed through the second pass, the most changed first
+LED_MAX_CANDIDATES = 64
 
 
 @dataclass(frozen=True)
@@ -167,6 +169,10 @@ def find_led_discs(frames, count: int = 2) -> LedSearch:
         blobs.append((ys, xs, mid))
     if not blobs:
         return LedSearch((), 0, n, f"no round blob changed by {LED_MIN_CONTRAST} levels or more")
+    # the second pass reads every candidate in every frame: the LED_MAX_CANDIDATES that
+    # changed most (an LED's step is the largest of its surroundings)
+    blobs.sort(key=lambda b: -float(np.mean(rng[b[0], b[1]])))
+    blobs = blobs[:LED_MAX_CANDIDATES]
     lit: list[list[float]] = [[] for _ in blobs]
     for img in frames():
         g = _brightest(np.asarray(img))
