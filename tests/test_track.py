@@ -289,3 +289,22 @@ def test_the_led_search_on_a_real_background_takes_no_marker_or_flicker_for_an_l
         assert none.discs_px == () and why in none.reason, none
         if flicker == 15:
             assert none.candidates >= 1  # the jiggling dot's round path, rejected as partial
+
+
+def test_the_led_search_leaves_a_live_source_alone(scene):
+    """A live camera's frames do not come again: no search (it would eat the first frames
+    twice), and the result says to give the LEDs."""
+    from inchworm_lab.camera.calibration import CameraCalibration
+    from inchworm_lab.camera.markers import MarkerSpec
+    from inchworm_lab.camera.sources import ImageFolderSource
+    from inchworm_lab.model.params import RobotParams
+    from inchworm_lab.studies.track_video import track_video
+
+    folder, truth = scene
+
+    src = ImageFolderSource(folder, truth["fps"])
+    src.frame_count = None  # as a CaptureSource reports
+    r = track_video(src, RobotParams(), CameraCalibration.from_toml(folder / "camera.toml"),
+                    MarkerSpec.parse("bright:160", count=7))
+    assert r.leds["source"] == "none" and "live source" in r.leds["finding"]
+    assert r.frames == len(truth["t_s"]) and r.cycles[0].bounded_by == "A(t)"

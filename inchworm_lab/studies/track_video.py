@@ -97,7 +97,8 @@ def track_video(source: FrameSource, params: RobotParams, camera: CameraCalibrat
                 progress: Progress = SILENT) -> TrackResult:
     """Track every frame of `source`; `leds_px` are the sync LED discs (x, y, r) px, left
     then right: () for none, None to find them (camera.sync.find_led_discs over the first
-    LED_SEARCH_FRAMES frames; `source.frames()` must restart, as files do);
+    LED_SEARCH_FRAMES frames of a file or folder, whose `frames()` restarts; not on a live
+    source, which has no frame count);
     `board_rising_edges_us` the board's left-LED rising edges, to map video time to board
     time."""
     if n_markers < 3:
@@ -169,7 +170,12 @@ def _leds(source: FrameSource, leds_px: tuple | None, progress: Progress) -> dic
     if leds_px is not None:
         return {"source": "given" if leds_px else "none", "discs_px": [list(d) for d in leds_px],
                 "finding": "given as --leds" if leds_px else "no LEDs (--leds without discs)"}
-    n = min(source.frame_count or LED_SEARCH_FRAMES, LED_SEARCH_FRAMES)
+    if source.frame_count is None:  # a live camera: its frames do not come again
+        why = ("not searched on a live source (the search reads the first frames twice); give "
+               "them as --leds")
+        progress.note(f"sync LEDs {why}")
+        return {"source": "none", "discs_px": [], "finding": why}
+    n = min(source.frame_count, LED_SEARCH_FRAMES)
     task = progress.task("finding the sync LEDs", 2 * n, "frames")
 
     def frames():
