@@ -351,9 +351,14 @@ def colour_score(image: np.ndarray, spec: MarkerSpec) -> np.ndarray:
     (red: R; yellow: R and G) in excess of the others (red: R - max(G, B)), clipped at 0. A
     colour-distance image that is linear in a marker's coverage over a grey surround and 0 on
     grey, dark or other-coloured surroundings (so a bandpass is not fooled by them)."""
+    return np.maximum(_colour_difference(image.astype(np.float32), spec), 0.0)
+
+
+def _colour_difference(px: np.ndarray, spec: MarkerSpec) -> np.ndarray:
+    """The lit channels' excess over the others, unclipped (colour_score before the clip),
+    of a float BGR image."""
     inside = _lit_channels(spec)
-    px = image.astype(np.float32)
-    return np.maximum(px[..., inside].min(axis=2) - px[..., ~inside].max(axis=2), 0.0)
+    return px[..., inside].min(axis=2) - px[..., ~inside].max(axis=2)
 
 
 #: the matched filter's noise threshold (in robust standard deviations of the filtered image)
@@ -822,20 +827,19 @@ def propose_colour(image: np.ndarray, count: int, min_area_px: int = 6,
     each colour's blobs (the colour range, or the small-marker filter where that finds fewer
     than `count`) are kept where round (elongation <= LEARN_MAX_ELONGATION), isolated
     (LEARN_MIN_ISOLATION) and distinct (LEARN_MIN_LEVEL, LEARN_NOISE_SIGMAS) on the colour
-    score; among the colours with at least `count` such
-    blobs, the one whose count-th strongest is strongest. Raises MarkerSpecError, with every
+    score; among the colours with at least `count` such blobs, the one whose count-th
+    strongest is strongest. Raises MarkerSpecError, with every
     colour's showing, where none qualifies."""
     if image is None or image.ndim != 3:
         raise MarkerSpecError("--learn needs a colour image")
     cands = []
+    px = image.astype(np.float32)
     for name in PRESETS:
         spec = MarkerSpec.parse(name, count=count, min_area_px=min_area_px,
                                 max_area_px=max_area_px)
         det = detect(image, spec)
-        score = colour_score(image, spec)
-        lit = _lit_channels(spec)
-        px = image.astype(np.float32)
-        diff = px[..., lit].min(axis=2) - px[..., ~lit].max(axis=2)
+        diff = _colour_difference(px, spec)
+        score = np.maximum(diff, 0.0)  # colour_score
         sigma = 1.4826 * float(np.median(np.abs(diff - np.median(diff))))
         level = max(LEARN_MIN_LEVEL, LEARN_NOISE_SIGMAS * sigma)
         good = []
