@@ -185,13 +185,13 @@ def test_the_coulomb_dynamics_tend_to_the_line_integral_on_slow_gaits(coulomb_lo
 
 def test_a_coulomb_rtol_below_the_floor_is_raised_and_said(coulomb_loc):
     """rtol 1e-12 thinned the tanh layer until one leg ran for minutes (a property test's
-    draw); below COULOMB_RTOL_MIN the run is the floor's, and the notes say so."""
+    draw); below COULOMB_RTOL_MIN the run is the floor's, and the warnings say so."""
     g = Trapezoid(fall_time_s=2.0).gait()
     tight = coulomb_loc.dynamic(g, 1, rtol=1e-12)
     floor = coulomb_loc.dynamic(g, 1, rtol=COULOMB_RTOL_MIN)
     assert tight.displacement_per_cycle_cm == floor.displacement_per_cycle_cm
-    assert any("raised to" in n for n in tight.notes)
-    assert not any("raised to" in n for n in floor.notes)
+    assert any("raised to" in n for n in tight.warnings)
+    assert not any("raised to" in n for n in floor.warnings)
 
 
 def test_a_coulomb_step_has_no_friction_impulse(coulomb_loc):

@@ -120,7 +120,7 @@ def _text(r) -> str:
     lines.append(f"the result: {r.solver} ({'auto: ' if r.solver_requested == 'auto' else ''}"
                  f"{r.solver_reason}); computation error <= {r.estimated_error_mm:.2g} mm "
                  "per cycle")
-    lines += [f"note: {n}" for n in (dyn.notes if dyn is not None else []) if "raised" in n]
+    lines += [f"note: {w}" for w in (dyn.warnings if dyn is not None else [])]
     if r.estimated_error_mm > r.tol_mm:
         lines.append(f"note: that is more than --tol {r.tol_mm:.2g} mm"
                      + (" (the regularised Coulomb dynamics resolve about 1e-3 mm per cycle)"

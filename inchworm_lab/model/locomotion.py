@@ -75,7 +75,10 @@ class LocomotionResult:
     estimated_error_cm: float
     a_left: np.ndarray = field(default_factory=lambda: np.empty(0))
     a_right: np.ndarray = field(default_factory=lambda: np.empty(0))
+    #: how the solver ran (mass, tolerance, regularisation)
     notes: list[str] = field(default_factory=list)
+    #: what the caller asked for that the solver could not honour, for the user to see
+    warnings: list[str] = field(default_factory=list)
 
 
 class Locomotion:
@@ -296,7 +299,7 @@ class Locomotion:
         point creeps at most ~3 eps while its load is below 99.5% of its capacity, which is
         the regularisation's error, eps * 3 * duration, added to the estimate, with the
         measured accuracy floor COULOMB_FLOOR_CM per cycle. rtol is raised to
-        COULOMB_RTOL_MIN where it is tighter (said in the notes)."""
+        COULOMB_RTOL_MIN where it is tighter (said in the warnings)."""
         asked = rtol
         rtol = max(rtol, COULOMB_RTOL_MIN)
         legs = gait.legs()
@@ -344,8 +347,9 @@ class Locomotion:
         res.notes.append(f"mass {m:g} g, Coulomb friction regularised at {eps_used:.2g} cm/s, "
                          f"LSODA/Radau rtol {rtol:g}")
         if asked < rtol:
-            res.notes.append(f"rtol {asked:.2g} raised to {rtol:g}: the Coulomb model's accuracy "
-                             f"floor ({COULOMB_FLOOR_CM * 10:g} mm per cycle) dominates below it")
+            res.warnings.append(f"rtol {asked:.2g} raised to {rtol:g}: the Coulomb model's "
+                                f"accuracy floor ({COULOMB_FLOOR_CM * 10:g} mm per cycle) "
+                                "dominates below it")
         return res
 
     def _coulomb_piece(self, a0, v, x_com, omega, t_eval, eps, rtol, m, weight, v_scale):

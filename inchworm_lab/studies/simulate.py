@@ -46,9 +46,10 @@ class Prediction:
     displacement_per_cycle_mm: list[float]
     displacement_per_cycle_body_lengths: list[float]
     estimated_error_mm: float
-    #: how the solver ran (mass, ODE tolerance, the Coulomb regularisation, a tolerance it
-    #: had to raise)
+    #: how the solver ran (mass, ODE tolerance, the Coulomb regularisation)
     notes: list[str] = field(default_factory=list)
+    #: what it could not do as asked (a tolerance it had to raise)
+    warnings: list[str] = field(default_factory=list)
 
 
 @dataclass(frozen=True)
@@ -173,7 +174,7 @@ def simulate(params: RobotParams, command: GaitCommand | None = None,
                           "(about 1-2 s per cycle)")
         dyn = loc.dynamic(gait, run_cycles, rtol=rtol)
         dyn_pred = _prediction("dynamic", _per_cycle(dyn, bounds),
-                               dyn.estimated_error_cm + knot_err_cm, body_mm, dyn.notes)
+                               dyn.estimated_error_cm + knot_err_cm, body_mm, dyn)
     chosen = choice.solver if solver == "auto" else solver
     primary, traj = (qs_pred, qs) if chosen == "quasi-static" else (dyn_pred, dyn)
     assert primary is not None and traj is not None
@@ -192,10 +193,10 @@ def simulate(params: RobotParams, command: GaitCommand | None = None,
 
 
 def _prediction(model: str, per_cycle_cm: list[float], err_cm: float, body_mm: float,
-                notes: list[str] | None = None) -> Prediction:
+                res: LocomotionResult | None = None) -> Prediction:
     mm = [v * CM_TO_MM for v in per_cycle_cm]
     return Prediction(model, mm, [v / body_mm for v in mm], err_cm * CM_TO_MM,
-                      list(notes or []))
+                      list(res.notes) if res else [], list(res.warnings) if res else [])
 
 
 def _per_cycle(res: LocomotionResult, bounds: np.ndarray) -> list[float]:
