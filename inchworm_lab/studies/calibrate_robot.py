@@ -235,7 +235,6 @@ class _Layout:
         return self.n_shape + self.k + 3 * len(self.stills)
 
     def unpack(self, th: np.ndarray, length_mm: float):
-        i = 0
         alpha, beta, sm = th[0], th[1], th[2]
         i = 3
         if self.fit_length:
@@ -319,13 +318,13 @@ def _residual(th, lay, base, length_mm, meas) -> np.ndarray:
 
 
 def _initial(stills: dict[str, np.ndarray], relaxed_len_mm: float, k: int,
-             base: RobotParams) -> tuple[float, ...]:
+             base: RobotParams) -> tuple[float, float, float, ShapeModel]:
     """A start that does not depend on the paper's robot: alpha = beta = 2, sigma_min from
-    the both-on still's feet, each side's amplitude solving its still's feet distance."""
+    the both-on still's feet, each side's amplitude solving its still's feet distance; and
+    the shape model of that start."""
     span_both = _feet_span(stills["both"])
     sm = min(0.97 * span_both, 0.95 * relaxed_len_mm)
-    p = _robot(base, 2.0, 2.0, sm / 10.0, relaxed_len_mm / 10.0)
-    model = ShapeModel._with_rule(p, tanh_sinh(RULE_STEP))
+    model = _Exact(_robot(base, 2.0, 2.0, sm / 10.0, relaxed_len_mm / 10.0)).shape
     amps = []
     for role, direction in (("left", (1.0, 0.0)), ("right", (0.0, 1.0))):
         want = (_feet_span(stills[role]) - sm) / 10.0  # Delta-lambda (cm) this still shows
@@ -343,7 +342,7 @@ def _initial(stills: dict[str, np.ndarray], relaxed_len_mm: float, k: int,
     scale = float(model.boundary_scale(amps[0], amps[1])[0])
     if scale < 1.02:
         amps = [a * 0.95 * scale for a in amps]
-    return sm, amps[0], amps[1]
+    return sm, amps[0], amps[1], model
 
 
 def _pose0(q: np.ndarray) -> np.ndarray:
@@ -380,15 +379,14 @@ def fit_stills(stills: dict[str, np.ndarray], length_mm: float | None = None,
         fit_length = False
         length0 = length_mm
     lay = _Layout(k, roles, fit_length)
-    sm0, al0, ar0 = _initial(stills, length0, k, base)
+    sm0, al0, ar0, m0 = _initial(stills, length0, k, base)
     if relaxed is not None:
         x = relaxed[:, 0] - relaxed[:, 0].min()
         u0 = np.clip(x / length0, 0, 1)
     else:
         u0 = np.linspace(0.0, 1.0, k)
-    m0 = _Exact(_robot(base, 2.0, 2.0, sm0 / 10.0, length0 / 10.0))
     phi0 = math.atan2(ar0, al0)
-    r0 = float(m0.shape.boundary_scale(math.cos(phi0), math.sin(phi0))[0])
+    r0 = float(m0.boundary_scale(math.cos(phi0), math.sin(phi0))[0])
     th = [2.0, 2.0, sm0] + ([length0] if fit_length else []) + [
         min(math.hypot(al0, ar0) / r0, 0.95), phi0, *u0]
     for r in roles:
@@ -403,13 +401,14 @@ def fit_stills(stills: dict[str, np.ndarray], length_mm: float | None = None,
                   np.array(hi) - 1e-9)
     # trust-region reflective, restarted from where it stopped while that still lowers the
     # cost: a trust region collapsed near a bound ends a run before the minimum
-    sol = least_squares(_residual, th0, jac=_jacobian, bounds=(lo, hi), x_scale="jac",
-                        method="trf", args=(lay, base, length0, meas), xtol=1e-9,
-                        ftol=1e-10, gtol=1e-10, max_nfev=max_nfev)
+    def solve(x0):
+        return least_squares(_residual, x0, jac=_jacobian, bounds=(lo, hi), x_scale="jac",
+                             method="trf", args=(lay, base, length0, meas), xtol=1e-9,
+                             ftol=1e-10, gtol=1e-10, max_nfev=max_nfev)
+
+    sol = solve(th0)
     for _ in range(restarts):
-        run = least_squares(_residual, sol.x, jac=_jacobian, bounds=(lo, hi), x_scale="jac",
-                            method="trf", args=(lay, base, length0, meas), xtol=1e-9,
-                            ftol=1e-10, gtol=1e-10, max_nfev=max_nfev)
+        run = solve(sol.x)
         improved = run.cost < sol.cost * (1 - 1e-4)
         if run.cost < sol.cost:
             sol = run
