@@ -5,6 +5,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from hypothesis import settings
+from hypothesis.configuration import set_hypothesis_home_dir
 
 sys.path.insert(0, str(Path(__file__).parent))  # for mp_reference
 
@@ -15,7 +16,11 @@ from inchworm_lab.model.shape import ShapeModel  # noqa: E402
 # draw there once found what no run here had). `pytest --hypothesis-profile explore` draws
 # afresh each run: search with it after changing a model or a parser, and turn what it finds
 # into a fixed test (tests/test_locomotion.py's sub-resolution fall came from such a draw).
-settings.register_profile("fixed", derandomize=True)
+# Hypothesis keeps its state (the exploring profile's failures, its constants cache) in the
+# user's cache, not in a `.hypothesis/` folder in the checkout.
+set_hypothesis_home_dir(Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+                        / "inchworm-lab" / "hypothesis")
+settings.register_profile("fixed", derandomize=True, database=None)
 settings.register_profile("explore", derandomize=False)
 settings.load_profile("fixed")
 
@@ -33,16 +38,43 @@ def _isolated_cache(tmp_path_factory):
         os.environ["INCHWORM_LAB_CACHE"] = old
 
 
+def _checkout_files(root: Path) -> dict[str, int] | None:
+    """Every file git would see in the checkout (tracked, or untracked and not ignored) with
+    its modification time; None outside a git checkout."""
+    import subprocess
+    try:
+        out = subprocess.run(["git", "-C", str(root), "ls-files", "-z", "--cached", "--others",
+                              "--exclude-standard"], capture_output=True, check=True).stdout
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    files = {}
+    for name in out.decode().split("\0"):
+        if name:
+            try:
+                files[name] = (root / name).stat().st_mtime_ns
+            except FileNotFoundError:
+                files[name] = -1  # deleted in the work tree
+    return files
+
+
 @pytest.fixture(scope="session", autouse=True)
-def _nothing_lands_in_the_working_folder():
-    """No command run by a test writes into the folder pytest runs in (the checkout): a bad
-    value such as "abc" is still a valid relative output path, and once such files got
-    committed."""
+def _nothing_lands_in_the_checkout():
+    """No test writes into the checkout: not a new file anywhere in it (a bad value such as
+    "abc" is still a valid relative output path, and once such files got committed), not a
+    change to a tracked one. Ignored build outputs (.venv, __pycache__, firmware/build) are
+    not looked at."""
+    root = Path(__file__).resolve().parents[1]
+    before = _checkout_files(root)
     cwd = Path.cwd()
-    before = {p.name for p in cwd.iterdir()}
+    cwd_before = {p.name for p in cwd.iterdir()}
     yield
-    # hidden folders are tool state (.pytest_cache, .hypothesis, the CI's .ci-home)
-    new = sorted(n for n in {p.name for p in cwd.iterdir()} - before if not n.startswith("."))
+    after = _checkout_files(root)
+    if before is not None and after is not None:
+        changed = sorted(n for n in after if before.get(n) != after[n])
+        assert not changed, f"tests wrote into the checkout {root}: {changed[:20]}"
+    # the folder pytest runs in, where that is not the checkout (hidden tool state aside)
+    new = sorted(n for n in {p.name for p in cwd.iterdir()} - cwd_before
+                 if not n.startswith("."))
     assert not new, f"tests wrote into {cwd}: {new}"
 
 

@@ -1,6 +1,6 @@
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from inchworm_lab.model.contact import find_contacts, friction
@@ -23,8 +23,7 @@ def test_flat_body_is_one_segment(model, paper):
 @settings(max_examples=40, deadline=None)
 @given(st.floats(0.0, 0.8), st.floats(0.0, 0.8))
 def test_contact_ends_are_on_the_threshold(model, paper, al, ar):
-    if float(model.boundary_scale(al + 1e-9, ar + 1e-9)[0]) <= 1.0:
-        return
+    assume(float(model.boundary_scale(al + 1e-9, ar + 1e-9)[0]) > 1.0)  # feasible
     al, ar, d = _shape(model, al, ar)
     con = find_contacts(model, al, ar, d, paper.f_gnd_cm)
     c = con.cross[0]

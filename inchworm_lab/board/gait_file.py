@@ -22,8 +22,6 @@ import dataclasses
 import tomllib
 from pathlib import Path
 
-import tomli_w
-
 from ..errors import InchwormError
 from .protocol import GaitCommand, SideGait
 
@@ -74,10 +72,3 @@ def read_gait(path: str | Path) -> GaitCommand:
                 f"on_ms, start_ms + on_ms + fall_ms <= period_ms ({period}) and duty_permille "
                 "<= 1000")
     return gait
-
-
-def write_gait(gait: GaitCommand, path: str | Path) -> Path:
-    p = Path(path)
-    p.write_text("# inchworm-lab gait: what the board runs, per side (ms, permille)\n"
-                 + tomli_w.dumps({"gait": dataclasses.asdict(gait)}), encoding="utf-8")
-    return p

@@ -5,7 +5,6 @@ are in _types.py."""
 from __future__ import annotations
 
 import argparse
-import sys
 from typing import Any
 
 from ..board.gait_file import read_gait
@@ -110,6 +109,3 @@ class Output:
     def emit(self, result: Any, text: str) -> None:
         print(to_json(result) if self.json else text)
 
-    def warn(self, text: str) -> None:
-        if not self.json:
-            print(text, file=sys.stderr)

@@ -44,13 +44,6 @@ def existing_file(text: str) -> Path:
     return p
 
 
-def existing_path(text: str) -> Path:
-    p = Path(text)
-    if not p.exists():
-        raise argparse.ArgumentTypeError(f"{text}: no such file or folder")
-    return p
-
-
 def output_file(text: str) -> Path:
     """A file to be written: not a folder, in a folder that exists."""
     p = Path(text)

@@ -80,10 +80,6 @@ class Gait:
     def duration_s(self) -> float:
         return float(self.t_s[-1] - self.t_s[0])
 
-    @property
-    def a_max(self) -> float:
-        return float(max(self.a_left.max(), self.a_right.max()))
-
     def legs(self) -> list[Leg]:
         t, al, ar = self.t_s, self.a_left, self.a_right
         out = []

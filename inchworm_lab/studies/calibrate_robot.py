@@ -19,7 +19,7 @@ trusted.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import cv2
@@ -87,16 +87,6 @@ class RobotCalibration:
     params: RobotParams = no_json()
     #: per still: fitted pose and A, detected px, for the overlay plot
     detail: dict = no_json(default_factory=dict)
-
-
-@dataclass
-class _Still:
-    role: str
-    image: str
-    px: np.ndarray              # (K, 2) detected, in the body's order (left foot first)
-    mm: np.ndarray              # (K, 2) in the ground frame (x along the ground, z up)
-    shape: tuple[int, int] = (0, 0)
-    extra: dict = field(default_factory=dict)
 
 
 # -- reading the stills --------------------------------------------------------------------
