@@ -96,7 +96,7 @@ def model(paper):
 
 @pytest.fixture(scope="session")
 def surrogate(paper, _isolated_cache):
-    from inchworm_lab.model.surrogate import load_surrogate
+    from inchworm_lab.store import load_surrogate
     return load_surrogate(paper, 1e-9)
 
 

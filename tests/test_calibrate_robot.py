@@ -16,6 +16,7 @@ from inchworm_lab.camera.scene import SceneCamera, SceneStyle, render
 from inchworm_lab.cli import main
 from inchworm_lab.model.params import RobotParams
 from inchworm_lab.model.shape_fit import marker_body_points_cm
+from inchworm_lab.store import read_robot
 from inchworm_lab.studies.calibrate_robot import (
     RobotCalibrationError,
     _Exact,
@@ -267,7 +268,7 @@ def test_the_command_writes_a_robot_the_other_commands_read(tmp_path, capsys):
                  "--out", str(out), "--plot", str(png), "--json", "--quiet"])
     d = json.loads(capsys.readouterr().out, parse_constant=lambda c: pytest.fail(c))
     assert code == 0 and d["calibration"]["passed"] and Path(d["output"]) == out
-    robot = RobotParams.from_toml(out)
+    robot = read_robot(out)
     assert robot.alpha == pytest.approx(2.0, rel=0.01) and len(robot.marker_fractions) == 7
     assert png.stat().st_size > 20_000
     assert main(["shape", "--a-left", "0.3", "--a-right", "0.2", "--robot-calibration",

@@ -217,7 +217,7 @@ def test_bench_track_blur_rows_put_the_blurred_fit_near_its_bound():
     from inchworm_lab.bench.track import blur_rows
     from inchworm_lab.model.params import RobotParams
     from inchworm_lab.model.shape_fit import ShapeFitter
-    from inchworm_lab.model.surrogate import load_surrogate
+    from inchworm_lab.store import load_surrogate
 
     rows = blur_rows(ShapeFitter(load_surrogate(RobotParams())), np.random.default_rng(0),
                      quick=True)

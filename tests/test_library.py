@@ -203,3 +203,26 @@ def test_frame_source_errors_are_clear(tmp_path, make, match):
         d.mkdir(exist_ok=True)
         cv2.imwrite(str(d / "a.png"), np.zeros((4, 4), np.uint8))
         open_source(str(d))
+
+
+def test_the_model_does_no_file_io_and_reads_no_environment():
+    """The import contract forbids os/pathlib in model/; this catches what imports cannot:
+    the open() builtin and numpy's file functions."""
+    import ast
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1] / "inchworm_lab" / "model"
+    banned_calls = {"open"}
+    banned_attrs = {"save", "savez", "savez_compressed", "load", "loadtxt", "savetxt",
+                    "fromfile", "tofile", "read_text", "write_text", "read_bytes",
+                    "write_bytes", "environ", "getenv"}
+    found = []
+    for f in sorted(root.rglob("*.py")):
+        for node in ast.walk(ast.parse(f.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and \
+                    node.func.id in banned_calls:
+                found.append(f"{f.name}:{node.lineno} {node.func.id}()")
+            if isinstance(node, ast.Attribute) and node.attr in banned_attrs and \
+                    isinstance(node.value, ast.Name) and node.value.id in ("np", "os", "numpy"):
+                found.append(f"{f.name}:{node.lineno} {node.value.id}.{node.attr}")
+    assert not found, found

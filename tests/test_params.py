@@ -1,13 +1,14 @@
 import pytest
 
-from inchworm_lab.model.params import ParameterError, RobotParams, load_params
+from inchworm_lab.model.params import ParameterError, RobotParams
+from inchworm_lab.store import load_robot, read_robot, write_robot
 
 ROOT = __import__("pathlib").Path(__file__).resolve().parents[1]
 
 
 def test_paper_calibration_file_is_the_default():
-    assert RobotParams.from_toml(ROOT / "calibration" / "paper-robot.toml") == RobotParams()
-    assert load_params(None) == RobotParams()
+    assert read_robot(ROOT / "calibration" / "paper-robot.toml") == RobotParams()
+    assert load_robot(None) == RobotParams()
 
 
 def test_paper_values():
@@ -21,8 +22,8 @@ def test_paper_values():
 def test_toml_round_trip(tmp_path):
     p = RobotParams(alpha=1.5, friction_rule="tangent-angle", c_min_cm=0.3)
     f = tmp_path / "r.toml"
-    p.to_toml(f, comment="test robot\nsecond line")
-    assert RobotParams.from_toml(f) == p
+    write_robot(p, f, comment="test robot\nsecond line")
+    assert read_robot(f) == p
 
 
 @pytest.mark.parametrize("field,value,match", [
@@ -41,12 +42,12 @@ def test_invalid_parameters_are_rejected_clearly(field, value, match):
 
 def test_bad_files(tmp_path):
     with pytest.raises(ParameterError, match="not found"):
-        RobotParams.from_toml(tmp_path / "missing.toml")
+        read_robot(tmp_path / "missing.toml")
     bad = tmp_path / "bad.toml"
     bad.write_text("[robot\nalpha = ")
     with pytest.raises(ParameterError, match="not valid TOML"):
-        RobotParams.from_toml(bad)
+        read_robot(bad)
     unk = tmp_path / "unk.toml"
     unk.write_text("[robot]\nalpah = 2.0\n")
     with pytest.raises(ParameterError, match="unknown parameter"):
-        RobotParams.from_toml(unk)
+        read_robot(unk)

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from inchworm_lab.model.shape import InfeasibleActuation
-from inchworm_lab.model.surrogate import load_surrogate
+from inchworm_lab.store import load_surrogate
 
 
 def test_meets_its_bound_on_dense_and_random_points(surrogate, model):
@@ -45,9 +45,42 @@ def test_cache_round_trip(paper, surrogate, _isolated_cache):
 
 
 def test_corrupt_cache_is_rebuilt(paper, _isolated_cache):
-    from inchworm_lab.model.surrogate import ShapeSurrogate, _cache_path
-    path = _cache_path(ShapeSurrogate, paper, 1e-6, 14)
+    from inchworm_lab.model.surrogate import ShapeSurrogate, cache_key
+    from inchworm_lab.store import NpzStore
+    path = NpzStore().path(cache_key(ShapeSurrogate, paper, 1e-6, 14))
+    assert path.parent == _isolated_cache
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_bytes(b"not an npz")
     sur = load_surrogate(paper, 1e-6)
     assert sur.max_error_cm <= 1e-6
+
+
+def test_the_model_keeps_surrogates_in_the_store_it_is_handed(paper):
+    """No store: built every time; a store: built once, then read back, the derived marker
+    surrogate kept beside it; the model itself touches no file."""
+    from inchworm_lab.model import surrogate as S
+    from inchworm_lab.model.shape_fit import ShapeFitter
+
+    class Counting(S.MemoryStore):
+        def __init__(self):
+            super().__init__()
+            self.saved, self.loaded = [], []
+
+        def save(self, key, arrays):
+            self.saved.append(key)
+            super().save(key, arrays)
+
+        def load(self, key):
+            got = super().load(key)
+            if got is not None:
+                self.loaded.append(key)
+            return got
+
+    store = Counting()
+    first = S.load_surrogate(paper, 1e-6, store=store)
+    again = S.load_surrogate(paper, 1e-6, store=store)
+    assert len(store.saved) == 1 and store.loaded == store.saved and again.store is store
+    pts = np.array([0.1, 0.5]), np.array([0.7, 0.2])
+    np.testing.assert_array_equal(first.evaluate(*pts), again.evaluate(*pts))
+    ShapeFitter(again, np.linspace(0, 1, 3)).prepare()
+    assert len(store.saved) == 2  # the markers' surrogate, in the same store

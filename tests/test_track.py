@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from inchworm_lab.cli import main
+from inchworm_lab.store import write_robot
 
 
 def _leds(truth):
@@ -177,7 +178,7 @@ def test_marker_sizes_come_from_the_robot_and_the_camera(capsys, tmp_path, paper
     synthesize(folder, Locomotion(robot), Trapezoid(fall_time_s=1.0).gait(), 1, 0.5, cam=cam,
                style=style)
     calib = tmp_path / "robot.toml"
-    robot.to_toml(calib)
+    write_robot(robot, calib)
     capsys.readouterr()
     truth = json.loads((folder / "truth.json").read_text())
     code = main(["track", str(folder), "--fps", "0.5", "--robot-calibration", str(calib),

@@ -18,7 +18,7 @@ from ..model.locomotion import Locomotion
 from ..model.params import RobotParams
 from ..model.quadrature import tanh_sinh
 from ..model.shape import ShapeModel
-from ..model.surrogate import load_surrogate
+from ..store import load_surrogate
 
 
 def _best(fn, repeat: int) -> float:

@@ -36,8 +36,8 @@ from ..experiment.run import RunConfig, run_experiment
 from ..model.locomotion import Locomotion
 from ..model.params import RobotParams
 from ..model.shape_fit import ShapeFitter
-from ..model.surrogate import load_surrogate
 from ..session.writer import SessionWriter
+from ..store import load_surrogate
 
 TARGETS = (("640x480", 60.0), ("1920x1080", 30.0))
 

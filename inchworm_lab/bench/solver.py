@@ -16,8 +16,8 @@ from ..board.protocol import GaitCommand
 from ..board.response import commanded_actuation
 from ..model.locomotion import Locomotion, choose_solver
 from ..model.params import RobotParams
-from ..model.surrogate import load_surrogate
 from ..progress import SILENT, Progress
+from ..store import load_surrogate
 
 MASSES_G = (1e-3, 1e-2, 0.1, 1.0, 10.0, 42.72)
 SPEEDS = (0.5, 1.0, 2.0)

@@ -23,7 +23,7 @@ from ..camera.markers import SUBPIXEL, MarkerSpec, areas_for_radius, detect, det
 from ..camera.scene import SceneCamera, SceneStyle, render
 from ..model.params import RobotParams
 from ..model.shape_fit import ShapeFitter
-from ..model.surrogate import load_surrogate
+from ..store import load_surrogate
 
 
 def _match(found: np.ndarray, truth: np.ndarray, radius: float = 3.0):

@@ -12,8 +12,9 @@ from ..board.protocol import GaitCommand
 from ..errors import UsageError
 from ..jsonable import to_json
 from ..model.gait import Trapezoid
-from ..model.params import RobotParams, load_params
+from ..model.params import RobotParams
 from ..progress import SILENT, Progress
+from ..store import load_robot
 from ._types import SECONDS, SECONDS_OR_ZERO, existing_file, float_in, int_in
 
 
@@ -37,7 +38,7 @@ def add_robot(p: argparse.ArgumentParser) -> None:
 
 
 def robot(args) -> RobotParams:
-    return load_params(args.robot_calibration)
+    return load_robot(args.robot_calibration)
 
 
 def add_gait(p: argparse.ArgumentParser, amplitude: bool = True) -> None:

@@ -6,7 +6,7 @@ from ..board.edges import read_edges
 from ..camera.scene import MARKER_BGR, SceneStyle
 from ..model.locomotion import Locomotion
 from ..model.shape_fit import ShapeFitter
-from ..model.surrogate import load_surrogate
+from ..store import load_surrogate
 from ..studies.synth import synthesize, synthesize_stills
 from ._common import add_gait, add_output, add_robot, robot, trapezoid
 from ._types import existing_file, float_in, int_in, output_folder

@@ -28,9 +28,9 @@ from ..jsonable import no_json
 from ..model.locomotion import Locomotion
 from ..model.params import RobotParams
 from ..model.shape_fit import ShapeFitter, marker_fractions
-from ..model.surrogate import load_surrogate
 from ..progress import SILENT, Progress
 from ..session.reader import Session, read_session
+from ..store import load_surrogate
 from .cycles import CycleBook
 from .predict import open_loop_per_cycle
 

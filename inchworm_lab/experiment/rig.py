@@ -32,11 +32,10 @@ from ..camera.calibration import CameraCalibration
 from ..camera.scene import SceneCamera, SceneStyle, render
 from ..camera.sources import Frame, FrameSource, SourceError, open_source
 from ..errors import UsageError
-from ..model import kernels
 from ..model.params import RobotParams
 from ..model.shape_fit import ShapeFitter
-from ..model.surrogate import load_surrogate
 from ..progress import SILENT, Progress
+from ..store import COMPILING_NOTE, kernels_compiled, load_surrogate
 from .twin import DEFAULT_HIDDEN, Twin, hidden_params
 
 
@@ -136,8 +135,8 @@ class SimulatedRig:
         self.port = self.board.port        # the sim:// serial: its clock and SMA state
         for sma in self.port.sma:
             sma.a_sat = robot.a_max_cm
-        if not kernels.is_compiled():
-            progress.note(kernels.COMPILING_NOTE)
+        if not kernels_compiled():
+            progress.note(COMPILING_NOTE)
         sur = load_surrogate(robot, progress=progress)
         self.hidden = hidden_params(robot, self.scene.f_gnd_mm, self.scene.c_min_mm,
                                     self.scene.mu_low_scale, self.scene.mu_high_scale)

@@ -34,12 +34,11 @@ from ..camera.sync import SyncError, match_edges
 from ..camera.track import TrackConfig, Tracker, led_edges
 from ..errors import InchwormError
 from ..jsonable import jsonable
-from ..model import kernels
 from ..model.locomotion import Locomotion
 from ..model.params import RobotParams
 from ..model.shape_fit import ShapeFitter, marker_fractions
-from ..model.surrogate import load_surrogate
 from ..progress import SILENT, Progress
+from ..store import COMPILING_NOTE, kernels_compiled, load_surrogate
 from .cycles import CycleBook
 from .predict import open_loop_per_cycle
 from .rig import Rig
@@ -99,7 +98,7 @@ def _metadata(rig: Rig, robot: RobotParams, cfg: RunConfig, start_ns: int) -> di
         "platform": platform.platform(), "start_ns": str(start_ns),
         "start_time": datetime.fromtimestamp(start_ns / 1e9, UTC).isoformat(),
         "rig": "simulated" if rig.simulated else "real",
-        "robot_calibration_toml": tomli_w.dumps({"robot": robot.as_dict()}),
+        "robot_calibration_toml": robot.to_toml_text(),
         "camera_calibration_json": json.dumps(jsonable(rig.calibration.as_dict())),
         "gait_json": json.dumps(asdict(cfg.gait)), "cycles": str(cfg.cycles),
         "markers": str(cfg.n_markers), "marker_spec_json": json.dumps(jsonable(asdict(cfg.spec))),
@@ -122,8 +121,8 @@ def run_experiment(rig: Rig, robot: RobotParams, cfg: RunConfig, sinks: Sequence
         raise RunError(f"cycles must be 1..10000, got {cfg.cycles}")
     wall0 = time.monotonic()
     board = rig.board
-    if not kernels.is_compiled():
-        progress.note(kernels.COMPILING_NOTE)
+    if not kernels_compiled():
+        progress.note(COMPILING_NOTE)
     sur = load_surrogate(robot, progress=progress)
     loc = Locomotion(robot, sur)
     fitter = ShapeFitter(sur, marker_fractions(robot, cfg.n_markers))

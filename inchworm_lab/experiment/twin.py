@@ -14,7 +14,8 @@ import numpy as np
 from ..model.gait import Leg
 from ..model.locomotion import Locomotion
 from ..model.params import RobotParams
-from ..model.surrogate import ShapeSurrogate, load_surrogate
+from ..model.surrogate import ShapeSurrogate
+from ..store import load_surrogate
 
 #: how the hidden robot differs from the calibration (each a factor or an absolute value)
 DEFAULT_HIDDEN = {"f_gnd_mm": 0.4, "c_min_mm": 2.5, "mu_low_scale": 0.8, "mu_high_scale": 1.1}

@@ -1184,19 +1184,3 @@ def marker_fit(S, meas, seen, p, max_iter, model, jtj):
             lam *= 10.0
     jtj[:] = jac.T @ jac
     return converged, cost
-
-
-def is_compiled() -> bool:
-    """Whether numba's on-disk cache holds this module's kernels (else the first call compiles
-    them, about 20 s): for telling a user why the first run after installing is slow."""
-    import os
-    from pathlib import Path
-
-    here = Path(__file__)
-    cache = Path(os.environ["NUMBA_CACHE_DIR"]) if os.environ.get("NUMBA_CACHE_DIR") else (
-        here.parent / "__pycache__")
-    return any(cache.rglob(f"{here.stem}.*.nbi"))
-
-
-COMPILING_NOTE = ("compiling the model's kernels (the first run after installing; about "
-                  "20 s, cached afterwards)")

@@ -12,7 +12,6 @@ import json
 import math
 import tomllib
 from dataclasses import dataclass, fields
-from pathlib import Path
 from typing import Any
 
 import tomli_w
@@ -179,17 +178,6 @@ class RobotParams:
 
     # -- TOML ---------------------------------------------------------------------------
     @classmethod
-    def from_toml(cls, path: str | Path) -> RobotParams:
-        path = Path(path)
-        try:
-            text = path.read_text(encoding="utf-8")
-        except FileNotFoundError:
-            raise ParameterError(f"calibration file not found: {path}") from None
-        except (OSError, UnicodeDecodeError) as exc:
-            raise ParameterError(f"{path}: cannot read the calibration: {exc}") from None
-        return cls.from_toml_text(text, str(path))
-
-    @classmethod
     def from_toml_text(cls, text: str, path: str = "<text>") -> RobotParams:
         """From a calibration's TOML text (as a session file keeps it); `path` names it in
         error messages."""
@@ -217,14 +205,8 @@ class RobotParams:
                                  "states every parameter the paper measures)")
         return params
 
-    def to_toml(self, path: str | Path, comment: str = "") -> None:
+    def to_toml_text(self, comment: str = "") -> str:
+        """The calibration as TOML text (a [robot] table), `comment` lines at its head; files
+        are read and written by `inchworm_lab.store`."""
         head = "".join(f"# {c}\n" for c in comment.splitlines())
-        Path(path).write_text(head + tomli_w.dumps({"robot": self.as_dict()}),
-                              encoding="utf-8")
-
-
-def load_params(path: str | Path | None = None) -> RobotParams:
-    """Load a calibration TOML, or the paper's robot (the defaults) when no path is given."""
-    if path is None:
-        return RobotParams()
-    return RobotParams.from_toml(path)
+        return head + tomli_w.dumps({"robot": self.as_dict()})

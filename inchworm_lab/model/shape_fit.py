@@ -34,7 +34,7 @@ from ..progress import SILENT, Progress
 from . import kernels
 from .params import RobotParams
 from .shape import InfeasibleActuation, ShapeModel
-from .surrogate import ShapeSurrogate, load_or_build
+from .surrogate import MEMORY, ShapeSurrogate, load_or_build
 
 GRID = 401
 MARKER_TOL_CM = 2e-5
@@ -133,7 +133,8 @@ class MarkerSurrogate(ShapeSurrogate):
 def load_marker_surrogate(base: ShapeSurrogate, fractions, progress: Progress = SILENT
                           ) -> MarkerSurrogate:
     fr = np.asarray(fractions, float)
-    return load_or_build(MarkerSurrogate, base.params, MARKER_TOL_CM, MARKER_DEGREE,
+    store = base.store if base.store is not None else MEMORY
+    return load_or_build(MarkerSurrogate, base.params, MARKER_TOL_CM, MARKER_DEGREE, store,
                          progress=progress, tag=f"{GRID}|{fr.tolist()!r}", base=base,
                          fractions=fr, shape=base.shape)
 

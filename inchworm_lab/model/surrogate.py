@@ -20,9 +20,9 @@ from __future__ import annotations
 
 import hashlib
 import logging
-import os
+from collections.abc import Mapping
 from dataclasses import dataclass
-from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 from numpy.polynomial import chebyshev as C
@@ -242,6 +242,9 @@ class ShapeSurrogate:
     Subclasses approximate other smooth functions of A on the same domain by overriding
     `outputs` and `_exact` (shape_fit.MarkerSurrogate: the markers' body-frame positions)."""
 
+    #: where this surrogate is kept (set by load_or_build); derived surrogates go there too
+    store: ArrayStore | None = None
+
     @property
     def outputs(self) -> tuple[str, ...]:
         return OUTPUTS
@@ -454,23 +457,43 @@ class ShapeSurrogate:
         return max(rep.max_error_cm.values())
 
 
-# -- disk cache -------------------------------------------------------------------------------
-def cache_dir() -> Path:
-    """$INCHWORM_LAB_CACHE, else $XDG_CACHE_HOME/inchworm-lab, else ~/.cache/inchworm-lab."""
-    env = os.environ.get("INCHWORM_LAB_CACHE")
-    if env:
-        return Path(env)
-    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(base) / "inchworm-lab"
+# -- where built surrogates are kept -----------------------------------------------------------
+class ArrayStore(Protocol):
+    """Where built surrogates are kept between uses, as named arrays under a key. The model
+    does no file I/O: the disk cache (`inchworm_lab.store.NpzStore`) is handed in by the
+    layers above; without one, a process keeps what it built in memory."""
+
+    def load(self, key: str) -> Mapping[str, np.ndarray] | None:
+        """The arrays saved under `key`, or None (absent, or unreadable: then rebuilt)."""
+
+    def save(self, key: str, arrays: dict[str, np.ndarray]) -> None: ...
 
 
-def _cache_path(cls, params: RobotParams, tol_cm: float, degree: int, tag: str = "") -> Path:
+class MemoryStore:
+    """Surrogates built in this process, kept for its lifetime (no file I/O)."""
+
+    def __init__(self) -> None:
+        self._arrays: dict[str, dict[str, np.ndarray]] = {}
+
+    def load(self, key: str) -> Mapping[str, np.ndarray] | None:
+        return self._arrays.get(key)
+
+    def save(self, key: str, arrays: dict[str, np.ndarray]) -> None:
+        self._arrays[key] = {k: np.array(v, copy=True) for k, v in arrays.items()}
+
+
+#: the default store: what this process built, in memory
+MEMORY = MemoryStore()
+
+
+def cache_key(cls, params: RobotParams, tol_cm: float, degree: int, tag: str = "") -> str:
+    """A stable key of everything a surrogate depends on (format, class, shape, tolerance)."""
     key = f"{FORMAT_VERSION}|{cls.__name__}|{params.cache_key()}|{tol_cm!r}|{degree}|{tag}"
-    digest = hashlib.sha256(key.encode()).hexdigest()[:16]
-    return cache_dir() / f"surrogate-{digest}.npz"
+    return hashlib.sha256(key.encode()).hexdigest()[:16]
 
 
-def _save(sur: ShapeSurrogate, path: Path) -> None:
+def to_arrays(sur: ShapeSurrogate) -> dict[str, np.ndarray]:
+    """A surrogate as named arrays (what a store keeps)."""
     rep = sur.report or sur.validate()
     arrays: dict[str, np.ndarray] = {
         "meta": np.array([sur.tol_cm, sur.degree, sur.c_square, sur.u0]),
@@ -485,74 +508,77 @@ def _save(sur: ShapeSurrogate, path: Path) -> None:
         arrays[f"{name}_box"] = chart.box
         arrays[f"{name}_coef"] = chart.coef
         arrays[f"{name}_err"] = np.array([p.err for p in chart.patches])
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(f".tmp{os.getpid()}.npz")
-    np.savez(tmp, allow_pickle=False, **arrays)
-    os.replace(tmp, path)  # atomic: a crash never leaves a half-written cache file
+    return arrays
 
 
-def _load(cls, params: RobotParams, path: Path, shape: ShapeModel, **attrs) -> ShapeSurrogate:
-    with np.load(path) as z:
-        sur = object.__new__(cls)
-        tol, degree, c_square, u0 = z["meta"]
-        sur.params, sur.tol_cm, sur.degree = params, float(tol), int(degree)
-        sur.shape, sur.max_patches = shape, 0
-        sur.c_square, sur.u0 = float(c_square), float(u0)
-        for k, v in attrs.items():
-            setattr(sur, k, v)
-        names = tuple(str(v) for v in z["outputs"])
-        if names != tuple(sur.outputs):
-            raise ValueError(f"cached outputs {names} are not {tuple(sur.outputs)}")
-        rad = object.__new__(_Radius)
-        rad.edges, rad.coef = z["radius_edges"], z["radius_coef"]
-        rad.degree = rad.coef.shape[1] - 1
-        sur.radius = rad
-        for name in ("square", "band"):
-            patches = [_Patch(float(b[0]), float(b[1]), float(b[2]), float(b[3]), coef=c,
-                              err=float(e)) for b, c, e in
-                       zip(z[f"{name}_box"], z[f"{name}_coef"], z[f"{name}_err"], strict=True)]
-            setattr(sur, name, Chart(tuple(z[f"{name}_bounds"]), sur.degree, patches))
-        r = z["report"]
-        n = len(names)
-        sur.report = SurrogateReport(sur.tol_cm,
-                                     {k: float(v) for k, v in zip(names, r[:n], strict=True)},
-                                     {k: float(v) for k, v in
-                                      zip(names, r[n:2 * n], strict=True)},
-                                     len(sur.square.patches) + len(sur.band.patches),
-                                     int(r[-1]))
+def from_arrays(cls, params: RobotParams, z: Mapping[str, np.ndarray], shape: ShapeModel,
+                **attrs) -> ShapeSurrogate:
+    """The surrogate `to_arrays` gave (KeyError or ValueError if the arrays are not one)."""
+    sur = object.__new__(cls)
+    tol, degree, c_square, u0 = z["meta"]
+    sur.params, sur.tol_cm, sur.degree = params, float(tol), int(degree)
+    sur.shape, sur.max_patches = shape, 0
+    sur.c_square, sur.u0 = float(c_square), float(u0)
+    for k, v in attrs.items():
+        setattr(sur, k, v)
+    names = tuple(str(v) for v in z["outputs"])
+    if names != tuple(sur.outputs):
+        raise ValueError(f"cached outputs {names} are not {tuple(sur.outputs)}")
+    rad = object.__new__(_Radius)
+    rad.edges, rad.coef = z["radius_edges"], z["radius_coef"]
+    rad.degree = rad.coef.shape[1] - 1
+    sur.radius = rad
+    for name in ("square", "band"):
+        patches = [_Patch(float(b[0]), float(b[1]), float(b[2]), float(b[3]), coef=c,
+                          err=float(e)) for b, c, e in
+                   zip(z[f"{name}_box"], z[f"{name}_coef"], z[f"{name}_err"], strict=True)]
+        setattr(sur, name, Chart(tuple(z[f"{name}_bounds"]), sur.degree, patches))
+    r = z["report"]
+    n = len(names)
+    sur.report = SurrogateReport(sur.tol_cm,
+                                 {k: float(v) for k, v in zip(names, r[:n], strict=True)},
+                                 {k: float(v) for k, v in
+                                  zip(names, r[n:2 * n], strict=True)},
+                                 len(sur.square.patches) + len(sur.band.patches),
+                                 int(r[-1]))
     return sur
 
 
 def load_surrogate(params: RobotParams, tol_cm: float = 1e-9, degree: int = 14,
-                   use_cache: bool = True, progress: Progress = SILENT) -> ShapeSurrogate:
-    """The surrogate for `params` at `tol_cm`, from the disk cache when present; a new one is
-    built, validated (its measured bound must be <= tol_cm) and cached."""
+                   store: ArrayStore | None = MEMORY, progress: Progress = SILENT
+                   ) -> ShapeSurrogate:
+    """The surrogate for `params` at `tol_cm`, from `store` when it holds one; a new one is
+    built, validated (its measured bound must be <= tol_cm) and saved there (store None:
+    always built)."""
     shape = ShapeModel.of(params)
-    return load_or_build(ShapeSurrogate, params, tol_cm, degree, use_cache, progress,
-                         shape=shape)
+    return load_or_build(ShapeSurrogate, params, tol_cm, degree, store, progress, shape=shape)
 
 
-def load_or_build(cls, params: RobotParams, tol_cm: float, degree: int, use_cache: bool = True,
-                  progress: Progress = SILENT, tag: str = "", **attrs):
+def load_or_build(cls, params: RobotParams, tol_cm: float, degree: int,
+                  store: ArrayStore | None = MEMORY, progress: Progress = SILENT, tag: str = "",
+                  **attrs):
     """A surrogate of class `cls` (constructor cls(params, tol_cm, degree, progress=...,
-    **attrs)) from the disk cache under `tag`, or built, validated and cached."""
-    path = _cache_path(cls, params, tol_cm, degree, tag)
-    if use_cache and path.exists():
-        try:
-            rest = {k: v for k, v in attrs.items() if k != "shape"}
-            return _load(cls, params, path, attrs.get("shape") or ShapeModel.of(params),
-                         **rest)
-        except (OSError, KeyError, ValueError) as exc:
-            log.warning("ignoring unreadable surrogate cache %s: %s", path, exc)
+    **attrs)) from `store` under `tag`, or built, validated and saved there. The surrogate
+    remembers its store, so the ones derived from it (the markers') are kept beside it."""
+    key = cache_key(cls, params, tol_cm, degree, tag)
+    if store is not None:
+        arrays = store.load(key)
+        if arrays is not None:
+            try:
+                rest = {k: v for k, v in attrs.items() if k != "shape"}
+                sur = from_arrays(cls, params, arrays, attrs.get("shape") or
+                                  ShapeModel.of(params), **rest)
+                sur.store = store
+                return sur
+            except (KeyError, ValueError, IndexError) as exc:
+                log.warning("ignoring a malformed cached surrogate %s: %s", key, exc)
     sur = cls(params, tol_cm, degree, progress=progress, **attrs)
     rep = sur.validate()
     worst = max(rep.max_error_cm.values())
     if worst > tol_cm:
         raise RuntimeError(f"surrogate validation failed: max error {worst:.3g} cm exceeds the "
                            f"requested {tol_cm:.3g} cm; please report this parameter set")
-    if use_cache:
-        try:
-            _save(sur, path)
-        except OSError as exc:
-            log.warning("could not write surrogate cache %s: %s", path, exc)
+    if store is not None:
+        store.save(key, to_arrays(sur))
+        sur.store = store
     return sur

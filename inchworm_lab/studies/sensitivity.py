@@ -11,8 +11,8 @@ from dataclasses import dataclass
 from ..model.gait import Gait
 from ..model.locomotion import Locomotion
 from ..model.params import RobotParams
-from ..model.surrogate import load_surrogate
 from ..progress import SILENT, Progress
+from ..store import load_surrogate
 
 F_GND_MM = (0.25, 0.5, 1.0, 2.0)
 C_MIN_MM = (1.0, 2.0, 4.0)

@@ -20,13 +20,12 @@ from ..board.protocol import GaitCommand
 from ..board.response import commanded_actuation
 from ..errors import UsageError
 from ..jsonable import no_json
-from ..model import kernels
 from ..model.gait import Gait, GaitError, Trapezoid
 from ..model.locomotion import Locomotion, LocomotionResult, choose_solver
 from ..model.params import RobotParams
 from ..model.shape import InfeasibleActuation
-from ..model.surrogate import load_surrogate
 from ..progress import SILENT, Progress
+from ..store import COMPILING_NOTE, kernels_compiled, load_surrogate
 
 CM_TO_MM = 10.0
 SOLVERS = ("auto", "quasi-static", "dynamic")
@@ -136,8 +135,8 @@ def simulate(params: RobotParams, command: GaitCommand | None = None,
     if command is not None and not command.valid():
         raise UsageError(f"the board would refuse this gait: {command}")
     rtol = default_rtol(tol_mm, params, cycles) if rtol is None else rtol
-    if not kernels.is_compiled():
-        progress.note(kernels.COMPILING_NOTE)
+    if not kernels_compiled():
+        progress.note(COMPILING_NOTE)
     sur = load_surrogate(params, surrogate_tol_cm(tol_mm), progress=progress)
     loc = Locomotion(params, sur)
     knot_err_cm = 0.0

@@ -27,11 +27,10 @@ from ..camera.track import (
 )
 from ..errors import InchwormError
 from ..jsonable import no_json
-from ..model import kernels
 from ..model.params import RobotParams
 from ..model.shape_fit import ShapeFitter, marker_fractions
-from ..model.surrogate import load_surrogate
 from ..progress import SILENT, Progress
+from ..store import COMPILING_NOTE, kernels_compiled, load_surrogate
 
 
 class TrackError(InchwormError):
@@ -106,8 +105,8 @@ def track_video(source: FrameSource, params: RobotParams, camera: CameraCalibrat
     require_plane(camera, source.name)
     leds = _leds(source, leds_px, progress)
     leds_px = tuple(leds["discs_px"])
-    if not kernels.is_compiled():
-        progress.note(kernels.COMPILING_NOTE)
+    if not kernels_compiled():
+        progress.note(COMPILING_NOTE)
     fitter = ShapeFitter(load_surrogate(params, progress=progress),
                          marker_fractions(params, n_markers))
     fitter.prepare(progress)
