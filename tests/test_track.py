@@ -48,6 +48,26 @@ def test_track_recovers_shape_and_displacement(scene, capsys):
     assert out["dropped_frames"] == 0 and out["duplicated_frames"] == []
 
 
+def test_a_tracked_video_is_a_session_file(scene, capsys, tmp_path):
+    """track --session: the same frame events a live run records, which replay opens and
+    re-fits to the same A(t) (one frame pipeline for both)."""
+    from inchworm_lab.experiment.replay import replay
+    from inchworm_lab.session.reader import read_session
+
+    folder, truth = scene
+    out = tmp_path / "tracked.mcap"
+    code, _, rows = _track(capsys, folder, truth, "--session", str(out))
+    assert code == 0
+    s = read_session(out)
+    assert s.complete and s.exit_status == "ok" and s.metadata["session"]["rig"] == "video"
+    assert len(s.frames) == len(truth["t_s"])
+    assert all(f.data[:2] == b"\xff\xd8" for f in s.frames)  # the frames, as JPEG
+    np.testing.assert_allclose([f.a_left for f in s.frames], rows["a_left"], atol=1e-6)
+    again = replay(out, refit=True)
+    np.testing.assert_allclose([f.a_left for f in again.frame_events], rows["a_left"],
+                               atol=1e-6)
+
+
 def test_video_time_mapped_to_board_time(scene, capsys, tmp_path):
     folder, truth = scene
     # the board saw its left LED rise at t = 0 and 12 s of its own clock, 5 s after the video

@@ -28,8 +28,10 @@ import numpy as np
 from .. import events as ev
 from ..board.protocol import GaitCommand
 from ..camera.markers import MarkerSpec
+from ..camera.pipeline import FramePipeline
 from ..camera.scene import SceneStyle, render
-from ..camera.track import TrackConfig, Tracker
+from ..camera.sources import Frame
+from ..camera.track import TrackConfig
 from ..experiment.predict import displacement_between
 from ..experiment.rig import RealRig, SceneOptions
 from ..experiment.run import RunConfig, run_experiment
@@ -69,9 +71,9 @@ def stage_rows(quick: bool = False) -> list[dict]:
         opts = SceneOptions(fps=fps, size=size)
         frames, t_render, cam = _frames(fitter, opts, n)
         cal = cam.calibration()
-        tracker = Tracker(fitter, cal, TrackConfig(MarkerSpec(brightness=160,
-                                                              max_area_px=8000)))
-        jpegs, t_enc, t_dec, t_det, t_fit, t_model, err = [], [], [], [], [], [], []
+        pipe = FramePipeline(fitter, cal, TrackConfig(MarkerSpec(brightness=160,
+                                                                 max_area_px=8000)))
+        t_enc, t_dec, t_det, t_fit, t_model, err = [], [], [], [], [], []
         events = []
         for i, (img, a) in enumerate(frames):
             t0 = time.perf_counter()
@@ -79,25 +81,17 @@ def stage_rows(quick: bool = False) -> list[dict]:
             t1 = time.perf_counter()
             dec = np.asarray(cv2.imdecode(buf, cv2.IMREAD_GRAYSCALE))
             t2 = time.perf_counter()
-            row = tracker.step(dec, i / fps)
-            t3 = time.perf_counter()
-            fit = row.fit
-            curve = cal.plane_mm_to_pixels(fitter.curve_mm(fit)) if fit.ok else np.empty((0, 2))
-            t4 = time.perf_counter()
-            jpegs.append(buf.tobytes())
+            step = pipe.process(Frame(i, int(i * 1e9 / fps), dec, buf.tobytes()))
+            fit = step.row.fit
             if i >= 3:  # warm: the first frames search the whole image
                 t_enc.append(t1 - t0)
                 t_dec.append(t2 - t1)
-                t_det.append(tracker.timings[0])
-                t_fit.append(tracker.timings[1])
-                t_model.append(t4 - t3)
+                t_det.append(pipe.timings.detect)
+                t_fit.append(pipe.timings.fit)
+                t_model.append(pipe.timings.model)
             if fit.ok:
                 err.append((fit.a_left - a[0], fit.a_right - a[1]))
-            sa = fit.sigma_a if fit.ok else (np.nan, np.nan)
-            events.append(ev.Frame(int(i * 1e9 / fps), i, img.shape[1], img.shape[0], "jpeg",
-                                   buf.tobytes(), row.markers_px, curve, fit.ok, fit.a_left,
-                                   fit.a_right, sa[0], sa[1], *fit.pose, fit.residual_rms_mm,
-                                   fit.n_markers, 0, time.time_ns()))
+            events.append(step.event)
         # per-cycle model work (the measured-A prediction over one paper cycle: 12 s of
         # frames), spread over the cycle's frames
         k = int(12 * fps)

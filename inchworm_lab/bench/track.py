@@ -218,13 +218,13 @@ def decode_vs_track(quick: bool = False) -> dict:
     import tempfile
     from pathlib import Path
 
+    from ..camera.pipeline import FramePipeline
     from ..camera.sources import VideoFileSource
-    from ..camera.track import TrackConfig, Tracker
+    from ..camera.track import TrackConfig
 
     def frames(p):
         with VideoFileSource(p) as src:
-            for f in src.frames():
-                yield f.t_s, f.image
+            yield from src.frames()
 
     params = RobotParams()
     fitter = ShapeFitter(load_surrogate(params))
@@ -244,9 +244,10 @@ def decode_vs_track(quick: bool = False) -> dict:
             writer.write(img)
         writer.release()
         config = TrackConfig(MarkerSpec(brightness=160, max_area_px=4000))
-        warm = Tracker(fitter, cam.calibration(), config)  # loads the compiled kernels once
-        for i, (t, img) in enumerate(frames(path)):
-            warm.step(img, t)  # the first frame searches and fits cold, the next warm
+        # the offline track's pipeline (no encoding: the video is the record)
+        warm = FramePipeline(fitter, cam.calibration(), config, encode=False)
+        for i, f in enumerate(frames(path)):  # loads the compiled kernels once
+            warm.process(f)  # the first frame searches and fits cold, the next warm
             if i == 3:
                 break
         # decode and track passes alternate; the best of five of each (the machine is shared)
@@ -255,9 +256,9 @@ def decode_vs_track(quick: bool = False) -> dict:
             t0 = time.perf_counter()
             count = sum(1 for _ in frames(path))
             decode = max(decode, count / (time.perf_counter() - t0))
-            tracker = Tracker(fitter, cam.calibration(), config)
+            pipe = FramePipeline(fitter, cam.calibration(), config, encode=False)
             t0 = time.perf_counter()
-            ok = sum(tracker.step(img, t).fit.ok for t, img in frames(path))
+            ok = sum(pipe.process(f).event.fit_ok for f in frames(path))
             track = max(track, count / (time.perf_counter() - t0))
     return {"frames": count, "decode_fps": decode, "track_fps": track, "fits_ok": int(ok),
             "ratio": track / decode}

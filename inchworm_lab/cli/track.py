@@ -10,6 +10,7 @@ from ..camera.calibration import CameraCalibration
 from ..camera.markers import MarkerSpec, areas_for_radius
 from ..camera.sources import open_source
 from ..errors import UsageError
+from ..session.writer import SessionWriter
 from ..studies.track_video import require_plane, track_video, write_track_csv
 from ._common import add_output, add_robot, robot
 from ._types import existing_file, float_in, int_in, output_file
@@ -57,6 +58,9 @@ def register(sub) -> None:
                         "has no LEDs; default: found in the first 600 frames (fixed round "
                         "discs that switch on and off as a whole)")
     p.add_argument("--csv", type=output_file, default=None, help="per-frame fits as CSV")
+    p.add_argument("--session", type=output_file, default=None, metavar="MCAP",
+                   help="also write the tracked video as a session file (the frames, markers "
+                        "and fits a live run records), for `replay` and Foxglove")
     p.add_argument("--board-edges", type=existing_file, default=None, metavar="JSON",
                    help="the board's LED edges (`board run-gait --edges`, or a JSON list of "
                         "the left LED's rising edges in board µs) to map video time to "
@@ -80,10 +84,11 @@ def run(args, out) -> int:
     spec = MarkerSpec.parse(args.color, count=args.markers,
                             min_area_px=args.min_area or lo, max_area_px=args.max_area or hi,
                             subpixel=args.subpixel, blur_px=args.blur)
+    sinks = [SessionWriter(args.session)] if args.session else []
     with open_source(args.video, fps=args.fps, grey=spec.brightness is not None) as src:
         r = track_video(src, params, cal, spec, args.markers,
                         None if args.leds is None else tuple(args.leds), edges,
-                        out.progress)
+                        out.progress, sinks)
     if args.csv:
         write_track_csv(r, args.csv)
     text = (f"{r.frames} frames at {r.fps_processed:.1f} fps, {r.markers_missing} "

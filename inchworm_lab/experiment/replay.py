@@ -14,7 +14,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from .. import events as ev
@@ -22,7 +21,8 @@ from ..board.driver import BoardError, ClockSync
 from ..board.protocol import GaitCommand
 from ..camera.calibration import CameraCalibration
 from ..camera.markers import MarkerSpec
-from ..camera.track import TrackConfig, Tracker
+from ..camera.pipeline import FramePipeline, PipelineError
+from ..camera.track import TrackConfig
 from ..errors import InchwormError
 from ..jsonable import no_json
 from ..model.locomotion import Locomotion
@@ -93,37 +93,16 @@ def _refit_frames(session: Session, robot: RobotParams, spec: MarkerSpec | None,
         spec = MarkerSpec(**json.loads(meta["marker_spec_json"])) if "marker_spec_json" in \
             meta else MarkerSpec(brightness=160, max_area_px=4000)
     leds = tuple(tuple(v) for v in json.loads(meta.get("leds_px_json", "[]")))
-    tracker = Tracker(fitter, cal, TrackConfig(spec, n_markers=n, leds_px=leds))
-    grey = spec.brightness is not None
-    out, guess = [], None
+    pipe = FramePipeline(fitter, cal, TrackConfig(spec, n_markers=n, leds_px=leds))
+    out = []
     task = progress.task("re-tracking" if retrack else "re-fitting", len(session.frames),
                          "frames")
     try:
         for f in session.frames:
-            if retrack:
-                img = cv2.imdecode(np.frombuffer(f.data, np.uint8),
-                                   cv2.IMREAD_GRAYSCALE if grey else cv2.IMREAD_COLOR)
-                if img is None:
-                    raise ReplayError(f"{session.path}: frame {f.index} does not decode")
-                row = tracker.step(img, f.t_ns / 1e9)
-                fit, px = row.fit, row.markers_px
-            else:
-                px = f.markers_px
-                seen = np.isfinite(px[:, 0]) if px.size else np.zeros(0, bool)
-                mm = np.full((n, 2), np.nan)
-                if px.shape[0] == n and seen.any():
-                    mm[seen] = cal.pixels_to_plane_mm(px[seen])
-                fit = fitter.fit(mm, guess=guess)
-                if fit.ok:
-                    guess = fit
-            sa = fit.sigma_a if fit.ok else (float("nan"), float("nan"))
-            curve = cal.plane_mm_to_pixels(fitter.curve_mm(fit)) if fit.ok else \
-                np.empty((0, 2))
-            out.append(replace(f, markers_px=px, curve_px=curve, fit_ok=fit.ok,
-                               a_left=fit.a_left, a_right=fit.a_right, sigma_a_left=sa[0],
-                               sigma_a_right=sa[1], foot_x_mm=fit.pose[0],
-                               foot_y_mm=fit.pose[1], theta_rad=fit.pose[2],
-                               residual_rms_mm=fit.residual_rms_mm, markers_seen=fit.n_markers))
+            try:
+                out.append(pipe.retrack(f).event if retrack else pipe.refit(f))
+            except PipelineError as exc:
+                raise ReplayError(f"{session.path}: {exc}") from None
             task.advance()
     finally:
         task.close()
@@ -134,6 +113,8 @@ def _cycles(session: Session, robot: RobotParams, frames: list[ev.Frame]
             ) -> list[ev.CycleSummary]:
     """The per-cycle comparison recomputed from the (new) fits and the recorded board."""
     meta = session.metadata.get("session", {})
+    if "gait_json" not in meta:  # a tracked video (`track --session`): no board, no cycles
+        return []
     gait = GaitCommand.from_dict(json.loads(meta["gait_json"]))
     cycles = int(meta.get("cycles", 1))
     clock = ClockSync(keep=10**6)

@@ -21,7 +21,6 @@ from dataclasses import asdict, dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
 
-import cv2
 import numpy as np
 import tomli_w
 
@@ -30,8 +29,9 @@ from .. import events as ev
 from ..board.driver import BoardError
 from ..board.protocol import GaitCommand
 from ..camera.markers import MarkerSpec
+from ..camera.pipeline import FramePipeline
 from ..camera.sync import SyncError, match_edges
-from ..camera.track import TrackConfig, Tracker, led_edges
+from ..camera.track import TrackConfig, led_edges
 from ..errors import InchwormError
 from ..jsonable import jsonable
 from ..model.locomotion import Locomotion
@@ -127,8 +127,8 @@ def run_experiment(rig: Rig, robot: RobotParams, cfg: RunConfig, sinks: Sequence
     loc = Locomotion(robot, sur)
     fitter = ShapeFitter(sur, marker_fractions(robot, cfg.n_markers))
     fitter.prepare(progress)
-    tracker = Tracker(fitter, rig.calibration, TrackConfig(cfg.spec, n_markers=cfg.n_markers,
-                                                           leds_px=tuple(rig.leds_px)))
+    pipe = FramePipeline(fitter, rig.calibration, TrackConfig(
+        cfg.spec, n_markers=cfg.n_markers, leds_px=tuple(rig.leds_px)))
     open_loop = open_loop_per_cycle(loc, cfg.gait, cfg.cycles, cfg.duty_cap_permille)
     twin = getattr(rig, "twin", None)
     cycles = CycleBook(loc, cfg.gait, cfg.cycles, open_loop, _clock(board),
@@ -164,19 +164,10 @@ def run_experiment(rig: Rig, robot: RobotParams, cfg: RunConfig, sinks: Sequence
             failure = getattr(board, "failure", None)
             if failure is not None:
                 raise failure
-            row = tracker.step(frame.image, frame.t_ns / 1e9)
-            fit = row.fit
-            jpeg = frame.jpeg if frame.jpeg is not None else _encode(frame.image)
-            curve = rig.calibration.plane_mm_to_pixels(fitter.curve_mm(fit)) if fit.ok else \
-                np.empty((0, 2))
             dropped = getattr(rig.camera, "dropped", 0) - counts["dropped"]
             counts["dropped"] += dropped
-            sa = fit.sigma_a if fit.ok else (float("nan"), float("nan"))
-            h, w = frame.image.shape[:2]
-            e = ev.Frame(frame.t_ns, frame.index, w, h, "jpeg", jpeg, row.markers_px, curve,
-                         fit.ok, fit.a_left, fit.a_right, sa[0], sa[1], fit.pose[0],
-                         fit.pose[1], fit.pose[2], fit.residual_rms_mm, fit.n_markers, dropped,
-                         time.time_ns())
+            step = pipe.process(frame, dropped)
+            row, fit, e = step.row, step.row.fit, step.event
             emit(e)
             cycles.frame(e)
             if len(row.led_level) > lead:
@@ -198,7 +189,8 @@ def run_experiment(rig: Rig, robot: RobotParams, cfg: RunConfig, sinks: Sequence
                 t_ns, al, ar, foot = rig.truth[-1]  # type: ignore[attr-defined]
                 emit(ev.TwinState(t_ns, al, ar, foot))
                 if fit.ok:
-                    twin_err.append((fit.a_left - al, fit.a_right - ar, sa[0], sa[1]))
+                    twin_err.append((fit.a_left - al, fit.a_right - ar, e.sigma_a_left,
+                                     e.sigma_a_right))
             for s in cycles.ready(frame_ns):
                 emit(s)
             since = frame.t_ns - started_ns
@@ -267,13 +259,6 @@ def _clock(board):
         except BoardError:
             return None
     return to_host_ns
-
-
-def _encode(image: np.ndarray) -> bytes:
-    ok, buf = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, 90])
-    if not ok:
-        raise RunError("JPEG encoding of a frame failed")
-    return buf.tobytes()
 
 
 def _coils_off(board) -> tuple[bool, str]:

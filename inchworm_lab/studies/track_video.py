@@ -5,28 +5,32 @@ from __future__ import annotations
 
 import csv
 import itertools
+import json
 import time
 from collections import Counter
-from dataclasses import dataclass
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 
+from .. import __version__
+from .. import events as ev
 from ..camera.calibration import CalibrationError, CameraCalibration
 from ..camera.markers import MarkerSpec
+from ..camera.pipeline import FramePipeline
 from ..camera.sources import FrameSource, SourceError
 from ..camera.sync import LED_SEARCH_FRAMES, find_led_discs, frame_timing, match_edges
 from ..camera.track import (
     Cycle,
     FrameResult,
     TrackConfig,
-    Tracker,
     cycle_starts_from_a,
     cycle_table,
     led_edges,
 )
 from ..errors import InchwormError
-from ..jsonable import no_json
+from ..jsonable import jsonable, no_json
 from ..model.params import RobotParams
 from ..model.shape_fit import ShapeFitter, marker_fractions
 from ..progress import SILENT, Progress
@@ -93,13 +97,14 @@ def require_plane(cal: CameraCalibration, where: str) -> CameraCalibration:
 def track_video(source: FrameSource, params: RobotParams, camera: CameraCalibration,
                 spec: MarkerSpec, n_markers: int = 7, leds_px: tuple | None = None,
                 board_rising_edges_us: list[int] | None = None,
-                progress: Progress = SILENT) -> TrackResult:
+                progress: Progress = SILENT, sinks: Sequence[ev.Sink] = ()) -> TrackResult:
     """Track every frame of `source`; `leds_px` are the sync LED discs (x, y, r) px, left
     then right: () for none, None to find them (camera.sync.find_led_discs over the first
     LED_SEARCH_FRAMES frames of a file or folder, whose `frames()` restarts; not on a live
     source, which has no frame count);
     `board_rising_edges_us` the board's left-LED rising edges, to map video time to board
-    time."""
+    time; `sinks` receive the run's events as a live run emits them (a SessionWriter makes the
+    tracked video a session file that `replay` opens), and are closed at the end."""
     if n_markers < 3:
         raise SourceError(f"the fit needs at least 3 markers, got {n_markers}")
     require_plane(camera, source.name)
@@ -110,23 +115,37 @@ def track_video(source: FrameSource, params: RobotParams, camera: CameraCalibrat
     fitter = ShapeFitter(load_surrogate(params, progress=progress),
                          marker_fractions(params, n_markers))
     fitter.prepare(progress)
-    tracker = Tracker(fitter, camera, TrackConfig(spec, n_markers=n_markers,
-                                                   leds_px=tuple(leds_px)))
+    pipe = FramePipeline(fitter, camera, TrackConfig(spec, n_markers=n_markers,
+                                                     leds_px=tuple(leds_px)),
+                         encode=bool(sinks))
     rows: list[FrameResult] = []
     duplicated: list[int] = []
     prev = None
     t0 = time.perf_counter()
     task = progress.task("tracking", source.frame_count, "frames")
+    status, message = "ok", ""
     try:
+        _emit(sinks, ev.SessionStart(time.time_ns(), _metadata(source, params, camera, spec,
+                                                               n_markers, leds_px)))
         for frame in source.frames():
             img = frame.image
             if prev is not None and np.array_equal(img, prev):
                 duplicated.append(len(rows))
             prev = img
-            rows.append(tracker.step(img, frame.t_s))
+            step = pipe.process(frame)
+            _emit(sinks, step.event)
+            rows.append(step.row)
             task.advance()
+    except BaseException as exc:
+        status, message = "error", " ".join(str(exc).split())
+        raise
     finally:
         task.close()
+        try:
+            _emit(sinks, ev.SessionStop(time.time_ns(), status, message))
+        finally:
+            for s in sinks:
+                s.close()
     elapsed = time.perf_counter() - t0
     if not rows:
         raise SourceError(f"{source.name}: no frames")
@@ -161,6 +180,22 @@ def track_video(source: FrameSource, params: RobotParams, camera: CameraCalibrat
         {"first": float(foot[0]), "last": float(foot[-1])}, timing.dropped,
         sorted(set(duplicated) | set(timing.duplicated)), sync,
         [spec.min_area_px, spec.max_area_px], cycles, dict(unusable.most_common()), leds, rows)
+
+
+def _emit(sinks: Sequence[ev.Sink], e: ev.Event) -> None:
+    for s in sinks:
+        s.handle(e)
+
+
+def _metadata(source: FrameSource, params: RobotParams, camera: CameraCalibration,
+              spec: MarkerSpec, n_markers: int, leds_px: tuple) -> dict[str, str]:
+    """What a session file records of an offline tracking (as a live run's, less the board)."""
+    return {"software": f"inchworm-lab {__version__}", "rig": "video",
+            "source": source.name, "origin": "inchworm-lab track",
+            "robot_calibration_toml": params.to_toml_text(),
+            "camera_calibration_json": json.dumps(jsonable(camera.as_dict())),
+            "markers": str(n_markers), "marker_spec_json": json.dumps(jsonable(asdict(spec))),
+            "leds_px_json": json.dumps(jsonable(list(leds_px)))}
 
 
 def _leds(source: FrameSource, leds_px: tuple | None, progress: Progress) -> dict:
