@@ -38,6 +38,9 @@ def _isolated_cache(tmp_path_factory):
         os.environ["INCHWORM_LAB_CACHE"] = old
 
 
+SOURCE_SUFFIXES = {".py", ".md", ".cpp", ".h", ".ino"}
+
+
 def _checkout_files(root: Path) -> dict[str, int] | None:
     """Every file git would see in the checkout (tracked, or untracked and not ignored) with
     its modification time; None outside a git checkout."""
@@ -61,8 +64,8 @@ def _checkout_files(root: Path) -> dict[str, int] | None:
 def _nothing_lands_in_the_checkout():
     """No test writes into the checkout: not a new file anywhere in it (a bad value such as
     "abc" is still a valid relative output path, and once such files got committed), not a
-    change to a tracked one. Ignored build outputs (.venv, __pycache__, firmware/build) are
-    not looked at."""
+    change to a tracked one (source files aside, which a developer may be editing). Ignored
+    build outputs (.venv, __pycache__, firmware/build) are not looked at."""
     root = Path(__file__).resolve().parents[1]
     before = _checkout_files(root)
     cwd = Path.cwd()
@@ -70,7 +73,9 @@ def _nothing_lands_in_the_checkout():
     yield
     after = _checkout_files(root)
     if before is not None and after is not None:
-        changed = sorted(n for n in after if before.get(n) != after[n])
+        # source a developer edits while the suite runs is not a test's output
+        changed = sorted(n for n in after if before.get(n) != after[n]
+                         and Path(n).suffix not in SOURCE_SUFFIXES)
         assert not changed, f"tests wrote into the checkout {root}: {changed[:20]}"
     # the folder pytest runs in, where that is not the checkout (hidden tool state aside)
     new = sorted(n for n in {p.name for p in cwd.iterdir()} - cwd_before

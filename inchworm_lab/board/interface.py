@@ -46,6 +46,10 @@ class BoardDevice(Protocol):
 
     def start(self, cycles: int) -> None: ...
 
+    def set_next_gait(self, gait: GaitCommand) -> int:
+        """`gait` for the next cycle boundary while a gait runs (checked by the board against
+        its ceilings and heat budget first); returns the cycle (1-based) it takes effect in."""
+
     def stop(self) -> None:
         """Outputs off (confirmed by the board's ACK)."""
 

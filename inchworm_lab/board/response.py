@@ -10,6 +10,7 @@ knots every `knot_ms` and at every corner of the command, and states the largest
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -25,7 +26,8 @@ KNOT_MS = 20  # the SMA's time constants are 0.35-1.2 s: A(t) is smooth on this 
 
 @dataclass(frozen=True)
 class CommandedActuation:
-    """A(t) under a command over `cycles` cycles from cold; times in s."""
+    """A(t) under a command over `cycles` cycles from cold (or from a given state); times in
+    s from the first cycle's start."""
 
     gait: Gait
     #: largest |A - its piecewise-linear knots| over every board millisecond
@@ -65,14 +67,20 @@ def command_corners_ms(gait: GaitCommand) -> list[int]:
     return sorted(out)
 
 
-def commanded_actuation(gait: GaitCommand, cycles: int, params: RobotParams,
-                        duty_cap_permille: int = 1000,
-                        knot_ms: int = KNOT_MS) -> CommandedActuation:
-    """The actuation both coils reach under `gait` for `cycles` cycles, from cold."""
-    table = duty_table(gait, duty_cap_permille) / 1000.0
-    a = respond(params, np.tile(table, (cycles, 1)), 1e-3)
+def commanded_actuation(gait: GaitCommand | Sequence[GaitCommand], cycles: int,
+                        params: RobotParams, duty_cap_permille: int = 1000,
+                        knot_ms: int = KNOT_MS, a0: tuple[float, float] = (0.0, 0.0)
+                        ) -> CommandedActuation:
+    """The actuation both coils reach under `gait` for `cycles` cycles, or under a gait per
+    cycle (a sequence of `cycles` gaits, as a controller sends them), from `a0` (cold)."""
+    gaits = [gait] * cycles if isinstance(gait, GaitCommand) else list(gait)
+    if len(gaits) != cycles:
+        raise ValueError(f"{len(gaits)} gaits for {cycles} cycles")
+    table = np.concatenate([duty_table(g, duty_cap_permille) for g in gaits]) / 1000.0
+    a = respond(params, table, 1e-3, a0)
     t = np.arange(a.shape[0]) * 1e-3
-    corners = np.array([k * gait.period_ms + c for k in range(cycles)
-                        for c in command_corners_ms(gait)], float) * 1e-3
+    starts = np.concatenate([[0], np.cumsum([g.period_ms for g in gaits])])
+    corners = np.array([s + c for s, g in zip(starts, gaits, strict=False)
+                        for c in command_corners_ms(g)], float) * 1e-3
     g, err = knots_of(t, a, corners, knot_ms * 1e-3, name="commanded")
-    return CommandedActuation(g, err, cycles, gait.period_ms / 1000.0, duty_cap_permille)
+    return CommandedActuation(g, err, cycles, gaits[0].period_ms / 1000.0, duty_cap_permille)

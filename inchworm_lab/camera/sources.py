@@ -10,14 +10,20 @@ experiment and the offline tracker cannot tell the implementations apart:
   the host's monotonic clock; where the camera delivers MJPEG the encoded bytes come with
   each frame, so a recorder can keep them without re-encoding.
 
-`open_source(text)` picks one by what the text names. The simulated camera (a rendered scene)
-implements the same interface in the experiment layer.
+`open_source(text)` picks one by what the text names. Two more wrap a source or a renderer:
+
+* `ThreadedSource`: a live source read by a capture thread, the oldest frame dropped (and
+  counted) when the consumer falls behind;
+* `RenderedSource`: frames drawn on demand at virtual frame times (the simulated camera of
+  the simulated rig, `scene://`), delivered as an MJPEG webcam delivers them.
 """
 
 from __future__ import annotations
 
+import queue
+import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Protocol, runtime_checkable
@@ -226,3 +232,100 @@ def open_source(text: str | int, fps: float | None = None, grey: bool = True,
     if s.startswith("/dev/"):
         return CaptureSource(s, grey, fps=fps)
     return VideoFileSource(path, grey, realtime)
+
+
+class ThreadedSource:
+    """Reads a live source in a capture thread; when the consumer falls behind the oldest
+    queued frame is dropped (and counted), so the newest is always processed. Frames are
+    restamped from host monotonic ns to session time (+ offset_ns)."""
+
+    def __init__(self, source: FrameSource, offset_ns: int, depth: int = 4):
+        self.source, self.offset_ns = source, offset_ns
+        self.name, self.fps, self.frame_count = source.name, source.fps, source.frame_count
+        self.dropped = 0
+        self._queue: queue.Queue = queue.Queue(maxsize=depth)
+        self._stop = threading.Event()
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._capture, name="capture", daemon=True)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def _capture(self) -> None:
+        try:
+            for f in self.source.frames():
+                if self._stop.is_set():
+                    return
+                f = Frame(f.index, f.t_ns + self.offset_ns, f.image, f.jpeg)
+                while True:
+                    try:
+                        self._queue.put_nowait(f)
+                        break
+                    except queue.Full:
+                        try:
+                            self._queue.get_nowait()
+                            self.dropped += 1
+                        except queue.Empty:
+                            pass
+        except BaseException as exc:  # noqa: BLE001 - handed to the consumer
+            self._error = exc
+        finally:
+            self._queue.put(None)
+
+    def frames(self) -> Iterator[Frame]:
+        if not self._thread.is_alive():
+            self._thread.start()
+        while True:
+            f = self._queue.get()
+            if f is None:
+                if self._error is not None:
+                    raise SourceError(f"{self.name}: camera lost: {self._error}")
+                return
+            yield f
+
+    def close(self) -> None:
+        self._stop.set()
+        self.source.close()
+
+
+class RenderedSource:
+    """Frames drawn on demand: frame i at virtual time i / fps (µs) by `render(t_us)`, which
+    returns the image (uint8) and the frame's session time (ns); JPEG-encoded at `quality`
+    and decoded again, the image and the bytes delivered as an MJPEG webcam delivers them.
+    `lose_at_s` > 0: no frame from then on (a camera unplugged)."""
+
+    def __init__(self, name: str, fps: float, render: Callable[[int], tuple[np.ndarray, int]],
+                 quality: int = 90, lose_at_s: float = 0.0):
+        self.name, self.fps, self.frame_count = name, fps, None
+        self._render, self.quality, self.lose_at_s = render, quality, lose_at_s
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def frames(self) -> Iterator[Frame]:
+        params = [cv2.IMWRITE_JPEG_QUALITY, self.quality]
+        i = 0
+        while True:
+            t_us = int(round(i * 1e6 / self.fps))
+            if self.lose_at_s > 0 and t_us >= self.lose_at_s * 1e6:
+                raise SourceError(f"{self.name}: no frame after {self.lose_at_s:g} s "
+                                  "(simulated camera loss)")
+            img, t_ns = self._render(t_us)
+            ok, jpeg = cv2.imencode(".jpg", img, params)
+            if not ok:
+                raise SourceError(f"{self.name}: JPEG encoding failed")
+            decoded = cv2.imdecode(jpeg, cv2.IMREAD_GRAYSCALE if img.ndim == 2
+                                   else cv2.IMREAD_COLOR)
+            if decoded is None:
+                raise SourceError(f"{self.name}: JPEG decoding failed")
+            yield Frame(i, t_ns, decoded, jpeg.tobytes())
+            i += 1
+
+    def close(self) -> None:
+        pass

@@ -9,9 +9,8 @@ from pathlib import Path
 
 from ..camera.calibration import CameraCalibration
 from ..camera.markers import MarkerSpec
-from ..errors import UsageError
 from ..events import Sink
-from ..experiment.rig import RealRig, Rig, SceneOptions, SimulatedRig
+from ..experiment.rig import open_rig
 from ..experiment.run import RunConfig, run_experiment
 from ..paths import default_output
 from ..session.writer import SessionWriter
@@ -66,29 +65,14 @@ def register(sub) -> None:
 
 def run(args, out) -> int:
     params = robot(args)
-    simulated_board = args.port is None or args.port.startswith("sim://")
-    camera = args.camera or "scene://"
     gait = command_gait(args)
     spec = MarkerSpec.parse(args.color, count=args.markers, max_area_px=args.max_area)
     path = args.out or default_output(
         f"sessions/run-{datetime.now().strftime('%Y%m%d-%H%M%S')}.mcap")
-    rig: Rig
-    if camera.startswith("scene://"):
-        if args.camera_calibration is not None or args.leds:
-            raise UsageError("the simulated camera brings its own calibration and LED "
-                             "positions: --camera-calibration and --leds are for a real camera")
-        if not simulated_board:
-            raise UsageError("the simulated camera films the simulated board only: give "
-                             "--camera for a real board")
-        rig = SimulatedRig(params, SceneOptions.parse(camera), args.port or "sim://",
-                           out.progress)
-    else:
-        if args.camera_calibration is None:
-            raise UsageError("a real camera needs --camera-calibration (calibrate-camera "
-                             "with --plane-view writes one)")
-        cal = CameraCalibration.from_toml(args.camera_calibration)
-        rig = RealRig(args.port or "sim://", camera, cal, grey=spec.brightness is not None,
-                      leds_px=tuple(args.leds or ()))
+    cal = (CameraCalibration.from_toml(args.camera_calibration)
+           if args.camera_calibration is not None else None)
+    rig = open_rig(params, args.port, args.camera, cal, tuple(args.leds or ()),
+                   grey=spec.brightness is not None, progress=out.progress)
     sinks: list[Sink] = [SessionWriter(path)]
     if args.view or args.serve or args.rrd:
         from ..view.rerun_view import RerunView

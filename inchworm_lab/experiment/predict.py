@@ -40,6 +40,41 @@ def displacement_between(loc: Locomotion, t_s: np.ndarray, a_left: np.ndarray,
 def open_loop_per_cycle(loc: Locomotion, gait: GaitCommand, cycles: int,
                         duty_cap: int = 800) -> list[float]:
     """The displacement per cycle (mm) the model expects from the commanded gait."""
-    g = commanded_actuation(gait, cycles, loc.params, duty_cap).gait
-    bounds = np.arange(cycles + 1) * gait.period_ms / 1000.0
-    return [float(v) for v in displacement_between(loc, g.t_s, g.a_left, g.a_right, bounds)]
+    return OpenLoopPrediction(loc, gait, cycles, duty_cap).per_cycle()
+
+
+class OpenLoopPrediction:
+    """The model's displacement per cycle from what the board is commanded, for a gait that
+    may change from one cycle to the next (a controller's): each cycle is predicted from the
+    coils' state at its start, carried from the cycle before (from cold at the first), so
+    a change from cycle k on recomputes cycles k.. only, and only when they are asked for.
+    Computed in pieces, it is the whole run's response computed at once (sma.respond is
+    exact for a duty held over each board millisecond)."""
+
+    def __init__(self, loc: Locomotion, gait: GaitCommand, cycles: int, duty_cap: int = 800):
+        self.loc, self.duty_cap = loc, duty_cap
+        self.gaits = [gait] * cycles
+        self._start: list[tuple[float, float]] = [(0.0, 0.0)]   # coils at cycle k's start
+        self._mm: list[float] = []
+
+    def set_gait(self, from_cycle: int, gait: GaitCommand) -> None:
+        """`gait` from cycle `from_cycle` (1-based) on."""
+        k = from_cycle - 1
+        self.gaits[k:] = [gait] * (len(self.gaits) - k)
+        del self._mm[k:]
+        del self._start[k + 1:]
+
+    def cycle_mm(self, k: int) -> float:
+        """Cycle k's predicted displacement (mm), 1-based."""
+        while len(self._mm) < k:
+            i = len(self._mm)
+            g = self.gaits[i]
+            ca = commanded_actuation(g, 1, self.loc.params, self.duty_cap, a0=self._start[i])
+            a = ca.gait
+            self._mm.append(float(displacement_between(
+                self.loc, a.t_s, a.a_left, a.a_right, np.array([0.0, g.period_ms / 1000.0]))[0]))
+            self._start.append((float(a.a_left[-1]), float(a.a_right[-1])))
+        return self._mm[k - 1]
+
+    def per_cycle(self) -> list[float]:
+        return [self.cycle_mm(k) for k in range(1, len(self.gaits) + 1)]

@@ -32,7 +32,7 @@ from ..progress import SILENT, Progress
 from ..session.reader import Session, read_session
 from ..store import load_surrogate
 from .cycles import CycleBook
-from .predict import open_loop_per_cycle
+from .predict import OpenLoopPrediction
 
 CSV_COLUMNS = ("t_s", "frame", "ok", "a_left", "a_right", "sigma_a_left", "sigma_a_right",
                "foot_x_mm", "residual_rms_mm", "markers_seen")
@@ -129,8 +129,14 @@ def _cycles(session: Session, robot: RobotParams, frames: list[ev.Frame]
 
     loc = Locomotion(robot, load_surrogate(robot))
     recorded = {c.cycle: c for c in session.cycles}
-    book = CycleBook(loc, gait, cycles, open_loop_per_cycle(loc, gait, cycles), to_host_ns,
+    book = CycleBook(loc, OpenLoopPrediction(loc, gait, cycles), to_host_ns,
                      lambda s, e: float("nan"))
+    # the gaits a controller sent during the run, from the cycle each took effect in
+    for c in session.of(ev.Command):
+        if c.name == "SET_NEXT_GAIT":
+            args = dict(c.args)
+            book.set_gait(int(args.pop("from_cycle")), GaitCommand.from_dict(
+                {k: v for k, v in args.items() if k != "controller"}))
     for e in session.of(ev.LedEdge):
         book.edge(e.board_us, e.led, e.level)
     for f in frames:

@@ -15,22 +15,20 @@ board times stay in board µs beside it.
 
 from __future__ import annotations
 
-import queue
-import threading
+import json
 import time
 import urllib.parse
-from collections.abc import Iterator
-from dataclasses import dataclass, fields
+from dataclasses import asdict, dataclass, fields
 from typing import Protocol
 
-import cv2
 import numpy as np
 
+from .. import events as ev
 from ..board.driver import Board
 from ..board.interface import BoardDevice
 from ..camera.calibration import CameraCalibration
 from ..camera.scene import SceneCamera, SceneStyle, render
-from ..camera.sources import Frame, FrameSource, SourceError, open_source
+from ..camera.sources import FrameSource, RenderedSource, ThreadedSource, open_source
 from ..errors import UsageError
 from ..model.params import RobotParams
 from ..model.shape_fit import ShapeFitter
@@ -40,6 +38,9 @@ from .twin import DEFAULT_HIDDEN, Twin, hidden_params
 
 
 class Rig(Protocol):
+    """A board and a camera on one clock, and what the rig knows that the camera does not
+    (a simulated rig's twin; nothing on a real one). The experiment sees only this."""
+
     @property
     def board(self) -> BoardDevice: ...
 
@@ -59,7 +60,41 @@ class Rig(Protocol):
     def now_ns(self) -> int:
         """Session time now (ns since the epoch)."""
 
+    def metadata(self) -> dict[str, str]:
+        """What the session file records about the rig (its kind, a simulated rig's scene
+        and hidden twin)."""
+
+    def truth_events(self) -> list[ev.Event]:
+        """The rig's own events for the frame just delivered: the twin's state on a
+        simulated rig, none on a real one."""
+
+    def twin_displacement_mm(self, start_us: int, end_us: int) -> float:
+        """The twin's foot displacement between two board times (NaN without a twin)."""
+
+    def twin_description(self) -> dict | None:
+        """A simulated rig's hidden parameters (None on a real rig)."""
+
     def close(self) -> None: ...
+
+
+def open_rig(robot: RobotParams, port: str | None = None, camera: str | None = None,
+             calibration: CameraCalibration | None = None, leds_px: tuple = (),
+             grey: bool = True, progress: Progress = SILENT) -> Rig:
+    """The simulated rig when the camera is the simulated one (`scene://...`, the default),
+    else a real rig: the board at `port` (default sim://) and the camera `camera`."""
+    camera = camera or "scene://"
+    if camera.startswith("scene://"):
+        if calibration is not None or leds_px:
+            raise UsageError("the simulated camera brings its own calibration and LED "
+                             "positions: --camera-calibration and --leds are for a real camera")
+        if port is not None and not port.startswith("sim://"):
+            raise UsageError("the simulated camera films the simulated board only: give "
+                             "--camera for a real board")
+        return SimulatedRig(robot, SceneOptions.parse(camera), port or "sim://", progress)
+    if calibration is None:
+        raise UsageError("a real camera needs --camera-calibration (calibrate-camera "
+                         "with --plane-view writes one)")
+    return RealRig(port or "sim://", camera, calibration, grey=grey, leds_px=leds_px)
 
 
 @dataclass(frozen=True)
@@ -150,9 +185,28 @@ class SimulatedRig:
         self.leds_px = tuple((*self.cam.project(np.array([xz]))[0].tolist(),
                               self.style.led_radius_mm * scale + 1.0)
                              for xz in self.style.led_xz_mm)
-        self.camera = _SceneSource(self)
-        self.truth: list[tuple[int, float, float, float]] = []  # (t_ns, A_L, A_R, foot mm)
+        self._rng = np.random.default_rng(self.scene.seed)
+        self.camera = RenderedSource("scene://", self.scene.fps, self._frame_at,
+                                     self.scene.quality, self.scene.lose_at_s)
+        self._truth: tuple[int, float, float, float] | None = None  # (t_ns, A_L, A_R, foot)
         self._noise: np.ndarray | None = None
+
+    def _frame_at(self, t_us: int) -> tuple[np.ndarray, int]:
+        a_l, a_r, foot = self.step_to(t_us)
+        return self.render(a_l, a_r, foot, t_us / 1e6, self._rng), self.now_ns()
+
+    def metadata(self) -> dict[str, str]:
+        return {"rig": "simulated", "scene_json": json.dumps(asdict(self.scene)),
+                "twin_calibration_toml": self.hidden.to_toml_text()}
+
+    def truth_events(self) -> list[ev.Event]:
+        return [] if self._truth is None else [ev.TwinState(*self._truth)]
+
+    def twin_displacement_mm(self, start_us: int, end_us: int) -> float:
+        return self.twin.delta(start_us, end_us)
+
+    def twin_description(self) -> dict | None:
+        return {"hidden_calibration": self.hidden.as_dict(), "scene": asdict(self.scene)}
 
     def now_ns(self) -> int:
         return self.epoch_ns + self._now_us * 1000
@@ -165,7 +219,7 @@ class SimulatedRig:
         new = self.port.actuation_since(self.twin.t_us)
         foot = self.twin.advance(new)
         a_l, a_r = self.twin.a
-        self.truth.append((self.now_ns(), a_l, a_r, foot))
+        self._truth = (self.now_ns(), a_l, a_r, foot)
         return a_l, a_r, foot
 
     def render(self, a_l: float, a_r: float, foot_mm: float, t_s: float,
@@ -192,48 +246,6 @@ class SimulatedRig:
         self.board.close()
 
 
-class _SceneSource:
-    """The simulated camera: a FrameSource that renders at virtual frame times and delivers
-    JPEG as an MJPEG webcam does."""
-
-    def __init__(self, rig: SimulatedRig):
-        self.rig = rig
-        self.name = "scene://"
-        self.fps: float | None = rig.scene.fps
-        self.frame_count: int | None = None
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
-
-    def frames(self) -> Iterator[Frame]:
-        rng = np.random.default_rng(self.rig.scene.seed)
-        quality = [cv2.IMWRITE_JPEG_QUALITY, self.rig.scene.quality]
-        i = 0
-        while True:
-            t_us = int(round(i * 1e6 / self.rig.scene.fps))
-            lose = self.rig.scene.lose_at_s
-            if lose > 0 and t_us >= lose * 1e6:
-                raise SourceError(f"scene://: no frame after {lose:g} s (simulated camera "
-                                  "loss)")
-            a_l, a_r, foot = self.rig.step_to(t_us)
-            img = self.rig.render(a_l, a_r, foot, t_us / 1e6, rng)
-            ok, jpeg = cv2.imencode(".jpg", img, quality)
-            if not ok:
-                raise SourceError("scene://: JPEG encoding failed")
-            # what an MJPEG webcam delivers: the JPEG, and the frame decoded from it
-            decoded = cv2.imdecode(jpeg, cv2.IMREAD_GRAYSCALE)
-            if decoded is None:
-                raise SourceError("scene://: JPEG decoding failed")
-            yield Frame(i, self.rig.now_ns(), decoded, jpeg.tobytes())
-            i += 1
-
-    def close(self) -> None:
-        pass
-
-
 class RealRig:
     """A board on a serial port and a camera, on the host clock."""
 
@@ -255,65 +267,20 @@ class RealRig:
     def now_ns(self) -> int:
         return time.monotonic_ns() + self.epoch_offset_ns
 
+    def metadata(self) -> dict[str, str]:
+        return {"rig": "real"}
+
+    def truth_events(self) -> list[ev.Event]:
+        return []
+
+    def twin_displacement_mm(self, start_us: int, end_us: int) -> float:
+        return float("nan")
+
+    def twin_description(self) -> dict | None:
+        return None
+
     def close(self) -> None:
         try:
             self.camera.close()
         finally:
             self.board.close()
-
-
-class ThreadedSource:
-    """Reads a live source in a capture thread; when the consumer falls behind the oldest
-    queued frame is dropped (and counted), so the newest is always processed. Frames are
-    restamped from host monotonic ns to session time."""
-
-    def __init__(self, source: FrameSource, offset_ns: int, depth: int = 4):
-        self.source, self.offset_ns = source, offset_ns
-        self.name, self.fps, self.frame_count = source.name, source.fps, source.frame_count
-        self.dropped = 0
-        self._queue: queue.Queue = queue.Queue(maxsize=depth)
-        self._stop = threading.Event()
-        self._error: BaseException | None = None
-        self._thread = threading.Thread(target=self._capture, name="capture", daemon=True)
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
-
-    def _capture(self) -> None:
-        try:
-            for f in self.source.frames():
-                if self._stop.is_set():
-                    return
-                f = Frame(f.index, f.t_ns + self.offset_ns, f.image, f.jpeg)
-                while True:
-                    try:
-                        self._queue.put_nowait(f)
-                        break
-                    except queue.Full:
-                        try:
-                            self._queue.get_nowait()
-                            self.dropped += 1
-                        except queue.Empty:
-                            pass
-        except BaseException as exc:  # noqa: BLE001 - handed to the consumer
-            self._error = exc
-        finally:
-            self._queue.put(None)
-
-    def frames(self) -> Iterator[Frame]:
-        if not self._thread.is_alive():
-            self._thread.start()
-        while True:
-            f = self._queue.get()
-            if f is None:
-                if self._error is not None:
-                    raise SourceError(f"{self.name}: camera lost: {self._error}")
-                return
-            yield f
-
-    def close(self) -> None:
-        self._stop.set()
-        self.source.close()

@@ -3,6 +3,12 @@ every event to the sinks (session file, view, ...), and a per-cycle table at the
 
     result = run_experiment(rig, robot, RunConfig(gait, cycles=3), sinks=[writer, view])
 
+The plan is the RunConfig (the gait, the cycles, the markers, and a `control.Controller`
+that may change the gait cycle by cycle); the engine owns the loop: each frame goes through
+the camera pipeline (camera/pipeline.py) to the sinks, the board's telemetry and LED edges
+follow it, the rig adds what it knows (a simulated rig's twin), and each complete cycle is
+summed up and handed to the controller.
+
 Whatever ends the run (the last cycle, Ctrl-C, an unplugged board, a dead camera, a bug), a
 `finally` switches the coils off and waits for the board to confirm, writes the partial cycle
 and the exit status, and closes every sink (the session file is finalised).
@@ -22,7 +28,6 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
-import tomli_w
 
 from .. import __version__
 from .. import events as ev
@@ -39,8 +44,9 @@ from ..model.params import RobotParams
 from ..model.shape_fit import ShapeFitter, marker_fractions
 from ..progress import SILENT, Progress
 from ..store import COMPILING_NOTE, kernels_compiled, load_surrogate
+from .control import Controller, OpenLoop
 from .cycles import CycleBook
-from .predict import open_loop_per_cycle
+from .predict import OpenLoopPrediction
 from .rig import Rig
 
 #: a run in which no frame fits for this long stops (markers lost, wrong settings)
@@ -63,6 +69,8 @@ class RunConfig:
     duty_cap_permille: int = 800
     #: the command line or caller, recorded in the session
     origin: str = ""
+    #: after each cycle, may change the gait of a later one (default: never)
+    controller: Controller = field(default_factory=OpenLoop)
 
 
 @dataclass(frozen=True)
@@ -86,6 +94,9 @@ class RunResult:
     #: the camera's clock against the board's, from the sync LED seen in the frames and the
     #: board's own edges (offset = the camera's latency), where the LED discs are known
     video_to_board: dict | None = None
+    controller: str = "open loop"
+    #: gaits the controller sent the board during the run
+    gait_changes: int = 0
 
     @property
     def ok(self) -> bool:
@@ -93,162 +104,210 @@ class RunResult:
 
 
 def _metadata(rig: Rig, robot: RobotParams, cfg: RunConfig, start_ns: int) -> dict[str, str]:
-    meta = {
+    return {
         "software": f"inchworm-lab {__version__}", "host": socket.gethostname(),
         "platform": platform.platform(), "start_ns": str(start_ns),
         "start_time": datetime.fromtimestamp(start_ns / 1e9, UTC).isoformat(),
-        "rig": "simulated" if rig.simulated else "real",
         "robot_calibration_toml": robot.to_toml_text(),
         "camera_calibration_json": json.dumps(jsonable(rig.calibration.as_dict())),
         "gait_json": json.dumps(asdict(cfg.gait)), "cycles": str(cfg.cycles),
         "markers": str(cfg.n_markers), "marker_spec_json": json.dumps(jsonable(asdict(cfg.spec))),
         "board_json": json.dumps(jsonable(rig.board.info)), "origin": cfg.origin,
-        "leds_px_json": json.dumps(jsonable(rig.leds_px)),
+        "leds_px_json": json.dumps(jsonable(rig.leds_px)), "controller": cfg.controller.name,
+        **rig.metadata(),
     }
-    if rig.simulated:
-        meta["scene_json"] = json.dumps(asdict(rig.scene))  # type: ignore[attr-defined]
-        meta["twin_calibration_toml"] = tomli_w.dumps(
-            {"robot": rig.hidden.as_dict()})  # type: ignore[attr-defined]
-    return meta
 
 
 def run_experiment(rig: Rig, robot: RobotParams, cfg: RunConfig, sinks: Sequence[ev.Sink],
                    session: Path | None = None, progress: Progress = SILENT) -> RunResult:
-    """Run `cfg.cycles` cycles of `cfg.gait` on `rig`; every event goes to `sinks`, which are
-    closed at the end. Returns the result whatever ended the run (a bug is re-raised after
-    the coils are off and the sinks closed)."""
+    """Run `cfg.cycles` cycles of `cfg.gait` on `rig` (changed cycle by cycle where
+    `cfg.controller` says so); every event goes to `sinks`, which are closed at the end.
+    Returns the result whatever ended the run (a bug is re-raised after the coils are off
+    and the sinks closed)."""
     if not 1 <= cfg.cycles <= 10000:
         raise RunError(f"cycles must be 1..10000, got {cfg.cycles}")
-    wall0 = time.monotonic()
-    board = rig.board
-    if not kernels_compiled():
-        progress.note(COMPILING_NOTE)
-    sur = load_surrogate(robot, progress=progress)
-    loc = Locomotion(robot, sur)
-    fitter = ShapeFitter(sur, marker_fractions(robot, cfg.n_markers))
-    fitter.prepare(progress)
-    pipe = FramePipeline(fitter, rig.calibration, TrackConfig(
-        cfg.spec, n_markers=cfg.n_markers, leds_px=tuple(rig.leds_px)))
-    open_loop = open_loop_per_cycle(loc, cfg.gait, cfg.cycles, cfg.duty_cap_permille)
-    twin = getattr(rig, "twin", None)
-    cycles = CycleBook(loc, cfg.gait, cfg.cycles, open_loop, _clock(board),
-                       None if twin is None else twin.delta)
-    inbox: queue.SimpleQueue = queue.SimpleQueue()
-    board.listeners.append(inbox.put)
-    start_ns = rig.now_ns()
-    counts = {"frames": 0, "dropped": 0, "failed": 0, "missing": 0}
-    status, message, confirmed = "ok", "", False
-    frame_ns = int(1e9 / (rig.camera.fps or 30.0))
-    end_ns: int | None = None
-    twin_err: list[tuple[float, float, float, float]] = []
-    lead = cfg.gait.lead
-    led_seen: list[tuple[int, float]] = []   # (t_ns, the leading LED's level in the frame)
-    board_rising: list[int] = []             # the leading LED's rising edges, board µs
-    task = progress.task("run", None, "frames")
+    return _Engine(rig, robot, cfg, sinks, progress).run(session)
 
-    def emit(e: ev.Event) -> None:
-        for s in sinks:
+
+class _Engine:
+    """The loop of one experiment: frames in, events out, cycles summed up and handed to the
+    controller, and a `finally` that switches the coils off and closes the sinks."""
+
+    def __init__(self, rig: Rig, robot: RobotParams, cfg: RunConfig,
+                 sinks: Sequence[ev.Sink], progress: Progress):
+        self.wall0 = time.monotonic()
+        self.rig, self.robot, self.cfg, self.sinks = rig, robot, cfg, sinks
+        self.board = rig.board
+        self.progress = progress
+        if not kernels_compiled():
+            progress.note(COMPILING_NOTE)
+        sur = load_surrogate(robot, progress=progress)
+        loc = Locomotion(robot, sur)
+        fitter = ShapeFitter(sur, marker_fractions(robot, cfg.n_markers))
+        fitter.prepare(progress)
+        self.pipe = FramePipeline(fitter, rig.calibration, TrackConfig(
+            cfg.spec, n_markers=cfg.n_markers, leds_px=tuple(rig.leds_px)))
+        self.cycles = CycleBook(loc, OpenLoopPrediction(loc, cfg.gait, cfg.cycles,
+                                                        cfg.duty_cap_permille),
+                                _clock(self.board), rig.twin_displacement_mm
+                                if rig.simulated else None)
+        self.inbox: queue.SimpleQueue = queue.SimpleQueue()
+        self.board.listeners.append(self.inbox.put)
+        self.counts = {"frames": 0, "dropped": 0, "failed": 0, "missing": 0}
+        self.frame_ns = int(1e9 / (rig.camera.fps or 30.0))
+        self.twin_err: list[tuple[float, float, float, float]] = []
+        self.lead = cfg.gait.lead
+        self.led_seen: list[tuple[int, float]] = []  # (t_ns, the leading LED's level)
+        self.board_rising: list[int] = []            # the leading LED's rising edges, board µs
+        self.notes: Counter[str] = Counter()
+        self.last_fit_ns = self.started_ns = 0
+
+    def emit(self, e: ev.Event) -> None:
+        for s in self.sinks:
             s.handle(e)
 
-    def command(name: str, call, **args) -> None:
+    def command(self, name: str, call, **args) -> None:
         call()
-        emit(ev.Command(rig.now_ns(), name, args))
+        self.emit(ev.Command(self.rig.now_ns(), name, args))
 
-    try:
-        emit(ev.SessionStart(start_ns, _metadata(rig, robot, cfg, start_ns)))
-        command("SET_GAIT", lambda: board.set_gait(cfg.gait), **asdict(cfg.gait))
-        command("START", lambda: board.start(cfg.cycles), cycles=cfg.cycles)
-        started_ns = last_fit_ns = rig.now_ns()
-        notes: Counter[str] = Counter()
-        for frame in rig.camera.frames():
-            failure = getattr(board, "failure", None)
-            if failure is not None:
-                raise failure
-            dropped = getattr(rig.camera, "dropped", 0) - counts["dropped"]
-            counts["dropped"] += dropped
-            step = pipe.process(frame, dropped)
-            row, fit, e = step.row, step.row.fit, step.event
-            emit(e)
-            cycles.frame(e)
-            if len(row.led_level) > lead:
-                led_seen.append((frame.t_ns, float(row.led_level[lead])))
-            counts["frames"] += 1
-            counts["failed"] += not fit.ok
-            counts["missing"] += int(row.missing.sum())
-            while True:
-                try:
-                    item = inbox.get_nowait()
-                except queue.Empty:
-                    break
-                emit(item)  # the driver's Telemetry and LedEdge are events already
-                if isinstance(item, ev.LedEdge):
-                    cycles.edge(item.board_us, item.led, item.level)
-                    if item.led == lead and item.level == 1:
-                        board_rising.append(item.board_us)
-            if rig.simulated:
-                t_ns, al, ar, foot = rig.truth[-1]  # type: ignore[attr-defined]
-                emit(ev.TwinState(t_ns, al, ar, foot))
-                if fit.ok:
-                    twin_err.append((fit.a_left - al, fit.a_right - ar, e.sigma_a_left,
-                                     e.sigma_a_right))
-            for s in cycles.ready(frame_ns):
-                emit(s)
-            since = frame.t_ns - started_ns
-            first_rise_ms = max(s.start_ms + s.rise_ms for s in cfg.gait.sides)
-            if cycles.first_us is None and since > 2e9 + first_rise_ms * 1e6:
-                raise RunError("no LED edge from the board 2 s after START: is the gait "
-                               "running? (check the board's faults with `board status`)")
-            if fit.ok:
-                last_fit_ns = frame.t_ns
+    def run(self, session: Path | None) -> RunResult:
+        rig, cfg = self.rig, self.cfg
+        start_ns = rig.now_ns()
+        status, message, confirmed = "ok", "", False
+        task = self.progress.task("run", None, "frames")
+        try:
+            self.emit(ev.SessionStart(start_ns, _metadata(rig, self.robot, cfg, start_ns)))
+            self.command("SET_GAIT", lambda: self.board.set_gait(cfg.gait), **asdict(cfg.gait))
+            self.command("START", lambda: self.board.start(cfg.cycles), cycles=cfg.cycles)
+            self.started_ns = self.last_fit_ns = rig.now_ns()
+            end_ns: int | None = None
+            for frame in rig.camera.frames():
+                t_ns = self.on_frame(frame, task)
+                if len(self.cycles.done) == cfg.cycles:
+                    end_ns = end_ns or t_ns + int(cfg.settle_s * 1e9)
+                    if t_ns >= end_ns:
+                        break
             else:
-                notes.update(row.notes or [fit.reason])
-                if frame.t_ns - last_fit_ns > STALL_S * 1e9:
-                    raise RunError(f"no frame could be fitted for {STALL_S:g} s; most often: "
-                                   f"{notes.most_common(1)[0][0]} (check --markers, --color "
-                                   "and --max-area, and that the robot is in view)")
-            _describe(task, cycles, cfg, fit, row, counts, wall0, board)
-            if len(cycles.done) == cfg.cycles:
-                end_ns = end_ns or frame.t_ns + int(cfg.settle_s * 1e9)
-                if frame.t_ns >= end_ns:
-                    break
+                if len(self.cycles.done) < cfg.cycles:
+                    raise RunError(f"the camera stopped after {self.counts['frames']} frames, "
+                                   f"before the gait's {cfg.cycles} cycles ended")
+        except KeyboardInterrupt:
+            status, message = "interrupted", "interrupted (Ctrl-C)"
+        except (InchwormError, OSError) as exc:
+            status, message = "error", " ".join(str(exc).split())
+        except BaseException as exc:
+            status, message = "error", f"internal error: {exc!r}"
+            raise
+        finally:
+            task.close()
+            status, message, confirmed = self.finish(status, message)
+        c = self.counts
+        return RunResult(status, message, session, rig.simulated, list(self.cycles.done),
+                         self.cycles.prediction.per_cycle(), c["frames"], c["dropped"],
+                         c["failed"], c["missing"], (rig.now_ns() - start_ns) / 1e9,
+                         time.monotonic() - self.wall0, self.robot.length_cm * 10.0, confirmed,
+                         _twin_report(rig.twin_description(), self.twin_err),
+                         _video_clock(self.led_seen, [self.cycles.to_host_ns(b)
+                                                      for b in self.board_rising]),
+                         self.cfg.controller.name, self.gait_changes)
+
+    gait_changes = 0
+
+    def on_frame(self, frame, task) -> int:
+        """One frame: tracked and fitted, its events and the board's emitted, cycles summed
+        up and handed to the controller; returns the frame's time."""
+        failure = self.board.failure
+        if failure is not None:
+            raise failure
+        counts = self.counts
+        dropped = getattr(self.rig.camera, "dropped", 0) - counts["dropped"]
+        counts["dropped"] += dropped
+        step = self.pipe.process(frame, dropped)
+        row, fit, e = step.row, step.row.fit, step.event
+        self.emit(e)
+        self.cycles.frame(e)
+        if len(row.led_level) > self.lead:
+            self.led_seen.append((frame.t_ns, float(row.led_level[self.lead])))
+        counts["frames"] += 1
+        counts["failed"] += not fit.ok
+        counts["missing"] += int(row.missing.sum())
+        self.drain_board()
+        for t in self.rig.truth_events():
+            self.emit(t)
+            if isinstance(t, ev.TwinState) and fit.ok:
+                self.twin_err.append((fit.a_left - t.a_left, fit.a_right - t.a_right,
+                                      e.sigma_a_left, e.sigma_a_right))
+        for s in self.cycles.ready(self.frame_ns):
+            self.emit(s)
+            self.on_cycle(s)
+        since = frame.t_ns - self.started_ns
+        first_rise_ms = max(s.start_ms + s.rise_ms for s in self.cfg.gait.sides)
+        if self.cycles.first_us is None and since > 2e9 + first_rise_ms * 1e6:
+            raise RunError("no LED edge from the board 2 s after START: is the gait "
+                           "running? (check the board's faults with `board status`)")
+        if fit.ok:
+            self.last_fit_ns = frame.t_ns
         else:
-            if len(cycles.done) < cfg.cycles:
-                raise RunError(f"the camera stopped after {counts['frames']} frames, before "
-                               f"the gait's {cfg.cycles} cycles ended")
-    except KeyboardInterrupt:
-        status, message = "interrupted", "interrupted (Ctrl-C)"
-    except (InchwormError, OSError) as exc:
-        status, message = "error", " ".join(str(exc).split())
-    except BaseException as exc:
-        status, message = "error", f"internal error: {exc!r}"
-        raise
-    finally:
-        task.close()
-        confirmed, why = _coils_off(board)
+            self.notes.update(row.notes or [fit.reason])
+            if frame.t_ns - self.last_fit_ns > STALL_S * 1e9:
+                raise RunError(f"no frame could be fitted for {STALL_S:g} s; most often: "
+                               f"{self.notes.most_common(1)[0][0]} (check --markers, --color "
+                               "and --max-area, and that the robot is in view)")
+        _describe(task, self.cycles, self.cfg, fit, row, counts, self.wall0, self.board)
+        return frame.t_ns
+
+    def drain_board(self) -> None:
+        """The driver's telemetry and LED edges (events already) to the sinks and cycles."""
+        while True:
+            try:
+                item = self.inbox.get_nowait()
+            except queue.Empty:
+                return
+            self.emit(item)
+            if isinstance(item, ev.LedEdge):
+                self.cycles.edge(item.board_us, item.led, item.level)
+                if item.led == self.lead and item.level == 1:
+                    self.board_rising.append(item.board_us)
+
+    def on_cycle(self, summary: ev.CycleSummary) -> None:
+        """A complete cycle to the controller; a gait it returns goes to the board for the
+        next cycle that has not started (the board swaps it in at that cycle's start)."""
+        k = summary.cycle
+        if k >= self.cfg.cycles - 1:  # the next cycle is running or there is none
+            return
+        tel = self.board.telemetry[-1] if self.board.telemetry else None
+        result = self.cycles.result(summary, tel.faults if tel else 0)
+        gait = self.cfg.controller.on_cycle(result)
+        if gait is None:
+            return
+        from_cycle = self.board.set_next_gait(gait)
+        self.cycles.set_gait(from_cycle, gait)
+        self.gait_changes += 1
+        self.emit(ev.Command(self.rig.now_ns(), "SET_NEXT_GAIT",
+                             {**asdict(gait), "from_cycle": from_cycle,
+                              "controller": self.cfg.controller.name}))
+
+    def finish(self, status: str, message: str) -> tuple[str, str, bool]:
+        """Coils off (confirmed by the board), the partial cycle, the end record; every sink
+        closed whatever fails on the way."""
+        confirmed, why = _coils_off(self.board)
         if not confirmed:
             message = (message + "; " if message else "") + why
         try:
-            partial = cycles.partial() if status != "ok" else None
+            partial = self.cycles.partial() if status != "ok" else None
             if partial is not None:
-                emit(partial)
+                self.emit(partial)
             if confirmed:
-                emit(ev.Command(rig.now_ns(), "STOP", {"confirmed": True}))
-            emit(ev.SessionStop(rig.now_ns(), status, message))
+                self.emit(ev.Command(self.rig.now_ns(), "STOP", {"confirmed": True}))
+            self.emit(ev.SessionStop(self.rig.now_ns(), status, message))
         finally:
-            for sink in sinks:
+            for sink in self.sinks:
                 try:
                     sink.close()
                 except InchwormError as exc:
                     status = "error"
                     message = (message + "; " if message else "") + str(exc)
-    twin = None
-    if rig.simulated:
-        twin = _twin_report(rig, twin_err)
-    video = _video_clock(led_seen, [cycles.to_host_ns(b) for b in board_rising])
-    return RunResult(status, message, session, rig.simulated, list(cycles.done), open_loop,
-                     counts["frames"], counts["dropped"], counts["failed"], counts["missing"],
-                     (rig.now_ns() - start_ns) / 1e9, time.monotonic() - wall0,
-                     robot.length_cm * 10.0, confirmed, twin, video)
+        return status, message, confirmed
 
 
 def _clock(board):
@@ -306,9 +365,11 @@ def _video_clock(led_seen: list[tuple[int, float]], board_ns: list[int | None]
             "matched_edges": tm.matched, "residual_rms_ms": tm.residual_rms_s * 1e3}
 
 
-def _twin_report(rig, errs) -> dict:
+def _twin_report(description: dict | None, errs) -> dict | None:
+    if description is None:
+        return None
     e = np.array(errs).reshape(-1, 4)
-    d = {"hidden_calibration": rig.hidden.as_dict(), "scene": asdict(rig.scene)}
+    d = dict(description)
     if len(e):
         d["a_rms_error"] = [float(np.sqrt(np.mean(e[:, 0] ** 2))),
                             float(np.sqrt(np.mean(e[:, 1] ** 2)))]

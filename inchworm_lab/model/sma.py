@@ -53,17 +53,20 @@ class SmaModel:
         return self.a
 
 
-def respond(params: RobotParams, duty: np.ndarray, dt_s: float) -> np.ndarray:
-    """A of both coils, from cold, under `duty` (n, 2) in 0..1, each row held for dt_s:
-    (n + 1, 2) values at the step boundaries, exact for the lag model."""
+def respond(params: RobotParams, duty: np.ndarray, dt_s: float,
+            a0: tuple[float, float] = (0.0, 0.0)) -> np.ndarray:
+    """A of both coils, from `a0` (cold by default), under `duty` (n, 2) in 0..1, each row
+    held for dt_s: (n + 1, 2) values at the step boundaries, exact for the lag model (so a
+    run computed in pieces, each from the last one's end, is the run computed at once)."""
     duty = np.asarray(duty, dtype=float)
     out = np.zeros((duty.shape[0] + 1, 2))
+    out[0] = a0
     for side in (0, 1):
         coil = SmaModel.of(params, side)
         # SmaModel.step unrolled: the targets at once, then the sequential lag
         target = coil.steady(duty[:, side])
         heat, cool = math.exp(-dt_s / coil.tau_heat_s), math.exp(-dt_s / coil.tau_cool_s)
-        a, col = 0.0, out[:, side]
+        a, col = float(a0[side]), out[:, side]
         for i, tgt in enumerate(target.tolist()):
             a = tgt + (a - tgt) * (heat if tgt > a else cool)
             col[i + 1] = a
