@@ -19,7 +19,7 @@ from inchworm_lab.model.shape_fit import marker_body_points_cm
 from inchworm_lab.store import read_robot
 from inchworm_lab.studies.calibrate_robot import (
     RobotCalibrationError,
-    _Exact,
+    _exact,
     calibrate_robot,
 )
 
@@ -32,7 +32,7 @@ class _Scene:
 
     def __init__(self, params: RobotParams, fractions):
         self.params = params
-        self.sur = _Exact(params)
+        self.sur = _exact(params)
         self.shape = self.sur.shape
         self.fractions = np.asarray(fractions, float)
 

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 from ..camera.markers import MarkerSpec
 from ..events import Sink
-from ..experiment.replay import replay, write_csv
+from ..experiment.replay import replay
+from ..session.csvfile import write_frames_csv
 from ..view.plots import plot_session
 from ._common import add_output, add_robot, robot
 from ._types import existing_file, figure_file, int_in, output_file
@@ -55,7 +56,7 @@ def run(args, out) -> int:
                                    f"cut short ({res.problem}); recovered what was written")
              + (f", {res.recomputed}" if res.recomputed else ""), cycle_table(res)]
     if args.csv:
-        data["csv"] = str(write_csv(res.frame_events, args.csv))
+        data["csv"] = str(write_frames_csv(res.frame_events, args.csv))
         lines.append(f"per-frame table: {args.csv}")
     if args.plot:
         data["plot"] = str(plot_session(res.frame_events, res.cycles, res.telemetry, res.twin,

@@ -7,7 +7,6 @@ import sys
 from datetime import datetime
 from pathlib import Path
 
-from ..camera.calibration import CameraCalibration
 from ..camera.markers import MarkerSpec
 from ..events import Sink
 from ..experiment.rig import open_rig
@@ -69,9 +68,8 @@ def run(args, out) -> int:
     spec = MarkerSpec.parse(args.color, count=args.markers, max_area_px=args.max_area)
     path = args.out or default_output(
         f"sessions/run-{datetime.now().strftime('%Y%m%d-%H%M%S')}.mcap")
-    cal = (CameraCalibration.from_toml(args.camera_calibration)
-           if args.camera_calibration is not None else None)
-    rig = open_rig(params, args.port, args.camera, cal, tuple(args.leds or ()),
+    rig = open_rig(params, args.port, args.camera, args.camera_calibration,
+                   tuple(args.leds or ()),
                    grey=spec.brightness is not None, progress=out.progress)
     sinks: list[Sink] = [SessionWriter(path)]
     if args.view or args.serve or args.rrd:

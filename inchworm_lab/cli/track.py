@@ -10,8 +10,9 @@ from ..camera.calibration import CameraCalibration
 from ..camera.markers import MarkerSpec, areas_for_radius
 from ..camera.sources import open_source
 from ..errors import UsageError
+from ..session.csvfile import write_frames_csv
 from ..session.writer import SessionWriter
-from ..studies.track_video import require_plane, track_video, write_track_csv
+from ..studies.track_video import require_plane, track_video
 from ._common import add_output, add_robot, robot
 from ._types import existing_file, float_in, int_in, output_file
 from .markers import add_body_markers, add_subpixel
@@ -90,7 +91,7 @@ def run(args, out) -> int:
                         None if args.leds is None else tuple(args.leds), edges,
                         out.progress, sinks)
     if args.csv:
-        write_track_csv(r, args.csv)
+        write_frames_csv(r.frame_events, args.csv)
     text = (f"{r.frames} frames at {r.fps_processed:.1f} fps, {r.markers_missing} "
             f"marker-frames missing, {r.fits_failed} fits failed (marker blobs of "
             f"{spec.min_area_px}-{spec.max_area_px} px)\n"

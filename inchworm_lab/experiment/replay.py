@@ -7,7 +7,6 @@ A file cut short by a crash is read up to its last complete chunk and says so.
 
 from __future__ import annotations
 
-import csv
 import json
 import time
 from collections.abc import Sequence
@@ -33,9 +32,6 @@ from ..session.reader import Session, read_session
 from ..store import load_surrogate
 from .cycles import CycleBook
 from .predict import OpenLoopPrediction
-
-CSV_COLUMNS = ("t_s", "frame", "ok", "a_left", "a_right", "sigma_a_left", "sigma_a_right",
-               "foot_x_mm", "residual_rms_mm", "markers_seen")
 
 
 class ReplayError(InchwormError):
@@ -201,16 +197,3 @@ def replay(path: str | Path, sinks: Sequence[ev.Sink] = (), retrack: bool = Fals
                         int(sum(not f.fit_ok for f in frames)), span,
                         time.monotonic() - wall0, body, list(frames),
                         session.of(ev.Telemetry), session.of(ev.TwinState))
-
-
-def write_csv(result_frames: list[ev.Frame], path: str | Path) -> Path:
-    p = Path(path)
-    with open(p, "w", encoding="utf-8", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(CSV_COLUMNS)
-        t0 = result_frames[0].t_ns if result_frames else 0
-        for f in result_frames:
-            w.writerow([f"{(f.t_ns - t0) / 1e9:.6f}", f.index, int(f.fit_ok), f"{f.a_left:.6f}",
-                        f"{f.a_right:.6f}", f"{f.sigma_a_left:.3g}", f"{f.sigma_a_right:.3g}",
-                        f"{f.foot_x_mm:.4f}", f"{f.residual_rms_mm:.4f}", f.markers_seen])
-    return p

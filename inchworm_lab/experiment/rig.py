@@ -19,6 +19,7 @@ import json
 import time
 import urllib.parse
 from dataclasses import asdict, dataclass, fields
+from pathlib import Path
 from typing import Protocol
 
 import numpy as np
@@ -78,10 +79,11 @@ class Rig(Protocol):
 
 
 def open_rig(robot: RobotParams, port: str | None = None, camera: str | None = None,
-             calibration: CameraCalibration | None = None, leds_px: tuple = (),
+             calibration: CameraCalibration | str | Path | None = None, leds_px: tuple = (),
              grey: bool = True, progress: Progress = SILENT) -> Rig:
     """The simulated rig when the camera is the simulated one (`scene://...`, the default),
-    else a real rig: the board at `port` (default sim://) and the camera `camera`."""
+    else a real rig: the board at `port` (default sim://) and the camera `camera`, mapped to
+    the locomotion plane by `calibration` (or the calibration file it names)."""
     camera = camera or "scene://"
     if camera.startswith("scene://"):
         if calibration is not None or leds_px:
@@ -94,6 +96,8 @@ def open_rig(robot: RobotParams, port: str | None = None, camera: str | None = N
     if calibration is None:
         raise UsageError("a real camera needs --camera-calibration (calibrate-camera "
                          "with --plane-view writes one)")
+    if not isinstance(calibration, CameraCalibration):
+        calibration = CameraCalibration.from_toml(calibration)
     return RealRig(port or "sim://", camera, calibration, grey=grey, leds_px=leds_px)
 
 

@@ -230,6 +230,12 @@ class ShapeModel:
         out[nz] = bracketed_root(g, lo, hi, -self.params.max_stretch_cm, g(hi), xtol=1e-15)
         return out
 
+    @property
+    def shape(self) -> ShapeModel:
+        """The model itself: the exact model is a shape source (shape_fit.ShapeSource) as a
+        certified surrogate is, whose `shape` is the model it approximates."""
+        return self
+
     # -- Delta-lambda ------------------------------------------------------------------------
     def delta_lambda(self, a_left, a_right) -> np.ndarray:
         """Delta-lambda(A) (cm): the feet offset beyond sigma_min that keeps the arclength L.

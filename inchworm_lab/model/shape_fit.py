@@ -44,8 +44,11 @@ MARKER_DEGREE = 10
 class ShapeSource(Protocol):
     """A shape and its feet offset: a certified surrogate, or the exact model."""
 
-    shape: ShapeModel
-    params: RobotParams
+    @property
+    def shape(self) -> ShapeModel: ...
+
+    @property
+    def params(self) -> RobotParams: ...
 
     def delta_lambda(self, a_left, a_right) -> np.ndarray: ...
 

@@ -148,15 +148,10 @@ def _polyline(q: np.ndarray) -> float:
 
 
 # -- the model of a still ------------------------------------------------------------------
-class _Exact:
-    """What marker_body_points_cm needs of a surrogate, from the exact shape model."""
-
-    def __init__(self, params: RobotParams):
-        self.params = params
-        self.shape = ShapeModel._with_rule(params, tanh_sinh(RULE_STEP))
-
-    def delta_lambda(self, al, ar):
-        return self.shape.delta_lambda(al, ar)
+def _exact(params: RobotParams) -> ShapeModel:
+    """The exact shape model at the calibration's quadrature (a ShapeSource, as the
+    surrogates are, for marker_body_points_cm)."""
+    return ShapeModel._with_rule(params, tanh_sinh(RULE_STEP))
 
 
 def _robot(base: RobotParams, alpha, beta, sigma_min_cm, length_cm) -> RobotParams:
@@ -165,7 +160,7 @@ def _robot(base: RobotParams, alpha, beta, sigma_min_cm, length_cm) -> RobotPara
                                                                  0.2 * float(sigma_min_cm)))
 
 
-def _body_mm(model: _Exact, fractions: np.ndarray, al: float, ar: float) -> np.ndarray:
+def _body_mm(model: ShapeModel, fractions: np.ndarray, al: float, ar: float) -> np.ndarray:
     """Markers (K, 2) mm in the left-foot body frame; raises InfeasibleActuation."""
     if al == 0.0 and ar == 0.0:  # the relaxed body lies flat along its length
         return np.column_stack([fractions * model.params.length_cm * 10.0,
@@ -173,7 +168,7 @@ def _body_mm(model: _Exact, fractions: np.ndarray, al: float, ar: float) -> np.n
     return marker_body_points_cm(model, fractions, np.array([al]), np.array([ar]))[0] * 10.0
 
 
-def _bodies_mm(model: _Exact, fractions: np.ndarray, al: float, ar: float, roles
+def _bodies_mm(model: ShapeModel, fractions: np.ndarray, al: float, ar: float, roles
                ) -> dict[str, np.ndarray]:
     """`_body_mm` of each still in `roles` at its actuation (ACT), the actuated ones in one
     batched call."""
@@ -186,13 +181,13 @@ def _bodies_mm(model: _Exact, fractions: np.ndarray, al: float, ar: float, roles
     return out
 
 
-def _tangents(model: _Exact, body_mm: np.ndarray, al: float, ar: float) -> np.ndarray:
+def _tangents(model: ShapeModel, body_mm: np.ndarray, al: float, ar: float) -> np.ndarray:
     """Unit tangents (K, 2) of the body at its markers (d point / d arclength)."""
     if al == 0.0 and ar == 0.0:
         return np.tile([1.0, 0.0], (len(body_mm), 1))
     d = float(model.delta_lambda(al, ar))
     with np.errstate(invalid="ignore"):
-        f1 = model.shape.slope(body_mm[:, 0] / 10.0, al, ar, d)
+        f1 = model.slope(body_mm[:, 0] / 10.0, al, ar, d)
     f1 = np.where(np.isfinite(f1), f1, 0.0)
     n = np.sqrt(1.0 + f1 * f1)
     return np.column_stack([1.0 / n, f1 / n])
@@ -240,15 +235,15 @@ class _Layout:
         return alpha, beta, sm, length, t, phi, u, poses
 
 
-def _amplitudes(model: _Exact, t: float, phi: float) -> tuple[float, float]:
+def _amplitudes(model: ShapeModel, t: float, phi: float) -> tuple[float, float]:
     c, s = math.cos(phi), math.sin(phi)
-    r = float(model.shape.boundary_scale(c, s)[0])
+    r = float(model.boundary_scale(c, s)[0])
     return t * r * c, t * r * s
 
 
 def _shape(lay: _Layout, th: np.ndarray, base: RobotParams, length_mm: float):
     alpha, beta, sm, length, t, phi, u, poses = lay.unpack(th, length_mm)
-    model = _Exact(_robot(base, alpha, beta, sm / 10.0, length / 10.0))
+    model = _exact(_robot(base, alpha, beta, sm / 10.0, length / 10.0))
     al, ar = _amplitudes(model, t, phi)
     return model, al, ar, np.clip(u, 0.0, 1.0), poses, length
 
@@ -314,7 +309,7 @@ def _initial(stills: dict[str, np.ndarray], relaxed_len_mm: float, k: int,
     the shape model of that start."""
     span_both = _feet_span(stills["both"])
     sm = min(0.97 * span_both, 0.95 * relaxed_len_mm)
-    model = _Exact(_robot(base, 2.0, 2.0, sm / 10.0, relaxed_len_mm / 10.0)).shape
+    model = _exact(_robot(base, 2.0, 2.0, sm / 10.0, relaxed_len_mm / 10.0))
     amps = []
     for role, direction in (("left", (1.0, 0.0)), ("right", (0.0, 1.0))):
         want = (_feet_span(stills[role]) - sm) / 10.0  # Delta-lambda (cm) this still shows
@@ -546,7 +541,7 @@ def _report(th, cov, lay, resid, length0, at_bound, paths, px, order, q, relaxed
     robot = _robot(base, alpha, beta, sm / 10.0, length / 10.0).replace(
         gain_left=float(al), gain_right=float(ar), a_max_cm=float(max(al, ar)),
         marker_fractions=tuple(float(v) for v in u))
-    model = _Exact(robot)
+    model = _exact(robot)
     meas = dict(q)
     if relaxed_q is not None:
         meas["relaxed"] = relaxed_q
@@ -597,7 +592,7 @@ def plot_calibration(cal: RobotCalibration, path: str | Path) -> Path:
     fig, axes = plt.subplots(1, len(roles), figsize=(4.2 * len(roles), 3.6))
     c, ex, ez = cal.detail["frame"]
     camera: CameraCalibration = cal.detail["camera"]
-    model = _Exact(cal.params)
+    model = _exact(cal.params)
     for ax, role in zip(np.atleast_1d(axes), roles, strict=True):
         d = cal.detail[role]
         img = cv2.imread(d["image"], cv2.IMREAD_COLOR)
@@ -606,7 +601,7 @@ def plot_calibration(cal: RobotCalibration, path: str | Path) -> Path:
         al, ar = d["a"]
         dl = float(model.delta_lambda(al, ar))
         sig = np.linspace(0, cal.params.sigma_min_cm + dl, 80)
-        body = np.column_stack([sig, model.shape.height(sig, al, ar, dl)]) * 10.0
+        body = np.column_stack([sig, model.height(sig, al, ar, dl)]) * 10.0
         curve = _placed(body, d["pose"])
         plane = c + curve[:, :1] * ex + curve[:, 1:] * ez
         cpx = camera.plane_mm_to_pixels(plane)

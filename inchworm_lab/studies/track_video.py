@@ -3,14 +3,12 @@ edges, per-cycle displacement, dropped and duplicated frames, and the video-to-b
 
 from __future__ import annotations
 
-import csv
 import itertools
 import json
 import time
 from collections import Counter
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
-from pathlib import Path
 
 import numpy as np
 
@@ -40,8 +38,6 @@ from ..store import COMPILING_NOTE, kernels_compiled, load_surrogate
 class TrackError(InchwormError):
     """A video in which the markers could not be tracked at all."""
 
-
-CSV_COLUMNS = ("t_s", "a_left", "a_right", "foot_x_mm", "residual_rms_mm", "markers_seen", "ok")
 
 
 @dataclass(frozen=True)
@@ -78,6 +74,8 @@ class TrackResult:
     #: (x, y, r) px, left then right, and the search's finding
     leds: dict
     rows: list[FrameResult] = no_json()
+    #: the frames as the pipeline made them (`session.csvfile.write_frames_csv`)
+    frame_events: list[ev.Frame] = no_json()
 
 
 def _summary(v: np.ndarray) -> dict:
@@ -119,6 +117,7 @@ def track_video(source: FrameSource, params: RobotParams, camera: CameraCalibrat
                                                      leds_px=tuple(leds_px)),
                          encode=bool(sinks))
     rows: list[FrameResult] = []
+    events: list[ev.Frame] = []
     duplicated: list[int] = []
     prev = None
     t0 = time.perf_counter()
@@ -135,6 +134,7 @@ def track_video(source: FrameSource, params: RobotParams, camera: CameraCalibrat
             step = pipe.process(frame)
             _emit(sinks, step.event)
             rows.append(step.row)
+            events.append(step.event)
             task.advance()
     except BaseException as exc:
         status, message = "error", " ".join(str(exc).split())
@@ -179,7 +179,8 @@ def track_video(source: FrameSource, params: RobotParams, camera: CameraCalibrat
         _summary(np.array([r.fit.a_right for r in rows])), rising,
         {"first": float(foot[0]), "last": float(foot[-1])}, timing.dropped,
         sorted(set(duplicated) | set(timing.duplicated)), sync,
-        [spec.min_area_px, spec.max_area_px], cycles, dict(unusable.most_common()), leds, rows)
+        [spec.min_area_px, spec.max_area_px], cycles, dict(unusable.most_common()), leds, rows,
+        events)
 
 
 def _emit(sinks: Sequence[ev.Sink], e: ev.Event) -> None:
@@ -225,16 +226,3 @@ def _leds(source: FrameSource, leds_px: tuple | None, progress: Progress) -> dic
         progress.note(f"sync LEDs not found: {found.reason}")
     return {"source": "found" if found.discs_px else "none",
             "discs_px": [list(d) for d in found.discs_px], "finding": found.reason}
-
-
-def write_track_csv(result: TrackResult, path: str | Path) -> Path:
-    """One row per frame: time, A, foot x, fit residual, markers seen, fit ok."""
-    p = Path(path)
-    with open(p, "w", encoding="utf-8", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(CSV_COLUMNS)
-        for r in result.rows:
-            w.writerow([f"{r.t_s:.6f}", f"{r.fit.a_left:.6f}", f"{r.fit.a_right:.6f}",
-                        f"{r.fit.pose[0]:.4f}", f"{r.fit.residual_rms_mm:.4f}",
-                        r.fit.n_markers, int(r.fit.ok)])
-    return p
