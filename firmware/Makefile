@@ -77,6 +77,11 @@ XIAO_SRC := $(filter-out %/math_helper.c,$(shell find $(XIAO_CORE)/cores/arduino
 	$(XIAO_CORE)/variants/XIAO_m0 -name '*.c' -o -name '*.cpp' -o -name '*.S' 2>/dev/null))
 XIAO_OBJ := $(patsubst $(XIAO_CORE)/%,$(XB)/vendor/%.o,$(XIAO_SRC))
 OUR_OBJ := $(patsubst core/%.cpp,$(XB)/core/%.o,$(CORE)) $(XB)/inchworm.ino.o
+# platform.txt compiler.ldflags, as the IDE links: newlib-nano's float printf/scanf are kept
+# (`-u _printf_float -u _scanf_float`), which is most of the image's size
+XIAO_LDFLAGS := -Wl,--cref -Wl,--check-sections -Wl,--gc-sections \
+	-Wl,--unresolved-symbols=report-all -Wl,--warn-common -Wl,--warn-section-align \
+	-u _printf_float -u _scanf_float -Wl,--wrap,_write -u __wrap__write
 
 xiao: $(XB)/inchworm.elf
 	@arm-none-eabi-size $<
@@ -85,13 +90,12 @@ xiao: $(XB)/inchworm.elf
 		printf "XIAO build (vendored Seeed core): flash %d of %d bytes (%.1f%%), RAM %d of %d bytes (%.1f%%)\n", \
 			flash, fl, 100*flash/fl, ram, rl, 100*ram/rl }'
 
-$(XB)/inchworm.elf: $(XIAO_OBJ) $(OUR_OBJ)
+$(XB)/inchworm.elf: $(XIAO_OBJ) $(OUR_OBJ) Makefile
 	@test -d $(XIAO_CORE)/cores/arduino || { echo "no Seeed core at $(XIAO_CORE)"; exit 1; }
 	$(ARM_CXX) -mcpu=cortex-m0plus -mthumb -Os -Wl,--gc-sections --specs=nano.specs \
 		--specs=nosys.specs -T$(XIAO_CORE)/variants/XIAO_m0/linker_scripts/gcc/flash_with_bootloader.ld \
-		-Wl,--check-sections -Wl,--unresolved-symbols=report-all -Wl,--warn-common \
-		-Wl,--wrap,_write -u __wrap__write -Wl,-Map,$(XB)/inchworm.map \
-		-Wl,--start-group $^ -lm -Wl,--end-group -o $@
+		$(XIAO_LDFLAGS) -Wl,-Map,$(XB)/inchworm.map \
+		-Wl,--start-group $(filter %.o,$^) -lm -Wl,--end-group -o $@
 
 $(XB)/vendor/%.c.o: $(XIAO_CORE)/%.c
 	@mkdir -p $(dir $@)
@@ -112,3 +116,24 @@ $(XB)/core/%.o: core/%.cpp core/*.h
 $(XB)/inchworm.ino.o: inchworm/inchworm.ino core/*.h
 	@mkdir -p $(dir $@)
 	$(ARM_CXX) $(XIAO_OURFLAGS) -x c++ -include Arduino.h -c $< -o $@
+
+# -- make uf2: the XIAO image for its UF2 bootloader ---------------------------------------------
+# The IDE's inchworm.bin (platform.txt recipe.objcopy.bin.pattern: objcopy -O binary of the xiao
+# ELF, which starts at 0x2000 after the bootloader's 8 KiB, boards.txt upload.offset) as UF2
+# blocks of 256 bytes for the SAMD21 family (microsoft/uf2), by inchworm_lab/board/uf2.py (the
+# standard library only: the package need not be installed). `inchworm-lab board flash` writes
+# it; or copy it onto the bootloader's drive.
+ARM_OBJCOPY ?= arm-none-eabi-objcopy
+PYTHON ?= python3
+UF2_BASE := 0x2000
+UF2_FAMILY := 0x68ED2B88
+
+.PHONY: uf2
+uf2: xiao $(XB)/inchworm.uf2
+
+$(XB)/inchworm.bin: $(XB)/inchworm.elf
+	$(ARM_OBJCOPY) -O binary $< $@
+
+$(XB)/inchworm.uf2: $(XB)/inchworm.bin ../inchworm_lab/board/uf2.py
+	PYTHONPATH=$(abspath ..) $(PYTHON) -m inchworm_lab.board.uf2 $< $@ --base $(UF2_BASE) \
+		--family $(UF2_FAMILY)
