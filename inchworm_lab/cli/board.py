@@ -3,24 +3,32 @@
 from __future__ import annotations
 
 import statistics
+from pathlib import Path
 
 from ..board.driver import MAX_CYCLES, Board
 from ..board.edges import write_edges
+from ..board.flash import flash_xiao
+from ..board.ports import AUTO, resolve_port
+from ..errors import UsageError
 from ._common import add_command, add_gait, add_output, command_gait
-from ._types import float_in, int_in, output_file
+from ._types import existing_file, float_in, int_in, output_file
 
 
 def register(sub) -> None:
     p = sub.add_parser("board", help="talk to the SMA driver board (real or simulated)",
                        description="Drive the board over any pyserial URL: /dev/ttyACM0, "
                                    "COM5, or sim://[?options] for the built-in simulated "
-                                   "board. The coils are switched off on every exit.")
+                                   "board; auto for the one XIAO on USB. The coils are "
+                                   "switched off on every exit. `board flash` writes the "
+                                   "firmware onto a XIAO (firmware/README.md, Flashing).")
     p.add_argument("action", choices=("info", "ping", "status", "run-gait", "stop",
-                                      "clear-faults"),
+                                      "clear-faults", "flash"),
                    help="clear-faults clears the board's latched faults (say why they happened "
-                        "first: an emergency stop, an on-time, heat or watchdog fault)")
-    p.add_argument("--port", default="sim://", metavar="URL",
-                   help="serial port or URL (default sim://, the simulated board)")
+                        "first: an emergency stop, an on-time, heat or watchdog fault); flash "
+                        "writes the firmware (make -C firmware uf2) onto a XIAO")
+    p.add_argument("--port", default=None, metavar="URL",
+                   help="serial port or URL, or auto: the one XIAO on USB (default sim://, the "
+                        "simulated board; for flash, auto)")
     p.add_argument("--timeout", type=float_in(0.0, 60.0, lo_open=True), default=1.0,
                    help="reply timeout in s (default 1)")
     p.add_argument("--count", type=int_in(1, 10_000), default=10, help="pings to send (ping)")
@@ -31,11 +39,34 @@ def register(sub) -> None:
                         "`track --board-edges`")
     add_command(p, "run-gait")
     add_gait(p, amplitude=False)
+    add_flash(p)
     add_output(p)
     p.set_defaults(func=run)
 
 
+def add_flash(p) -> None:
+    g = p.add_argument_group("flash (bossac where found, else the UF2 copied to the XIAO's "
+                             "bootloader drive, after a 1200-baud reset; each step printed)")
+    g.add_argument("--uf2", type=existing_file, default=None, metavar="FILE",
+                   help="the image (default: firmware/build/xiao/inchworm.uf2 of the checkout)")
+    g.add_argument("--drive", type=Path, default=None, metavar="FOLDER",
+                   help="copy to this mounted bootloader drive (\"Arduino\") instead of using "
+                        "bossac (default: found under /media, /run/media or /Volumes)")
+
+
+def flash(args, out) -> int:
+    res = flash_xiao(args.uf2, args.port or AUTO, args.drive, progress=out.progress)
+    out.emit(res, f"flashed {res.image} ({res.image_bytes:,} bytes at 0x{res.start_addr:05X}) "
+                  f"by {res.method}: the firmware runs on {res.port_after}")
+    return 0
+
+
 def run(args, out) -> int:
+    if args.action == "flash":
+        return flash(args, out)
+    if args.uf2 is not None or args.drive is not None:
+        raise UsageError("--uf2 and --drive are options of `board flash`")
+    args.port = resolve_port(args.port or "sim://")
     with Board.open(args.port, timeout_s=args.timeout) as board:
         if args.action == "info":
             data = dict(board.info)

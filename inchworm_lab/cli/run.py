@@ -7,6 +7,7 @@ import sys
 from datetime import datetime
 from pathlib import Path
 
+from ..board.ports import resolve_port
 from ..camera.calibration import CameraCalibration
 from ..camera.markers import MarkerSpec
 from ..errors import UsageError
@@ -31,8 +32,8 @@ def register(sub) -> None:
                     "Without --port/--camera: the built-in simulated rig (faster than real "
                     "time). The coils are off at the end whatever happens.")
     p.add_argument("--port", default=None, metavar="URL",
-                   help="the board: a serial port (/dev/ttyACM0, COM5) or pyserial URL "
-                        "(default: the simulated board, sim://)")
+                   help="the board: a serial port (/dev/ttyACM0, COM5), auto (the one XIAO "
+                        "on USB) or pyserial URL (default: the simulated board, sim://)")
     p.add_argument("--camera", default=None, metavar="SRC",
                    help="a camera index (0), device path, stream URL or video file, or "
                         "scene://?fps=30&size=640x480&noise=2 (the simulated camera; the "
@@ -65,6 +66,8 @@ def register(sub) -> None:
 
 
 def run(args, out) -> int:
+    if args.port is not None:
+        args.port = resolve_port(args.port)  # `auto`: the XIAO on USB, before the rig opens it
     params = robot(args)
     simulated_board = args.port is None or args.port.startswith("sim://")
     camera = args.camera or "scene://"
