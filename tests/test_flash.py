@@ -69,6 +69,7 @@ class FakeXiao:
         self.enters_bootloader = True
         self.comes_back = True
         self.others: list = []
+        self.device = "/dev/ttyACM0"
         self.touches: list[str] = []
         self.bin = tmp / "bin"
         self.bin.mkdir()
@@ -116,8 +117,8 @@ exit {exit_code}
         if self.state == "bootloader" and self.comes_back and (
                 (self.record / "done").exists() or (self.drive / "inchworm.uf2").exists()):
             self.state = "firmware"
-        me = (usb("/dev/ttyACM0", 0x2886, 0x802F, "A1B2C3") if self.state == "firmware"
-              else usb("/dev/ttyACM0", 0x2886, 0x002F))
+        me = (usb(self.device, 0x2886, 0x802F, "A1B2C3") if self.state == "firmware"
+              else usb(self.device, 0x2886, 0x002F))
         return [*self.others, me]
 
     def flash(self, **kw):
@@ -335,6 +336,30 @@ def test_a_port_given_among_several_xiaos_and_the_other_board_is_not_taken_for_i
     (xiao.record / "done").unlink()
     with pytest.raises(FlashError, match="did not come back"):
         xiao.flash(port="/dev/ttyACM0")
+
+
+def test_a_port_given_by_its_stable_link_is_the_listed_device(xiao):
+    """/dev/serial/by-id/... links to /dev/ttyACMn, which is what pyserial lists."""
+    xiao.install_bossac()
+    dev = xiao.tmp / "ttyACM0"
+    dev.write_text("")
+    link = xiao.tmp / "usb-Seeed_XIAO_M0_A1B2C3-if00"
+    link.symlink_to(dev)
+    xiao.device = str(dev)
+    xiao.others = [usb("/dev/ttyACM5", 0x2886, 0x802F, "OTHER")]
+    res = xiao.flash(port=str(link))
+    assert xiao.touches == [str(dev)] and res.port_after == str(dev)
+    assert f"board: {dev} (2886:802F, firmware, serial A1B2C3)" in res.steps
+
+
+def test_a_port_not_in_the_list_is_taken_as_given(xiao):
+    xiao.install_bossac()
+    xiao.device = "/dev/ttyACM7"  # what the firmware and bootloader are listed as
+    res = xiao.flash(port="/dev/ttyXIAO")
+    assert xiao.touches == ["/dev/ttyXIAO"]
+    assert "board: /dev/ttyXIAO (not in the system's list of USB serial ports: taken as " \
+           "given)" in res.steps
+    assert xiao.bossac_argv()[2] == "--port=/dev/ttyACM7"  # the bootloader's port, as listed
 
 
 def test_a_bad_image_is_refused_before_the_board_is_touched(xiao, monkeypatch):

@@ -41,7 +41,7 @@ import serial
 from ..errors import InchwormError
 from ..progress import SILENT, Progress
 from .ports import AUTO, UDEV_HINT, UsbPort, lookup, usb_ports, xiao_ports
-from .uf2 import FAMILY_SAMD21, XIAO_APP_START, Uf2Image, family_name, read_xiao_image
+from .uf2 import FAMILY_SAMD21, XIAO_APP_START, family_name, load_xiao_uf2
 
 #: where `make -C firmware uf2` puts the image (in a checkout, as the editable install has it)
 DEFAULT_UF2 = Path(__file__).resolve().parents[2] / "firmware" / "build" / "xiao" / "inchworm.uf2"
@@ -54,6 +54,7 @@ XIAO_VOLUME = "Arduino"
 ARDUINO_BOSSAC = ("~/.arduino15/packages/*/tools/bossac/*/bossac",
                   "~/Library/Arduino15/packages/*/tools/bossac/*/bossac")
 BOSSAC_TIMEOUT_S = 120.0
+SETTLE_S = 0.5
 
 T = TypeVar("T")
 
@@ -301,8 +302,7 @@ def flash_xiao(uf2: Path | None = None, port: str = AUTO, drive: Path | None = N
     path = Path(uf2) if uf2 is not None else default_uf2()
     if drive is not None and drive.exists() and not drive.is_dir():
         raise FlashError(f"--drive {drive}: is a file; give the bootloader drive's folder")
-    image: Uf2Image = read_xiao_image(path)
-    raw = path.read_bytes()
+    raw, image = load_xiao_uf2(path)
     job.step(f"image {path}: {image.size:,} bytes at 0x{image.start_addr:05X}..0x"
              f"{image.end_addr:05X} in {image.num_blocks} UF2 blocks, family "
              f"{family_name(FAMILY_SAMD21)}")
@@ -319,16 +319,19 @@ def flash_xiao(uf2: Path | None = None, port: str = AUTO, drive: Path | None = N
                  f"drive \"{XIAO_VOLUME}\"")
 
     board = _the_board(port, method, mount_roots, drive)
-    # the firmware's ports that are other boards: not taken for this one coming back
-    others = {p.device for p in xiao_ports(bootloader=False)} - (
-        {board.device} if board is not None else set())
+    # the firmware's ports that are other boards: not taken for this one coming back (a port
+    # not in the list, e.g. macOS's /dev/tty.* for the listed /dev/cu.*, cannot be told apart)
+    others = ({p.device for p in xiao_ports(bootloader=False)} - {board.device}
+              if board is not None and board.vid is not None else set())
     touched = False
     if board is None:
         job.step("no XIAO serial port, but its bootloader drive is mounted: no reset needed")
     elif board.in_bootloader:
         job.step(f"board: {board.describe()}, already in its bootloader")
     else:
-        job.step(f"board: {board.describe()}")
+        job.step(f"board: {board.describe()}" if board.vid is not None else
+                 f"board: {board.device} (not in the system's list of USB serial ports: taken "
+                 "as given)")
         job.step(f"1200-baud touch on {board.device}: the XIAO resets into its bootloader")
         touch(board.device)
         touched = True
@@ -339,8 +342,10 @@ def flash_xiao(uf2: Path | None = None, port: str = AUTO, drive: Path | None = N
         if boot is None:
             raise FlashError(f"no XIAO bootloader (2886:002F) on USB within {timeout_s:g} s"
                              + (" of the 1200-baud touch" if touched else "")
-                             + ": double-tap the reset pads (the LED pulses) and run again")
+                             + ": double-tap the reset pads and run again")
         job.step(f"bootloader: {boot.describe()}")
+        if touched:  # a port just enumerated: let udev apply its rule (permissions) first
+            job.sleep(SETTLE_S)
         bootloader = boot.device
         with tempfile.TemporaryDirectory(prefix="inchworm-flash-") as tmp:
             binary = os.path.join(tmp, "inchworm.bin")

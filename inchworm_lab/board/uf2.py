@@ -251,16 +251,21 @@ def check_xiao(image: Uf2Image) -> Uf2Image:
     return image
 
 
-def read_xiao_image(path: Path) -> Uf2Image:
-    """A UF2 file from disk, decoded and checked for the XIAO."""
+def load_xiao_uf2(path: Path) -> tuple[bytes, Uf2Image]:
+    """A UF2 file from disk: its bytes (read once), decoded and checked for the XIAO."""
     try:
         raw = Path(path).read_bytes()
     except OSError as exc:
         raise Uf2Error(f"{path}: {exc.strerror or exc}") from None
     try:
-        return check_xiao(decode(raw))
+        return raw, check_xiao(decode(raw))
     except Uf2Error as exc:
         raise Uf2Error(f"{path}: {exc}") from None
+
+
+def read_xiao_image(path: Path) -> Uf2Image:
+    """A UF2 file from disk, decoded and checked for the XIAO."""
+    return load_xiao_uf2(path)[1]
 
 
 def _int(text: str) -> int:
