@@ -82,6 +82,33 @@ class SceneStyle:
     ss: int = 4
 
 
+def _body_curve(fitter: ShapeFitter, a_left: float, a_right: float, foot_x_mm: float
+                ) -> np.ndarray:
+    """The body's centre line (200, 2) on the plane, mm."""
+    sig = np.linspace(0, 1, 200)
+    d = float(fitter.sur.delta_lambda(a_left, a_right))
+    s_end = fitter.params.sigma_min_cm + d
+    return np.column_stack([sig * s_end * 10 + foot_x_mm,
+                            fitter.shape.height(sig * s_end, a_left, a_right, d) * 10])
+
+
+def body_region(fitter: ShapeFitter, cam: SceneCamera, style: SceneStyle, a_left: float,
+                a_right: float, foot_x_mm: float, margin_px: int = 12
+                ) -> tuple[int, int, int, int]:
+    """The frame region (x0, y0, x1, y1) px that holds the body, its markers and the LEDs,
+    `margin_px` beyond the body's thickness and the markers' radius, inside the frame."""
+    pts = np.vstack([_body_curve(fitter, a_left, a_right, foot_x_mm),
+                     np.asarray(style.led_xz_mm, float)])
+    uv = cam.project(pts)
+    scale = cam.focal_px / cam.distance_mm
+    pad = margin_px + scale * max(style.body_thickness_mm / 2, style.marker_radius_mm,
+                                  style.led_radius_mm) + 4 * style.blur_px
+    lo = np.floor(uv.min(axis=0) - pad).astype(int)
+    hi = np.ceil(uv.max(axis=0) + pad).astype(int) + 1
+    return (max(int(lo[0]), 0), max(int(lo[1]), 0), min(int(hi[0]), cam.width),
+            min(int(hi[1]), cam.height))
+
+
 #: the BGR of the named marker colours: saturated, inside markers.PRESETS' HSV ranges
 MARKER_BGR = {"green": (40.0, 200.0, 40.0), "red": (40.0, 40.0, 220.0),
               "blue": (220.0, 70.0, 30.0)}
@@ -100,29 +127,33 @@ def marker_bgr(color: str | tuple) -> tuple[float, float, float]:
 def render(fitter: ShapeFitter, cam: SceneCamera, style: SceneStyle, a_left: float,
            a_right: float, foot_x_mm: float, leds=(False, False), t_s: float = 0.0,
            rng: np.random.Generator | None = None, as_float: bool = False,
-           markers: bool = True, body_points_mm: np.ndarray | None = None
+           markers: bool = True, body_points_mm: np.ndarray | None = None,
+           region: tuple[int, int, int, int] | None = None, body: bool = True
            ) -> tuple[np.ndarray, np.ndarray]:
     """One grey frame (uint8; float32 before noise and quantisation with as_float), or a BGR
     one where the style's markers are coloured, and the true marker pixel positions (7, 2);
-    without `markers`, the scene behind them (for their Cramér-Rao bound)."""
+    without `markers`, the scene behind them (for their Cramér-Rao bound); without `body`,
+    the empty scene (ground, LEDs). With `region` (x0, y0, x1, y1) px, only that part of the
+    frame is drawn, as it is in the whole frame (the supersampled blocks are the frame's
+    own), and returned; the truth stays in frame pixels (`body_region` gives a region that
+    holds the body and its markers)."""
     ss = style.ss
-    w, h = cam.width * ss, cam.height * ss
+    x0, y0, x1, y1 = region if region is not None else (0, 0, cam.width, cam.height)
+    w, h = (x1 - x0) * ss, (y1 - y0) * ss
     img: np.ndarray = np.full((h, w), style.background, np.float32)
-    sig = np.linspace(0, 1, 200)
-    d = float(fitter.sur.delta_lambda(a_left, a_right))
-    s_end = fitter.params.sigma_min_cm + d
-    body = np.column_stack([sig * s_end * 10 + foot_x_mm,
-                            fitter.shape.height(sig * s_end, a_left, a_right, d) * 10])
+    curve = _body_curve(fitter, a_left, a_right, foot_x_mm)
     scale_px = cam.focal_px / cam.distance_mm * ss  # px per mm on the plane (supersampled)
+    corner = np.array([x0, y0], float) * ss
 
     def px(pts):
         # INTER_AREA by ss maps supersampled u to (u - (ss - 1) / 2) / ss: draw at
         # P ss + (ss - 1) / 2 so that the frame shows P; 4 fractional bits (shift=4)
-        u = cam.project(pts) * ss + 0.5 * (ss - 1)
+        u = cam.project(pts) * ss + 0.5 * (ss - 1) - corner
         return np.round(u * 16).astype(np.int32)
 
-    cv2.polylines(img, [px(body)], False, style.body, int(style.body_thickness_mm * scale_px),
-                  cv2.LINE_AA, shift=4)
+    if body:
+        cv2.polylines(img, [px(curve)], False, style.body,
+                      int(style.body_thickness_mm * scale_px), cv2.LINE_AA, shift=4)
     ground = px(np.array([[-1e3, -style.body_thickness_mm / 2],
                           [1e3, -style.body_thickness_mm / 2]]))
     cv2.line(img, tuple(int(v) for v in ground[0]), tuple(int(v) for v in ground[1]),
@@ -139,8 +170,8 @@ def render(fitter: ShapeFitter, cam: SceneCamera, style: SceneStyle, a_left: flo
         bottom = px(np.array([[style.tether_x_mm + 2.0, 0.0]]))[0]
         cv2.line(tether, tuple(int(v) for v in top), tuple(int(v) for v in bottom), 1.0,
                  int(2.0 * scale_px), cv2.LINE_AA, shift=4)
-        tether = cv2.resize(tether, (cam.width, cam.height), interpolation=cv2.INTER_AREA)
-    img = cv2.resize(img, (cam.width, cam.height), interpolation=cv2.INTER_AREA)
+        tether = cv2.resize(tether, (x1 - x0, y1 - y0), interpolation=cv2.INTER_AREA)
+    img = cv2.resize(img, (x1 - x0, y1 - y0), interpolation=cv2.INTER_AREA)
     # markers: discs composited with their exact pixel coverage, so that the truth (the
     # projection of each marker's centre) holds to rounding, not to the supersampling
     if body_points_mm is None:  # the reference positions (a live scene passes its own)
@@ -150,15 +181,16 @@ def render(fitter: ShapeFitter, cam: SceneCamera, style: SceneStyle, a_left: flo
         img = np.repeat(img[..., None], 3, axis=2)
         if tether is not None:
             tether = tether[..., None]
-    if markers:
+    if markers and body:
         r = style.marker_radius_mm * scale_px / ss
+        at = truth - [x0, y0]
         if style.marker_color is None:
-            for x, y in truth:
+            for x, y in at:
                 paint(img, float(x), float(y), r, style.marker)
         else:  # each channel its own plane (paint works on 2-D images)
             planes = [np.ascontiguousarray(img[..., ch]) for ch in range(3)]
             for plane, value in zip(planes, marker_bgr(style.marker_color), strict=True):
-                for x, y in truth:
+                for x, y in at:
                     paint(plane, float(x), float(y), r, value)
             img = np.stack(planes, axis=2)
     if tether is not None:

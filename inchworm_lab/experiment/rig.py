@@ -28,7 +28,7 @@ from .. import events as ev
 from ..board.driver import Board
 from ..board.interface import BoardDevice
 from ..camera.calibration import CameraCalibration
-from ..camera.scene import SceneCamera, SceneStyle, render
+from ..camera.scene import SceneCamera, SceneStyle, body_region, render
 from ..camera.sources import FrameSource, RenderedSource, ThreadedSource, open_source
 from ..errors import UsageError
 from ..model.params import RobotParams
@@ -193,7 +193,7 @@ class SimulatedRig:
         self.camera = RenderedSource("scene://", self.scene.fps, self._frame_at,
                                      self.scene.quality, self.scene.lose_at_s)
         self._truth: tuple[int, float, float, float] | None = None  # (t_ns, A_L, A_R, foot)
-        self._noise: np.ndarray | None = None
+        self._empty: np.ndarray | None = None   # the scene without the body, noisy, uint8
 
     def _frame_at(self, t_us: int) -> tuple[np.ndarray, int]:
         a_l, a_r, foot = self.step_to(t_us)
@@ -228,26 +228,43 @@ class SimulatedRig:
 
     def render(self, a_l: float, a_r: float, foot_mm: float, t_s: float,
                rng: np.random.Generator) -> np.ndarray:
+        """The frame: the region that holds the body, its markers and the LEDs drawn anew
+        with fresh sensor noise, over the empty scene drawn once (its noise frozen: nothing
+        is measured there; the scene's style has no exposure drift)."""
         leds = tuple(bool(v) for v in self.port.board.led)
         # the markers from their certified surrogate (within 2e-4 mm of the reference
         # positions, 1000x below the pixel), the reference's quadrature costing 3 ms a frame
         v = self.fitter.markers.evaluate(a_l, a_r) * 10.0
         k = v.size // 2
         pts = np.column_stack([v[:k], v[k:]])
-        img, _ = render(self.fitter, self.cam, self.style, a_l, a_r, foot_mm, leds, t_s,
-                        as_float=True, body_points_mm=pts)
-        if self.style.noise > 0:
-            if self._noise is None or self._noise.shape != img.shape:
-                self._noise = np.empty(img.shape, np.float32)
-            rng.standard_normal(out=self._noise, dtype=np.float32)
-            self._noise *= np.float32(self.style.noise)
-            img += self._noise
-        np.clip(img, 0, 255, out=img)
-        np.rint(img, out=img)
-        return img.astype(np.uint8)
+        if self._empty is None:
+            empty, _ = render(self.fitter, self.cam, self.style, 0.0, 0.0, foot_mm,
+                              as_float=True, body=False)
+            self._empty = _quantise(_noisy(empty, self.style.noise, rng))
+        x0, y0, x1, y1 = body_region(self.fitter, self.cam, self.style, a_l, a_r, foot_mm)
+        part, _ = render(self.fitter, self.cam, self.style, a_l, a_r, foot_mm, leds, t_s,
+                         as_float=True, body_points_mm=pts, region=(x0, y0, x1, y1))
+        img = self._empty.copy()
+        img[y0:y1, x0:x1] = _quantise(_noisy(part, self.style.noise, rng))
+        return img
 
     def close(self) -> None:
         self.board.close()
+
+
+def _noisy(img: np.ndarray, sigma: float, rng: np.random.Generator) -> np.ndarray:
+    """Gaussian sensor noise of `sigma` grey levels added to a float32 image in place."""
+    if sigma > 0:
+        noise = rng.standard_normal(img.shape, dtype=np.float32)
+        noise *= np.float32(sigma)
+        img += noise
+    return img
+
+
+def _quantise(img: np.ndarray) -> np.ndarray:
+    np.clip(img, 0, 255, out=img)
+    np.rint(img, out=img)
+    return img.astype(np.uint8)
 
 
 class RealRig:
