@@ -33,7 +33,7 @@ from ..camera.scene import SceneStyle, render
 from ..camera.sources import Frame
 from ..camera.track import TrackConfig
 from ..experiment.predict import displacement_between
-from ..experiment.rig import RealRig, SceneOptions
+from ..experiment.rig import RealRig, SceneOptions, SimulatedRig
 from ..experiment.run import RunConfig, run_experiment
 from ..model.locomotion import Locomotion
 from ..model.params import RobotParams
@@ -169,4 +169,40 @@ def realtime_rows(quick: bool = False) -> list[dict]:
                      "dropped": res.frames_dropped, "fits_failed": res.fits_failed,
                      "processed_fps": res.frames / max(res.session_s, 1e-9),
                      "exit_status": res.exit_status, "wall_s": wall})
+    return rows
+
+
+def simulated_rows(quick: bool = False) -> list[dict]:
+    """The simulated rig's own budget: a default `run` (the paper's gait, 640x480 at 30 fps)
+    on the virtual clock, each stage's cost per frame and how much faster than real time the
+    loop runs (session time over the loop's wall time; setup, the kernels' and surrogates'
+    loading, is reported apart)."""
+    robot = RobotParams()
+    cycles = 1 if quick else 2
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        rig = SimulatedRig(robot)
+        try:
+            setup = time.perf_counter() - t0
+            out = Path(tmp) / "sim.mcap"
+            res = run_experiment(rig, robot, RunConfig(GaitCommand(), cycles),
+                                 [SessionWriter(out)], out)
+        finally:
+            rig.close()
+    n = max(res.frames, 1)
+    st, own = dict(res.stage_s), dict(rig.stage_s)
+    mjpeg = st.pop("camera") - sum(own.values())
+    stages = {"render (region)": own["render"], "board (sim://, 1 kHz ticks)": own["board"],
+              "twin (quasi-static legs)": own["twin"], "MJPEG encode + decode": mjpeg,
+              **{f"pipeline: {k}": v for k, v in st.items() if k in
+                 ("detect", "fit", "model", "encode")},
+              "log (session file)": st["log"], "cycles (bookkeeping, prediction)": st["cycles"]}
+    loop = sum(stages.values())
+    rows.append({"size": rig.scene.size, "fps": rig.scene.fps, "frames": res.frames,
+                 "exit_status": res.exit_status, "session_s": res.session_s,
+                 "loop_s": loop, "setup_s": setup + res.wall_s - loop,
+                 "times_real_time": res.session_s / loop,
+                 "stages_ms": {k: v / n * 1e3 for k, v in stages.items()},
+                 "budget_ms_for_10x": 1e3 / rig.scene.fps / 10})
     return rows

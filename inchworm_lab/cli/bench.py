@@ -39,9 +39,11 @@ def run(args, out) -> int:
         raise UsageError(f"bench {args.target} renders the paper's robot; "
                          "--robot-calibration applies to bench model only")
     if args.target == "run":
-        from ..bench.run import realtime_rows, stage_rows
+        from ..bench.run import realtime_rows, simulated_rows, stage_rows
         stages, live = stage_rows(args.quick), realtime_rows(args.quick)
-        out.emit({"stages": stages, "realtime": live}, _run_text(stages, live))
+        sim = simulated_rows(args.quick)
+        out.emit({"stages": stages, "realtime": live, "simulated": sim},
+                 _run_text(stages, live) + "\n" + _sim_text(sim))
         return 0
     if args.target == "track":
         from ..bench.track import decode_vs_track, track_rows
@@ -104,6 +106,20 @@ def _track_text(rows: list[dict], dec: dict) -> str:
         lines.append(f"offline track of a 1080p MJPG video: {dec['track_fps']:.1f} fps against a "
                      f"bare decode rate of {dec['decode_fps']:.1f} fps ({100 * dec['ratio']:.0f}%),"
                      f" {dec['fits_ok']}/{dec['frames']} fits ok")
+    return "\n".join(lines)
+
+
+def _sim_text(rows: list[dict]) -> str:
+    lines = []
+    for r in rows:
+        lines.append(f"the simulated rig ({r['size']} @ {r['fps']:g} fps, {r['frames']} frames, "
+                     f"exit {r['exit_status']}): {r['times_real_time']:.1f}x real time "
+                     f"({r['session_s']:.1f} s of gait in a {r['loop_s']:.2f} s loop; setup "
+                     f"{r['setup_s']:.2f} s)")
+        for k, v in r["stages_ms"].items():
+            lines.append(f"  {k:<36} {v:8.3f} ms/frame")
+        lines.append(f"  {'total':<36} {sum(r['stages_ms'].values()):8.3f} ms/frame "
+                     f"(10x real time: {r['budget_ms_for_10x']:.3f})")
     return "\n".join(lines)
 
 

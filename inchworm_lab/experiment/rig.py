@@ -194,10 +194,15 @@ class SimulatedRig:
                                      self.scene.quality, self.scene.lose_at_s)
         self._truth: tuple[int, float, float, float] | None = None  # (t_ns, A_L, A_R, foot)
         self._empty: np.ndarray | None = None   # the scene without the body, noisy, uint8
+        #: seconds spent moving the board and the twin and drawing the frames, over the run
+        self.stage_s = {"board": 0.0, "twin": 0.0, "render": 0.0}
 
     def _frame_at(self, t_us: int) -> tuple[np.ndarray, int]:
         a_l, a_r, foot = self.step_to(t_us)
-        return self.render(a_l, a_r, foot, t_us / 1e6, self._rng), self.now_ns()
+        t0 = time.perf_counter()
+        img = self.render(a_l, a_r, foot, t_us / 1e6, self._rng)
+        self.stage_s["render"] += time.perf_counter() - t0
+        return img, self.now_ns()
 
     def metadata(self) -> dict[str, str]:
         return {"rig": "simulated", "scene_json": json.dumps(asdict(self.scene)),
@@ -217,11 +222,15 @@ class SimulatedRig:
 
     def step_to(self, t_us: int) -> tuple[float, float, float]:
         """Feed the watchdog, advance the board to `t_us`, move the twin; (A_L, A_R, foot)."""
+        t0 = time.perf_counter()
         self.board.heartbeat()
         self.port.advance_to_us(t_us)
         self._now_us = t_us
         new = self.port.actuation_since(self.twin.t_us)
+        t1 = time.perf_counter()
         foot = self.twin.advance(new)
+        self.stage_s["board"] += t1 - t0
+        self.stage_s["twin"] += time.perf_counter() - t1
         a_l, a_r = self.twin.a
         self._truth = (self.now_ns(), a_l, a_r, foot)
         return a_l, a_r, foot

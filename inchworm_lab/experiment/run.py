@@ -97,6 +97,10 @@ class RunResult:
     controller: str = "open loop"
     #: gaits the controller sent the board during the run
     gait_changes: int = 0
+    #: seconds spent in each stage of the loop, over the run: waiting for the camera (on a
+    #: simulated rig: drawing the frame, moving the board and the twin), the pipeline's
+    #: detect, fit, model and encode, the sinks (log) and the cycles' bookkeeping
+    stage_s: dict[str, float] = field(default_factory=dict)
 
     @property
     def ok(self) -> bool:
@@ -161,6 +165,14 @@ class _Engine:
         self.board_rising: list[int] = []            # the leading LED's rising edges, board µs
         self.notes: Counter[str] = Counter()
         self.last_fit_ns = self.started_ns = 0
+        self.gait_changes = 0
+        self.stage_s = dict.fromkeys(("camera", "detect", "fit", "model", "encode", "log",
+                                      "cycles"), 0.0)
+
+    def _timed(self, stage: str, t0: float) -> float:
+        t1 = time.perf_counter()
+        self.stage_s[stage] += t1 - t0
+        return t1
 
     def emit(self, e: ev.Event) -> None:
         for s in self.sinks:
@@ -181,16 +193,21 @@ class _Engine:
             self.command("START", lambda: self.board.start(cfg.cycles), cycles=cfg.cycles)
             self.started_ns = self.last_fit_ns = rig.now_ns()
             end_ns: int | None = None
-            for frame in rig.camera.frames():
+            frames = iter(rig.camera.frames())
+            while True:
+                t0 = time.perf_counter()
+                frame = next(frames, None)
+                self._timed("camera", t0)
+                if frame is None:
+                    break
                 t_ns = self.on_frame(frame, task)
                 if len(self.cycles.done) == cfg.cycles:
                     end_ns = end_ns or t_ns + int(cfg.settle_s * 1e9)
                     if t_ns >= end_ns:
                         break
-            else:
-                if len(self.cycles.done) < cfg.cycles:
-                    raise RunError(f"the camera stopped after {self.counts['frames']} frames, "
-                                   f"before the gait's {cfg.cycles} cycles ended")
+            if len(self.cycles.done) < cfg.cycles:
+                raise RunError(f"the camera stopped after {self.counts['frames']} frames, "
+                               f"before the gait's {cfg.cycles} cycles ended")
         except KeyboardInterrupt:
             status, message = "interrupted", "interrupted (Ctrl-C)"
         except (InchwormError, OSError) as exc:
@@ -209,9 +226,7 @@ class _Engine:
                          _twin_report(rig.twin_description(), self.twin_err),
                          _video_clock(self.led_seen, [self.cycles.to_host_ns(b)
                                                       for b in self.board_rising]),
-                         self.cfg.controller.name, self.gait_changes)
-
-    gait_changes = 0
+                         self.cfg.controller.name, self.gait_changes, dict(self.stage_s))
 
     def on_frame(self, frame, task) -> int:
         """One frame: tracked and fitted, its events and the board's emitted, cycles summed
@@ -224,7 +239,11 @@ class _Engine:
         counts["dropped"] += dropped
         step = self.pipe.process(frame, dropped)
         row, fit, e = step.row, step.row.fit, step.event
+        for stage in ("detect", "fit", "model", "encode"):
+            self.stage_s[stage] += getattr(self.pipe.timings, stage)
+        t0 = time.perf_counter()
         self.emit(e)
+        t0 = self._timed("log", t0)
         self.cycles.frame(e)
         if len(row.led_level) > self.lead:
             self.led_seen.append((frame.t_ns, float(row.led_level[self.lead])))
@@ -237,9 +256,11 @@ class _Engine:
             if isinstance(t, ev.TwinState) and fit.ok:
                 self.twin_err.append((fit.a_left - t.a_left, fit.a_right - t.a_right,
                                       e.sigma_a_left, e.sigma_a_right))
+        t0 = self._timed("log", t0)
         for s in self.cycles.ready(self.frame_ns):
             self.emit(s)
             self.on_cycle(s)
+        self._timed("cycles", t0)
         since = frame.t_ns - self.started_ns
         first_rise_ms = max(s.start_ms + s.rise_ms for s in self.cfg.gait.sides)
         if self.cycles.first_us is None and since > 2e9 + first_rise_ms * 1e6:
