@@ -194,3 +194,31 @@ def test_a_bug_is_a_traceback_not_a_user_error(monkeypatch):
     monkeypatch.setattr(shape, "shape_at", broken)
     with pytest.raises(ValueError, match="a bug inside numpy"):
         main(["shape", "--a-left", "0.1", "--a-right", "0.1"])
+
+
+@pytest.mark.parametrize("argv,needle", [
+    # issue 18: a session is not replaced by accident
+    (["run", "--cycles", "1", "--out", "{sample_copy}"], "exists: give --overwrite"),
+    (["track", "{scene}", "--fps", "1", "--session", "{sample_copy}"],
+     "exists: give --overwrite"),
+    # bad scene:// values are one line, not a traceback or a run that measures nothing
+    (["run", "--camera", "scene://?seed=-5"], "seed >= 0"),
+    (["run", "--camera", "scene://?fps=0.01"], "fps in [1, 240]"),
+    (["run", "--camera", "scene://?fps=1", "--period", "8"], "needs at least 10"),
+    # outputs that cannot be written fail before the work
+    (["replay", "{sample}", "--plot", "/sys/x.png"], "cannot be written"),
+    (["replay", "{sample}", "--csv", "/sys/x.csv"], "cannot be written"),
+    (["run", "--rrd", "/sys/x.rrd"], "cannot be written"),
+    # a file cut before its first frame replays nothing: an error, not exit 0
+    (["replay", "{cut}"], "no frame to replay"),
+])
+def test_the_inputs_the_sessions_issue_lists(work, capsys, argv, needle):
+    copy = work["root"] / "existing.mcap"
+    copy.write_bytes(SAMPLE.read_bytes())
+    cut = work["root"] / "cut.mcap"
+    cut.write_bytes(SAMPLE.read_bytes()[:5000])
+    names = {"sample": SAMPLE, "sample_copy": copy, "cut": cut,
+             "scene": work["root"] / "scene"}
+    code, _, err = _check(capsys, [a.format(**names) for a in argv])
+    assert code == 2 and needle in err, err
+    assert copy.read_bytes() == SAMPLE.read_bytes()  # nothing lost

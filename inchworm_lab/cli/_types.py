@@ -7,6 +7,8 @@ import argparse
 import math
 from pathlib import Path
 
+from ..errors import UsageError
+
 
 def int_in(lo: int, hi: int):
     def parse(text: str) -> int:
@@ -45,12 +47,21 @@ def existing_file(text: str) -> Path:
 
 
 def output_file(text: str) -> Path:
-    """A file to be written: not a folder, in a folder that exists."""
+    """A file to be written: not a folder, in a folder that exists, and writable there (tried
+    now, so that an output that cannot be written fails before the work, not after it)."""
     p = Path(text)
     if p.is_dir():
         raise argparse.ArgumentTypeError(f"{text}: is a folder; give a file name")
     if not p.parent.is_dir():
         raise argparse.ArgumentTypeError(f"{text}: the folder {p.parent} does not exist")
+    existed = p.exists()
+    try:
+        with open(p, "ab"):
+            pass
+    except OSError as exc:
+        raise argparse.ArgumentTypeError(f"{text}: cannot be written ({exc.strerror})") from None
+    if not existed:
+        p.unlink(missing_ok=True)
     return p
 
 
@@ -79,3 +90,10 @@ def figure_file(text: str) -> Path:
         raise argparse.ArgumentTypeError(
             f"{text}: a figure needs one of the suffixes {', '.join(FIGURE_SUFFIXES)}")
     return p
+
+
+def refuse_existing(path: Path | None, overwrite: bool, option: str) -> None:
+    """A session or recording is not replaced by accident: an existing file needs
+    --overwrite."""
+    if path is not None and path.exists() and path.stat().st_size > 0 and not overwrite:
+        raise UsageError(f"{path} exists: give --overwrite to replace it, or another {option}")

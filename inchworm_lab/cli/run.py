@@ -15,7 +15,7 @@ from ..experiment.run import RunConfig, run_experiment
 from ..paths import default_output
 from ..session.writer import SessionWriter
 from ._common import add_command, add_gait, add_output, add_robot, command_gait, robot
-from ._types import int_in, output_file
+from ._types import int_in, output_file, refuse_existing
 from .markers import add_body_markers
 from .tables import cycle_table
 from .track import led_disc
@@ -53,6 +53,8 @@ def register(sub) -> None:
     p.add_argument("--out", type=output_file, default=None, metavar="MCAP",
                    help="the session file (default: sessions/run-DATE.mcap in the working "
                         "folder)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace the session file --out names when it exists")
     p.add_argument("--view", action="store_true", help="show the run live in a rerun viewer")
     p.add_argument("--serve", action="store_true",
                    help="serve rerun's web viewer (a lab PC without a display)")
@@ -69,6 +71,7 @@ def run(args, out) -> int:
     params = robot(args)
     gait = command_gait(args)
     spec = MarkerSpec.parse(args.color, count=args.markers, max_area_px=args.max_area)
+    refuse_existing(args.out, args.overwrite, "--out")
     path = args.out or default_output(
         f"sessions/run-{datetime.now().strftime('%Y%m%d-%H%M%S')}.mcap")
     rig = open_rig(params, args.port, args.camera, args.camera_calibration,

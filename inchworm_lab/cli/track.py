@@ -14,7 +14,7 @@ from ..session.csvfile import write_frames_csv
 from ..session.writer import SessionWriter
 from ..studies.track_video import require_plane, track_video
 from ._common import add_output, add_robot, robot
-from ._types import existing_file, float_in, int_in, output_file
+from ._types import existing_file, float_in, int_in, output_file, refuse_existing
 from .markers import add_body_markers, add_subpixel
 
 
@@ -62,6 +62,8 @@ def register(sub) -> None:
     p.add_argument("--session", type=output_file, default=None, metavar="MCAP",
                    help="also write the tracked video as a session file (the frames, markers "
                         "and fits a live run records), for `replay` and Foxglove")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace the session file --session names when it exists")
     p.add_argument("--board-edges", type=existing_file, default=None, metavar="JSON",
                    help="the board's LED edges (`board run-gait --edges`, or a JSON list of "
                         "the left LED's rising edges in board µs) to map video time to "
@@ -85,6 +87,7 @@ def run(args, out) -> int:
     spec = MarkerSpec.parse(args.color, count=args.markers,
                             min_area_px=args.min_area or lo, max_area_px=args.max_area or hi,
                             subpixel=args.subpixel, blur_px=args.blur)
+    refuse_existing(args.session, args.overwrite, "--session")
     sinks = [SessionWriter(args.session)] if args.session else []
     with open_source(args.video, fps=args.fps, grey=spec.brightness is not None) as src:
         r = track_video(src, params, cal, spec, args.markers,

@@ -157,6 +157,12 @@ def replay(path: str | Path, sinks: Sequence[ev.Sink] = (), retrack: bool = Fals
     wall0 = time.monotonic()
     session = read_session(path)
     frames = session.frames
+    if not frames:
+        end = session.metadata.get("session_end", {})
+        why = (f"the run ended before its first frame ({end.get('exit_status')}: "
+               f"{end.get('message')})" if end else
+               session.problem or "the file holds no frame")
+        raise ReplayError(f"{session.path}: no frame to replay: {why}")
     params = None
     recomputed = ""
     if retrack or refit or robot is not None:

@@ -137,10 +137,13 @@ class SceneOptions:
                 raise UsageError(f"{url}: {key}={v!r} is not a number") from None
         opts = cls(**kw)
         opts.dimensions()  # validate
-        if not (0 < opts.fps <= 240 and 0 <= opts.noise <= 50 and 1 <= opts.quality <= 100
-                and 1 <= opts.ss <= 8):
-            raise UsageError(f"{url}: fps in (0, 240], noise in [0, 50], quality 1..100, "
-                             "ss 1..8")
+        if not (1 <= opts.fps <= 240 and 0 <= opts.noise <= 50 and 1 <= opts.quality <= 100
+                and 1 <= opts.ss <= 8 and opts.seed >= 0 and opts.lose_at_s >= 0
+                and opts.c_min_mm >= 0 and opts.f_gnd_mm >= 0 and opts.mu_low_scale > 0
+                and opts.mu_high_scale > 0):
+            raise UsageError(f"{url}: fps in [1, 240], noise in [0, 50], quality 1..100, "
+                             "ss 1..8, seed >= 0, lose_at_s >= 0, f_gnd_mm and c_min_mm >= 0, "
+                             "mu_low_scale and mu_high_scale > 0")
         return opts
 
     def dimensions(self) -> tuple[int, int]:

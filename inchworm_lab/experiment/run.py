@@ -51,6 +51,8 @@ from .rig import Rig
 
 #: a run in which no frame fits for this long stops (markers lost, wrong settings)
 STALL_S = 5.0
+#: a camera that films fewer frames than this per gait cycle cannot measure the cycle
+MIN_FRAMES_PER_CYCLE = 10
 
 
 class RunError(InchwormError):
@@ -128,9 +130,24 @@ def run_experiment(rig: Rig, robot: RobotParams, cfg: RunConfig, sinks: Sequence
     `cfg.controller` says so); every event goes to `sinks`, which are closed at the end.
     Returns the result whatever ended the run (a bug is re-raised after the coils are off
     and the sinks closed)."""
-    if not 1 <= cfg.cycles <= 10000:
-        raise RunError(f"cycles must be 1..10000, got {cfg.cycles}")
+    problem = _plan_problem(rig, cfg)
+    if problem is not None:  # nothing has started: the sinks are closed empty
+        for s in sinks:
+            s.close()
+        raise RunError(problem)
     return _Engine(rig, robot, cfg, sinks, progress).run(session)
+
+
+def _plan_problem(rig: Rig, cfg: RunConfig) -> str | None:
+    if not 1 <= cfg.cycles <= 10000:
+        return f"cycles must be 1..10000, got {cfg.cycles}"
+    fps = rig.camera.fps
+    per_cycle = (fps or 0.0) * cfg.gait.period_ms / 1000.0
+    if fps is not None and per_cycle < MIN_FRAMES_PER_CYCLE:
+        return (f"the camera's {fps:g} fps films {per_cycle:.2g} frames per "
+                f"{cfg.gait.period_ms / 1000:g} s cycle; measuring a cycle needs at least "
+                f"{MIN_FRAMES_PER_CYCLE}")
+    return None
 
 
 class _Engine:
