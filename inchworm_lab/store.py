@@ -74,11 +74,38 @@ class NpzStore:
             log.warning("could not write surrogate cache %s: %s", path, exc)
 
 
+class _ProcessStore:
+    """The disk store with this process's memory in front: a surrogate read from the cache
+    folder (or built) once is kept for the life of the process (a sweep's cells, a worker's
+    tasks), per cache folder."""
+
+    def __init__(self) -> None:
+        self.memory = _sur.MemoryStore()
+
+    def load(self, key: str) -> Mapping[str, np.ndarray] | None:
+        disk = NpzStore()
+        mem = f"{disk.root}|{key}"
+        got = self.memory.load(mem)
+        if got is None:
+            got = disk.load(key)
+            if got is not None:
+                self.memory.save(mem, dict(got))
+        return got
+
+    def save(self, key: str, arrays: dict[str, np.ndarray]) -> None:
+        disk = NpzStore()
+        disk.save(key, arrays)
+        self.memory.save(f"{disk.root}|{key}", arrays)
+
+
+_PROCESS = _ProcessStore()
+
+
 def load_surrogate(params: RobotParams, tol_cm: float = 1e-9, degree: int = 14,
                    use_cache: bool = True, progress: Progress = SILENT) -> _sur.ShapeSurrogate:
-    """The robot's shape surrogate from the disk cache, or built, validated and cached (the
-    marker surrogates derived from it are cached beside it)."""
-    return _sur.load_surrogate(params, tol_cm, degree, NpzStore() if use_cache else None,
+    """The robot's shape surrogate from the disk cache (read once per process), or built,
+    validated and cached (the marker surrogates derived from it are cached beside it)."""
+    return _sur.load_surrogate(params, tol_cm, degree, _PROCESS if use_cache else None,
                                progress)
 
 

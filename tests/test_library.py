@@ -226,3 +226,36 @@ def test_the_model_does_no_file_io_and_reads_no_environment():
                     isinstance(node.value, ast.Name) and node.value.id in ("np", "os", "numpy"):
                 found.append(f"{f.name}:{node.lineno} {node.value.id}.{node.attr}")
     assert not found, found
+
+
+def test_a_study_runs_its_cells_through_the_task_map_it_is_given(paper):
+    """The sensitivity grid's cells go through a TaskMap: each case and the cell function
+    pickle (what a Dask map ships to its workers), results come back in the cases' order, and
+    a cell evaluated through the map is the cell the serial map evaluates."""
+    import pickle
+
+    from inchworm_lab.studies import sensitivity as S
+    from inchworm_lab.studies.taskmap import SerialMap
+
+    class Shipping:
+        """Ships every case as a cluster would; evaluates two of them (the grid's dynamic
+        cells cost seconds each) and repeats the last for the rest."""
+
+        def __init__(self):
+            self.cases = []
+
+        def map(self, fn, cases, progress=None, label=""):
+            fn = pickle.loads(pickle.dumps(fn))
+            self.cases = [pickle.loads(pickle.dumps(c)) for c in cases]
+            done = [fn(c) for c in self.cases[:2]]
+            return done + [done[-1]] * (len(cases) - 2)
+
+    gait = Trapezoid(fall_time_s=1.0).gait()
+    shipping = Shipping()
+    res = S.sensitivity_grid(paper, gait, cycles=1, tasks=shipping)
+    n = len(S.F_GND_MM) * len(S.C_MIN_MM) * len(S.RULES) * len(S.MU_UNITS)
+    assert len(shipping.cases) == len(res.rows) == n
+    first = SerialMap().map(S._cell, shipping.cases[:2])
+    assert res.rows[:2] == first
+    assert (first[0].f_gnd_mm, first[0].c_min_mm) == (S.F_GND_MM[0], S.C_MIN_MM[0])
+    assert np.isfinite(first[0].quasi_static_mm) and np.isfinite(first[0].dynamic_mm)
