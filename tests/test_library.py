@@ -100,7 +100,7 @@ def test_every_user_error_is_an_inchworm_error():
     from inchworm_lab.board.driver import BoardError
     from inchworm_lab.camera.calibration import CalibrationError
     from inchworm_lab.camera.markers import MarkerSpecError
-    from inchworm_lab.camera.sync import SyncError
+    from inchworm_lab.clocks import SyncError
     from inchworm_lab.model.gait import GaitError
     from inchworm_lab.model.params import ParameterError
     from inchworm_lab.model.shape import InfeasibleActuation

@@ -1,7 +1,8 @@
 import numpy as np
 import pytest
 
-from inchworm_lab.camera.sync import frame_timing, match_edges
+from inchworm_lab.camera.sync import frame_timing
+from inchworm_lab.clocks import match_edges
 
 
 def test_led_edges_map_video_to_board_time():
@@ -12,7 +13,7 @@ def test_led_edges_map_video_to_board_time():
     video = np.delete(video, 4)                    # one edge missed by the camera
     board_extra = np.sort(np.append(board, 200.0))  # an edge after the video ended
     m = match_edges(video, board_extra)
-    assert m.matched == 9
+    assert m.matched_edges == 9
     assert m.drift_ppm == pytest.approx(150, abs=400)  # ~4 ms jitter over 108 s
     assert m(video[0]) == pytest.approx(board[0], abs=0.01)
     assert m.residual_rms_s < 0.01

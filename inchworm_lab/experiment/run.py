@@ -35,8 +35,8 @@ from ..board.driver import BoardError
 from ..board.protocol import GaitCommand
 from ..camera.markers import MarkerSpec
 from ..camera.pipeline import FramePipeline
-from ..camera.sync import SyncError, match_edges
 from ..camera.track import TrackConfig, led_edges
+from ..clocks import SyncError, match_edges
 from ..errors import InchwormError
 from ..jsonable import jsonable
 from ..model.locomotion import Locomotion
@@ -400,7 +400,7 @@ def _video_clock(led_seen: list[tuple[int, float]], board_ns: list[int | None]
     except SyncError:
         return None
     return {"latency_ms": -tm.offset_s * 1e3, "drift_ppm": tm.drift_ppm,
-            "matched_edges": tm.matched, "residual_rms_ms": tm.residual_rms_s * 1e3}
+            "matched_edges": tm.matched_edges, "residual_rms_ms": tm.residual_rms_s * 1e3}
 
 
 def _twin_report(description: dict | None, errs) -> dict | None:

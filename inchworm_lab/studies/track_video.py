@@ -18,7 +18,7 @@ from ..camera.calibration import CalibrationError, CameraCalibration
 from ..camera.markers import MarkerSpec
 from ..camera.pipeline import FramePipeline
 from ..camera.sources import FrameSource, SourceError
-from ..camera.sync import LED_SEARCH_FRAMES, find_led_discs, frame_timing, match_edges
+from ..camera.sync import LED_SEARCH_FRAMES, find_led_discs, frame_timing
 from ..camera.track import (
     Cycle,
     FrameResult,
@@ -27,6 +27,7 @@ from ..camera.track import (
     cycle_table,
     led_edges,
 )
+from ..clocks import TimeMap, match_edges
 from ..errors import InchwormError
 from ..jsonable import jsonable, no_json
 from ..model.params import RobotParams
@@ -38,15 +39,6 @@ from ..store import COMPILING_NOTE, kernels_compiled, load_surrogate
 class TrackError(InchwormError):
     """A video in which the markers could not be tracked at all."""
 
-
-
-@dataclass(frozen=True)
-class ClockMap:
-    scale: float
-    offset_s: float
-    drift_ppm: float
-    matched_edges: int
-    residual_rms_s: float
 
 
 @dataclass(frozen=True)
@@ -62,7 +54,7 @@ class TrackResult:
     foot_x_mm: dict
     dropped_frames: int
     duplicated_frames: list[int]
-    video_to_board_time: ClockMap | None
+    video_to_board_time: TimeMap | None
     #: the blob areas (px) accepted as markers, smallest and largest
     marker_area_px: list[int]
     #: every cycle the video bounds (LED edges, else where the left side's A rises), the
@@ -169,8 +161,7 @@ def track_video(source: FrameSource, params: RobotParams, camera: CameraCalibrat
     timing = frame_timing(t)
     sync = None
     if board_rising_edges_us is not None:
-        tm = match_edges(rising, np.asarray(board_rising_edges_us, float) / 1e6)
-        sync = ClockMap(tm.scale, tm.offset_s, tm.drift_ppm, tm.matched, tm.residual_rms_s)
+        sync = match_edges(rising, np.asarray(board_rising_edges_us, float) / 1e6)
     return TrackResult(
         len(rows), len(rows) / elapsed, int(sum(r.missing.sum() for r in rows)),
         int(sum(not r.fit.ok for r in rows)),
