@@ -172,7 +172,7 @@ def test_unknown_subpixel_mode_is_refused():
 def test_strided_scan_finds_what_the_contours_find(seed):
     """The compiled grey scan (every stride-th pixel, then flood fill) against OpenCV's
     contours on the same frame: same markers to rounding, same rejections, LEDs blanked."""
-    from inchworm_lab.camera.markers import _detect_contours, _detect_grey, scan_stride
+    from inchworm_lab.camera.markers.locate import _detect_contours, _detect_grey, scan_stride
 
     rng = np.random.default_rng(seed)
     img = np.full((240, 320), 30.0)
@@ -215,25 +215,52 @@ def test_scan_survives_saturated_and_black_frames():
     assert again.count == 1
 
 
-def test_stale_compiled_kernels_are_dropped_when_their_callee_changes(tmp_path):
-    from inchworm_lab.camera.markers import drop_stale_kernels
+def test_stale_compiled_kernels_are_dropped_when_a_source_they_compile_in_changes(tmp_path):
+    """numba keys a cached kernel on its own file: the marker kernels (locate.py, refine.py)
+    compile refine's and disc.py's in, so one stamp of all those sources decides."""
+    from inchworm_lab import numba_cache
 
+    pkg = tmp_path / "markers"
+    pkg.mkdir()
+    (pkg / "locate.py").write_text("x = 1\n")
     callee = tmp_path / "disc.py"
-    callee.write_text("x = 1\n")
+    callee.write_text("y = 1\n")
     cache = tmp_path / "__pycache__"
     cache.mkdir()
+    ours = ["locate._scan_grey-10.py311.nbi", "locate._scan_grey-10.py311.1.nbc",
+            "refine._subpixel-3.py311.nbi"]
     kept = cache / "other.f-1.py311.nbi"
-    for name in ("markers._subpixel-10.py311.nbi", "markers._subpixel-10.py311.1.nbc"):
+    for name in ours:
         (cache / name).write_text("")
     kept.write_text("")
-    assert drop_stale_kernels(cache, callee)          # no stamp yet: dropped, stamped
-    assert sorted(p.name for p in cache.iterdir()) == sorted([kept.name, "markers.disc.stamp"])
-    (cache / "markers._subpixel-10.py311.nbi").write_text("")
-    assert not drop_stale_kernels(cache, callee)      # unchanged callee: kept
-    assert (cache / "markers._subpixel-10.py311.nbi").exists()
-    callee.write_text("x = 2\n")
-    assert drop_stale_kernels(cache, callee)          # changed: dropped again
-    assert not (cache / "markers._subpixel-10.py311.nbi").exists() and kept.exists()
+    stamp = numba_cache.sources_stamp(pkg, callee)
+    assert numba_cache.drop_stale(cache, stamp, ["locate", "refine"])  # no stamp: dropped
+    assert sorted(p.name for p in cache.iterdir()) == sorted([kept.name, numba_cache.STAMP])
+    (cache / ours[0]).write_text("")
+    assert not numba_cache.drop_stale(cache, numba_cache.sources_stamp(pkg, callee),
+                                      ["locate", "refine"])  # unchanged: kept
+    assert (cache / ours[0]).exists()
+    callee.write_text("y = 2\n")  # the callee in another file changed: dropped again
+    assert numba_cache.drop_stale(cache, numba_cache.sources_stamp(pkg, callee),
+                                  ["locate", "refine"])
+    assert not (cache / ours[0]).exists() and kept.exists()
+    (cache / ours[0]).write_text("")
+    (pkg / "locate.py").write_text("x = 2\n")  # and so does any file of the package
+    assert numba_cache.drop_stale(cache, numba_cache.sources_stamp(pkg, callee),
+                                  ["locate", "refine"])
+
+
+def test_the_marker_kernels_cache_is_stamped_with_their_sources():
+    from pathlib import Path
+
+    from inchworm_lab import numba_cache
+    from inchworm_lab.camera import disc
+    from inchworm_lab.camera.markers import locate, refine
+
+    locate._check_kernel_cache()
+    dirs = numba_cache.cache_dirs(numba_cache.dispatchers(locate, refine))
+    want = numba_cache.sources_stamp(Path(locate.__file__).parent, Path(disc.__file__))
+    assert dirs and all((d / numba_cache.STAMP).read_text() == want for d in dirs)
 
 
 def test_windows_without_a_prediction_find_nothing_there():
