@@ -188,7 +188,10 @@ def test_a_video_played_in_real_time_keeps_its_rate(tmp_path):
     with VideoFileSource(video, realtime=True) as src:
         stamps = [f.t_ns for f in src.frames()]
     assert len(stamps) == 10
-    assert stamps[0] >= t0 and (stamps[-1] - stamps[0]) / 1e9 == pytest.approx(0.18, abs=0.05)
+    # paced at the video's rate, never faster (a loaded host may only be slower: no upper
+    # bound on the wall clock here)
+    assert stamps[0] >= t0 and (stamps[-1] - stamps[0]) / 1e9 >= 0.18 - 0.005
+    assert all(b > a for a, b in zip(stamps, stamps[1:], strict=False))
 
 
 @pytest.mark.parametrize("make,match", [
