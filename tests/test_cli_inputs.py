@@ -48,8 +48,9 @@ def work(tmp_path_factory):
         "bench": ["bench", "model", "--quick", "--json", "--quiet"],
         "run": ["run", "--cycles", "1", "--period", "3.2", "--rise-time", "0.5",
                 "--actuation-time", "1", "--phase-shift", "0.5", "--camera", "scene://?fps=4",
-                "--out", str(root / "run.mcap"), "--json", "--quiet"],
+                "--out", str(root / "run.mcap"), "--overwrite", "--json", "--quiet"],
         "replay": ["replay", str(SAMPLE), "--json", "--quiet"],
+        "session": ["session", "check", str(SAMPLE), "--json"],
     }
     return {"root": root, "a_file": a_file, "base": base}
 

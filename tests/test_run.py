@@ -180,6 +180,14 @@ def test_kill_9_loses_at_most_the_last_second(tmp_path):
     assert frames[-1].publish_ns >= killed_ns - 1_000_000_000, (
         (killed_ns - frames[-1].publish_ns) / 1e9)
     assert s.metadata["session"]["rig"] == "simulated"
+    # and `session repair` makes it a whole file that rerun's checker accepts
+    fixed = tmp_path / "repaired.mcap"
+    assert main(["session", "repair", str(out), str(fixed), "--quiet"]) == 0
+    r = read_session(fixed)
+    assert r.whole and [f.index for f in r.frames] == [f.index for f in frames]
+    check = subprocess.run([RERUN, "mcap", "check", str(fixed)], capture_output=True,
+                           text=True)
+    assert check.returncode == 0, check.stdout + check.stderr
 
 
 def test_unplugged_board_ends_the_run_cleanly(tmp_path):

@@ -21,6 +21,7 @@ from . import (
     markers,
     replay,
     run,
+    session,
     shape,
     simulate,
     synth,
@@ -28,8 +29,8 @@ from . import (
 )
 from ._common import Output, Parser
 
-COMMANDS = (run, replay, shape, simulate, board, calibrate, calibrate_camera, markers, synth,
-            track, bench)
+COMMANDS = (run, replay, session, shape, simulate, board, calibrate, calibrate_camera, markers,
+            synth, track, bench)
 
 
 def build_parser() -> Parser:

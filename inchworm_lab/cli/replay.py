@@ -55,6 +55,11 @@ def run(args, out) -> int:
     lines = [f"{res.session}: " + ("complete" if res.complete else
                                    f"cut short ({res.problem}); recovered what was written")
              + (f", {res.recomputed}" if res.recomputed else ""), cycle_table(res)]
+    if res.damaged:
+        lines.insert(1, f"DAMAGED: {len(res.damaged)} chunk(s) failed their CRC and were "
+                        "skipped, their messages lost: " + "; ".join(res.damaged)
+                     + f" (`inchworm-lab session repair {res.session} OUT.mcap` writes what is "
+                       "left as a whole file)")
     if args.csv:
         data["csv"] = str(write_frames_csv(res.frame_events, args.csv))
         lines.append(f"per-frame table: {args.csv}")

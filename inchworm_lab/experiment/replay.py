@@ -10,7 +10,7 @@ from __future__ import annotations
 import json
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -58,6 +58,8 @@ class ReplayResult:
     frame_events: list[ev.Frame] = no_json(default_factory=list)
     telemetry: list[ev.Telemetry] = no_json(default_factory=list)
     twin: list[ev.TwinState] = no_json(default_factory=list)
+    #: chunks that failed their CRC and were skipped (where, what), one line each
+    damaged: list[str] = field(default_factory=list)
 
 
 def _robot(session: Session, robot: RobotParams | None) -> RobotParams:
@@ -202,4 +204,4 @@ def replay(path: str | Path, sinks: Sequence[ev.Sink] = (), retrack: bool = Fals
                         recomputed, len(frames), int(sum(f.dropped_before for f in frames)),
                         int(sum(not f.fit_ok for f in frames)), span,
                         time.monotonic() - wall0, body, list(frames),
-                        session.of(ev.Telemetry), session.of(ev.TwinState))
+                        session.of(ev.Telemetry), session.of(ev.TwinState), session.damaged)

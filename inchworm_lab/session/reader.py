@@ -1,8 +1,10 @@
-"""Read a session file back as the run's event stream, including a file a crash cut short.
+"""Read a session file back as the run's event stream, including a file a crash cut short or
+damaged.
 
 The file is read record by record from the start (not through its index), so a session whose
-writer was killed is read up to its last complete chunk; `Session.complete` and
-`Session.problem` say what happened.
+writer was killed is read up to its last complete chunk; every chunk's CRC is checked, and a
+chunk that fails it is skipped (its messages lost, the rest read) and named in
+`Session.damaged`; `Session.complete` and `Session.problem` say how the file ended.
 """
 
 from __future__ import annotations
@@ -15,8 +17,8 @@ from pathlib import Path
 import numpy as np
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 from mcap.exceptions import McapError
-from mcap.records import Channel, Footer, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader
+from mcap.records import Channel, Chunk, Footer, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader, breakup_chunk
 
 from .. import events as ev
 from . import schemas
@@ -43,6 +45,8 @@ class Session:
     problem: str | None = None      # what cut the file short
     messages: int = 0
     publish_ns: list[int] = field(default_factory=list)
+    #: the chunks that failed their CRC (skipped: their messages are lost), one line each
+    damaged: list[str] = field(default_factory=list)
 
     def of(self, kind: type) -> list:
         return [e for e in self.events if isinstance(e, kind)]
@@ -59,19 +63,42 @@ class Session:
     def exit_status(self) -> str:
         return self.metadata.get("session_end", {}).get("exit_status", "unknown (no end record)")
 
+    @property
+    def whole(self) -> bool:
+        """Complete and undamaged."""
+        return self.complete and not self.damaged
+
     def describe(self) -> str:
         """One line on what was read."""
         frames = len(self.frames)
+        damage = (f"; {len(self.damaged)} damaged chunk(s) skipped: {'; '.join(self.damaged)}"
+                  if self.damaged else "")
         if self.complete:
             return f"{self.path}: {frames} frames, {self.messages} messages, exit status " \
-                   f"{self.exit_status}"
+                   f"{self.exit_status}{damage}"
         return (f"{self.path}: truncated ({self.problem}); recovered {frames} frames and "
-                f"{self.messages} messages")
+                f"{self.messages} messages{damage}")
 
 
-def _records(path: Path) -> Iterator[object]:
+def records(path: Path, damaged: list[str]) -> Iterator[object]:
+    """The file's records in order, the chunks opened into theirs after their CRC is checked;
+    a chunk that fails is skipped and described in `damaged` (its time span, its place)."""
     with open(path, "rb") as fh:
-        yield from StreamReader(fh, skip_magic=False, record_size_limit=1 << 28).records
+        k = 0
+        for rec in StreamReader(fh, skip_magic=False, emit_chunks=True,
+                                record_size_limit=1 << 28).records:
+            if not isinstance(rec, Chunk):
+                yield rec
+                continue
+            k += 1
+            try:
+                inner = breakup_chunk(rec, validate_crc=True)
+            except Exception as exc:  # noqa: BLE001 - a CRC error, or bytes that do not parse
+                damaged.append(f"chunk {k} ({rec.message_start_time / 1e9:.3f}-"
+                               f"{rec.message_end_time / 1e9:.3f} s, {len(rec.data)} bytes): "
+                               f"{type(exc).__name__}: {exc}")
+                continue
+            yield from inner
 
 
 def read_session(path: str | Path) -> Session:
@@ -85,8 +112,9 @@ def read_session(path: str | Path) -> Session:
     pending: dict[str, object] = {}
     publish: list[int] = []
     complete, problem, count = False, None, 0
+    damaged: list[str] = []
     try:
-        for rec in _records(p):
+        for rec in records(p, damaged):
             if isinstance(rec, Schema):
                 continue
             if isinstance(rec, Channel):
@@ -122,7 +150,7 @@ def read_session(path: str | Path) -> Session:
         problem = "the file ends before its footer"
     if not out and not channels and not metadata:
         raise SessionFileError(f"{p}: not a session file (no MCAP records read: {problem})")
-    return Session(p, metadata, out, complete, problem, count, publish)
+    return Session(p, metadata, out, complete, problem, count, publish, damaged)
 
 
 def _event(topic: str, msg, rec: Message, pending: dict) -> ev.Event | None:
