@@ -113,3 +113,50 @@ def test_repair_refuses_what_it_cannot_do(tmp_path):
     with pytest.raises(SessionFileError, match="not a session file"):
         repair(junk, tmp_path / "out.mcap")
     assert not (tmp_path / "out.mcap").exists()
+
+
+def test_a_session_is_not_started_on_a_full_disk(tmp_path, monkeypatch):
+    from collections import namedtuple
+
+    from inchworm_lab.session.writer import SessionFileError, SessionWriter
+
+    usage = namedtuple("usage", "total used free")
+    monkeypatch.setattr("shutil.disk_usage", lambda p: usage(10**9, 10**9 - 10**7, 10**7))
+    with pytest.raises(SessionFileError, match="nearly full"):
+        SessionWriter(tmp_path / "s.mcap")
+    assert not (tmp_path / "s.mcap").exists()
+
+
+def test_a_disk_that_fills_during_a_run_ends_it_cleanly(tmp_path, monkeypatch):
+    """The writer looks at the free space at every flush: below its margin the run stops as
+    on any error, coils off, and the file is finalised with what was written."""
+    from collections import namedtuple
+
+    from inchworm_lab.board.protocol import GaitCommand
+    from inchworm_lab.experiment.rig import SceneOptions, SimulatedRig
+    from inchworm_lab.experiment.run import RunConfig, run_experiment
+    from inchworm_lab.model.params import RobotParams
+    from inchworm_lab.session.writer import SessionWriter
+
+    usage = namedtuple("usage", "total used free")
+    path = tmp_path / "s.mcap"
+
+    def filling(_):  # a disk that is full once the session file holds 300 kB
+        written = path.stat().st_size if path.exists() else 0
+        return usage(10**10, 0, 10**10 if written < 300_000 else 10**6)
+
+    monkeypatch.setattr("shutil.disk_usage", filling)
+    gait = GaitCommand.symmetric(rise_ms=500, on_ms=1000, fall_ms=0, phase_ms=500,
+                                 period_ms=3200)
+    robot = RobotParams()
+    rig = SimulatedRig(robot, SceneOptions.parse("scene://?fps=15"))
+    writer = SessionWriter(path, flush_s=0.05)
+    try:
+        res = run_experiment(rig, robot, RunConfig(gait, 20), [writer], path)
+    finally:
+        rig.close()
+    assert res.exit_status == "error" and "nearly full" in res.message
+    assert res.coils_off_confirmed
+    s = read_session(path)
+    assert res.frames < 20 * 3.2 * 15 / 10  # stopped within the first cycles of twenty
+    assert s.complete and 0 < len(s.frames) <= res.frames

@@ -331,20 +331,32 @@ class _Engine:
         confirmed, why = _coils_off(self.board)
         if not confirmed:
             message = (message + "; " if message else "") + why
+        problems: list[str] = []
+
+        def tell_each(e: ev.Event) -> None:  # a sink that fails here does not stop the others
+            for s in self.sinks:
+                try:
+                    s.handle(e)
+                except InchwormError as exc:
+                    problems.append(str(exc))
+
         try:
             partial = self.cycles.partial() if status != "ok" else None
             if partial is not None:
-                self.emit(partial)
+                tell_each(partial)
             if confirmed:
-                self.emit(ev.Command(self.rig.now_ns(), "STOP", {"confirmed": True}))
-            self.emit(ev.SessionStop(self.rig.now_ns(), status, message))
+                tell_each(ev.Command(self.rig.now_ns(), "STOP", {"confirmed": True}))
+            tell_each(ev.SessionStop(self.rig.now_ns(), status, message))
         finally:
             for sink in self.sinks:
                 try:
                     sink.close()
                 except InchwormError as exc:
-                    status = "error"
-                    message = (message + "; " if message else "") + str(exc)
+                    problems.append(str(exc))
+        for p in dict.fromkeys(problems):  # once each
+            if p not in message:
+                status = "error"
+                message = (message + "; " if message else "") + p
         return status, message, confirmed
 
 

@@ -19,6 +19,12 @@ integer ns; publish times the wall clock when the event was made.
 Crash safety: events are written by a writer thread and the chunk in progress is closed and
 the file flushed at least every `flush_s` (0.5 s), so a killed process loses at most the last
 second; `finish` writes the index, and always runs (call it from a finally).
+
+Disk space: the file is not started with less than `min_free_bytes` free on its disk, and the
+writer looks again at every flush: below the margin it stops writing and the next event the
+run hands it raises (the run then ends as on any error: coils off, the file finalised, its
+index written in the margin left), instead of filling the disk mid-chunk (1080p JPEG frames
+come at ~12 MB/s).
 """
 
 from __future__ import annotations
@@ -26,6 +32,7 @@ from __future__ import annotations
 import json
 import logging
 import queue
+import shutil
 import threading
 import time
 from pathlib import Path
@@ -48,6 +55,8 @@ log = logging.getLogger(__name__)
 
 FRAME_ID = "camera"
 _STOP = object()
+#: the free space a session file keeps on its disk (the index and footer need far less)
+MIN_FREE_BYTES = 256 * 1024 * 1024
 
 
 class SessionFileError(InchwormError):
@@ -67,8 +76,12 @@ class SessionWriter:
     """A Sink that records every event to `path` (MCAP)."""
 
     def __init__(self, path: str | Path, flush_s: float = 0.5, chunk_size: int = 256 * 1024,
-                 queue_frames: int = 256):
+                 queue_frames: int = 256, min_free_bytes: int = MIN_FREE_BYTES):
         self.path = Path(path)
+        self.min_free_bytes = min_free_bytes
+        low = self._low_disk()
+        if low:
+            raise SessionFileError(f"{self.path}: {low}; free some space or write elsewhere")
         try:
             self._fh = open(self.path, "wb")
         except OSError as exc:
@@ -106,6 +119,17 @@ class SessionWriter:
         if self._failure is not None:
             raise SessionFileError(f"{self.path}: writing failed: {self._failure}")
 
+    def _low_disk(self) -> str | None:
+        """Why the disk is too full to go on writing (None: enough space)."""
+        try:
+            free = shutil.disk_usage(self.path.parent if str(self.path.parent) else ".").free
+        except OSError:
+            return None  # cannot tell (a special file system): let the writes say
+        if free >= self.min_free_bytes:
+            return None
+        return (f"the disk is nearly full ({free / 2**20:.0f} MB free, the session keeps "
+                f"{self.min_free_bytes / 2**20:.0f} MB)")
+
     # -- the writer thread ---------------------------------------------------------------------
     def _loop(self) -> None:
         last_flush = time.monotonic()
@@ -122,6 +146,12 @@ class SessionWriter:
                 if time.monotonic() - last_flush >= self.flush_s:
                     self._mcap.flush()  # close the chunk in progress, flush the stream
                     last_flush = time.monotonic()
+                    low = self._low_disk()
+                    if low:
+                        log.error("%s: %s: stopped writing", self.path, low)
+                        self._failure = SessionFileError(f"{low}: the session was stopped "
+                                                         "and finalised up to here")
+                        return
             except Exception as exc:  # noqa: BLE001 - reported to the producer, never lost
                 log.error("%s: session writer failed: %s", self.path, exc)
                 self._failure = exc
