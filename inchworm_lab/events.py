@@ -61,6 +61,7 @@ class Frame:
     markers_seen: int = 0
     dropped_before: int = 0             # frames the pipeline dropped just before this one
     publish_ns: int = 0                 # wall clock when the event was made (for recovery)
+    sigma_foot_x_mm: float = float("nan")   # the foot x's 1-sigma from the fit (NaN: unknown)
 
 
 @dataclass(frozen=True)

@@ -81,6 +81,30 @@ def test_simulated_run_measures_what_the_hidden_twin_did(simulated):
     assert v is not None and v["matched_edges"] == 2 and 0 <= v["latency_ms"] <= 1000 / 15
 
 
+def test_the_figure_traces_agree_with_the_cycle_table(simulated, tmp_path):
+    """The session figure's curves over time are the table's numbers: at each cycle's bounds
+    the measured curve and both predictions step by the cycle's measured and predicted
+    displacement (one computation, drawn two ways)."""
+    res, path = simulated
+    again = replay(path, traces=True)
+    tr = again.traces
+    assert tr is not None and len(tr.cycle_bounds_s) == len(res.cycles)
+    for c, (s0, s1) in zip(res.cycles, tr.cycle_bounds_s, strict=True):
+        # measured: the same interpolation of the fitted foot as the cycle's
+        meas = np.interp(s1, tr.t_s, tr.measured_mm) - np.interp(s0, tr.t_s, tr.measured_mm)
+        assert meas == pytest.approx(c.measured_mm, abs=2e-3)
+        # the command's curve runs on the board's clock, the bounds on the session's: they
+        # agree to the clock map's error (~0.1 ms, ~1e-4 mm at the robot's speed)
+        cmd = np.interp([s0, s1], tr.command_t_s, tr.from_command_mm)
+        assert cmd[1] - cmd[0] == pytest.approx(c.predicted_open_loop_mm, abs=1e-3)
+        a = np.interp([s0, s1], tr.t_s, tr.from_measured_a_mm)
+        assert a[1] - a[0] == pytest.approx(c.predicted_measured_a_mm, abs=0.01)
+    assert np.all(np.isfinite(tr.sigma_measured_mm)) and np.all(tr.sigma_measured_mm > 0)
+    png = tmp_path / "s.png"
+    assert main(["replay", str(path), "--plot", str(png), "--quiet"]) == 0
+    assert png.stat().st_size > 20_000
+
+
 def test_the_session_file_holds_the_whole_run(simulated):
     res, path = simulated
     s = read_session(path)

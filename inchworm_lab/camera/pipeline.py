@@ -117,11 +117,12 @@ class FramePipeline:
 
     def _fit_fields(self, markers_px: np.ndarray, fit: FitResult) -> dict:
         sa = fit.sigma_a if fit.ok else (float("nan"), float("nan"))
+        sx = float(np.sqrt(fit.covariance[2, 2])) if fit.ok else float("nan")
         return {"markers_px": markers_px, "curve_px": self._curve(fit), "fit_ok": fit.ok,
                 "a_left": fit.a_left, "a_right": fit.a_right, "sigma_a_left": sa[0],
                 "sigma_a_right": sa[1], "foot_x_mm": fit.pose[0], "foot_y_mm": fit.pose[1],
                 "theta_rad": fit.pose[2], "residual_rms_mm": fit.residual_rms_mm,
-                "markers_seen": fit.n_markers}
+                "markers_seen": fit.n_markers, "sigma_foot_x_mm": sx}
 
     def _event(self, t_ns: int, index: int, width: int, height: int, data: bytes,
                markers_px: np.ndarray, fit: FitResult, dropped_before: int) -> ev.Frame:

@@ -50,7 +50,8 @@ def run(args, out) -> int:
     if args.view or args.rrd:
         from ..view.rerun_view import RerunView
         sinks.append(RerunView.open(spawn=args.view, rrd=args.rrd, max_image_fps=0))
-    res = replay(args.session, sinks, args.retrack, args.refit, params, spec, out.progress)
+    res = replay(args.session, sinks, args.retrack, args.refit, params, spec, out.progress,
+                 traces=bool(args.plot))
     data: dict[str, object] = {"result": res}
     lines = [f"{res.session}: " + ("complete" if res.complete else
                                    f"cut short ({res.problem}); recovered what was written")
@@ -64,8 +65,8 @@ def run(args, out) -> int:
         data["csv"] = str(write_frames_csv(res.frame_events, args.csv))
         lines.append(f"per-frame table: {args.csv}")
     if args.plot:
-        data["plot"] = str(plot_session(res.frame_events, res.cycles, res.telemetry, res.twin,
-                                        args.plot, title=str(res.session.name)))
+        data["plot"] = str(plot_session(res.traces, res.frame_events, res.cycles, args.plot,
+                                        title=str(res.session.name)))
         lines.append(f"plot: {args.plot}")
     if args.rrd:
         data["rrd"] = str(args.rrd)

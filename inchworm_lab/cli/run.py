@@ -15,7 +15,7 @@ from ..experiment.run import RunConfig, run_experiment
 from ..paths import default_output
 from ..session.writer import SessionWriter
 from ._common import add_command, add_gait, add_output, add_robot, command_gait, robot
-from ._types import int_in, output_file, refuse_existing
+from ._types import figure_file, int_in, output_file, refuse_existing
 from .markers import add_body_markers
 from .tables import cycle_table
 from .track import led_disc
@@ -60,6 +60,9 @@ def register(sub) -> None:
                    help="serve rerun's web viewer (a lab PC without a display)")
     p.add_argument("--rrd", type=output_file, default=None, metavar="RRD",
                    help="also save a rerun recording")
+    p.add_argument("--plot", type=figure_file, default=None, metavar="PNG",
+                   help="the session's figure (as replay --plot): A(t), the displacement "
+                        "over time beside both predictions, their differences per cycle")
     add_robot(p)
     add_output(p)
     p.set_defaults(func=run)
@@ -87,7 +90,15 @@ def run(args, out) -> int:
         res = run_experiment(rig, params, cfg, sinks, path, out.progress)
     finally:
         rig.close()
-    out.emit(res, cycle_table(res) + f"\nsession: {path}")
+    text = cycle_table(res) + f"\nsession: {path}"
+    if args.plot and res.frames:
+        from ..experiment.replay import replay
+        from ..view.plots import plot_session
+        again = replay(path, traces=True)
+        plot_session(again.traces, again.frame_events, again.cycles, args.plot,
+                     title=path.name)
+        text += f"\nplot: {args.plot}"
+    out.emit(res, text)
     if not res.ok:
         print(f"inchworm-lab run: {'error' if res.exit_status == 'error' else 'stopped'}: "
               f"{res.message} (coils off; session finalised: {path})", file=sys.stderr)

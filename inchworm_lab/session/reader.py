@@ -174,7 +174,8 @@ def _event(topic: str, msg, rec: Message, pending: dict) -> ev.Event | None:
                         k.reshape(-1, 2), curve.reshape(-1, 2), msg.ok, msg.a_left, msg.a_right,
                         msg.sigma_a_left, msg.sigma_a_right, msg.foot_x_mm, msg.foot_y_mm,
                         msg.theta_rad, msg.residual_rms_mm, msg.markers_seen,
-                        msg.dropped_before, msg.publish_ns)
+                        msg.dropped_before, msg.publish_ns,
+                        msg.sigma_foot_x_mm if msg.sigma_foot_x_mm > 0 else float("nan"))
     if topic == "/board/telemetry":
         return ev.Telemetry(t, msg.board_us, msg.cycle, msg.phase_ms, msg.duty_left,
                             msg.duty_right, msg.led_left | (msg.led_right << 1), msg.faults)

@@ -23,6 +23,7 @@ MESSAGES: dict[str, list[tuple[str, int]]] = {
         ("residual_rms_mm", F.TYPE_DOUBLE), ("markers_seen", F.TYPE_INT32),
         ("dropped_before", F.TYPE_INT32), ("publish_ns", F.TYPE_INT64),
         ("width", F.TYPE_INT32), ("height", F.TYPE_INT32),
+        ("sigma_foot_x_mm", F.TYPE_DOUBLE),   # 0 in files written before it was recorded
     ],
     "Markers": [
         ("timestamp_ns", F.TYPE_INT64), ("frame_index", F.TYPE_INT64),

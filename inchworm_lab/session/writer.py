@@ -227,4 +227,4 @@ class SessionWriter:
             foot_x_mm=e.foot_x_mm, foot_y_mm=e.foot_y_mm, theta_rad=e.theta_rad,
             residual_rms_mm=e.residual_rms_mm, markers_seen=e.markers_seen,
             dropped_before=e.dropped_before, publish_ns=e.publish_ns, width=e.width,
-            height=e.height), t, e.publish_ns)
+            height=e.height, sigma_foot_x_mm=e.sigma_foot_x_mm), t, e.publish_ns)
