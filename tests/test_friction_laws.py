@@ -13,9 +13,10 @@ from inchworm_lab.board.protocol import GaitCommand, SideGait
 from inchworm_lab.board.response import commanded_actuation
 from inchworm_lab.board.sim import gait_duty
 from inchworm_lab.model import kernels
-from inchworm_lab.model.contact import coulomb, coulomb_consts, find_contacts, friction
+from inchworm_lab.model.contact import find_contacts, friction
+from inchworm_lab.model.friction.coulomb import COULOMB_RTOL_MIN, coulomb, coulomb_consts
 from inchworm_lab.model.gait import Leg, Trapezoid
-from inchworm_lab.model.locomotion import COULOMB_RTOL_MIN, Locomotion, choose_solver
+from inchworm_lab.model.locomotion import Locomotion, choose_solver
 from inchworm_lab.model.sma import respond
 
 
@@ -179,7 +180,7 @@ def test_the_coulomb_dynamics_tend_to_the_line_integral_on_slow_gaits(coulomb_lo
         qs = coulomb_loc.quasi_static(g, 1).displacement_per_cycle_cm[0]
         dyn = coulomb_loc.dynamic(g, 1).displacement_per_cycle_cm[0]
         diffs.append(abs(dyn - qs))
-        assert coulomb_loc.coulomb_inertia_estimate(g) >= diffs[-1]
+        assert coulomb_loc.inertia_estimate(g) >= diffs[-1]
     assert diffs[1] < diffs[0] / 50 and diffs[1] < 1e-4 and diffs[2] < diffs[1] / 2
 
 
@@ -255,3 +256,55 @@ def test_a_body_lying_flat_is_one_segment_and_lift_off_keeps_c_but_not_k(paper, 
     peak = 0.5 * (f.left_len_cm[i] + s_end[i] - f.right_len_cm[i])
     assert jump_k == pytest.approx(p.mu_high_g_per_cm_s * abs(s_end[i] / 2 - peak), rel=0.05,
                                    abs=1e-3)
+
+
+# -- the laws as objects ---------------------------------------------------------------------------
+def test_every_law_is_registered_under_the_name_the_params_accept(paper):
+    from inchworm_lab.model.friction import LAWS, law_for, law_named
+    from inchworm_lab.model.params import FRICTION_LAWS, ParameterError
+
+    assert tuple(LAWS) == FRICTION_LAWS
+    for name in FRICTION_LAWS:
+        law = law_for(paper.replace(friction_law=name))
+        assert law is LAWS[name] and law.name == name and law.units
+    assert law_named("viscous").units == "g/(cm s)"
+    assert law_named("coulomb").units == "dimensionless"
+    with pytest.raises(ParameterError, match="friction_law must be one of"):
+        law_named("stribeck")
+
+
+class _Recording:
+    """A law that is the viscous one and records what the solvers ask it."""
+
+    def __init__(self):
+        from inchworm_lab.model.friction import law_named
+        self.inner, self.asked = law_named("viscous"), []
+
+    def __getattr__(self, name):
+        value = getattr(self.inner, name)
+        if callable(value):
+            def call(*args, **kwargs):
+                self.asked.append(name)
+                return value(*args, **kwargs)
+            return call
+        return value
+
+
+def test_the_solvers_take_everything_law_specific_from_the_law_object(paper, surrogate):
+    """A law given to Locomotion is the only source of the law's physics: a stand-in that
+    delegates to the viscous law reproduces the viscous results bit for bit, and each solver
+    asked it (no solver decides by the params' friction_law name behind its back)."""
+    coulomb_params = paper.replace(friction_law="coulomb")  # the name the stand-in overrides
+    law = _Recording()
+    loc = Locomotion(coulomb_params, surrogate, law=law)
+    ref = Locomotion(paper, surrogate)
+    g = Trapezoid(fall_time_s=2.0).gait()
+    qs, qs_ref = loc.quasi_static(g, 2), ref.quasi_static(g, 2)
+    assert qs.displacement_per_cycle_cm == qs_ref.displacement_per_cycle_cm
+    assert qs.estimated_error_cm == qs_ref.estimated_error_cm
+    dyn, dyn_ref = loc.dynamic(g, 2, samples_per_piece=2), ref.dynamic(g, 2, samples_per_piece=2)
+    assert dyn.displacement_per_cycle_cm == dyn_ref.displacement_per_cycle_cm
+    assert dyn.notes == dyn_ref.notes and np.array_equal(dyn.foot_x_cm, dyn_ref.foot_x_cm)
+    assert choose_solver(loc, g, 1e-4, qs) == choose_solver(ref, g, 1e-4, qs_ref)
+    assert {"quasi_static_legs", "dynamics", "inertia_estimate", "time_constant"} <= set(
+        law.asked)

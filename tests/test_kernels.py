@@ -90,9 +90,9 @@ def test_tracking_does_not_change_the_integral(locomotion):
     """leg_fields with tracking inside pieces equals the full search at every node."""
     legs = [leg for leg in Trapezoid(fall_time_s=1.0).gait().legs() if leg.moves]
     s = np.concatenate([np.linspace(a + 1e-3, b - 1e-3, 9)
-                        for pieces in locomotion._pieces_many(legs) for a, b in pieces])
+                        for pieces in locomotion.pieces_many(legs) for a, b in pieces])
     leg_of = np.concatenate([np.full(9, i) for i, pieces in
-                             enumerate(locomotion._pieces_many(legs)) for _ in pieces])
+                             enumerate(locomotion.pieces_many(legs)) for _ in pieces])
     piece = np.repeat(np.arange(s.size // 9), 9)
     tracked = locomotion.leg_fields(legs, leg_of, s, piece)
     full = locomotion.leg_fields(legs, leg_of, s, np.arange(s.size))

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from ..errors import UsageError
 from ..jsonable import jsonable
+from ..model.friction import LAWS, law_named
 from ..model.gait import Trapezoid
-from ..model.params import FRICTION_LAWS
 from ..studies.sensitivity import sensitivity_grid
 from ..studies.simulate import SOLVERS, simulate
 from ..view.plots import plot_simulation
@@ -30,7 +30,7 @@ def register(sub) -> None:
                         "--fall-time) instead of the command through the SMA response")
     add_gait(p)
     p.add_argument("--cycles", type=int_in(1, 1000), default=3, help="gait cycles (default 3)")
-    p.add_argument("--friction-law", choices=FRICTION_LAWS, default=None,
+    p.add_argument("--friction-law", choices=tuple(LAWS), default=None,
                    help="viscous (the paper's, force ~ velocity) or coulomb (rate-independent,"
                         " force ~ normal load); default: the robot calibration's")
     p.add_argument("--solver", choices=SOLVERS, default="auto",
@@ -101,12 +101,8 @@ def _text(r) -> str:
              f"quasi-static (inertia neglected, the paper's assumption, Sec. III-B): "
              f"{_cycles(qs.displacement_per_cycle_mm)}  "
              f"({100 * qs.displacement_per_cycle_body_lengths[-1]:.2f}% of L)"]
-    if r.friction_law == "viscous":
-        inertia = (f"m = {r.mass_g:.3g} g, m/c up to {r.time_constant_s:.3g} s with mu in "
-                   f"{r.friction_units}")
-    else:
-        inertia = (f"m = {r.mass_g:.3g} g, Coulomb friction (mu {r.friction_units}), "
-                   f"stopping time {r.time_constant_s:.3g} s")
+    law = law_named(r.friction_law)
+    inertia = law.describe_inertia(r.mass_g, r.time_constant_s)
     if dyn is not None:
         lines.append(f"dynamic ({inertia}): {_cycles(dyn.displacement_per_cycle_mm)}  "
                      f"({100 * dyn.displacement_per_cycle_body_lengths[-1]:.2f}% of L)")
@@ -123,8 +119,7 @@ def _text(r) -> str:
     lines += [f"note: {w}" for w in (dyn.warnings if dyn is not None else [])]
     if r.estimated_error_mm > r.tol_mm:
         lines.append(f"note: that is more than --tol {r.tol_mm:.2g} mm"
-                     + (" (the regularised Coulomb dynamics resolve about 1e-3 mm per cycle)"
-                        if r.friction_law == "coulomb" and r.solver == "dynamic" else ""))
+                     + (law.dynamic_accuracy_note if r.solver == "dynamic" else ""))
     return "\n".join(lines)
 
 

@@ -115,37 +115,3 @@ def friction(params: RobotParams, shape: ShapeModel, a_left, a_right, delta) -> 
                     col(K.FR_LOW_L, bool), col(K.FR_LOW_R, bool), col(K.FR_NCROSS, np.int64),
                     col(K.FR_CLAMP_L, bool), col(K.FR_CLAMP_R, bool), col(K.FR_BELOW, np.int64),
                     col(K.FR_SIG, np.int64))
-
-
-def coulomb_consts(params: RobotParams, shape: ShapeModel) -> np.ndarray:
-    """kernel_consts with the Coulomb coefficients in place of the viscous ones (the same
-    friction rule picks high or low)."""
-    k = kernel_consts(params, shape)
-    k[kernels.MU_HI], k[kernels.MU_LO] = params.coulomb_mu_high, params.coulomb_mu_low
-    return k
-
-
-@dataclass(frozen=True)
-class CoulombFriction:
-    """Coulomb-type friction of N shapes: capacities (mu_c times the share of the weight on
-    it, dimensionless) of the left foot, the right foot and the interior contact (the loads
-    from the rigid-body pressure profile, kernels.coulomb_loads), the contact length (cm),
-    and the quasi-static ratio K_C (xi = -K_C dDelta-lambda/dt) with its class (0: the left
-    foot holds, 2: the right foot holds, 1: a point inside the body holds)."""
-
-    left_capacity: np.ndarray
-    right_capacity: np.ndarray
-    interior_capacity: np.ndarray
-    contact_len_cm: np.ndarray
-    ratio: np.ndarray
-    holds: np.ndarray
-
-
-def coulomb(params: RobotParams, shape: ShapeModel, a_left, a_right, delta, com_x
-            ) -> CoulombFriction:
-    al, ar, d = _flat(a_left, a_right, delta)
-    com = np.ascontiguousarray(np.broadcast_to(np.asarray(com_x, float).ravel(), d.shape))
-    out = kernels.coulomb_many(al, ar, d, com, coulomb_consts(params, shape))
-    K = kernels
-    return CoulombFriction(out[:, K.CO_WL], out[:, K.CO_WR], out[:, K.CO_WI],
-                           out[:, K.CO_LEN], out[:, K.CO_K], out[:, K.CO_CLASS].astype(np.int64))

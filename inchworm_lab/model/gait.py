@@ -43,6 +43,14 @@ class Leg:
                 self.a0[1] + s * (self.a1[1] - self.a0[1]))
 
 
+def leg_ends(legs: list[Leg]) -> tuple[np.ndarray, np.ndarray]:
+    """The legs' start and end A as (L, 2) contiguous arrays (as the compiled kernels read
+    them)."""
+    a0 = np.ascontiguousarray([leg.a0 for leg in legs], dtype=float).reshape(-1, 2)
+    a1 = np.ascontiguousarray([leg.a1 for leg in legs], dtype=float).reshape(-1, 2)
+    return a0, a1
+
+
 @dataclass(frozen=True)
 class Gait:
     """A piecewise-linear A(t); `period_s` set when it is one cycle of a periodic gait."""

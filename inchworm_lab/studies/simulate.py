@@ -169,22 +169,20 @@ def simulate(params: RobotParams, command: GaitCommand | None = None,
     qs_pred = _prediction("quasi-static", qs_cycles, qs_err, body_mm)
     dyn_pred, dyn = None, None
     if solver != "quasi-static":
-        if params.friction_law == "coulomb":
-            progress.note("dynamic model under Coulomb friction: a stiff solve per leg "
-                          "(about 1-2 s per cycle)")
+        if loc.law.dynamic_cost_note:
+            progress.note(loc.law.dynamic_cost_note)
         dyn = loc.dynamic(gait, run_cycles, rtol=rtol)
         dyn_pred = _prediction("dynamic", _per_cycle(dyn, bounds),
                                dyn.estimated_error_cm + knot_err_cm, body_mm, dyn)
     chosen = choice.solver if solver == "auto" else solver
     primary, traj = (qs_pred, qs) if chosen == "quasi-static" else (dyn_pred, dyn)
     assert primary is not None and traj is not None
-    units = "g/(cm s)" if params.friction_law == "viscous" else "dimensionless"
     bound = choice.qs_error_estimate_cm
     return SimulationResult(
         "ideal" if ideal is not None else "command",
         None if command is None else {**asdict(command),
                                       "duty_cap_permille": duty_cap_permille},
-        None if ideal is None else asdict(ideal), actuation, params.friction_law, units,
+        None if ideal is None else asdict(ideal), actuation, params.friction_law, loc.law.units,
         params.mass_g, choice.time_constant_s, choice.shortest_phase_s, qs_pred, dyn_pred,
         chosen, solver, choice.reason, None if math.isinf(bound) else bound * CM_TO_MM,
         PAPER_ASSUMPTION, primary.displacement_per_cycle_mm,
