@@ -1,5 +1,12 @@
 """The compiled kernels against the numpy paths and brute force they replace in hot loops."""
 
+import ast
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -38,14 +45,14 @@ def test_tracked_contacts_equal_the_full_search(locomotion, u, v, du, dv):
     a1 = np.maximum(a0 + [du, dv], 0.0)
     d0, row0 = _rows(locomotion, a0[:1], a0[1:])
     d1, row1 = _rows(locomotion, a1[:1], a1[1:])
-    if row0[0, K.FR_NCROSS] != row1[0, K.FR_NCROSS]:
+    if row0[0, K.FR.n_cross] != row1[0, K.FR.n_cross]:
         return  # a topology change between the two: tracking is not used across it
     k = locomotion._consts
     buf = np.empty(K.MAX_CROSS)
     K.friction_one(a0[0], a0[1], d0[0], k, buf, np.empty(K.N_ROW))
     tracked = np.empty(K.N_ROW)
-    K.friction_tracked(a1[0], a1[1], d1[0], k, buf, int(row1[0, K.FR_NCROSS]), buf, tracked)
-    keep = [j for j in range(K.N_ROW) if j != K.FR_HMAX]
+    K.friction_tracked(a1[0], a1[1], d1[0], k, buf, int(row1[0, K.FR.n_cross]), buf, tracked)
+    keep = [j for j in range(K.N_ROW) if j != K.FR.h_max]
     np.testing.assert_allclose(tracked[keep], row1[0, keep], rtol=0, atol=1e-10)
 
 
@@ -101,5 +108,105 @@ def test_tracking_does_not_change_the_integral(locomotion):
 
 def test_kernel_consts_follow_the_params(paper, model):
     k = kernel_consts(paper.replace(friction_rule="tangent-angle"), model)
-    assert k[K.RULE] == 1.0 and k[K.SM] == paper.sigma_min_cm
-    assert k[K.NORM] == pytest.approx(model.norm)
+    assert k[K.CONSTS.rule] == 1.0 and k[K.CONSTS.sigma_min] == paper.sigma_min_cm
+    assert k[K.CONSTS.norm] == pytest.approx(model.norm)
+
+
+# -- one cache stamp across the kernel files ------------------------------------------------------
+_KERNELS = Path(K.__file__).parent
+#: what a kernel file may import: anything else could be compiled into a kernel without the
+#: stamp (a hash of this package's files) seeing it change
+_ALLOWED = {"__future__", "math", "typing", "hashlib", "os", "collections.abc", "pathlib",
+            "numpy", "numba"}
+
+
+def test_the_kernel_files_import_nothing_the_stamp_does_not_cover():
+    seen = set()
+    for path in sorted(_KERNELS.glob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom):
+                assert node.level in (0, 1), (path.name, node.module)  # no `from ..`
+                if node.level == 0:
+                    seen.add(node.module)
+            elif isinstance(node, ast.Import):
+                seen.update(a.name for a in node.names)
+    assert seen <= _ALLOWED, seen - _ALLOWED
+    assert len(list(_KERNELS.glob("*.py"))) >= 9  # the package, not a stray folder
+
+
+def test_the_stamp_changes_with_any_kernel_file_and_only_then(tmp_path):
+    pkg = tmp_path / "kernels"
+    shutil.copytree(_KERNELS, pkg, ignore=shutil.ignore_patterns("__pycache__"))
+    stamp = K.cache.sources_stamp(pkg)
+    assert K.cache.sources_stamp(pkg) == stamp == K.cache.sources_stamp(_KERNELS)
+    for path in sorted(pkg.glob("*.py")):
+        text = path.read_text()
+        path.write_text(text + "\n")
+        assert K.cache.sources_stamp(pkg) != stamp, path.name
+        path.write_text(text)
+    assert K.cache.sources_stamp(pkg) == stamp
+    (pkg / "shape.py").rename(pkg / "shapes.py")  # a renamed file is a change too
+    assert K.cache.sources_stamp(pkg) != stamp
+
+
+def test_a_stale_stamp_drops_the_packages_cached_kernels_and_nothing_else(tmp_path):
+    cache = tmp_path / "__pycache__"
+    cache.mkdir()
+    ours = ["friction.friction_one-12.py311.nbi", "friction.friction_one-12.py311.1.nbc",
+            "legs.leg_fields-80.py311.nbi"]
+    others = ["frictional.f-1.py311.nbi", "friction.cpython-311.pyc", "other.g-2.py311.1.nbc"]
+    for name in ours + others:
+        (cache / name).write_text("")
+    assert K.cache.drop_stale(cache, "a", ["friction", "legs"])      # no stamp yet: dropped
+    assert sorted(p.name for p in cache.iterdir()) == sorted(others + [K.cache.STAMP])
+    (cache / ours[0]).write_text("")
+    assert not K.cache.drop_stale(cache, "a", ["friction", "legs"])  # the same stamp: kept
+    assert (cache / ours[0]).exists()
+    assert K.cache.drop_stale(cache, "b", ["friction", "legs"])      # a new stamp: dropped
+    assert not (cache / ours[0]).exists()
+    assert (cache / K.cache.STAMP).read_text() == "b"
+
+
+_PROBE = """
+import math, sys
+import numpy as np
+import kernels
+# the paper robot's constants (contact.kernel_consts), and a shape whose crossings depend on
+# the bump heights (shape.py) that contacts_many (contacts.py) compiles in
+norm = math.gamma(4.3) / (math.gamma(2.0) * math.gamma(2.3))
+k = np.array([6.636, 2.0, 2.3, norm, 0.05, 40.0, 10.0, 0.2, 0.0, 0.9272952180016122])
+roots, count = kernels.contacts_many(np.array([0.3]), np.array([0.2]), np.array([0.01]), k)
+print(repr(roots[0, :count[0]].tolist()))
+print(kernels.CACHE_DIRS[0])
+"""
+
+
+def _probe(pkg_parent, numba_cache):
+    env = {**os.environ, "PYTHONPATH": str(pkg_parent), "NUMBA_CACHE_DIR": str(numba_cache)}
+    out = subprocess.run([sys.executable, "-c", _PROBE], env=env, cwd=pkg_parent,
+                         capture_output=True, text=True, check=True).stdout.splitlines()
+    return out[0], Path(out[1])
+
+
+def test_an_edit_in_one_kernel_file_is_not_served_stale_by_the_others_cache(tmp_path):
+    """numba keys contacts_many's cached code on contacts.py alone; after an edit of
+    shape.py, whose height_slope it compiles in, numba by itself serves the old result (shown
+    with the stamp forged to the new sources); the package's stamp makes it compile afresh."""
+    pkg = tmp_path / "kernels"
+    shutil.copytree(_KERNELS, pkg, ignore=shutil.ignore_patterns("__pycache__"))
+    first, cache_dir = _probe(tmp_path, tmp_path / "numba")   # compiles and caches
+    assert (cache_dir / K.cache.STAMP).exists() and any(cache_dir.glob("contacts.*.nbi"))
+    shape = pkg / "shape.py"
+    edited = shape.read_text().replace("    return h, g / sm\n", "    return 0.5 * h, g / sm\n")
+    assert edited != shape.read_text()
+    shape.write_text(edited)
+    fresh, _ = _probe(tmp_path, tmp_path / "numba-fresh")    # the edit, compiled from nothing
+    assert fresh != first
+    # numba alone: the stamp forged to say the cache is current serves contacts.py's old code
+    old_stamp = (cache_dir / K.cache.STAMP).read_text()
+    (cache_dir / K.cache.STAMP).write_text(K.cache.sources_stamp(pkg))
+    assert _probe(tmp_path, tmp_path / "numba")[0] == first
+    # the real stamp: the cached kernels are dropped and the edit is what runs
+    (cache_dir / K.cache.STAMP).write_text(old_stamp)
+    assert _probe(tmp_path, tmp_path / "numba")[0] == fresh
+    assert (cache_dir / K.cache.STAMP).read_text() == K.cache.sources_stamp(pkg)

@@ -2,12 +2,12 @@
 (eqs. 13-16) they produce, vectorised over many shapes.
 
 Contact C = {sigma in [0, S] : f(sigma) <= f_GND}. Its ends are roots of f - f_GND, found per
-shape by the compiled kernels.contacts_one: f is sampled so that it is monotone between samples
-(each bump's mode where one bump alone shapes f, a grid of S/48 where both overlap, plus every
-critical point whose f' sign change shows between grid samples), so no excursion above or below
-f_GND between samples is missed (a grazing bump or dip is found as long as its two crossings
-are not within one grid cell of a *second* critical point), and each sign change is refined to
-1e-13 cm by safeguarded Newton.
+shape by the compiled kernels.contacts_one (kernels/contacts.py): f is sampled so that it is
+monotone between samples (each bump's mode where one bump alone shapes f, a grid of S/48 where
+both overlap, plus every critical point whose f' sign change shows between grid samples), so no
+excursion above or below f_GND between samples is missed (a grazing bump or dip is found as
+long as its two crossings are not within one grid cell of a *second* critical point), and each
+sign change is refined to 1e-13 cm by safeguarded Newton.
 
 Friction per segment (force = -mu * velocity * projected length):
 * the segment at the left foot moves with the body frame (v^b = 0),
@@ -54,7 +54,7 @@ class Contacts:
 
 
 def kernel_consts(params: RobotParams, shape: ShapeModel) -> np.ndarray:
-    """The parameters the compiled kernels read (layout in kernels.py)."""
+    """The parameters the compiled kernels read (layout: kernels.CONSTS)."""
     return np.array([params.sigma_min_cm, params.alpha, params.beta, shape.norm,
                      params.f_gnd_cm, params.mu_high_g_per_cm_s, params.mu_low_g_per_cm_s,
                      params.c_min_cm, 0.0 if params.friction_rule == "contact-length" else 1.0,
@@ -69,7 +69,7 @@ def _flat(a_left, a_right, delta):
 def find_contacts(shape: ShapeModel, a_left, a_right, delta, f_gnd_cm: float) -> Contacts:
     al, ar, d = _flat(a_left, a_right, delta)
     consts = kernel_consts(shape.params, shape)
-    consts[kernels.FGND] = f_gnd_cm
+    consts[kernels.CONSTS.f_gnd] = f_gnd_cm
     roots, count = kernels.contacts_many(al, ar, d, consts)
     keep = np.arange(roots.shape[1])[None, :] < count[:, None]
     start = np.concatenate([[0], np.cumsum(count)])
@@ -110,8 +110,8 @@ def friction(params: RobotParams, shape: ShapeModel, a_left, a_right, delta) -> 
     def col(j, kind=float):
         return out[:, j] != 0 if kind is bool else out[:, j].astype(kind)
 
-    K = kernels
-    return Friction(col(K.FR_DAMP), col(K.FR_COUP), col(K.FR_LEN_L), col(K.FR_LEN_R),
-                    col(K.FR_LOW_L, bool), col(K.FR_LOW_R, bool), col(K.FR_NCROSS, np.int64),
-                    col(K.FR_CLAMP_L, bool), col(K.FR_CLAMP_R, bool), col(K.FR_BELOW, np.int64),
-                    col(K.FR_SIG, np.int64))
+    FR = kernels.FR
+    return Friction(col(FR.damping), col(FR.coupling), col(FR.len_left), col(FR.len_right),
+                    col(FR.low_left, bool), col(FR.low_right, bool), col(FR.n_cross, np.int64),
+                    col(FR.clamp_left, bool), col(FR.clamp_right, bool),
+                    col(FR.below, np.int64), col(FR.signature, np.int64))

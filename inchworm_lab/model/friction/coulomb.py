@@ -20,6 +20,8 @@ import numpy as np
 from .. import kernels
 from ..contact import _flat, kernel_consts
 from ..gait import leg_ends
+from ..kernels import CO
+from ..kernels import COULOMB_LEG as P
 from ..params import RobotParams
 from ..quadrature import embedded_gauss_legendre, smoothstep
 from ..shape import ShapeModel
@@ -46,7 +48,8 @@ def coulomb_consts(params: RobotParams, shape: ShapeModel) -> np.ndarray:
     """kernel_consts with the Coulomb coefficients in place of the viscous ones (the same
     friction rule picks high or low)."""
     k = kernel_consts(params, shape)
-    k[kernels.MU_HI], k[kernels.MU_LO] = params.coulomb_mu_high, params.coulomb_mu_low
+    k[kernels.CONSTS.mu_high] = params.coulomb_mu_high
+    k[kernels.CONSTS.mu_low] = params.coulomb_mu_low
     return k
 
 
@@ -71,9 +74,8 @@ def coulomb(params: RobotParams, shape: ShapeModel, a_left, a_right, delta, com_
     al, ar, d = _flat(a_left, a_right, delta)
     com = np.ascontiguousarray(np.broadcast_to(np.asarray(com_x, float).ravel(), d.shape))
     out = kernels.coulomb_many(al, ar, d, com, coulomb_consts(params, shape))
-    K = kernels
-    return CoulombFriction(out[:, K.CO_WL], out[:, K.CO_WR], out[:, K.CO_WI],
-                           out[:, K.CO_LEN], out[:, K.CO_K], out[:, K.CO_CLASS].astype(np.int64))
+    return CoulombFriction(out[:, CO.w_left], out[:, CO.w_right], out[:, CO.w_inside],
+                           out[:, CO.length], out[:, CO.ratio], out[:, CO.holds].astype(np.int64))
 
 
 @dataclass(frozen=True)
@@ -109,14 +111,14 @@ class Coulomb:
         tol = loc.switch_tol
         grid = np.linspace(0.0, 1.0, n)
         owner = np.repeat(np.arange(len(legs)), n)
-        cls = self.leg_points(loc, legs, owner, np.tile(grid, len(legs)))[:, 1]
+        cls = self.leg_points(loc, legs, owner, np.tile(grid, len(legs)))[:, P.holds]
         cls = cls.reshape(len(legs), n)
         li, ji = np.nonzero(cls[:, 1:] != cls[:, :-1])
         lo, hi = grid[ji].copy(), grid[ji + 1].copy()
         left = cls[li, ji]
         while lo.size and np.max(hi - lo) > tol:
             mid = 0.5 * (lo + hi)
-            same = self.leg_points(loc, legs, li, mid)[:, 1] == left
+            same = self.leg_points(loc, legs, li, mid)[:, P.holds] == left
             lo, hi = np.where(same, mid, lo), np.where(same, hi, mid)
         out: list[list[float]] = [[] for _ in legs]
         for i, x in zip(li, 0.5 * (lo + hi), strict=True):
@@ -146,16 +148,17 @@ class Coulomb:
         ends = self.leg_points(loc, moving, np.r_[owner, owner, owner],
                                np.r_[lo, hi, 0.5 * (lo + hi)])
         n = len(pieces)
-        d_lo, d_hi, cls = ends[:n, 2], ends[n:2 * n, 2], ends[2 * n:, 1]
+        d_lo, d_hi = ends[:n, P.delta_lambda], ends[n:2 * n, P.delta_lambda]
+        cls = ends[2 * n:, P.holds]
         dx = np.where(cls == 2, -(d_hi - d_lo), 0.0)
-        err = np.full(n, loc.switch_tol) * np.abs(ends[n:2 * n, 3])
+        err = np.full(n, loc.switch_tol) * np.abs(ends[n:2 * n, P.grad_dl])
         inside = np.nonzero(cls == 1)[0]
         if inside.size:
             tau, wt, is_fine = embedded_gauss_legendre(loc.gl_nodes)
             width = (hi - lo)[inside]
             s_all = (lo[inside, None] + width[:, None] * smoothstep(tau)[None, :]).ravel()
             rows = self.leg_points(loc, moving, np.repeat(owner[inside], tau.size), s_all)
-            vals = (-rows[:, 0] * rows[:, 3]).reshape(inside.size, tau.size) \
+            vals = (-rows[:, P.ratio] * rows[:, P.grad_dl]).reshape(inside.size, tau.size) \
                 * width[:, None] * wt[None, :]
             fine, coarse = vals[:, is_fine].sum(axis=1), vals[:, ~is_fine].sum(axis=1)
             dx[inside] = fine
@@ -192,9 +195,9 @@ class Coulomb:
         n = li.size
         before, after = rows[:n], rows[n:]
         dur = np.array([leg.t1_s - leg.t0_s for leg in moving])[li]
-        q = 0.5 * (before[:, 3] + after[:, 3]) / dur
-        jump = np.abs((after[:, 0] - before[:, 0]) * q)
-        rate = np.abs(after[:, 4] - before[:, 4]) / (2 * h * dur)
+        q = 0.5 * (before[:, P.grad_dl] + after[:, P.grad_dl]) / dur
+        jump = np.abs((after[:, P.ratio] - before[:, P.ratio]) * q)
+        rate = np.abs(after[:, P.imbalance] - before[:, P.imbalance]) / (2 * h * dur)
         with np.errstate(divide="ignore", invalid="ignore"):
             t_star = np.sqrt(2 * jump / (G_CM_S2 * rate))
         each = np.where(jump > 0, 2.0 / 3.0 * jump * np.nan_to_num(t_star, nan=np.inf,

@@ -19,7 +19,7 @@ import numpy as np
 from numpy.polynomial import chebyshev as C
 
 from .. import kernels
-from ..kernels import LEG_COUPLING, LEG_DAMPING, LEG_GRAD_COM, LEG_GRAD_DL
+from ..kernels import LEG
 from ..quadrature import smoothstep
 from .base import DynamicsError, Piece, Step
 
@@ -46,7 +46,7 @@ class Viscous:
         """-int (k / c) grad(Delta-lambda) . dA along each leg, Gauss-Legendre on each smooth
         piece (Locomotion.legs_integral)."""
         def integrand(f):
-            return -f[:, LEG_COUPLING] / f[:, LEG_DAMPING] * f[:, LEG_GRAD_DL]
+            return -f[:, LEG.coupling] / f[:, LEG.damping] * f[:, LEG.grad_dl]
 
         res = iter(loc.legs_integral([leg for leg in legs if leg.moves], integrand, False))
         return [next(res) if leg.moves else (0.0, 0.0) for leg in legs]
@@ -82,9 +82,9 @@ class Viscous:
             s = np.array([x for _, _, x in rows])
             f = loc.leg_fields(timed, leg_of, s, piece)
             dur = np.array([leg.t1_s - leg.t0_s for leg in timed])[leg_of]
-            w = (f[:, LEG_GRAD_COM] - f[:, LEG_COUPLING] / f[:, LEG_DAMPING]
-                 * f[:, LEG_GRAD_DL]) / dur
-            by_leg = iter(np.split(np.c_[w, f[:, LEG_DAMPING]],
+            w = (f[:, LEG.grad_com] - f[:, LEG.coupling] / f[:, LEG.damping]
+                 * f[:, LEG.grad_dl]) / dur
+            by_leg = iter(np.split(np.c_[w, f[:, LEG.damping]],
                                    np.cumsum(np.bincount(leg_of, minlength=len(timed)))[:-1]))
         held = [leg.a0 for leg in legs if not leg.moves]
         c_held = iter(loc.fields(*np.array(held).T)[3].damping_g_per_s if held else [])
@@ -118,8 +118,8 @@ class Viscous:
     def step_impulses(self, loc: Locomotion, legs: list[Leg]) -> list[tuple[float, float]]:
         """m * (jump of Omega) across each instantaneous leg, and its error estimate."""
         def integrand(f):
-            return (f[:, LEG_DAMPING] * f[:, LEG_GRAD_COM]
-                    - f[:, LEG_COUPLING] * f[:, LEG_GRAD_DL])
+            return (f[:, LEG.damping] * f[:, LEG.grad_com]
+                    - f[:, LEG.coupling] * f[:, LEG.grad_dl])
 
         return loc.legs_integral(legs, integrand, True)
 
@@ -148,8 +148,8 @@ class Viscous:
             s = np.concatenate([a + (b - a) * tau_nodes for _, a, b in rows])
             dur = np.array([leg.t1_s - leg.t0_s for leg in timed])[leg_of]
             f = loc.leg_fields(timed, leg_of, s, piece)
-            vals = np.stack([f[:, LEG_DAMPING], f[:, LEG_COUPLING] * f[:, LEG_GRAD_DL] / dur,
-                             f[:, LEG_GRAD_COM] / dur], axis=1)
+            vals = np.stack([f[:, LEG.damping], f[:, LEG.coupling] * f[:, LEG.grad_dl] / dur,
+                             f[:, LEG.grad_com] / dur], axis=1)
             vals = vals.reshape(len(rows), nodes.size, 3)
             for j, (i, a_, b_) in enumerate(rows):
                 leg = timed[i]

@@ -1,0 +1,101 @@
+"""Compiled (numba) per-shape kernels for the model's hot loops, one file per domain.
+
+The contact search and the friction reduction are a few hundred scalar operations per shape
+with data-dependent branches (grid scan, critical points, root refinement); in numpy they cost
+a few ms of dispatch per call whatever the batch size, which put a quasi-static gait cycle at
+50 ms. Here each shape is one compiled loop; the Python modules pack parameters and unpack
+results. In order:
+
+* shape.py: the shape f, f' of one body (as shape.ShapeModel) and the layout of the robot
+  constants every kernel reads (`CONSTS`; contact.kernel_consts builds the array);
+* contacts.py: the contact crossings of one shape (contact.py describes the algorithm) and
+  tracking the crossings of a neighbouring shape;
+* friction.py: the friction row of one shape (`FR` names its columns);
+* coulomb.py: the Coulomb-type law's loads, ratio, force and right-hand side (`CO`,
+  `COULOMB_LEG`);
+* ode.py: the viscous law's dynamic right-hand side on one smooth piece;
+* chebyshev.py: one point of a Chebyshev-patch surrogate (surrogate.py) and its feasibility
+  test (`SUR` names a shape surrogate's outputs);
+* legs.py: the friction-switch search along gait legs and the shape-space fields at
+  quadrature nodes (locomotion.py; `LEG` names their columns);
+* fit.py: the warm Levenberg-Marquardt A(t) fit on the marker surrogate (shape_fit.py);
+* cache.py: the one stamp that keeps numba's on-disk cache right across these files.
+
+Column layouts are NamedTuples of indices (`FR.damping`, `CO.ratio`, ...): numba reads a
+global tuple as a compile-time constant, so a named column costs what a literal index does.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from . import cache, chebyshev, contacts, coulomb, fit, friction, legs, ode, shape
+from .cache import COMPILING_NOTE
+from .chebyshev import (
+    CW,
+    SUR,
+    ChartData,
+    ChartWork,
+    ShapePoint,
+    SurrogateData,
+    chart_point,
+    radius_point,
+    surrogate_batch,
+    surrogate_feasible,
+    surrogate_many,
+    surrogate_point,
+    surrogate_work,
+)
+from .contacts import GRID, MAX_CROSS, XTOL, contacts_many, contacts_one, track_crossing
+from .coulomb import (
+    CO,
+    COULOMB_LEG,
+    N_CO,
+    CoulombLegPoint,
+    CoulombRow,
+    coulomb_force,
+    coulomb_leg_jac,
+    coulomb_leg_points,
+    coulomb_leg_rhs,
+    coulomb_loads,
+    coulomb_many,
+    coulomb_one,
+)
+from .fit import marker_fit
+from .friction import FR, N_ROW, FrictionRow, friction_many, friction_one, friction_tracked
+from .legs import LEG, N_EVENTS, LegField, leg_fields, switch_points
+from .ode import piece_jac, piece_rhs
+from .shape import CONSTS, Consts, height, height_slope, slope
+
+_MODULES = (chebyshev, contacts, coulomb, fit, friction, legs, ode, shape)
+
+
+def _dispatchers() -> list:
+    return [v for m in _MODULES for v in vars(m).values()
+            if hasattr(v, "py_func") and v.py_func.__module__ == m.__name__]
+
+
+#: the folders numba caches the kernels in
+CACHE_DIRS = cache.cache_dirs(_dispatchers())
+for _dir in CACHE_DIRS:  # before any kernel runs: numba reads its index at the first call
+    cache.drop_stale(_dir, cache.sources_stamp(Path(__file__).parent),
+                     [m.__name__.rsplit(".", 1)[-1] for m in _MODULES])
+
+
+def is_compiled() -> bool:
+    """Whether numba's on-disk cache holds the kernels (else the first call compiles them,
+    about 20 s): for telling a user why the first run after installing is slow."""
+    return cache.is_compiled(CACHE_DIRS)
+
+
+__all__ = [
+    "CO", "COMPILING_NOTE", "CONSTS", "COULOMB_LEG", "CW", "FR", "GRID", "LEG", "MAX_CROSS",
+    "N_CO", "N_EVENTS", "N_ROW", "SUR", "XTOL", "ChartData", "ChartWork", "Consts",
+    "CoulombLegPoint", "CoulombRow", "FrictionRow", "LegField", "ShapePoint", "SurrogateData",
+    "chart_point", "contacts_many", "contacts_one", "coulomb_force", "coulomb_leg_jac",
+    "coulomb_leg_points", "coulomb_leg_rhs", "coulomb_loads", "coulomb_many", "coulomb_one",
+    "friction_many", "friction_one", "friction_tracked", "height", "height_slope", "is_compiled",
+    "leg_fields", "marker_fit", "piece_jac", "piece_rhs", "radius_point", "surrogate_batch",
+    "surrogate_feasible", "surrogate_many", "surrogate_point", "surrogate_work", "slope",
+    "switch_points", "track_crossing",
+]

@@ -1,0 +1,70 @@
+"""One cache stamp for every kernel file.
+
+numba's on-disk cache (`cache=True`) keys a compiled function on its own source file only (the
+file's hash, its bytecode and its signature): a kernel in friction.py that calls, and so
+compiles in, contacts.height_slope from another file would keep the old callee's machine code
+after contacts.py changed (a `git pull` of an editable install). So the package stamps the
+cache with one hash of all its sources: at import, before any kernel is called (numba reads
+its index at the first call), `drop_stale` compares the stamp beside numba's cache files with
+the sources' hash and, when they differ, deletes this package's cached kernels and writes the
+new stamp; the next call of each kernel compiles it afresh. It costs reading the package's
+few files once per process (well under a millisecond).
+
+The kernel files import nothing from the project outside this package (tested), so the hash
+covers everything compiled into them; numba's own check covers a new numba version.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from collections.abc import Iterable
+from pathlib import Path
+
+#: the stamp's file name in each cache folder
+STAMP = "kernels.stamp"
+
+COMPILING_NOTE = ("compiling the model's kernels (the first run after installing; about "
+                  "20 s, cached afterwards)")
+
+
+def sources_stamp(folder: Path) -> str:
+    """The sha256 of the names and contents of the package's source files, in name order."""
+    h = hashlib.sha256()
+    for path in sorted(folder.glob("*.py")):
+        h.update(path.name.encode())
+        h.update(b"\0")
+        h.update(path.read_bytes())
+        h.update(b"\0")
+    return h.hexdigest()
+
+
+def drop_stale(cache_dir: Path, stamp: str, modules: Iterable[str]) -> bool:
+    """Delete numba's cached kernels of `modules` (file stems) in cache_dir unless the stamp
+    there equals `stamp`, then write it; True when it dropped them. Best effort: a cache
+    folder that cannot be read or written is left to numba (which then does not use it)."""
+    marker = cache_dir / STAMP
+    try:
+        if marker.exists() and marker.read_text() == stamp:
+            return False
+        for stem in modules:
+            for path in cache_dir.glob(f"{stem}.*.nb[ic]"):
+                path.unlink(missing_ok=True)
+        cache_dir.mkdir(parents=True, exist_ok=True)
+        tmp = marker.with_name(f"{STAMP}.{os.getpid()}.tmp")
+        tmp.write_text(stamp)
+        tmp.replace(marker)  # atomic: another process never reads half a stamp
+    except OSError:
+        return False
+    return True
+
+
+def cache_dirs(dispatchers: Iterable) -> list[Path]:
+    """The folders numba caches these dispatchers in (one for a package's files, wherever
+    numba puts it: beside the sources, NUMBA_CACHE_DIR or the user's cache)."""
+    return sorted({Path(d.stats.cache_path) for d in dispatchers})
+
+
+def is_compiled(dirs: Iterable[Path]) -> bool:
+    """Whether numba's on-disk cache holds compiled kernels in any of these folders."""
+    return any(any(d.glob("*.nbi")) for d in dirs)
