@@ -41,7 +41,7 @@ N_ROW = len(FR)
 
 @njit(cache=True)
 def friction_one(al, ar, d, k, buf, out):
-    """Friction of one shape into out[0:N_ROW] (see the FR_ columns): damping c, coupling k,
+    """Friction of one shape into out[0:N_ROW] (the columns of FR): damping c, coupling k,
     left and right contact lengths, left_low, right_low, crossings, left clamped, right clamped,
     crossings below the bump ends (see contact.Friction), then the continuous quantities whose
     sign changes flip those flags: the raw foot contact lengths, the foot tangent angles (rad;
