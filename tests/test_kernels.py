@@ -168,15 +168,15 @@ def test_a_stale_stamp_drops_the_packages_cached_kernels_and_nothing_else(tmp_pa
 
 
 _PROBE = """
-import math, sys
+import math
 import numpy as np
 import kernels
-# the paper robot's constants (contact.kernel_consts), and a shape whose crossings depend on
-# the bump heights (shape.py) that contacts_many (contacts.py) compiles in
+# the paper robot's constants (contact.kernel_consts), and the left foot's contact end of a
+# shape, which depends on the bump heights (shape.py) that track_crossing (contacts.py)
+# compiles in
 norm = math.gamma(4.3) / (math.gamma(2.0) * math.gamma(2.3))
 k = np.array([6.636, 2.0, 2.3, norm, 0.05, 40.0, 10.0, 0.2, 0.0, 0.9272952180016122])
-roots, count = kernels.contacts_many(np.array([0.3]), np.array([0.2]), np.array([0.01]), k)
-print(repr(roots[0, :count[0]].tolist()))
+print(repr(kernels.track_crossing(0.1, True, 0.0, 6.646, 0.3, 0.2, 0.01, k)))
 print(kernels.CACHE_DIRS[0])
 """
 
@@ -189,7 +189,7 @@ def _probe(pkg_parent, numba_cache):
 
 
 def test_an_edit_in_one_kernel_file_is_not_served_stale_by_the_others_cache(tmp_path):
-    """numba keys contacts_many's cached code on contacts.py alone; after an edit of
+    """numba keys track_crossing's cached code on contacts.py alone; after an edit of
     shape.py, whose height_slope it compiles in, numba by itself serves the old result (shown
     with the stamp forged to the new sources); the package's stamp makes it compile afresh."""
     pkg = tmp_path / "kernels"

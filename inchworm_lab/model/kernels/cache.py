@@ -11,7 +11,11 @@ new stamp; the next call of each kernel compiles it afresh. It costs reading the
 few files once per process (well under a millisecond).
 
 The kernel files import nothing from the project outside this package (tested), so the hash
-covers everything compiled into them; numba's own check covers a new numba version.
+covers everything compiled into them; numba's own check covers a new numba version. The cost
+of one stamp for all files: an edit anywhere (a docstring too) recompiles every kernel once
+(about 20 s). The limit: a process that imported the old sources and first compiles a kernel
+after the edit still stores the old code under the new stamp (numba's cache has no hook to
+stop it); restart such a process after editing the kernels.
 """
 
 from __future__ import annotations
