@@ -112,15 +112,7 @@ def load_surrogate(params: RobotParams, tol_cm: float = 1e-9, degree: int = 14,
 def kernels_compiled() -> bool:
     """Whether numba's on-disk cache holds the model's kernels (else the first call compiles
     them, about 20 s): for telling a user why the first run after installing is slow."""
-    files = [Path(kernels.__file__)]
-    if hasattr(kernels, "__path__"):  # a package of kernel modules
-        files = [f for d in kernels.__path__ for f in Path(d).glob("*.py")]
-    for f in files:
-        cache = (Path(os.environ["NUMBA_CACHE_DIR"]) if os.environ.get("NUMBA_CACHE_DIR")
-                 else f.parent / "__pycache__")
-        if any(cache.rglob(f"{f.stem}.*.nbi")):
-            return True
-    return False
+    return kernels.is_compiled()
 
 
 COMPILING_NOTE = ("compiling the model's kernels (the first run after installing; about "

@@ -210,24 +210,30 @@ def test_frame_source_errors_are_clear(tmp_path, make, match):
 
 def test_the_model_does_no_file_io_and_reads_no_environment():
     """The import contract forbids os/pathlib in model/; this catches what imports cannot:
-    the open() builtin and numpy's file functions."""
+    the open() builtin, numpy's file functions and path methods. The one exception is the
+    stamp on numba's cache of compiled kernels (model/kernels/cache.py, named in the
+    contract too)."""
     import ast
     from pathlib import Path
 
     root = Path(__file__).resolve().parents[1] / "inchworm_lab" / "model"
-    banned_calls = {"open"}
-    banned_attrs = {"save", "savez", "savez_compressed", "load", "loadtxt", "savetxt",
-                    "fromfile", "tofile", "read_text", "write_text", "read_bytes",
-                    "write_bytes", "environ", "getenv"}
+    exempt = {root / "kernels" / "cache.py"}
+    numpy_io = {"save", "savez", "savez_compressed", "load", "loadtxt", "savetxt", "fromfile",
+                "genfromtxt", "memmap"}
+    path_io = {"read_text", "write_text", "read_bytes", "write_bytes", "unlink", "mkdir",
+               "rmdir", "touch", "tofile", "environ", "getenv"}
     found = []
-    for f in sorted(root.rglob("*.py")):
+    files = sorted(set(root.rglob("*.py")) - exempt)
+    assert len(files) > 20
+    for f in files:
         for node in ast.walk(ast.parse(f.read_text(encoding="utf-8"))):
             if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and \
-                    node.func.id in banned_calls:
-                found.append(f"{f.name}:{node.lineno} {node.func.id}()")
-            if isinstance(node, ast.Attribute) and node.attr in banned_attrs and \
-                    isinstance(node.value, ast.Name) and node.value.id in ("np", "os", "numpy"):
-                found.append(f"{f.name}:{node.lineno} {node.value.id}.{node.attr}")
+                    node.func.id == "open":
+                found.append(f"{f.name}:{node.lineno} open()")
+            if isinstance(node, ast.Attribute) and (
+                    node.attr in path_io or (node.attr in numpy_io and isinstance(
+                        node.value, ast.Name) and node.value.id in ("np", "numpy"))):
+                found.append(f"{f.name}:{node.lineno} .{node.attr}")
     assert not found, found
 
 

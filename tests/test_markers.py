@@ -218,7 +218,7 @@ def test_scan_survives_saturated_and_black_frames():
 def test_stale_compiled_kernels_are_dropped_when_a_source_they_compile_in_changes(tmp_path):
     """numba keys a cached kernel on its own file: the marker kernels (locate.py, refine.py)
     compile refine's and disc.py's in, so one stamp of all those sources decides."""
-    from inchworm_lab import numba_cache
+    from inchworm_lab.model.kernels import cache as numba_cache
 
     pkg = tmp_path / "markers"
     pkg.mkdir()
@@ -253,9 +253,9 @@ def test_stale_compiled_kernels_are_dropped_when_a_source_they_compile_in_change
 def test_the_marker_kernels_cache_is_stamped_with_their_sources():
     from pathlib import Path
 
-    from inchworm_lab import numba_cache
     from inchworm_lab.camera import disc
     from inchworm_lab.camera.markers import locate, refine
+    from inchworm_lab.model.kernels import cache as numba_cache
 
     locate._check_kernel_cache()
     dirs = numba_cache.cache_dirs(numba_cache.dispatchers(locate, refine))

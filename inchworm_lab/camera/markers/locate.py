@@ -14,7 +14,7 @@ import cv2
 import numpy as np
 from numba import njit
 
-from ... import numba_cache
+from ...model.kernels import cache as kernel_cache
 from .. import disc
 from . import refine
 from .refine import (
@@ -48,11 +48,12 @@ _CACHE_CHECKED = False
 def _check_kernel_cache() -> None:
     """The kernels here and in refine.py compile refine's and disc.py's in: once per process,
     before the first kernel call (an import has no side effects), their cached machine code
-    is checked against one stamp of those sources and dropped when any changed."""
+    is checked against one stamp of those sources and dropped when any changed (the model's
+    kernels' cache stamp, model/kernels/cache.py)."""
     global _CACHE_CHECKED
     if not _CACHE_CHECKED:
         _CACHE_CHECKED = True
-        numba_cache.stamp_package([sys.modules[__name__], refine], Path(__file__).parent,
+        kernel_cache.stamp_package([sys.modules[__name__], refine], Path(__file__).parent,
                                   Path(disc.__file__))
 
 

@@ -1,17 +1,21 @@
-"""One cache stamp for kernels compiled across several files.
+"""One cache stamp for every kernel file.
 
 numba's on-disk cache (`cache=True`) keys a compiled function on its own source file only (the
-file's hash, its bytecode and its signature): a kernel that calls, and so compiles in, a
-function from another file would keep the old callee's machine code after that file changed
-(a `git pull` of an editable install). So a package of kernels stamps its cache folder with
-one hash of every source its kernels compile in: at import, before any kernel is called
-(numba reads its index at the first call), `drop_stale` compares the stamp beside numba's
-cache files with the sources' hash and, when they differ, deletes the package's cached kernels
-and writes the new stamp; the next call of each kernel compiles it afresh. It costs reading
-a few files once per process (well under a millisecond).
+file's hash, its bytecode and its signature): a kernel in friction.py that calls, and so
+compiles in, contacts.height_slope from another file would keep the old callee's machine code
+after contacts.py changed (a `git pull` of an editable install). So the package stamps the
+cache with one hash of all its sources: at import, before any kernel is called (numba reads
+its index at the first call), `drop_stale` compares the stamp beside numba's cache files with
+the sources' hash and, when they differ, deletes this package's cached kernels and writes the
+new stamp; the next call of each kernel compiles it afresh. It costs reading the package's
+few files once per process (well under a millisecond).
 
-This is the one file I/O the numerical core reaches (numba's compiled code, not the model's
-data); the model's own files are `store.py`'s.
+The kernel files import nothing from the project outside this package (tested), so the hash
+covers everything compiled into them; numba's own check covers a new numba version. The cost
+of one stamp for all files: an edit anywhere (a docstring too) recompiles every kernel once
+(about 20 s). The limit: a process that imported the old sources and first compiles a kernel
+after the edit still stores the old code under the new stamp (numba's cache has no hook to
+stop it); restart such a process after editing the kernels.
 """
 
 from __future__ import annotations
@@ -23,7 +27,6 @@ from pathlib import Path
 
 #: the stamp's file name in each cache folder
 STAMP = "kernels.stamp"
-
 
 def sources_stamp(*sources: str | Path) -> str:
     """The sha256 of the names and contents of the source files: each a file, or a folder
@@ -60,8 +63,8 @@ def drop_stale(cache_dir: Path, stamp: str, modules: Iterable[str]) -> bool:
 
 
 def cache_dirs(dispatchers: Iterable) -> list[Path]:
-    """The folders numba caches these dispatchers in (beside the sources, NUMBA_CACHE_DIR or
-    the user's cache, wherever numba puts them)."""
+    """The folders numba caches these dispatchers in (one for a package's files, wherever
+    numba puts it: beside the sources, NUMBA_CACHE_DIR or the user's cache)."""
     return sorted({Path(d.stats.cache_path) for d in dispatchers})
 
 
@@ -71,16 +74,17 @@ def dispatchers(*modules) -> list:
             if hasattr(v, "py_func") and v.py_func.__module__ == m.__name__]
 
 
-def is_compiled(dirs: Iterable[Path]) -> bool:
-    """Whether numba's on-disk cache holds compiled kernels in any of these folders."""
-    return any(any(d.glob("*.nbi")) for d in dirs)
-
-
 def stamp_package(modules, *sources: str | Path) -> list[Path]:
-    """Check the cache of `modules`' kernels against the stamp of `sources` (dropping the
-    stale ones); returns their cache folders."""
+    """Check the cached kernels of `modules` against one stamp of `sources` (everything
+    compiled into them), dropping the stale ones; returns their cache folders. For another
+    package of kernels across files (camera.markers: its own sources and camera/disc.py)."""
     dirs = cache_dirs(dispatchers(*modules))
     stamp = sources_stamp(*sources)
     for d in dirs:
         drop_stale(d, stamp, [m.__name__.rsplit(".", 1)[-1] for m in modules])
     return dirs
+
+
+def is_compiled(dirs: Iterable[Path]) -> bool:
+    """Whether numba's on-disk cache holds compiled kernels in any of these folders."""
+    return any(any(d.glob("*.nbi")) for d in dirs)
