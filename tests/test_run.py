@@ -224,6 +224,17 @@ def test_unplugged_board_ends_the_run_cleanly(tmp_path):
         s.metadata["session_end"]["message"]
 
 
+def test_a_board_reset_during_a_run_ends_it(tmp_path):
+    """Issue 18: a reset mid-run read as success (exit ok, cycle 2 = 0.000 mm, faults=16 in the
+    telemetry, no warning). Any fault the board reports ends the run, with its name."""
+    res, path = _run(tmp_path, cycles=3, port="sim://?reset_at_s=5")
+    assert res.exit_status == "error" and "reset" in res.message, res.message
+    assert res.cycles[0].complete and not any(c.complete for c in res.cycles[1:])
+    s = read_session(path)
+    assert s.complete and s.exit_status == "error" and "fault" in \
+        s.metadata["session_end"]["message"]
+
+
 def test_camera_loss_ends_the_run_with_the_coils_off(tmp_path):
     res, path = _run(tmp_path, cycles=3, scene="scene://?fps=15&lose_at_s=2.5")
     assert res.exit_status == "error" and "camera loss" in res.message

@@ -32,7 +32,7 @@ import numpy as np
 from .. import __version__
 from .. import events as ev
 from ..board.driver import BoardError
-from ..board.protocol import GaitCommand
+from ..board.protocol import GaitCommand, describe_faults
 from ..camera.markers import MarkerSpec
 from ..camera.pipeline import FramePipeline
 from ..camera.track import TrackConfig, led_edges
@@ -295,13 +295,20 @@ class _Engine:
         return frame.t_ns
 
     def drain_board(self) -> None:
-        """The driver's telemetry and LED edges (events already) to the sinks and cycles."""
+        """The driver's telemetry and LED edges (events already) to the sinks and cycles; a
+        fault the board reports during the run (a reset, a heat or on-time limit, a missed
+        heartbeat, an emergency stop) ends it: nothing that touched a fault is "ok"."""
         while True:
             try:
                 item = self.inbox.get_nowait()
             except queue.Empty:
                 return
             self.emit(item)
+            if isinstance(item, ev.Telemetry) and item.faults:
+                names = ", ".join(describe_faults(item.faults)) or f"flags {item.faults:#x}"
+                raise RunError(f"the board reported a fault during cycle {item.cycle + 1}: "
+                               f"{names} (its coils are off; `inchworm-lab board status` "
+                               "shows it, `board clear-faults` clears it once understood)")
             if isinstance(item, ev.LedEdge):
                 self.cycles.edge(item.board_us, item.led, item.level)
                 if item.led == self.lead and item.level == 1:
