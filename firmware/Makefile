@@ -1,4 +1,5 @@
-# make test : the portable core and its unit tests on the host (warnings are errors, ASan+UBSan)
+# make test : the portable core and its unit tests on the host (warnings are errors, ASan+UBSan),
+#             and the real sketch on a pin-level model of the XIAO (test/xiao_model)
 # make fil  : the core on a pseudo-terminal (firmware in the loop for the driver tests)
 # make size : the core cross-compiled for the XIAO's Cortex-M0+, flash/RAM against its limits
 # make xiao : the sketch compiled and linked with the board's real Arduino core (vendored in
@@ -21,8 +22,15 @@ fil: $(BUILD)/fil
 $(BUILD)/fil: $(CORE) core/*.h fil/main.cpp | $(BUILD)
 	$(CXX) -std=c++17 -O2 $(WARN) $(CORE) fil/main.cpp -o $@
 
-test: $(BUILD)/test_core
+test: $(BUILD)/test_core $(BUILD)/test_xiao
 	./$(BUILD)/test_core test/protocol_vectors.txt $(FUZZ_FRAMES)
+	./$(BUILD)/test_xiao
+
+# the real sketch (inchworm/inchworm.ino) on a pin-level model of the XIAO (test/xiao_model)
+$(BUILD)/test_xiao: $(CORE) core/*.h inchworm/inchworm.ino test/test_xiao.cpp \
+		test/xiao_model/Arduino.h test/xiao_model/xiao_model.cpp | $(BUILD)
+	$(CXX) -std=c++17 -O1 -g $(WARN) -fsanitize=address,undefined -fno-sanitize-recover=all \
+		-Itest/xiao_model -Icore $(CORE) test/xiao_model/xiao_model.cpp test/test_xiao.cpp -o $@
 
 $(BUILD)/test_core: $(CORE) core/*.h test/test_core.cpp | $(BUILD)
 	$(CXX) -std=c++17 -O1 -g $(WARN) -fsanitize=address,undefined -fno-sanitize-recover=all \

@@ -11,15 +11,19 @@ namespace {
 constexpr int kPwmPin[2] = {2, 3};   // D2 -> IN1 (left SMA), D3 -> IN3 (right SMA)
 constexpr int kLedPin[2] = {8, 9};   // D8 left LED, D9 right LED (through 330 ohm)
 
-// Drive the H-bridge inputs low straight through the port registers, whatever the pin
-// multiplexer (the PWM timer) was doing: for boot, faults and the HardFault handler.
+// Drive one side's H-bridge input low straight through the port registers, whatever the pin
+// multiplexer (the PWM timer) was doing; only that side's pin: both coils share TCC0, which
+// keeps running for the other side.
+void output_off_now(int side) {
+  const PinDescription& d = g_APinDescription[kPwmPin[side]];
+  PORT->Group[d.ulPort].PINCFG[d.ulPin].bit.PMUXEN = 0;
+  PORT->Group[d.ulPort].OUTCLR.reg = 1ul << d.ulPin;
+  PORT->Group[d.ulPort].DIRSET.reg = 1ul << d.ulPin;
+}
+
+// Both inputs low: for boot and the HardFault handler.
 void outputs_off_now() {
-  for (int s = 0; s < 2; ++s) {
-    const PinDescription& d = g_APinDescription[kPwmPin[s]];
-    PORT->Group[d.ulPort].PINCFG[d.ulPin].bit.PMUXEN = 0;
-    PORT->Group[d.ulPort].OUTCLR.reg = 1ul << d.ulPin;
-    PORT->Group[d.ulPort].DIRSET.reg = 1ul << d.ulPin;
-  }
+  for (int s = 0; s < 2; ++s) output_off_now(s);
 }
 
 // The SAMD21 watchdog on the 32 kHz ultra-low-power oscillator: GCLK2 at 1.024 kHz, a
@@ -41,7 +45,7 @@ void watchdog_begin() {
 struct XiaoHal : iw::Hal {
   void set_duty(int side, uint16_t permille) override {
     if (permille == 0) {
-      outputs_off_now();  // off is a low pin, not a 0% PWM that a glitch could leave on
+      output_off_now(side);  // off is a low pin, not a 0% PWM that a glitch could leave on
       return;
     }
     // 10-bit PWM on TCC pins at the core's analogWrite carrier frequency (check it with a
