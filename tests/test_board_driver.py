@@ -257,3 +257,47 @@ def test_the_fil_board_idles_after_a_client_leaves(fil_process):
     time.sleep(1.5)
     share = (cpu_s() - c0) / (time.monotonic() - t0)
     assert share < 0.3, f"{share:.0%} of a core while idle"
+
+
+def _raw(b, msg, seq, *values, timeout_s=1.0):
+    """A hostile host's command: written with the given seq (the driver never reuses one),
+    its reply (ACK error code) awaited through the driver's reader."""
+    from inchworm_lab.board.protocol import encode, make
+    with b._cond:
+        b._replies.pop(seq, None)
+    b.port.write(encode(make(msg, seq, *values)))
+    deadline = time.monotonic() + timeout_s
+    with b._cond:
+        while seq not in b._replies and time.monotonic() < deadline:
+            b._cond.wait(0.01)
+        reply = b._replies.pop(seq, None)
+    assert reply is not None, f"no reply to {msg.name} seq {seq}"
+    return reply[0].fields()[1]
+
+
+def test_reused_sequence_numbers_do_not_swallow_commands(board_url):
+    """STOP and ESTOP are always done; SET_LIMITS with a reused seq but other values is
+    applied (a retry is the same type, seq and payload)."""
+    from inchworm_lab.board.protocol import Msg
+    with Board.open(board_url) as b:
+        b.set_limits(min_cool_ms=1000)
+        long_gait = GaitCommand.symmetric(rise_ms=50, on_ms=400, phase_ms=0, period_ms=1500,
+                                          duty_permille=600)
+        b.set_gait(long_gait)
+        assert _raw(b, Msg.STOP, 230) == 0
+        b.start(20)
+        assert b.status()["state"] == "running"
+        assert _raw(b, Msg.STOP, 230) == 0
+        assert b.status()["state"] == "idle"
+        assert _raw(b, Msg.ESTOP, 231) == 0
+        b.clear_faults()
+        b.start(20)
+        assert _raw(b, Msg.ESTOP, 231) == 0
+        st = b.status()
+        assert st["state"] == "fault" and "estop" in st["faults"]
+        b.clear_faults()
+        assert _raw(b, Msg.SET_LIMITS, 232, 700, 6000, 1000, 200, 500) == 0
+        assert _raw(b, Msg.SET_LIMITS, 232, 300, 6000, 1000, 200, 500) == 0
+        n = len(b.telemetry)
+        b.run_gait(long_gait, 2)  # the first cycle may still be in the ESTOP's cool-down
+        assert max(t.duty_left for t in list(b.telemetry)[n:]) == 300  # the second applied

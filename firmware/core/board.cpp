@@ -25,7 +25,7 @@ void BoardCore::begin(uint32_t now_us, bool watchdog_reset) {
   }
   heat_bucket_ = t_ / (kHeatBucketMs * 1000u);
   last_tel_ = last_tick_ = last_host_ = t_;
-  last_type_ = last_seq_ = last_err_ = 0;
+  last_type_ = last_seq_ = last_err_ = last_len_ = 0;
 }
 
 uint64_t BoardCore::extend(uint32_t now_us) {
@@ -56,10 +56,31 @@ void BoardCore::send(uint8_t type, uint8_t seq, const uint8_t* payload, uint8_t 
   if (n) hal_.write(wire, n);
 }
 
+// Commands whose retry must not be done twice; HEARTBEAT, STATUS and HELLO change nothing
+static bool changes_state(uint8_t type) {
+  return type != kHeartbeat && type != kStatus && type != kHello;
+}
+
+bool BoardCore::is_retry(const Packet& p) const {
+  if (p.seq == 0 || p.type == kStop || p.type == kEstop) return false;  // always done
+  if (p.type != last_type_ || p.seq != last_seq_ || p.len != last_len_) return false;
+  for (uint8_t i = 0; i < p.len; ++i) {
+    if (p.payload[i] != last_payload_[i]) return false;  // same seq, other command
+  }
+  return true;
+}
+
+void BoardCore::remember(const Packet& p) {
+  last_type_ = p.type;
+  last_seq_ = p.seq;
+  last_len_ = p.len;
+  for (uint8_t i = 0; i < p.len; ++i) last_payload_[i] = p.payload[i];
+}
+
 void BoardCore::ack(uint8_t type, uint8_t seq, uint8_t err) {
-  if (seq != 0) {  // remembered: the same command again (a retry) gets the same answer
-    last_type_ = type;
-    last_seq_ = seq;
+  // the answer to the command being handled is remembered with it: a retry gets the same
+  if (current_ != nullptr && current_->type == type && changes_state(type)) {
+    remember(*current_);
     last_err_ = err;
   }
   uint8_t pl[2] = {type, err};
@@ -135,15 +156,21 @@ void BoardCore::integrate_heat(uint64_t t) {
 
 void BoardCore::handle(const Packet& p, uint64_t t) {
   last_host_ = t;  // any valid frame proves the host alive
-  const uint8_t* d = p.payload;
-  const bool acked = p.type != kHello && p.type != kStatus;  // commands answered by ACK
-  if (acked && p.seq != 0 && p.type == last_type_ && p.seq == last_seq_) {
-    return ack(p.type, p.seq, last_err_);  // a retry of a command already done
+  if (changes_state(p.type) && is_retry(p)) {
+    uint8_t pl[2] = {p.type, last_err_};  // a retry of the command just done: its answer
+    return send(kAck, p.seq, pl, 2);
   }
+  current_ = &p;
+  dispatch(p, t);
+  current_ = nullptr;
+}
+
+void BoardCore::dispatch(const Packet& p, uint64_t t) {
+  const uint8_t* d = p.payload;
   switch (p.type) {
     case kHello: {
       if (p.len != 0) return ack(p.type, p.seq, kBadLength);
-      last_type_ = last_seq_ = 0;  // a new session: its commands are not retries of the last
+      last_type_ = last_seq_ = last_len_ = 0;  // a new session: no retry of the last one's
       uint8_t pl[25] = {kProtocolVersion, kFwMajor, kFwMinor};
       put_u32(pl + 3, board_id_);
       put_u16(pl + 7, kCapabilities);

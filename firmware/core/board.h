@@ -84,6 +84,7 @@ class BoardCore {
  private:
   uint64_t extend(uint32_t now_us);
   void handle(const Packet& p, uint64_t t);
+  void dispatch(const Packet& p, uint64_t t);
   void send(uint8_t type, uint8_t seq, const uint8_t* payload, uint8_t len);
   void ack(uint8_t type, uint8_t seq, uint8_t err);
   void set_output(int side, uint16_t duty, uint64_t t);
@@ -111,8 +112,14 @@ class BoardCore {
   uint64_t heat_[2][kHeatBuckets] = {};
   uint64_t heat_sum_[2] = {0, 0};
   uint64_t heat_bucket_ = 0;
-  // the last command's (type, seq) and the ACK it got: a retry is answered, not redone
-  uint8_t last_type_ = 0, last_seq_ = 0, last_err_ = 0;
+  // the last state-changing command (type, seq, payload) and the ACK it got: the same
+  // command again with a non-zero seq is a retry, answered and not redone (STOP and ESTOP
+  // excepted: they are always done). HEARTBEAT, STATUS and HELLO change nothing and leave it.
+  bool is_retry(const Packet& p) const;
+  void remember(const Packet& p);
+  uint8_t last_type_ = 0, last_seq_ = 0, last_err_ = 0, last_len_ = 0;
+  uint8_t last_payload_[kMaxPayload] = {};
+  const Packet* current_ = nullptr;  // the command being handled (its ACK is remembered)
   uint16_t tel_count_ = 0, edge_count_ = 0;
 };
 

@@ -644,6 +644,83 @@ static void test_retries_are_answered_not_redone() {
   printf("retries: a repeated (type, seq) is answered with its ACK and not redone\n");
 }
 
+// A host that reuses sequence numbers (any host may; the project's driver does not): a
+// command is a retry only when its type, seq and payload are those of the last command, and
+// STOP and ESTOP are always done.
+static void test_reused_sequence_numbers() {
+  FakeHal hal;
+  BoardCore b(hal, 1);
+  uint32_t now = 0;
+  b.begin(now);
+  send(b, pkt(kClearFaults, 1), now);
+  send(b, gait_packet(Gait(), 2), now);
+  auto run_ms = [&](int ms) {
+    for (int i = 0; i < ms; ++i) {
+      now += 1000;
+      if (i % 50 == 0) send(b, pkt(kHeartbeat, 0), now);
+      b.tick(now);
+    }
+    hal.replies();
+  };
+  // the sequence: STOP (seq 30), START (seq 0), STOP (seq 30)
+  send(b, pkt(kStop, 30), now);
+  send(b, start_packet(1, 0), now);
+  run_ms(500);
+  CHECK(b.state() == kRunning && hal.duty[0] > 0);
+  send(b, pkt(kStop, 30), now);
+  CHECK(last_ack(hal) == kOk && b.state() == kIdle && hal.duty[0] == 0 && hal.duty[1] == 0);
+  // the same with ESTOP
+  send(b, pkt(kEstop, 31), now);
+  send(b, pkt(kClearFaults, 0), now);
+  send(b, start_packet(1, 0), now);
+  run_ms(500);
+  CHECK(b.state() == kRunning);
+  send(b, pkt(kEstop, 31), now);
+  CHECK(last_ack(hal) == kOk && b.state() == kFaulted && (b.faults() & kFaultEstop) &&
+        hal.duty[0] == 0);
+  // a STOP retried (the same seq twice, the ACK lost) is done twice: harmless, and answered
+  send(b, pkt(kClearFaults, 32), now);
+  send(b, pkt(kStop, 33), now);
+  send(b, pkt(kStop, 33), now);
+  auto r = hal.replies();
+  CHECK(r.size() == 3 && r[1].payload[1] == kOk && r[2].payload[1] == kOk && r[2].seq == 33);
+  // SET_LIMITS with a reused seq but other values: applied
+  Limits a;
+  a.duty_cap_permille = 700;
+  Limits c = a;
+  c.duty_cap_permille = 400;
+  send(b, limits_packet(a, 40), now);
+  CHECK(last_ack(hal) == kOk && b.limits().duty_cap_permille == 700);
+  send(b, limits_packet(c, 40), now);
+  CHECK(last_ack(hal) == kOk && b.limits().duty_cap_permille == 400);
+  // ... and a refused SET_LIMITS reused with valid values is not answered with the refusal
+  Limits bad = a;
+  bad.duty_cap_permille = kCeilDutyPermille + 1;
+  send(b, limits_packet(bad, 41), now);
+  CHECK(last_ack(hal) == kBadValue);
+  send(b, limits_packet(a, 41), now);
+  CHECK(last_ack(hal) == kOk && b.limits().duty_cap_permille == 700);
+  // SET_GAIT with a reused seq and another gait: the new gait is loaded
+  Gait g2 = symmetric_gait(500, 1000, 0, 500, 3000, 600, -1);
+  send(b, gait_packet(Gait(), 42), now);
+  send(b, gait_packet(g2, 42), now);
+  CHECK(last_ack(hal) == kOk);
+  send(b, start_packet(1, 43), now);
+  run_ms(300);
+  CHECK(b.state() == kRunning && hal.duty[1] > 0 && hal.duty[0] == 0);  // g2 leads right
+  // a genuine retry (same type, seq, payload) is still answered and not redone, even with
+  // heartbeats (seq 0) in between; after another command the same START is a new one
+  send(b, start_packet(1, 43), now);
+  CHECK(last_ack(hal) == kOk);
+  send(b, pkt(kStop, 0), now);
+  CHECK(b.state() == kIdle);
+  send(b, start_packet(1, 43), now);
+  CHECK(last_ack(hal) == kOk && b.state() == kRunning);
+  send(b, pkt(kStop, 44), now);
+  printf("sequence numbers: STOP/ESTOP always done; a reused seq with another payload is a "
+         "new command\n");
+}
+
 static void test_command_payload_fuzz(long n) {
   // every command with payload lengths around its own and fields at their bounds and beyond
   std::mt19937 rng32(4242);
@@ -701,6 +778,7 @@ int main(int argc, char** argv) {
   test_no_host_can_overheat_a_coil(40);
   test_watchdog();
   test_retries_are_answered_not_redone();
+  test_reused_sequence_numbers();
   test_command_payload_fuzz(200000);
   test_week_long_run();
   test_fuzz(argc > 2 ? atol(argv[2]) : 1000000);

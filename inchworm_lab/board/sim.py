@@ -77,6 +77,10 @@ def gait_duty(g: GaitCommand, t_ms: int, side: int) -> int:
 
 IDLE, RUNNING, FAULTED = 0, 1, 2
 ANSWERED_BY_ACK = {m for m in Msg if m < 0x80} - {Msg.HELLO, Msg.STATUS}
+#: commands that change nothing: a retry of one is harmless, and it leaves the retry cache
+IDEMPOTENT = {int(Msg.HEARTBEAT), int(Msg.STATUS), int(Msg.HELLO)}
+#: always done, whatever their sequence number
+ALWAYS_DONE = {int(Msg.STOP), int(Msg.ESTOP)}
 
 
 @dataclass
@@ -104,7 +108,10 @@ class SimBoardCore:
         self.heat = [[0] * HEAT_BUCKETS, [0] * HEAT_BUCKETS]
         self.heat_sum = [0, 0]
         self.heat_bucket = now_us // (HEAT_BUCKET_MS * 1000)
-        self.last_cmd: tuple[int, int, int] | None = None  # (type, seq, error) of the last ACK
+        #: (type, seq, payload) of the last state-changing command and its ACK's error: the
+        #: same again with a non-zero seq is a retry (STOP and ESTOP excepted: always done)
+        self.last_cmd: tuple[int, int, bytes, int] | None = None
+        self._current: Packet | None = None
         self.tel_count = self.edge_count = 0
 
     @property
@@ -123,9 +130,14 @@ class SimBoardCore:
         self.out += encode(Packet(int(msg), seq, payload))
 
     def ack(self, p: Packet, err: AckError) -> None:
-        if p.seq:
-            self.last_cmd = (p.type, p.seq, int(err))
+        if p.type not in IDEMPOTENT:
+            self.last_cmd = (p.type, p.seq, p.payload, int(err))
         self.send(Msg.ACK, p.seq, bytes([p.type, int(err)]))
+
+    def is_retry(self, p: Packet) -> bool:
+        return (p.seq != 0 and p.type not in IDEMPOTENT | ALWAYS_DONE
+                and self.last_cmd is not None
+                and self.last_cmd[:3] == (p.type, p.seq, p.payload))
 
     # -- outputs ---------------------------------------------------------------------------
     def set_output(self, side: int, duty: int, now_us: int) -> None:
@@ -159,9 +171,9 @@ class SimBoardCore:
         self.last_host_us = now_us
         n = len(p.payload)
         t = p.type
-        if (t in ANSWERED_BY_ACK and p.seq and self.last_cmd is not None
-                and self.last_cmd[:2] == (t, p.seq)):
-            return self.ack(p, AckError(self.last_cmd[2]))  # a retry: answered, not redone
+        if self.is_retry(p):  # the command just done again: answered, not redone
+            assert self.last_cmd is not None
+            return self.send(Msg.ACK, p.seq, bytes([p.type, self.last_cmd[3]]))
         if t == Msg.HELLO:
             if n:
                 return self.ack(p, AckError.BAD_LENGTH)
