@@ -8,6 +8,7 @@ from pathlib import Path
 import pytest
 
 from inchworm_lab.board.driver import Board, BoardError, GaitCommand
+from inchworm_lab.board.protocol import PROTOCOL_VERSION
 
 # each coil on for 200 ms and off for 1100 ms: the board's cool-down floor is 1000 ms
 SHORT = GaitCommand.symmetric(rise_ms=100, on_ms=200, fall_ms=0, phase_ms=100,
@@ -16,7 +17,7 @@ SHORT = GaitCommand.symmetric(rise_ms=100, on_ms=200, fall_ms=0, phase_ms=100,
 
 def test_handshake_and_status(board_url):
     with Board.open(board_url) as b:
-        assert b.info["protocol"] == 2 and b.info["capabilities"] == 0xFF
+        assert b.info["protocol"] == PROTOCOL_VERSION and b.info["capabilities"] == 0xFF
         st = b.status()
         assert st["state"] == "idle" and st["faults"] == []  # reset flag cleared on open
         assert b.ping() < 0.5

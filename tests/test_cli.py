@@ -4,6 +4,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from inchworm_lab.board.protocol import PROTOCOL_VERSION
 from inchworm_lab.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -128,7 +129,7 @@ def test_help_explains(capsys):
 
 def test_board_commands_against_the_simulated_board(capsys):
     code, out, _ = run(capsys, "board", "info", "--json")
-    assert code == 0 and strict_json(out)["protocol"] == 2
+    assert code == 0 and strict_json(out)["protocol"] == PROTOCOL_VERSION
     code, out, _ = run(capsys, "board", "run-gait", "--rise-time", "0.1", "--actuation-time",
                        "0.2", "--phase-shift", "0.1", "--period", "0.4", "--cycles", "2",
                        "--duty", "600", "--json")

@@ -53,7 +53,12 @@ void BoardCore::send(uint8_t type, uint8_t seq, const uint8_t* payload, uint8_t 
   for (uint8_t i = 0; i < len; ++i) p.payload[i] = payload[i];
   uint8_t wire[kMaxWire];
   size_t n = encode_packet(p, wire, sizeof(wire));
-  if (n) hal_.write(wire, n);
+  if (n == 0) return;
+  if (seq == 0 && hal_.writable() < n) {  // nobody waits for it: dropped, counted
+    ++tx_dropped_;
+    return;
+  }
+  hal_.write(wire, n);
 }
 
 // Commands whose retry must not be done twice; HEARTBEAT, STATUS and HELLO change nothing
@@ -214,16 +219,19 @@ void BoardCore::dispatch(const Packet& p, uint64_t t) {
       return ack(p.type, p.seq, kOk);
     case kStatus: {
       if (p.len != 0) return ack(p.type, p.seq, kBadLength);
-      uint8_t pl[15];
+      uint8_t pl[17];
       pl[0] = state_;
       put_u16(pl + 1, faults_);
       put_u16(pl + 3, cycle_);
       put_u32(pl + 5, uint32_t(t));
       uint32_t errs = reader_.errors();
       put_u16(pl + 9, uint16_t(errs > 0xFFFF ? 0xFFFF : errs));  // saturating
-      put_u16(pl + 11, tel_count_);   // what was sent so far: the host counts what it lost
+      // what was numbered so far (sent, or dropped for want of room): the host counts what
+      // it lost; and how many seq-0 frames the link had no room for (saturating)
+      put_u16(pl + 11, tel_count_);
       put_u16(pl + 13, edge_count_);
-      return send(kStatusReply, p.seq, pl, 15);
+      put_u16(pl + 15, uint16_t(tx_dropped_ > 0xFFFF ? 0xFFFF : tx_dropped_));
+      return send(kStatusReply, p.seq, pl, 17);
     }
     case kSetLimits: {
       if (p.len != 14) return ack(p.type, p.seq, kBadLength);

@@ -38,7 +38,12 @@ constexpr uint16_t kMaxCycles = 10000;
 struct Hal {
   virtual void set_duty(int side, uint16_t permille) = 0;  // 0 = off, 1000 = fully on
   virtual void set_led(int led, bool on) = 0;
+  // Queue bytes for the host; never blocks. Replies (seq != 0) are always written: the glue
+  // reads no command while it lacks room for the reply (see inchworm.ino).
   virtual void write(const uint8_t* data, size_t len) = 0;
+  // Bytes write() can take now beyond the room kept for replies: telemetry, LED edges and
+  // the ACKs of seq-0 commands (nobody waits for them) that do not fit are dropped, counted.
+  virtual size_t writable() const { return SIZE_MAX; }
   virtual void feed_watchdog() {}  // every tick; a loop that stops ticking is reset
   virtual ~Hal() = default;
 };
@@ -76,6 +81,7 @@ class BoardCore {
   bool led(int i) const { return led_[i]; }
   uint16_t cycle() const { return cycle_; }
   uint32_t rx_errors() const { return reader_.errors(); }
+  uint32_t tx_dropped() const { return tx_dropped_; }
   const Limits& limits() const { return limits_; }
   uint64_t time_us() const { return t_; }
   // The mean duty (permille) of a coil over the heat window so far.
@@ -121,6 +127,7 @@ class BoardCore {
   uint8_t last_payload_[kMaxPayload] = {};
   const Packet* current_ = nullptr;  // the command being handled (its ACK is remembered)
   uint16_t tel_count_ = 0, edge_count_ = 0;
+  uint32_t tx_dropped_ = 0;  // frames of seq 0 the host link had no room for
 };
 
 }  // namespace iw

@@ -1,4 +1,4 @@
-// Wire protocol v2 (docs/protocol.md): COBS framing, CRC-16/CCITT-FALSE, packet codec.
+// Wire protocol v3 (docs/protocol.md): COBS framing, CRC-16/CCITT-FALSE, packet codec.
 // Portable C++17: no heap, no exceptions, no Arduino.h.
 #pragma once
 #include <stddef.h>
@@ -6,7 +6,7 @@
 
 namespace iw {
 
-constexpr uint8_t kProtocolVersion = 2;
+constexpr uint8_t kProtocolVersion = 3;
 constexpr size_t kMaxPayload = 64;
 constexpr size_t kMaxPacket = kMaxPayload + 4;             // type, seq, payload, crc
 constexpr size_t kMaxWire = kMaxPacket + kMaxPacket / 254 + 2;  // COBS overhead + delimiter

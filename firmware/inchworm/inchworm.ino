@@ -42,7 +42,22 @@ void watchdog_begin() {
   while (WDT->STATUS.bit.SYNCBUSY) {}
 }
 
+// Bytes for the host, queued: the USB IN endpoint takes one bank (64 bytes) at a time, and
+// Serial.write busy-waits up to 70 ms while the last bank has not gone to the host (the
+// core's availableForWrite() always says 63, so it cannot tell). `pump` hands the endpoint
+// a bank only when the last one has gone: no write ever waits.
+constexpr size_t kTxBuf = 1024;
+// a reply always fits: the loop reads no byte while less than this is free
+constexpr size_t kReplyRoom = iw::kMaxWire;
+// at most this many bytes are read per loop turn, so a flood cannot starve the 1 kHz tick
+constexpr int kMaxRxPerTurn = 64;
+
 struct XiaoHal : iw::Hal {
+  uint8_t tx[kTxBuf];
+  size_t head = 0, count = 0;  // a ring: `count` bytes from `head`
+  uint32_t overflows = 0;      // bytes write() had no room for (a reply: never, by the loop)
+
+  size_t free_bytes() const { return kTxBuf - count; }
   void set_duty(int side, uint16_t permille) override {
     if (permille == 0) {
       output_off_now(side);  // off is a low pin, not a 0% PWM that a glitch could leave on
@@ -54,18 +69,41 @@ struct XiaoHal : iw::Hal {
   }
   void set_led(int led, bool on) override { digitalWrite(kLedPin[led], on ? HIGH : LOW); }
   void write(const uint8_t* data, size_t len) override {
-    // never block the 1 kHz loop on a host that stopped reading: drop what does not fit
-    int room = Serial.availableForWrite();
-    if (room >= int(len)) Serial.write(data, len);
+    if (len > free_bytes()) {
+      overflows += uint32_t(len);
+      return;
+    }
+    for (size_t i = 0; i < len; ++i) tx[(head + count + i) % kTxBuf] = data[i];
+    count += len;
+  }
+  // telemetry and LED edges may fill half the queue; the other half is for replies
+  size_t writable() const override {
+    return free_bytes() > kTxBuf / 2 ? free_bytes() - kTxBuf / 2 : 0;
+  }
+  // One bank to the USB endpoint if the last one has gone; never waits.
+  void pump() {
+    if (count == 0) return;
+    const auto& ep = USB->DEVICE.DeviceEndpoint[CDC_ENDPOINT_IN];
+    if (ep.EPSTATUS.bit.BK1RDY && !ep.EPINTFLAG.bit.TRCPT1) return;  // still in flight
+    size_t n = count < EPX_SIZE ? count : EPX_SIZE;
+    if (head + n > kTxBuf) n = kTxBuf - head;  // the contiguous part; the rest next turn
+    Serial.write(tx + head, n);  // one bank, the last one gone: does not wait
+    head = (head + n) % kTxBuf;
+    count -= n;
   }
   void feed_watchdog() override {
     if (!WDT->STATUS.bit.SYNCBUSY) WDT->CLEAR.reg = WDT_CLEAR_CLEAR_KEY;
   }
 };
 
-XiaoHal hal;
-iw::BoardCore board(hal, 0x5844);  // board id: "XD"
-uint32_t last_tick_us = 0;
+// Everything the sketch keeps in RAM from boot (zeroed at every reset, as .bss/.data are).
+struct Sketch {
+  XiaoHal hal;
+  iw::BoardCore board{hal, 0x5844};  // board id: "XD"
+  uint32_t last_tick_us = 0;
+};
+Sketch sketch;
+iw::BoardCore& board = sketch.board;
 }  // namespace
 
 // Called by the core's main() before the USB stack starts (it is weak there): the coils are
@@ -91,10 +129,18 @@ void setup() {
 }
 
 void loop() {
-  while (Serial.available() > 0) board.on_byte(uint8_t(Serial.read()), micros());
+  XiaoHal& hal = sketch.hal;
+  hal.pump();
+  // a bounded number of bytes, and none while a reply might not fit: a host that floods
+  // the port, or stops reading, cannot starve the tick nor lose a reply
+  for (int n = 0; n < kMaxRxPerTurn && hal.free_bytes() >= kReplyRoom && Serial.available() > 0;
+       ++n) {
+    board.on_byte(uint8_t(Serial.read()), micros());
+  }
   uint32_t now = micros();
-  if (now - last_tick_us >= 1000u) {  // 1 kHz supervisor and waveform update
-    last_tick_us = now;
+  if (now - sketch.last_tick_us >= 1000u) {  // 1 kHz supervisor and waveform update
+    sketch.last_tick_us = now;
     board.tick(now);
   }
+  hal.pump();
 }

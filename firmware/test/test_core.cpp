@@ -721,6 +721,58 @@ static void test_reused_sequence_numbers() {
          "new command\n");
 }
 
+// A stray "AT\r\n" (a modem manager probing the port) before a frame: without a leading
+// delimiter it joins the frame and both are lost; host frames start with 0x00, so it ends as
+// a frame of its own (counted) and the command behind it is done.
+static void test_a_leading_delimiter_isolates_stray_bytes() {
+  FakeHal hal;
+  BoardCore b(hal, 1);
+  b.begin(0);
+  uint8_t wire[kMaxWire];
+  size_t n = encode_packet(pkt(kStatus, 9), wire, sizeof(wire));
+  for (char c : std::string("AT\r\n")) b.on_byte(uint8_t(c), 0);
+  for (size_t i = 0; i < n; ++i) b.on_byte(wire[i], 0);
+  CHECK(hal.replies().empty() && b.rx_errors() == 1);
+  for (char c : std::string("AT\r\n")) b.on_byte(uint8_t(c), 0);
+  b.on_byte(0, 0);
+  for (size_t i = 0; i < n; ++i) b.on_byte(wire[i], 0);
+  auto r = hal.replies();
+  CHECK(r.size() == 1 && r[0].type == kStatusReply && r[0].seq == 9 && b.rx_errors() == 2);
+  printf("leading delimiter: a stray \"AT\\r\\n\" costs the next frame nothing\n");
+}
+
+// A link without room (the host stopped reading): telemetry and LED edges are dropped and
+// counted, still numbered (the host sees the gap); a reply is never dropped.
+static void test_no_room_drops_telemetry_never_a_reply() {
+  struct FullHal : FakeHal {
+    size_t writable() const override { return 0; }
+  } hal;
+  BoardCore b(hal, 1);
+  uint32_t now = 0;
+  b.begin(now);
+  send(b, pkt(kClearFaults, 1), now);
+  send(b, gait_packet(Gait(), 2), now);
+  send(b, start_packet(1, 3), now);
+  for (int ms = 0; ms < 3000; ++ms) {
+    now += 1000;
+    if (ms % 50 == 0) send(b, pkt(kHeartbeat, 0), now);
+    b.tick(now);
+  }
+  send(b, pkt(kStatus, 4), now);
+  auto r = hal.replies();
+  int acks = 0, other = 0;
+  for (const Packet& p : r) {
+    if (p.type == kAck && p.seq != 0) ++acks;
+    else if (p.type != kStatusReply) ++other;
+  }
+  CHECK(acks == 3 && other == 0 && r.back().type == kStatusReply);
+  // 150 telemetry frames (20 ms) + 2 LED edges + 60 heartbeat ACKs, all dropped, counted
+  CHECK(get_u16(r.back().payload + 15) == b.tx_dropped() && b.tx_dropped() >= 150 + 2 + 60);
+  CHECK(get_u16(r.back().payload + 11) >= 150);  // numbered all the same
+  printf("no room: %u frames of seq 0 dropped and counted, every reply sent\n",
+         b.tx_dropped());
+}
+
 static void test_command_payload_fuzz(long n) {
   // every command with payload lengths around its own and fields at their bounds and beyond
   std::mt19937 rng32(4242);
@@ -779,6 +831,8 @@ int main(int argc, char** argv) {
   test_watchdog();
   test_retries_are_answered_not_redone();
   test_reused_sequence_numbers();
+  test_a_leading_delimiter_isolates_stray_bytes();
+  test_no_room_drops_telemetry_never_a_reply();
   test_command_payload_fuzz(200000);
   test_week_long_run();
   test_fuzz(argc > 2 ? atol(argv[2]) : 1000000);

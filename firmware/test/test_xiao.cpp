@@ -201,8 +201,99 @@ static void test_each_coil_pin_follows_its_own_duty() {
          "right wrong %ld ms)\n", check.ms, gaits.size(), check.wrong[0], check.wrong[1]);
 }
 
+// The host's reader stalls for 5 s while it goes on writing (heartbeats, and a ping every
+// 500 ms): the sketch never waits on the USB port, the tick keeps its millisecond, the coils
+// follow the gait, telemetry that does not fit is dropped and counted, and every ping is
+// answered, in order, once the host reads again.
+static void test_a_host_that_stops_reading() {
+  boot(PM_RCAUSE_POR);
+  model::longest_block_us = 0;
+  model::bytes_lost = 0;
+  CHECK(start_gait(Gait(), 2));
+  PinCheck check;
+  run_ms(1000, 50, &check);
+  model::longest_feed_gap_us = 0;
+  model::host.reading = false;
+  std::vector<uint8_t> pings;
+  for (int i = 0; i < 10; ++i) {
+    pings.push_back(next_seq());
+    host_send(pkt(kHeartbeat, pings.back()));
+    run_ms(500, 50, &check);
+  }
+  model::host.reading = true;
+  run_ms(200, 50, &check);
+  const uint8_t status_seq = next_seq();
+  host_send(pkt(kStatus, status_seq));
+  run_ms(50, 50, &check);
+  std::vector<uint8_t> answered;
+  uint16_t dropped = 0, last_tel = 0;
+  int gaps = 0;
+  bool first = true;
+  for (const Packet& p : host_replies()) {
+    if (p.type == kAck && p.seq != 0) answered.push_back(p.seq);
+    if (p.type == kStatusReply && p.seq == status_seq) dropped = get_u16(p.payload + 15);
+    if (p.type == kTelemetry) {
+      uint16_t c = get_u16(p.payload + 21);
+      if (!first && uint16_t(c - last_tel) != 1) ++gaps;
+      first = false;
+      last_tel = c;
+    }
+  }
+  CHECK(model::longest_block_us == 0 && model::bytes_lost == 0);
+  CHECK(model::longest_feed_gap_us <= 1100);
+  CHECK(answered == pings);
+  CHECK(dropped > 0 && gaps > 0);  // telemetry dropped, and numbered so the host can tell
+  CHECK(board.state() == kRunning && board.faults() == 0);
+  run_ms(24000, 50, &check);
+  CHECK(board.state() == kIdle && board.faults() == 0 && model::wdt_resets == 0);
+  CHECK(check.wrong[0] == 0 && check.wrong[1] == 0);
+  printf("host stops reading 5 s: longest USB wait %u us, longest tick gap %u us, %zu of %zu "
+         "pings answered, %u telemetry frames dropped and counted\n",
+         model::longest_block_us, model::longest_feed_gap_us, answered.size(), pings.size(),
+         dropped);
+}
+
+// 100 kB of random bytes at full speed (all of it waiting at once), heartbeats among them:
+// the tick is never starved, the gait runs on, the garbage is counted; and a stray modem
+// probe ("AT\r\n") costs the next frame nothing, since host frames start with a 0x00.
+static void test_a_flood_of_garbage() {
+  boot(PM_RCAUSE_POR);
+  CHECK(start_gait(Gait(), 1));
+  PinCheck check;
+  run_ms(1000, 50, &check);
+  model::longest_feed_gap_us = 0;
+  const uint32_t errors_before = board.rx_errors();
+  std::mt19937 rng(100);
+  size_t sent = 0;
+  while (sent < 100000) {
+    for (int i = 0; i < 2500; ++i, ++sent) model::host.to_board.push_back(uint8_t(rng()));
+    host_send(pkt(kHeartbeat, 0));  // the heartbeats go on, in the same stream
+  }
+  run_ms(3000, 50, &check);
+  // all read (but the last heartbeat, sent after the last loop turn)
+  CHECK(model::host.to_board.size() < kMaxWire && board.rx_errors() > errors_before);
+  CHECK(board.state() == kRunning && board.faults() == 0);
+  CHECK(model::longest_feed_gap_us <= 1100);
+  const char* at = "AT\r\n";
+  model::host.to_board.insert(model::host.to_board.end(), at, at + 4);
+  const uint8_t seq = next_seq();
+  host_send(pkt(kStatus, seq));
+  run_ms(20, 50, &check);
+  bool answered = false;
+  for (const Packet& p : host_replies()) answered |= p.type == kStatusReply && p.seq == seq;
+  CHECK(answered);
+  run_ms(12000, 50, &check);
+  CHECK(board.state() == kIdle && board.faults() == 0);
+  CHECK(check.wrong[0] == 0 && check.wrong[1] == 0);
+  printf("100 kB of garbage: %u bad frames counted, longest tick gap %u us, the gait ran on; "
+         "a STATUS after \"AT\\r\\n\" answered\n", board.rx_errors() - errors_before,
+         model::longest_feed_gap_us);
+}
+
 int main() {
   test_each_coil_pin_follows_its_own_duty();
+  test_a_host_that_stops_reading();
+  test_a_flood_of_garbage();
   printf("%d checks, %d failures\n", g_checks, g_failures);
   return g_failures ? 1 : 0;
 }

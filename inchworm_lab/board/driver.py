@@ -26,6 +26,7 @@ from ..errors import InchwormError
 from ..events import LedEdge, Telemetry  # what arrives: stamped t_ns (host), board_us
 from ..progress import SILENT, Progress, Task
 from .protocol import (
+    HOST_LEAD,
     PROTOCOL_VERSION,
     REQUIRED_CAPABILITIES,
     AckError,
@@ -329,7 +330,7 @@ class Board:
             raise self._failure
         try:
             with self._write_lock:
-                self.port.write(encode(p))
+                self.port.write(HOST_LEAD + encode(p))
         except (serial.SerialException, OSError) as exc:
             failure = BoardError(f"{self.url}: connection lost while writing: {exc}")
             self._fail(failure)
@@ -476,7 +477,8 @@ class Board:
 
     def status(self) -> dict:
         reply, got = self._exchange(Msg.STATUS)
-        state, faults, cycle, t_us, rx_errors, tel_sent, edges_sent = reply.fields()
+        state, faults, cycle, t_us, rx_errors, tel_sent, edges_sent, tx_dropped = \
+            reply.fields()
         for kind, count in (("telemetry", tel_sent), ("led_edges", edges_sent)):
             entry = self._sent.get(kind)
             if entry is None:  # baseline: [last raw count, sent since, received then]
@@ -492,7 +494,10 @@ class Board:
                 "host_rx_errors": self.decoder.errors, "retries": self.retries,
                 "lost_telemetry": self.lost["telemetry"],
                 "lost_led_edges": self.lost["led_edges"],
-                "heat_permille": list(self.heat_permille)}
+                "heat_permille": list(self.heat_permille),
+                # telemetry, LED edges and seq-0 ACKs the board's link had no room for (a host
+                # that did not read): part of the lost counts above, which are exact
+                "board_tx_dropped": tx_dropped}
 
     def wait_idle(self, timeout_s: float, task: Task | None = None) -> dict:
         """Poll STATUS until the board is no longer running (advancing `task` by completed

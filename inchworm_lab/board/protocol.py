@@ -1,4 +1,4 @@
-"""Wire protocol v2 (docs/protocol.md): COBS framing, CRC-16/CCITT-FALSE and message layouts.
+"""Wire protocol v3 (docs/protocol.md): COBS framing, CRC-16/CCITT-FALSE and message layouts.
 
 Pure functions and small classes over bytes; the same framing as firmware/core/protocol.cpp,
 checked against the shared vectors in firmware/test/protocol_vectors.txt.
@@ -10,7 +10,7 @@ import struct
 from dataclasses import dataclass
 from enum import IntEnum
 
-PROTOCOL_VERSION = 2
+PROTOCOL_VERSION = 3
 MAX_PAYLOAD = 64
 MAX_PACKET = MAX_PAYLOAD + 4
 MAX_WIRE = MAX_PACKET + MAX_PACKET // 254 + 2
@@ -79,7 +79,8 @@ LAYOUT = {
     Msg.SET_LIMITS: "<HIIHH",             # duty cap, max on, min cool, heartbeat, heat
     Msg.ACK: "<BB",
     Msg.HELLO_ACK: "<BBBIHHIIIH",          # protocol, fw, id, caps, then the ceilings
-    Msg.STATUS_REPLY: "<BHHIHHH",          # ..., telemetry and LED edges sent so far
+    Msg.STATUS_REPLY: "<BHHIHHHH",         # ..., telemetry and LED edges numbered so far,
+                                           # seq-0 frames dropped for want of link room
     Msg.TELEMETRY: "<IHIHHBHHHH",          # ..., heat left, heat right, count
     Msg.LED_EDGE: "<IBBH",                 # ..., count
 }
@@ -238,12 +239,17 @@ def make(msg: Msg, seq: int = 0, *values) -> Packet:
 
 
 def encode(p: Packet) -> bytes:
-    """Packet -> wire bytes, with the trailing 0x00."""
+    """Packet -> wire bytes, with the trailing 0x00 (a host sends `HOST_LEAD` first)."""
     if len(p.payload) > MAX_PAYLOAD:
         raise ValueError(f"payload of {len(p.payload)} bytes exceeds {MAX_PAYLOAD}")
     raw = bytes([p.type & 0xFF, p.seq & 0xFF]) + p.payload
     raw += struct.pack("<H", crc16(raw))
     return cobs_encode(raw) + b"\x00"
+
+
+#: what the host sends before each frame: a delimiter, so that stray bytes on the line (a
+#: modem manager's "AT\r\n") end as a frame of their own and cost the next frame nothing
+HOST_LEAD = b"\x00"
 
 
 def decode_frame(frame: bytes) -> Packet:

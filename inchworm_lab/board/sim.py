@@ -216,9 +216,9 @@ class SimBoardCore:
             if n:
                 return self.ack(p, AckError.BAD_LENGTH)
             return self.send(Msg.STATUS_REPLY, p.seq, struct.pack(
-                "<BHHIHHH", self.state, self.faults, self.cycle, now_us & 0xFFFFFFFF,
+                "<BHHIHHHH", self.state, self.faults, self.cycle, now_us & 0xFFFFFFFF,
                 min(self.rx_errors, 0xFFFF), self.tel_count & 0xFFFF,
-                self.edge_count & 0xFFFF))
+                self.edge_count & 0xFFFF, 0))  # its link never lacks room
         if t == Msg.SET_LIMITS:
             if n != 14:
                 return self.ack(p, AckError.BAD_LENGTH)

@@ -233,4 +233,5 @@ void usb_frame();  // one 1 ms USB frame: the host takes the waiting bank if it 
 extern long wdt_resets;     // times the watchdog expired
 extern uint32_t longest_block_us;  // the longest time one Serial.write blocked
 extern long bytes_lost;     // bytes Serial.write gave up on (timed out)
+extern uint32_t longest_feed_gap_us;  // the longest time between two watchdog feeds (ticks)
 }  // namespace model

@@ -44,8 +44,15 @@ ModelWdt* const WDT = &g_wdt;
 ModelUsb* const USB = &g_usb;
 Serial_ Serial;
 
+namespace model {
+uint32_t longest_feed_gap_us = 0;
+}
+
 ModelWdtClear::Act& ModelWdtClear::Act::operator=(uint32_t v) {
-  if (v == WDT_CLEAR_CLEAR_KEY) g_wdt_fed = g_now;
+  if (v == WDT_CLEAR_CLEAR_KEY) {
+    if (g_now - g_wdt_fed > model::longest_feed_gap_us) model::longest_feed_gap_us = g_now - g_wdt_fed;
+    g_wdt_fed = g_now;
+  }
   return *this;
 }
 
