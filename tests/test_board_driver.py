@@ -17,7 +17,7 @@ SHORT = GaitCommand.symmetric(rise_ms=100, on_ms=200, fall_ms=0, phase_ms=100,
 
 def test_handshake_and_status(board_url):
     with Board.open(board_url) as b:
-        assert b.info["protocol"] == PROTOCOL_VERSION and b.info["capabilities"] == 0xFF
+        assert b.info["protocol"] == PROTOCOL_VERSION and b.info["capabilities"] == 0x1FF
         st = b.status()
         assert st["state"] == "idle" and st["faults"] == []  # reset flag cleared on open
         assert b.ping() < 0.5
@@ -302,3 +302,31 @@ def test_reused_sequence_numbers_do_not_swallow_commands(board_url):
         n = len(b.telemetry)
         b.run_gait(long_gait, 2)  # the first cycle may still be in the ESTOP's cool-down
         assert max(t.duty_left for t in list(b.telemetry)[n:]) == 300  # the second applied
+
+
+def test_a_reset_in_a_run_is_named_and_never_cleared_by_open():
+    """A warm reset (a brown-out) in mid-run: STATUS names its cause, the heat history is
+    kept, and the reset_in_run fault survives Board.open (even with clear_faults) until the
+    host acknowledges it explicitly."""
+    url = "sim://resetrun?reset_at_s=0.5"
+    with Board.open(url) as b:
+        b.set_limits(min_cool_ms=1000)
+        b.set_gait(GaitCommand.symmetric(rise_ms=50, on_ms=1000, phase_ms=0, period_ms=2000,
+                                         duty_permille=500))
+        b.start(5)
+        time.sleep(0.8)
+        st = b.status()
+        assert st["reset_cause"] == "brown-out" and st["heat_restored"]
+        assert "reset_in_run" in st["faults"] and st["state"] != "running"
+        assert max(st["heat_permille"]) > 0
+    for clear in (False, True):
+        with Board.open(url, clear_faults=clear) as b:
+            assert "reset_in_run" in b.status()["faults"]
+            assert b.reset_cause == "brown-out"
+            with pytest.raises(BoardError, match="fault_active.*reset_in_run"):
+                b.start(1)
+    with Board.open(url) as b:
+        assert "reset_in_run" not in b.clear_faults()
+        assert b.status()["faults"] == ["reset_in_run"]
+        assert b.clear_faults(acknowledge_reset=True) == ["reset_in_run"]
+        assert b.status()["faults"] == []

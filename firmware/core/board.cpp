@@ -2,6 +2,9 @@
 
 namespace iw {
 
+// b - a, or 0 when a is later (a command stamped just after the last tick)
+static inline uint64_t since(uint64_t b, uint64_t a) { return b > a ? b - a : 0; }
+
 bool limits_valid(const Limits& l) {
   return l.duty_cap_permille <= kCeilDutyPermille && l.max_on_ms >= 100 &&
          l.max_on_ms <= kCeilOnMs && l.min_cool_ms >= kFloorCoolMs &&
@@ -9,23 +12,89 @@ bool limits_valid(const Limits& l) {
          l.heartbeat_ms <= kMaxHeartbeatMs && l.heat_permille <= kCeilHeatPermille;
 }
 
-void BoardCore::begin(uint32_t now_us, bool watchdog_reset) {
+const char* reset_cause_name(uint8_t cause) {
+  static const char* const names[] = {"power-on", "brown-out", "watchdog", "software",
+                                      "external", "unknown"};
+  return names[cause <= kResetUnknown ? cause : uint8_t(kResetUnknown)];
+}
+
+static uint16_t header_crc(const Retained& r) {
+  return crc16(reinterpret_cast<const uint8_t*>(&r), offsetof(Retained, header_crc));
+}
+
+bool BoardCore::retained_valid() const {
+  if (r_.magic != kRetainedMagic || r_.header_crc != header_crc(r_)) return false;
+  if (r_.bucket >= kHeatBuckets || r_.running > 1) return false;
+  const uint64_t most = 1000ull * kHeatBucketMs * 1000u;  // a bucket at 100 % duty
+  for (int s = 0; s < 2; ++s) {
+    if (r_.cool_left_ms[s] > 600000u) return false;
+    uint64_t sum = 0;
+    for (uint32_t b = 0; b < kHeatBuckets; ++b) {
+      if (r_.heat[s][b] > most) return false;
+      sum += r_.heat[s][b];
+    }
+    if (sum != r_.heat_sum[s]) return false;  // torn by the reset mid-update, or random
+  }
+  return true;
+}
+
+void BoardCore::save_retained(uint64_t t) {
+  for (int s = 0; s < 2; ++s) {
+    // what this coil would owe if the chip reset now (its output then goes off at once)
+    uint64_t owed = 0;
+    const uint64_t cool = uint64_t(limits_.min_cool_ms) * 1000u;
+    if (duty_[s] > 0) owed = cool;
+    else if (ever_on_[s] && since(t, off_since_[s]) < cool) owed = cool - since(t, off_since_[s]);
+    if (cool_until_[s] > t && cool_until_[s] - t > owed) owed = cool_until_[s] - t;
+    r_.cool_left_ms[s] = uint32_t((owed + 999u) / 1000u);
+  }
+  r_.bucket = uint32_t(heat_bucket_ % kHeatBuckets);
+  r_.running = state_ == kRunning ? 1 : 0;
+  r_.magic = kRetainedMagic;
+  r_.header_crc = header_crc(r_);
+}
+
+void BoardCore::begin(uint32_t now_us, ResetCause cause) {
   last_raw_ = now_us;
   t_ = now_us;
   state_ = kIdle;
-  faults_ = uint16_t(kFaultReset | (watchdog_reset ? kFaultWatchdog : 0));
+  cause_ = cause;
+  faults_ = uint16_t(kFaultReset | (cause == kResetWatchdog ? kFaultWatchdog : 0));
+  restored_ = cause != kResetPowerOn && retained_valid();
+  const uint64_t bucket_us = uint64_t(kHeatBucketMs) * 1000u;
+  heat_bucket_ = t_ / bucket_us;
+  if (restored_) {
+    // the window goes on from where it was (the time the reset took counts as none: the
+    // coils were off, so this errs hot): rotate the ring onto the new clock's bucket
+    const uint32_t from = r_.bucket, to = uint32_t(heat_bucket_ % kHeatBuckets);
+    uint64_t old[kHeatBuckets];
+    for (int s = 0; s < 2; ++s) {
+      for (uint32_t b = 0; b < kHeatBuckets; ++b) old[b] = r_.heat[s][b];
+      for (uint32_t k = 0; k < kHeatBuckets; ++k) {
+        r_.heat[s][(to + kHeatBuckets - k) % kHeatBuckets] =
+            old[(from + kHeatBuckets - k) % kHeatBuckets];
+      }
+    }
+    if (r_.running) faults_ |= kFaultResetInRun;
+  } else {
+    for (int s = 0; s < 2; ++s) {
+      for (uint32_t b = 0; b < kHeatBuckets; ++b) r_.heat[s][b] = 0;
+      r_.heat_sum[s] = 0;
+      // a cold boot may follow a power cut in mid-pulse: both coils start with a cool-down
+      r_.cool_left_ms[s] = Limits().min_cool_ms;
+    }
+  }
   for (int s = 0; s < 2; ++s) {
     duty_[s] = 1;  // force the first write
     set_output(s, 0, t_);
     led_[s] = false;
     hal_.set_led(s, false);
     ever_on_[s] = false;
-    for (uint32_t b = 0; b < kHeatBuckets; ++b) heat_[s][b] = 0;
-    heat_sum_[s] = 0;
+    cool_until_[s] = t_ + uint64_t(r_.cool_left_ms[s]) * 1000u;
   }
-  heat_bucket_ = t_ / (kHeatBucketMs * 1000u);
   last_tel_ = last_tick_ = last_host_ = t_;
   last_type_ = last_seq_ = last_err_ = last_len_ = 0;
+  save_retained(t_);
 }
 
 uint64_t BoardCore::extend(uint32_t now_us) {
@@ -124,7 +193,7 @@ void BoardCore::raise(uint16_t flag, uint64_t t) {
 }
 
 uint16_t BoardCore::heat_permille(int side) const {
-  return uint16_t(heat_sum_[side] / (uint64_t(kHeatWindowMs) * 1000u));
+  return uint16_t(r_.heat_sum[side] / (uint64_t(kHeatWindowMs) * 1000u));
 }
 
 void BoardCore::integrate_heat(uint64_t t) {
@@ -140,8 +209,8 @@ void BoardCore::integrate_heat(uint64_t t) {
       for (uint64_t k = 1; k <= steps; ++k) {
         uint32_t b = uint32_t((heat_bucket_ + k) % kHeatBuckets);
         for (int s = 0; s < 2; ++s) {
-          heat_sum_[s] -= heat_[s][b];
-          heat_[s][b] = 0;
+          r_.heat_sum[s] -= r_.heat[s][b];
+          r_.heat[s][b] = 0;
         }
       }
       heat_bucket_ = idx;
@@ -151,8 +220,8 @@ void BoardCore::integrate_heat(uint64_t t) {
     uint32_t b = uint32_t(idx % kHeatBuckets);
     for (int s = 0; s < 2; ++s) {
       uint64_t e = uint64_t(duty_[s]) * (to - from);
-      heat_[s][b] += e;
-      heat_sum_[s] += e;
+      r_.heat[s][b] += e;
+      r_.heat_sum[s] += e;
     }
     from = to;
   }
@@ -219,7 +288,7 @@ void BoardCore::dispatch(const Packet& p, uint64_t t) {
       return ack(p.type, p.seq, kOk);
     case kStatus: {
       if (p.len != 0) return ack(p.type, p.seq, kBadLength);
-      uint8_t pl[17];
+      uint8_t pl[19];
       pl[0] = state_;
       put_u16(pl + 1, faults_);
       put_u16(pl + 3, cycle_);
@@ -231,7 +300,9 @@ void BoardCore::dispatch(const Packet& p, uint64_t t) {
       put_u16(pl + 11, tel_count_);
       put_u16(pl + 13, edge_count_);
       put_u16(pl + 15, uint16_t(tx_dropped_ > 0xFFFF ? 0xFFFF : tx_dropped_));
-      return send(kStatusReply, p.seq, pl, 17);
+      pl[17] = cause_;                  // why the board last reset
+      pl[18] = restored_ ? 1 : 0;       // and whether its heat history survived it
+      return send(kStatusReply, p.seq, pl, 19);
     }
     case kSetLimits: {
       if (p.len != 14) return ack(p.type, p.seq, kBadLength);
@@ -252,11 +323,14 @@ void BoardCore::dispatch(const Packet& p, uint64_t t) {
     case kEstop:
       raise(kFaultEstop, t);
       return ack(p.type, p.seq, kOk);
-    case kClearFaults:
-      if (p.len != 0) return ack(p.type, p.seq, kBadLength);
-      faults_ = 0;
-      if (state_ == kFaulted) state_ = kIdle;
+    case kClearFaults: {
+      // no payload: every fault but a reset during a run; a u16 mask: the faults it names
+      if (p.len != 0 && p.len != 2) return ack(p.type, p.seq, kBadLength);
+      const uint16_t mask = p.len == 2 ? get_u16(d) : uint16_t(~kFaultResetInRun);
+      faults_ = uint16_t(faults_ & ~mask);
+      if (state_ == kFaulted && faults_ == 0) state_ = kIdle;
       return ack(p.type, p.seq, kOk);
+    }
     default:
       return ack(p.type, p.seq, kUnknownType);
   }
@@ -278,8 +352,6 @@ void BoardCore::telemetry(uint64_t t, uint32_t phase_ms) {
   last_tel_ = t;
 }
 
-// b - a, or 0 when a is later (a command stamped just after the last tick)
-static inline uint64_t since(uint64_t b, uint64_t a) { return b > a ? b - a : 0; }
 
 void BoardCore::tick(uint32_t now_us) {
   hal_.feed_watchdog();
@@ -287,7 +359,7 @@ void BoardCore::tick(uint32_t now_us) {
   integrate_heat(t);
   const uint64_t heat_limit = uint64_t(limits_.heat_permille) * kHeatWindowMs * 1000u;
   for (int s = 0; s < 2; ++s) {
-    if (heat_sum_[s] > heat_limit) raise(s == 0 ? kFaultHeatLeft : kFaultHeatRight, t);
+    if (r_.heat_sum[s] > heat_limit) raise(s == 0 ? kFaultHeatLeft : kFaultHeatRight, t);
   }
   uint32_t phase_ms = 0;
   if (state_ == kRunning) {
@@ -306,8 +378,10 @@ void BoardCore::tick(uint32_t now_us) {
         for (int s = 0; s < 2; ++s) {
           uint32_t want = gait_duty(gait_, phase_ms, s);
           if (want > limits_.duty_cap_permille) want = limits_.duty_cap_permille;
-          bool cooling = duty_[s] == 0 && ever_on_[s] &&
-                         since(t, off_since_[s]) < uint64_t(limits_.min_cool_ms) * 1000u;
+          bool cooling = duty_[s] == 0 &&
+                         ((ever_on_[s] &&
+                           since(t, off_since_[s]) < uint64_t(limits_.min_cool_ms) * 1000u) ||
+                          t < cool_until_[s]);
           if (cooling) want = 0;
           set_output(s, uint16_t(want), t);
           if (duty_[s] > 0 && since(t, on_since_[s]) > uint64_t(limits_.max_on_ms) * 1000u) {
@@ -322,6 +396,7 @@ void BoardCore::tick(uint32_t now_us) {
   }
   const uint64_t every_us = state_ == kRunning ? 20000u : 500000u;
   if (since(t, last_tel_) >= every_us) telemetry(t, phase_ms);
+  save_retained(t);
 }
 
 }  // namespace iw

@@ -17,10 +17,10 @@
 namespace iw {
 
 constexpr uint8_t kFwMajor = 0;
-constexpr uint8_t kFwMinor = 2;
+constexpr uint8_t kFwMinor = 3;
 // telemetry, LED edges, fall time, limits, per-side gait, heat budget, sequence counters,
-// watchdog
-constexpr uint16_t kCapabilities = 0x00FF;
+// watchdog, reset causes (heat kept over warm resets, the reset-in-run fault)
+constexpr uint16_t kCapabilities = 0x01FF;
 
 // -- compile-time ceilings: the host can only tighten these -------------------------------------
 constexpr uint16_t kCeilDutyPermille = 900;    // PWM duty of a coil
@@ -63,14 +63,46 @@ enum State : uint8_t { kIdle = 0, kRunning = 1, kFaulted = 2 };
 enum FaultFlag : uint16_t {
   kFaultHeartbeat = 1, kFaultOnTimeLeft = 2, kFaultOnTimeRight = 4, kFaultEstop = 8,
   kFaultReset = 16, kFaultHeatLeft = 32, kFaultHeatRight = 64, kFaultWatchdog = 128,
+  // a warm reset while a gait ran: cleared only by a CLEAR_FAULTS that names it (its
+  // payload's mask), never by a plain CLEAR_FAULTS
+  kFaultResetInRun = 256,
 };
+
+// Why the chip last reset (the SAMD21's PM->RCAUSE, read by the sketch).
+enum ResetCause : uint8_t {
+  kResetPowerOn = 0, kResetBrownOut = 1, kResetWatchdog = 2, kResetSoftware = 3,
+  kResetExternal = 4, kResetUnknown = 5,
+};
+
+// The thermal state that must survive a warm reset: the heat window's buckets (kept here
+// live) and, saved every tick, the cool-down each coil still owes and whether a gait ran.
+// On the XIAO it lives in .noinit RAM (not zeroed by the startup code); begin() trusts it
+// only when its magic, header CRC and bucket sums agree, otherwise (a cold boot: RAM is
+// random) the heat starts at zero and both coils owe a full cool-down.
+struct Retained {
+  uint32_t magic;
+  uint32_t bucket;            // the index of the current heat bucket
+  uint32_t cool_left_ms[2];   // cool-down each coil still owes
+  uint32_t running;           // 1 while a gait runs
+  uint32_t header_crc;        // CRC-16 of the fields above
+  uint64_t heat[2][kHeatBuckets];
+  uint64_t heat_sum[2];       // the sum of each side's buckets: a check of them
+};
+constexpr uint32_t kRetainedMagic = 0x48454154u;  // "HEAT"
+
+const char* reset_cause_name(uint8_t cause);
 
 class BoardCore {
  public:
-  BoardCore(Hal& hal, uint32_t board_id) : hal_(hal), board_id_(board_id) {}
-  // Power-on: every output off, the reset flag (and the watchdog flag after a watchdog
-  // reset) raised until the host clears it.
-  void begin(uint32_t now_us, bool watchdog_reset = false);
+  BoardCore(Hal& hal, uint32_t board_id, Retained& retained)
+      : hal_(hal), board_id_(board_id), r_(retained) {}
+  // Boot: every output off, the reset flag (and the watchdog flag after a watchdog reset)
+  // raised until the host clears it. After a warm reset (any cause but power-on) with valid
+  // retained state, the heat window and the cool-downs go on from where they were, and a
+  // reset while a gait ran raises kFaultResetInRun; otherwise both coils owe a cool-down.
+  void begin(uint32_t now_us, ResetCause cause = kResetPowerOn);
+  bool restored() const { return restored_; }
+  ResetCause reset_cause() const { return cause_; }
   void on_byte(uint8_t b, uint32_t now_us);
   // Run the supervisor and the waveform; call at least once per millisecond.
   void tick(uint32_t now_us);
@@ -114,10 +146,14 @@ class BoardCore {
   bool led_[2] = {false, false};
   uint64_t on_since_[2] = {0, 0}, off_since_[2] = {0, 0};
   bool ever_on_[2] = {false, false};
-  // heat: duty x µs per bucket, the running sum over the window, the current bucket
-  uint64_t heat_[2][kHeatBuckets] = {};
-  uint64_t heat_sum_[2] = {0, 0};
+  // heat: duty x µs per bucket and their running sum (in r_), the current bucket
+  Retained& r_;
   uint64_t heat_bucket_ = 0;
+  uint64_t cool_until_[2] = {0, 0};  // a cool-down owed from before a reset
+  ResetCause cause_ = kResetPowerOn;
+  bool restored_ = false;
+  bool retained_valid() const;
+  void save_retained(uint64_t t);
   // the last state-changing command (type, seq, payload) and the ACK it got: the same
   // command again with a non-zero seq is a retry, answered and not redone (STOP and ESTOP
   // excepted: they are always done). HEARTBEAT, STATUS and HELLO change nothing and leave it.

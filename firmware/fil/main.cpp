@@ -53,7 +53,8 @@ int main() {
   printf("%s\n", ptsname(g_fd));
   fflush(stdout);
   PtyHal hal;
-  iw::BoardCore board(hal, 0x46494C);  // "FIL"
+  static iw::Retained retained;  // zeroed: a cold boot
+  iw::BoardCore board(hal, 0x46494C, retained);  // "FIL"
   board.begin(now_us());
   uint32_t last = now_us();
   bool hung_up = false;

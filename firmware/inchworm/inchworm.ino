@@ -96,14 +96,30 @@ struct XiaoHal : iw::Hal {
   }
 };
 
-// Everything the sketch keeps in RAM from boot (zeroed at every reset, as .bss/.data are).
+// The thermal state that must survive a warm reset, in RAM the startup code does not zero
+// (.noinit: the linker places it after .bss; see README.md for the check of the map).
+// BoardCore trusts it only when its checks agree: after a power-on it is random.
+__attribute__((section(".noinit"))) iw::Retained retained;
+
+// Everything else the sketch keeps in RAM from boot (zeroed at every reset, as .bss is).
 struct Sketch {
   XiaoHal hal;
-  iw::BoardCore board{hal, 0x5844};  // board id: "XD"
+  iw::BoardCore board{hal, 0x5844, retained};  // board id: "XD"
   uint32_t last_tick_us = 0;
 };
 Sketch sketch;
 iw::BoardCore& board = sketch.board;
+
+// PM->RCAUSE: the cause of the last reset, one bit set (datasheet 16.8.14)
+iw::ResetCause reset_cause() {
+  const uint32_t r = PM->RCAUSE.reg;
+  if (r & PM_RCAUSE_POR) return iw::kResetPowerOn;
+  if (r & (PM_RCAUSE_BOD12 | PM_RCAUSE_BOD33)) return iw::kResetBrownOut;
+  if (r & PM_RCAUSE_WDT) return iw::kResetWatchdog;
+  if (r & PM_RCAUSE_SYST) return iw::kResetSoftware;  // NVIC_SystemReset: the 1200-baud touch
+  if (r & PM_RCAUSE_EXT) return iw::kResetExternal;   // the reset pin (a double tap)
+  return iw::kResetUnknown;
+}
 }  // namespace
 
 // Called by the core's main() before the USB stack starts (it is weak there): the coils are
@@ -116,7 +132,6 @@ extern "C" void HardFault_Handler(void) {
 }
 
 void setup() {
-  const bool watchdog_reset = (PM->RCAUSE.reg & PM_RCAUSE_WDT) != 0;
   outputs_off_now();
   for (int s = 0; s < 2; ++s) {
     pinMode(kLedPin[s], OUTPUT);
@@ -125,7 +140,7 @@ void setup() {
   analogWriteResolution(10);
   watchdog_begin();
   Serial.begin(115200);  // native USB: the baud rate is ignored
-  board.begin(micros(), watchdog_reset);
+  board.begin(micros(), reset_cause());
 }
 
 void loop() {

@@ -17,7 +17,8 @@ volatile uint8_t g_rx = 0;
 
 int main() {
   static NullHal hal;
-  static iw::BoardCore board(hal, 1);
+  static iw::Retained retained;
+  static iw::BoardCore board(hal, 1, retained);
   board.begin(g_clock_us);
   for (;;) {
     board.on_byte(g_rx, g_clock_us);

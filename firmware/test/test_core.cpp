@@ -212,7 +212,8 @@ static void run(BoardCore& b, FakeHal& hal, uint32_t& now_us, uint32_t until_ms,
 
 static void test_board() {
   FakeHal hal;
-  BoardCore b(hal, 0xC0FFEE);
+  Retained ram{};
+  BoardCore b(hal, 0xC0FFEE, ram);
   uint32_t now = 5000;
   b.begin(now);
   CHECK(hal.duty[0] == 0 && hal.duty[1] == 0 && (b.faults() & kFaultReset));
@@ -307,7 +308,8 @@ static void test_period_drift() {
   // 100 cycles of the paper gait on the host build: the cycle index changes exactly every
   // 12000 ms of board time, i.e. zero accumulated period error
   FakeHal hal;
-  BoardCore b(hal, 1);
+  Retained ram{};
+  BoardCore b(hal, 1, ram);
   uint32_t now = 0;
   b.begin(now);
   send(b, pkt(kClearFaults, 1), now);
@@ -336,7 +338,8 @@ static void test_period_drift() {
 static void test_fuzz(long n_frames) {
   std::mt19937 rng(12345);
   FakeHal hal;
-  BoardCore b(hal, 7);
+  Retained ram{};
+  BoardCore b(hal, 7, ram);
   uint32_t now = 0;
   b.begin(now);
   send(b, pkt(kClearFaults, 1), now);
@@ -391,7 +394,8 @@ static uint8_t last_ack(FakeHal& hal) {
 
 static void test_limits_only_tighten() {
   FakeHal hal;
-  BoardCore b(hal, 1);
+  Retained ram{};
+  BoardCore b(hal, 1, ram);
   uint32_t now = 0;
   b.begin(now);
   send(b, pkt(kClearFaults, 1), now);
@@ -449,7 +453,8 @@ static void test_no_host_can_overheat_a_coil(int runs) {
   uint32_t worst_duty = 0;
   for (int run = 0; run < runs; ++run) {
     FakeHal hal;
-    BoardCore b(hal, 1);
+    Retained ram{};
+  BoardCore b(hal, 1, ram);
     uint32_t now = rng();  // any start time, wrap included
     b.begin(now);
     std::vector<uint16_t> log[2];
@@ -520,7 +525,8 @@ static void test_no_host_can_overheat_a_coil(int runs) {
 static void test_heat_budget_trips() {
   // a gait within every other limit but hotter than the budget: a 60% mean duty
   FakeHal hal;
-  BoardCore b(hal, 1);
+  Retained ram{};
+  BoardCore b(hal, 1, ram);
   uint32_t now = 0;
   b.begin(now);
   send(b, pkt(kClearFaults, 1), now);
@@ -550,7 +556,8 @@ static void test_watchdog() {
   // The MCU's watchdog, modelled: every tick feeds it; if it is not fed for 250 ms the chip
   // resets (outputs released, held low by the bridge's pull-downs) and boots again.
   FakeHal hal;
-  auto b = std::make_unique<BoardCore>(hal, 1);
+  Retained ram{};
+  auto b = std::make_unique<BoardCore>(hal, 1, ram);
   uint32_t now = 0;
   b->begin(now);
   send(*b, pkt(kClearFaults, 1), now);
@@ -571,8 +578,8 @@ static void test_watchdog() {
   }
   CHECK(reset_at != 0 && reset_at - stall <= 251000);
   hal.duty[0] = hal.duty[1] = 0;  // the reset: pins released, pulled low
-  b = std::make_unique<BoardCore>(hal, 1);
-  b->begin(now, /*watchdog_reset=*/true);
+  b = std::make_unique<BoardCore>(hal, 1, ram);  // the same RAM: a warm reset
+  b->begin(now, kResetWatchdog);
   CHECK(hal.duty[0] == 0 && hal.duty[1] == 0);
   CHECK((b->faults() & kFaultWatchdog) && (b->faults() & kFaultReset));
   send(*b, start_packet(1, 4), now);
@@ -585,7 +592,8 @@ static void test_week_long_run() {
   // 7 days of board time (a sped-up clock: 10 ms ticks): the cycle count never goes back
   // and the gait ends at its requested cycle count (the 32-bit µs clock wraps 140 times)
   FakeHal hal;
-  BoardCore b(hal, 1);
+  Retained ram{};
+  BoardCore b(hal, 1, ram);
   uint32_t now = 0xFFFF0000u;  // start just before a wrap
   b.begin(now);
   send(b, pkt(kClearFaults, 1), now);
@@ -617,7 +625,8 @@ static void test_week_long_run() {
 
 static void test_retries_are_answered_not_redone() {
   FakeHal hal;
-  BoardCore b(hal, 1);
+  Retained ram{};
+  BoardCore b(hal, 1, ram);
   uint32_t now = 0;
   b.begin(now);
   send(b, pkt(kClearFaults, 1), now);
@@ -649,7 +658,8 @@ static void test_retries_are_answered_not_redone() {
 // STOP and ESTOP are always done.
 static void test_reused_sequence_numbers() {
   FakeHal hal;
-  BoardCore b(hal, 1);
+  Retained ram{};
+  BoardCore b(hal, 1, ram);
   uint32_t now = 0;
   b.begin(now);
   send(b, pkt(kClearFaults, 1), now);
@@ -662,6 +672,7 @@ static void test_reused_sequence_numbers() {
     }
     hal.replies();
   };
+  run_ms(2100);  // the cold boot's cool-down
   // the sequence: STOP (seq 30), START (seq 0), STOP (seq 30)
   send(b, pkt(kStop, 30), now);
   send(b, start_packet(1, 0), now);
@@ -726,7 +737,8 @@ static void test_reused_sequence_numbers() {
 // a frame of its own (counted) and the command behind it is done.
 static void test_a_leading_delimiter_isolates_stray_bytes() {
   FakeHal hal;
-  BoardCore b(hal, 1);
+  Retained ram{};
+  BoardCore b(hal, 1, ram);
   b.begin(0);
   uint8_t wire[kMaxWire];
   size_t n = encode_packet(pkt(kStatus, 9), wire, sizeof(wire));
@@ -747,7 +759,8 @@ static void test_no_room_drops_telemetry_never_a_reply() {
   struct FullHal : FakeHal {
     size_t writable() const override { return 0; }
   } hal;
-  BoardCore b(hal, 1);
+  Retained ram{};
+  BoardCore b(hal, 1, ram);
   uint32_t now = 0;
   b.begin(now);
   send(b, pkt(kClearFaults, 1), now);
@@ -773,12 +786,140 @@ static void test_no_room_drops_telemetry_never_a_reply() {
          b.tx_dropped());
 }
 
+static Packet clear_mask_packet(uint16_t mask, uint8_t seq) {
+  std::vector<uint8_t> pl(2);
+  put_u16(&pl[0], mask);
+  return pkt(kClearFaults, seq, pl);
+}
+
+// A hostile host resets the board between maximal pulses (7.9 s at 900 permille, every limit
+// at its ceiling), acknowledges every fault and starts again at once, for 3 minutes, with
+// every warm reset cause in turn. The heat history survives each reset: the 20 s mean duty
+// of each coil stays within the ceiling's heat budget (it reached 796 permille when begin()
+// zeroed it), and each reset during a pulse is a fault of its own.
+static void test_resets_between_maximal_pulses() {
+  FakeHal hal;
+  Retained ram{};
+  auto b = std::make_unique<BoardCore>(hal, 1, ram);
+  uint32_t now = 0;
+  b->begin(now);
+  std::vector<uint16_t> log[2];
+  auto tick_ms = [&](int ms, bool hb) {
+    for (int i = 0; i < ms; ++i) {
+      now += 1000;
+      if (hb && i % 50 == 0) send(*b, pkt(kHeartbeat, 0), now);
+      b->tick(now);
+      for (int s = 0; s < 2; ++s) log[s].push_back(hal.duty[s]);
+      if (i % 1000 == 0) hal.tx.clear();
+    }
+  };
+  const Limits ceil{kCeilDutyPermille, kCeilOnMs, kFloorCoolMs, kMaxHeartbeatMs,
+                    kCeilHeatPermille};
+  const Gait pulse = symmetric_gait(100, 7900, 0, 0, 7900, 900, 1);
+  const ResetCause causes[] = {kResetBrownOut, kResetWatchdog, kResetSoftware, kResetExternal};
+  uint8_t seq = 1;
+  int resets = 0, in_run = 0, restored = 0;
+  while (log[0].size() < 180000) {
+    send(*b, clear_mask_packet(0xFFFF, seq++), now);
+    send(*b, limits_packet(ceil, seq++), now);
+    send(*b, gait_packet(pulse, seq++), now);
+    send(*b, start_packet(1, seq++), now);
+    if (seq > 250) seq = 1;
+    tick_ms(7850, true);  // the pulse, and a reset just before it ends
+    hal.duty[0] = hal.duty[1] = 0;  // the reset: pins released, pulled low
+    now = uint32_t(resets) * 7777u;  // micros() starts again near 0
+    b = std::make_unique<BoardCore>(hal, 1, ram);
+    b->begin(now, causes[resets++ % 4]);
+    restored += b->restored();
+    in_run += (b->faults() & kFaultResetInRun) != 0;
+    tick_ms(5, false);  // the boot
+  }
+  long worst = 0;
+  for (int s = 0; s < 2; ++s) {
+    long window = 0;
+    for (size_t i = 0; i < log[s].size(); ++i) {
+      window += log[s][i];
+      if (i >= kHeatWindowMs) window -= log[s][i - kHeatWindowMs];
+      worst = std::max(worst, window);
+    }
+  }
+  const long budget = long(kCeilHeatPermille) * kHeatWindowMs +
+                      long(kCeilDutyPermille) * (kHeatBucketMs + 1);
+  CHECK(worst <= budget && restored == resets && in_run > 0);
+  printf("resets between maximal pulses: %d warm resets in 180 s, worst 20 s mean %.0f "
+         "permille (budget %u)\n", resets, double(worst) / kHeatWindowMs, kCeilHeatPermille);
+}
+
+// Every reset cause by name; a warm reset keeps the heat only when the retained RAM checks;
+// a cold boot (or RAM that fails its check) starts with both coils owing a cool-down; a reset
+// during a run is a fault only a CLEAR_FAULTS naming it clears.
+static void test_reset_causes_and_retained_heat() {
+  const char* names[] = {"power-on", "brown-out", "watchdog", "software", "external",
+                         "unknown"};
+  FakeHal hal;
+  Retained ram;
+  memset(&ram, 0xA5, sizeof(ram));  // power-on RAM: anything
+  for (uint8_t c = 0; c <= kResetUnknown; ++c) {
+    BoardCore b(hal, 1, ram);
+    b.begin(1000, ResetCause(c));
+    CHECK(strcmp(reset_cause_name(c), names[c]) == 0);
+    send(b, pkt(kStatus, 3), 1000);
+    auto r = hal.replies();
+    CHECK(r.size() == 1 && r[0].len == 19 && r[0].payload[17] == c);
+    CHECK(r[0].payload[18] == (c == kResetPowerOn ? 0 : 1));  // valid after the first boot
+    CHECK(bool(get_u16(r[0].payload + 1) & kFaultWatchdog) == (c == kResetWatchdog));
+  }
+  // a cold boot: the coils stay off for the default cool-down, then follow the gait
+  {
+    BoardCore b(hal, 1, ram);
+    uint32_t now = 0;
+    b.begin(now, kResetPowerOn);
+    send(b, pkt(kClearFaults, 1), now);
+    send(b, gait_packet(Gait(), 2), now);
+    send(b, start_packet(1, 3), now);
+    uint32_t first_on = 0;
+    for (uint32_t ms = 1; ms < 3000 && !first_on; ++ms) {
+      now += 1000;
+      if (ms % 50 == 0) send(b, pkt(kHeartbeat, 0), now);
+      b.tick(now);
+      if (hal.duty[0] > 0) first_on = ms;
+    }
+    CHECK(first_on >= Limits().min_cool_ms && first_on <= Limits().min_cool_ms + 1);
+    for (int ms = 0; ms < 1000; ++ms) {
+      now += 1000;
+      if (ms % 50 == 0) send(b, pkt(kHeartbeat, 0), now);
+      b.tick(now);
+    }
+    hal.replies();
+    // a reset now (during the run), warm: the heat is kept, the run's reset is a fault
+    const uint16_t heat = b.heat_permille(0);
+    BoardCore w(hal, 1, ram);
+    w.begin(5, kResetSoftware);
+    CHECK(w.restored() && w.heat_permille(0) == heat && heat > 0);
+    CHECK(w.faults() == (kFaultReset | kFaultResetInRun));
+    send(w, pkt(kClearFaults, 4), 5);
+    CHECK(w.faults() == kFaultResetInRun && w.state() != kRunning);
+    send(w, start_packet(1, 5), 5);
+    CHECK(last_ack(hal) == kFaultActive);
+    send(w, clear_mask_packet(kFaultResetInRun, 6), 5);
+    CHECK(w.faults() == 0);
+    // one bit of the retained heat flipped: not trusted, a cold start with the cool-down
+    ram.heat[1][7] ^= 1u << 3;
+    BoardCore c(hal, 1, ram);
+    c.begin(10, kResetExternal);
+    CHECK(!c.restored() && c.heat_permille(0) == 0 && (c.faults() & kFaultResetInRun) == 0);
+  }
+  printf("reset causes: each reported by name; warm resets keep the heat, cold boots and bad "
+         "RAM owe a cool-down; a reset in a run needs its own acknowledgement\n");
+}
+
 static void test_command_payload_fuzz(long n) {
   // every command with payload lengths around its own and fields at their bounds and beyond
   std::mt19937 rng32(4242);
   auto rng = [&rng32]() { return uint32_t(rng32()); };
   FakeHal hal;
-  BoardCore b(hal, 1);
+  Retained ram{};
+  BoardCore b(hal, 1, ram);
   uint32_t now = 0;
   b.begin(now);
   const uint8_t types[] = {kHello, kSetGait, kStart, kStop, kStatus, kSetLimits, kHeartbeat,
@@ -833,6 +974,8 @@ int main(int argc, char** argv) {
   test_reused_sequence_numbers();
   test_a_leading_delimiter_isolates_stray_bytes();
   test_no_room_drops_telemetry_never_a_reply();
+  test_resets_between_maximal_pulses();
+  test_reset_causes_and_retained_heat();
   test_command_payload_fuzz(200000);
   test_week_long_run();
   test_fuzz(argc > 2 ? atol(argv[2]) : 1000000);

@@ -6,6 +6,7 @@
 #include <stdlib.h>
 
 #include <algorithm>
+#include <new>
 #include <random>
 #include <string>
 #include <vector>
@@ -75,8 +76,12 @@ std::vector<Packet> host_replies() {
 }
 
 // -- the sketch on the model ----------------------------------------------------------------
+// A reset: the hardware to its reset state, the sketch's RAM zeroed (its globals built
+// again, as the startup code does), .noinit RAM left as it was; then the core's main().
 void boot(uint32_t rcause) {
   model::hardware_reset(rcause);
+  sketch.~Sketch();
+  new (&sketch) Sketch();
   initVariant();
   setup();
 }
@@ -290,10 +295,49 @@ static void test_a_flood_of_garbage() {
          model::longest_feed_gap_us);
 }
 
+// Each reset cause of PM->RCAUSE reported by name in STATUS; a warm reset during a run keeps
+// the heat history (.noinit) and is a fault of its own; a power-on (RAM random) does not.
+static void test_reset_causes_by_name() {
+  struct Case { uint32_t rcause; const char* name; };
+  const Case cases[] = {{PM_RCAUSE_POR, "power-on"}, {PM_RCAUSE_BOD33, "brown-out"},
+                        {PM_RCAUSE_BOD12, "brown-out"}, {PM_RCAUSE_WDT, "watchdog"},
+                        {PM_RCAUSE_SYST, "software"}, {PM_RCAUSE_EXT, "external"}};
+  memset(&retained, 0x5A, sizeof(retained));  // power-on RAM: anything
+  for (const Case& c : cases) {
+    boot(c.rcause);
+    const uint8_t seq = next_seq();
+    host_send(pkt(kStatus, seq));
+    run_ms(5, 0, nullptr);
+    int found = 0;
+    for (const Packet& p : host_replies()) {
+      if (p.type != kStatusReply || p.seq != seq) continue;
+      ++found;
+      CHECK(strcmp(reset_cause_name(p.payload[17]), c.name) == 0);
+      CHECK(p.payload[18] == (c.rcause == PM_RCAUSE_POR ? 0 : 1));
+    }
+    CHECK(found == 1);
+  }
+  // a watchdog reset in mid-run: the heat survives, the run's reset is latched
+  boot(PM_RCAUSE_EXT);
+  CHECK(start_gait(Gait(), 3));
+  run_ms(5000, 50, nullptr);
+  const uint16_t heat = board.heat_permille(0);
+  boot(PM_RCAUSE_WDT);
+  CHECK(board.restored() && board.heat_permille(0) == heat && heat > 0);
+  CHECK(board.faults() == (kFaultReset | kFaultWatchdog | kFaultResetInRun));
+  for (int s = 0; s < 2; ++s) CHECK(model::level(uint32_t(kPwmPin[s])).kind == model::PinLevel::kLow);
+  memset(&retained, 0x33, sizeof(retained));  // a power cut: .noinit RAM is random
+  boot(PM_RCAUSE_POR);
+  CHECK(!board.restored() && board.heat_permille(0) == 0);
+  printf("reset causes: power-on, brown-out, watchdog, software, external reported by name; "
+         "the heat survives a warm reset (%u permille kept)\n", heat);
+}
+
 int main() {
   test_each_coil_pin_follows_its_own_duty();
   test_a_host_that_stops_reading();
   test_a_flood_of_garbage();
+  test_reset_causes_by_name();
   printf("%d checks, %d failures\n", g_checks, g_failures);
   return g_failures ? 1 : 0;
 }

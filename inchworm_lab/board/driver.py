@@ -39,6 +39,7 @@ from .protocol import (
     describe_faults,
     encode,
     make,
+    reset_cause_name,
 )
 
 __all__ = ["Board", "BoardError", "ClockSync", "GaitCommand", "GaitRun", "register_sim"]
@@ -131,6 +132,9 @@ class Board:
         self.info: dict = {}
         #: faults the board had latched when this session opened it
         self.faults_at_open: list[str] = []
+        #: why the board last reset ('power-on', 'brown-out', 'watchdog', ...), at open
+        self.reset_cause = ""
+
         #: unsolicited messages lost in transit (from the board's sequence counters)
         self.lost = {"telemetry": 0, "led_edges": 0}
         self._last_count: dict[str, int] = {}
@@ -170,7 +174,9 @@ class Board:
         The port is opened exclusively: a second session cannot share it. Faults the board
         latched before (an emergency stop, an on-time, heat or watchdog fault of an earlier
         session) are reported in `faults_at_open` and left latched unless `clear_faults`
-        (logged); a bare power-up reset flag is cleared (and logged)."""
+        (logged); a bare power-up reset flag is cleared (and logged). A reset during a run
+        (`reset_in_run`) is never cleared here, whatever `clear_faults` says: the host
+        acknowledges it with `clear_faults(acknowledge_reset=True)`."""
         register_sim()
         try:
             port = serial.serial_for_url(url, timeout=0.01, write_timeout=timeout_s,
@@ -247,14 +253,17 @@ class Board:
         self.faults_at_open = describe_faults(flags)
         if not flags:
             return
+        self.reset_cause = st["reset_cause"]
         if flags == Fault.RESET or clear:
-            log.info("%s: clearing the board's faults at open: %s", self.url,
-                     ", ".join(self.faults_at_open))
+            log.info("%s: clearing the board's faults at open: %s (last reset: %s)", self.url,
+                     ", ".join(self.faults_at_open), st["reset_cause"])
             self.clear_faults()
-            return
-        log.warning("%s: the board has latched faults from before: %s (left latched; "
-                    "`inchworm-lab board clear-faults` clears them)", self.url,
-                    ", ".join(self.faults_at_open))
+            if not flags & Fault.RESET_IN_RUN:
+                return
+        log.warning("%s: the board has latched faults from before: %s (last reset: %s; left "
+                    "latched; `inchworm-lab board clear-faults%s` clears them)", self.url,
+                    ", ".join(self.faults_at_open), st["reset_cause"],
+                    " --acknowledge-reset" if flags & Fault.RESET_IN_RUN else "")
 
     def heartbeat(self) -> None:
         """Feed the board's watchdog without waiting for the reply."""
@@ -462,12 +471,22 @@ class Board:
     def estop(self) -> None:
         self.command(Msg.ESTOP)
 
-    def clear_faults(self) -> list[str]:
-        """Clear the board's latched faults (logged); returns what was cleared."""
-        faults = self.status()["faults"]
-        self.command(Msg.CLEAR_FAULTS)
-        log.info("%s: cleared faults %s", self.url, ", ".join(faults) or "(none)")
-        return faults
+    def clear_faults(self, acknowledge_reset: bool = False) -> list[str]:
+        """Clear the board's latched faults (logged); returns what was cleared. A reset
+        during a run (`reset_in_run`: the gait was cut off, the coils' state unknown to the
+        host) stays latched unless `acknowledge_reset`."""
+        st = self.status()
+        flags = st["fault_flags"]
+        if acknowledge_reset:
+            self.command(Msg.CLEAR_FAULTS, 0xFFFF)
+        else:
+            self.command(Msg.CLEAR_FAULTS)
+            flags &= ~Fault.RESET_IN_RUN
+        cleared = describe_faults(flags)
+        log.info("%s: cleared faults %s%s", self.url, ", ".join(cleared) or "(none)",
+                 f" (acknowledged a reset in a run: {st['reset_cause']})"
+                 if acknowledge_reset and st["fault_flags"] & Fault.RESET_IN_RUN else "")
+        return cleared
 
     def ping(self) -> float:
         """Round trip of a HEARTBEAT in seconds."""
@@ -477,8 +496,8 @@ class Board:
 
     def status(self) -> dict:
         reply, got = self._exchange(Msg.STATUS)
-        state, faults, cycle, t_us, rx_errors, tel_sent, edges_sent, tx_dropped = \
-            reply.fields()
+        state, faults, cycle, t_us, rx_errors, tel_sent, edges_sent, tx_dropped, cause, \
+            restored = reply.fields()
         for kind, count in (("telemetry", tel_sent), ("led_edges", edges_sent)):
             entry = self._sent.get(kind)
             if entry is None:  # baseline: [last raw count, sent since, received then]
@@ -497,7 +516,9 @@ class Board:
                 "heat_permille": list(self.heat_permille),
                 # telemetry, LED edges and seq-0 ACKs the board's link had no room for (a host
                 # that did not read): part of the lost counts above, which are exact
-                "board_tx_dropped": tx_dropped}
+                "board_tx_dropped": tx_dropped,
+                # why the board last reset, and whether its heat history survived it
+                "reset_cause": reset_cause_name(cause), "heat_restored": bool(restored)}
 
     def wait_idle(self, timeout_s: float, task: Task | None = None) -> dict:
         """Poll STATUS until the board is no longer running (advancing `task` by completed

@@ -51,6 +51,25 @@ class Fault(IntEnum):
     HEAT_LEFT = 32
     HEAT_RIGHT = 64
     WATCHDOG = 128
+    #: a warm reset while a gait ran: cleared only by a CLEAR_FAULTS that names it
+    RESET_IN_RUN = 256
+
+
+class ResetCause(IntEnum):
+    """Why the board last reset (the SAMD21's PM->RCAUSE), as STATUS_REPLY reports it."""
+
+    POWER_ON = 0
+    BROWN_OUT = 1
+    WATCHDOG = 2
+    SOFTWARE = 3
+    EXTERNAL = 4
+    UNKNOWN = 5
+
+
+def reset_cause_name(cause: int) -> str:
+    """'power-on', 'brown-out', 'watchdog', 'software', 'external' (else 'unknown')."""
+    c = ResetCause(cause) if cause in ResetCause._value2member_map_ else ResetCause.UNKNOWN
+    return c.name.lower().replace("_", "-")
 
 
 class Capability(IntEnum):
@@ -62,10 +81,11 @@ class Capability(IntEnum):
     HEAT_BUDGET = 32
     SEQUENCE_COUNTERS = 64
     WATCHDOG = 128
+    RESET_CAUSE = 256      # reset cause, heat kept over warm resets, reset-in-run fault
 
 
-#: what this host needs of a board (firmware 0.2 and later)
-REQUIRED_CAPABILITIES = 0x00FF
+#: what this host needs of a board (firmware 0.3 and later)
+REQUIRED_CAPABILITIES = 0x01FF
 
 
 def describe_faults(flags: int) -> list[str]:
@@ -77,10 +97,12 @@ LAYOUT = {
     Msg.SET_GAIT: "<I" + "IIIIH" * 2,     # period, then per side start, rise, on, fall, duty
     Msg.START: "<H",
     Msg.SET_LIMITS: "<HIIHH",             # duty cap, max on, min cool, heartbeat, heat
+    Msg.CLEAR_FAULTS: "<H",                # optional: the faults to clear (a mask)
     Msg.ACK: "<BB",
     Msg.HELLO_ACK: "<BBBIHHIIIH",          # protocol, fw, id, caps, then the ceilings
-    Msg.STATUS_REPLY: "<BHHIHHHH",         # ..., telemetry and LED edges numbered so far,
-                                           # seq-0 frames dropped for want of link room
+    Msg.STATUS_REPLY: "<BHHIHHHHBB",       # ..., telemetry and LED edges numbered so far,
+                                           # seq-0 frames dropped for want of link room,
+                                           # reset cause, heat history kept over it (1)
     Msg.TELEMETRY: "<IHIHHBHHHH",          # ..., heat left, heat right, count
     Msg.LED_EDGE: "<IBBH",                 # ..., count
 }
@@ -234,8 +256,9 @@ class Packet:
 
 
 def make(msg: Msg, seq: int = 0, *values) -> Packet:
+    """A packet of `msg` with `values` packed by its layout (no values: an empty payload)."""
     fmt = LAYOUT.get(msg)
-    return Packet(int(msg), seq & 0xFF, struct.pack(fmt, *values) if fmt else b"")
+    return Packet(int(msg), seq & 0xFF, struct.pack(fmt, *values) if fmt and values else b"")
 
 
 def encode(p: Packet) -> bytes:

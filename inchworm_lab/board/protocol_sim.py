@@ -9,7 +9,8 @@ monotonic clock, times `speed`; the board is advanced in 1 ms ticks whenever the
 * latency_ms: delay before the board's bytes become readable
 * drop: probability that a byte sent to the board is lost (frames then fail their CRC)
 * garbage: probability per board frame that a random garbage burst precedes it
-* reset_at_s: the board resets (as on a brown-out) at this board time
+* reset_at_s: the board resets (a brown-out, its RAM kept: the heat history survives, and
+  a reset in a run is the reset_in_run fault) at this board time
 * unplug_at_s: from this board time on the port raises SerialException, as when unplugged
 * lose: probability that a frame from the board (telemetry, LED edge, reply) is lost whole;
   `lost_frames` counts them by message type, for checking what the host counted
@@ -29,7 +30,7 @@ from collections import deque
 from serial.serialutil import PortNotOpenError, SerialBase, SerialException
 
 from ..model.sma import SmaModel
-from .protocol import decode_frame
+from .protocol import ResetCause, decode_frame
 from .sim import SimBoardCore
 
 #: simulated boards open with exclusive=True, by name (sim://NAME?...; "" for sim://)
@@ -166,7 +167,7 @@ class Serial(SerialBase):
             if reset is not None and not self._reset_done and \
                     dev.tick_us - (now - since_open) >= reset * 1e6:
                 self._reset_done = True
-                self.board.begin(dev.tick_us)
+                self.board.begin(dev.tick_us, ResetCause.BROWN_OUT)
             self.board.tick(dev.tick_us)
             for side in (0, 1):
                 self.sma[side].step(self.board.duty[side] / 1000.0, 1e-3 / self._opts["speed"])

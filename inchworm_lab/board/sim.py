@@ -21,12 +21,13 @@ from .protocol import (
     GaitCommand,
     Msg,
     Packet,
+    ResetCause,
     SideGait,
     encode,
 )
 
-FW_VERSION = (0, 2)
-CAPABILITIES = 0x00FF
+FW_VERSION = (0, 3)
+CAPABILITIES = 0x01FF
 
 # the firmware's compile-time ceilings (firmware/core/board.h)
 CEIL_DUTY_PERMILLE = 900
@@ -94,25 +95,63 @@ class SimBoardCore:
 
     def __post_init__(self) -> None:
         self.reader = FrameDecoder()
+        self.tx_dropped = 0
+        # what begin() reads of the state before a reset
+        self.duty, self.state, self.limits = [0, 0], IDLE, Limits()
+        self.off_since, self.ever_on, self.cool_until = [0, 0], [False, False], [0, 0]
+        self.heat = [[0] * HEAT_BUCKETS, [0] * HEAT_BUCKETS]
+        self.heat_sum, self.heat_bucket, self.last_tick_us = [0, 0], 0, 0
         self.begin(0)
+        # a simulated board was powered long before anyone connected: its coils are cold
+        self.cool_until = [0, 0]
 
-    def begin(self, now_us: int, watchdog_reset: bool = False) -> None:
+    def begin(self, now_us: int, cause: ResetCause = ResetCause.POWER_ON,
+              ram_intact: bool = True) -> None:
+        """Boot as the firmware: after a warm reset (any cause but power-on) with its
+        retained RAM intact the heat window and the cool-downs go on (the time the reset took
+        counted as none), and a reset while a gait ran is the RESET_IN_RUN fault; otherwise
+        the heat starts at zero and both coils owe the default cool-down."""
+        warm = cause != ResetCause.POWER_ON and ram_intact
+        owed = [self._cool_owed_us(s, self.last_tick_us, self.limits) for s in (0, 1)]
+        was_running = self.state == RUNNING
         self.gait, self.limits = GaitCommand(), Limits()
         self.state = IDLE
-        self.faults = int(Fault.RESET) | (int(Fault.WATCHDOG) if watchdog_reset else 0)
+        self.reset_cause, self.restored = ResetCause(cause), warm
+        self.faults = int(Fault.RESET) | (int(Fault.WATCHDOG) if cause == ResetCause.WATCHDOG
+                                          else 0)
+        if warm and was_running:
+            self.faults |= int(Fault.RESET_IN_RUN)
         self.duty, self.led = [0, 0], [False, False]
         self.on_since, self.off_since, self.ever_on = [0, 0], [0, 0], [False, False]
         self.start_us = self.last_host_us = now_us
         self.last_tel_us = self.last_tick_us = now_us
         self.cycles_total = self.cycle = 0
-        self.heat = [[0] * HEAT_BUCKETS, [0] * HEAT_BUCKETS]
-        self.heat_sum = [0, 0]
-        self.heat_bucket = now_us // (HEAT_BUCKET_MS * 1000)
+        new_bucket = now_us // (HEAT_BUCKET_MS * 1000)
+        if warm:  # the ring rotated onto the new clock's bucket
+            shift = (new_bucket - self.heat_bucket) % HEAT_BUCKETS
+            self.heat = [h[-shift:] + h[:-shift] if shift else h for h in self.heat]
+        else:
+            self.heat = [[0] * HEAT_BUCKETS, [0] * HEAT_BUCKETS]
+            self.heat_sum = [0, 0]
+            owed = [Limits().min_cool_ms * 1000] * 2
+        self.heat_bucket = new_bucket
+        self.cool_until = [now_us + o for o in owed]
         #: (type, seq, payload) of the last state-changing command and its ACK's error: the
         #: same again with a non-zero seq is a retry (STOP and ESTOP excepted: always done)
         self.last_cmd: tuple[int, int, bytes, int] | None = None
         self._current: Packet | None = None
         self.tel_count = self.edge_count = 0
+
+    def _cool_owed_us(self, side: int, now_us: int, lim: Limits) -> int:
+        """The cool-down this coil would owe if the board reset at now_us."""
+        cool = lim.min_cool_ms * 1000
+        owed = 0
+        if self.duty[side] > 0:
+            owed = cool
+        elif self.ever_on[side] and now_us - self.off_since[side] < cool:
+            owed = cool - (now_us - self.off_since[side])
+        owed = max(owed, self.cool_until[side] - now_us)
+        return -(-owed // 1000) * 1000  # whole ms, rounded up (the firmware keeps ms)
 
     @property
     def rx_errors(self) -> int:
@@ -216,9 +255,10 @@ class SimBoardCore:
             if n:
                 return self.ack(p, AckError.BAD_LENGTH)
             return self.send(Msg.STATUS_REPLY, p.seq, struct.pack(
-                "<BHHIHHHH", self.state, self.faults, self.cycle, now_us & 0xFFFFFFFF,
+                "<BHHIHHHHBB", self.state, self.faults, self.cycle, now_us & 0xFFFFFFFF,
                 min(self.rx_errors, 0xFFFF), self.tel_count & 0xFFFF,
-                self.edge_count & 0xFFFF, 0))  # its link never lacks room
+                self.edge_count & 0xFFFF, min(self.tx_dropped, 0xFFFF), int(self.reset_cause),
+                int(self.restored)))
         if t == Msg.SET_LIMITS:
             if n != 14:
                 return self.ack(p, AckError.BAD_LENGTH)
@@ -235,10 +275,12 @@ class SimBoardCore:
             self.raise_fault(Fault.ESTOP, now_us)
             return self.ack(p, AckError.OK)
         if t == Msg.CLEAR_FAULTS:
-            if n:
+            # no payload: every fault but a reset in a run; a u16 mask: the faults it names
+            if n not in (0, 2):
                 return self.ack(p, AckError.BAD_LENGTH)
-            self.faults = 0
-            if self.state == FAULTED:
+            mask = struct.unpack("<H", p.payload)[0] if n else 0xFFFF & ~Fault.RESET_IN_RUN
+            self.faults &= ~mask & 0xFFFF
+            if self.state == FAULTED and not self.faults:
                 self.state = IDLE
             return self.ack(p, AckError.OK)
         return self.ack(p, AckError.UNKNOWN_TYPE)
@@ -287,8 +329,10 @@ class SimBoardCore:
                     phase_ms = elapsed_ms % self.gait.period_ms
                     for s in (0, 1):
                         want = min(gait_duty(self.gait, phase_ms, s), lim.duty_cap_permille)
-                        cooling = (self.duty[s] == 0 and self.ever_on[s]
-                                   and now_us - self.off_since[s] < lim.min_cool_ms * 1000)
+                        cooling = self.duty[s] == 0 and (
+                            (self.ever_on[s]
+                             and now_us - self.off_since[s] < lim.min_cool_ms * 1000)
+                            or now_us < self.cool_until[s])
                         self.set_output(s, 0 if cooling else want, now_us)
                         if self.duty[s] > 0 and now_us - self.on_since[s] > lim.max_on_ms * 1000:
                             self.raise_fault(Fault.ON_TIME_RIGHT if s else Fault.ON_TIME_LEFT,

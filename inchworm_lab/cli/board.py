@@ -19,6 +19,9 @@ def register(sub) -> None:
                                       "clear-faults"),
                    help="clear-faults clears the board's latched faults (say why they happened "
                         "first: an emergency stop, an on-time, heat or watchdog fault)")
+    p.add_argument("--acknowledge-reset", action="store_true",
+                   help="clear-faults: also clear reset_in_run, a board reset while a gait ran "
+                        "(find out why first: status names the reset's cause)")
     p.add_argument("--port", default="sim://", metavar="URL",
                    help="serial port or URL (default sim://, the simulated board)")
     p.add_argument("--timeout", type=float_in(0.0, 60.0, lo_open=True), default=1.0,
@@ -49,7 +52,8 @@ def run(args, out) -> int:
             data = board.status()
             text = "\n".join(f"{k}: {v}" for k, v in data.items())
         elif args.action == "clear-faults":
-            data = {"port": args.port, "cleared": board.clear_faults()}
+            data = {"port": args.port,
+                    "cleared": board.clear_faults(acknowledge_reset=args.acknowledge_reset)}
             text = f"{args.port}: cleared " + (", ".join(data["cleared"]) or "nothing")
         elif args.action == "stop":
             board.stop()
