@@ -25,7 +25,7 @@ def test_handshake_and_status(board_url):
 
 def test_run_gait_and_telemetry(board_url):
     with Board.open(board_url) as b:
-        b.set_limits(min_cool_ms=1000)
+        b.set_limits(min_cool_ms=1000, allow_hotter=True)
         st = b.run_gait(SHORT, 2).status
         assert st["state"] == "idle" and st["cycle"] == 2
         duties = [t.duty_left for t in b.telemetry]
@@ -56,7 +56,7 @@ def test_invalid_gait_is_refused_clearly(board_url):
 def test_host_silence_turns_the_coils_off(board_url):
     b = Board.open(board_url, heartbeat_s=None)  # no heartbeat thread
     try:
-        b.set_limits(min_cool_ms=1000)
+        b.set_limits(min_cool_ms=1000, allow_hotter=True)
         b.set_gait(GaitCommand.symmetric(rise_ms=50, on_ms=2000, phase_ms=0,
                                          period_ms=3000, duty_permille=400))
         b.start(1)
@@ -136,7 +136,7 @@ def test_run_gait_returns_what_the_run_saw(board_url, tmp_path):
     from inchworm_lab.board.edges import read_rising_edges_us, write_edges
 
     with Board.open(board_url) as b:
-        b.set_limits(min_cool_ms=1000)
+        b.set_limits(min_cool_ms=1000, allow_hotter=True)
         b.run_gait(SHORT, 1)
         run = b.run_gait(SHORT, 3)
     rising = run.rising_edges_us(0)
@@ -176,7 +176,7 @@ def test_a_hundred_runs_over_a_lossy_link_complete_and_losses_are_counted():
     tiny = GaitCommand.symmetric(rise_ms=40, on_ms=100, fall_ms=0, phase_ms=50, period_ms=200,
                                  duty_permille=400)
     with Board.open(url, timeout_s=0.8, heartbeat_s=0.02, attempts=8) as b:
-        b.set_limits(min_cool_ms=1000)
+        b.set_limits(min_cool_ms=1000, allow_hotter=True)
         b.set_gait(tiny)
         for _ in range(100):
             assert b.run_gait(tiny, 1).status["cycle"] == 1
@@ -281,7 +281,7 @@ def test_reused_sequence_numbers_do_not_swallow_commands(board_url):
     applied (a retry is the same type, seq and payload)."""
     from inchworm_lab.board.protocol import Msg
     with Board.open(board_url) as b:
-        b.set_limits(min_cool_ms=1000)
+        b.set_limits(min_cool_ms=1000, allow_hotter=True)
         long_gait = GaitCommand.symmetric(rise_ms=50, on_ms=400, phase_ms=0, period_ms=1500,
                                           duty_permille=600)
         b.set_gait(long_gait)
@@ -297,8 +297,8 @@ def test_reused_sequence_numbers_do_not_swallow_commands(board_url):
         st = b.status()
         assert st["state"] == "fault" and "estop" in st["faults"]
         b.clear_faults()
-        assert _raw(b, Msg.SET_LIMITS, 232, 700, 6000, 1000, 200, 500) == 0
-        assert _raw(b, Msg.SET_LIMITS, 232, 300, 6000, 1000, 200, 500) == 0
+        assert _raw(b, Msg.SET_LIMITS, 232, 700, 6000, 1000, 200, 500, 1) == 0
+        assert _raw(b, Msg.SET_LIMITS, 232, 300, 6000, 1000, 200, 500, 1) == 0
         n = len(b.telemetry)
         b.run_gait(long_gait, 2)  # the first cycle may still be in the ESTOP's cool-down
         assert max(t.duty_left for t in list(b.telemetry)[n:]) == 300  # the second applied
@@ -310,7 +310,7 @@ def test_a_reset_in_a_run_is_named_and_never_cleared_by_open():
     host acknowledges it explicitly."""
     url = "sim://resetrun?reset_at_s=0.5"
     with Board.open(url) as b:
-        b.set_limits(min_cool_ms=1000)
+        b.set_limits(min_cool_ms=1000, allow_hotter=True)
         b.set_gait(GaitCommand.symmetric(rise_ms=50, on_ms=1000, phase_ms=0, period_ms=2000,
                                          duty_permille=500))
         b.start(5)
@@ -330,3 +330,48 @@ def test_a_reset_in_a_run_is_named_and_never_cleared_by_open():
         assert b.status()["faults"] == ["reset_in_run"]
         assert b.clear_faults(acknowledge_reset=True) == ["reset_in_run"]
         assert b.status()["faults"] == []
+
+
+def test_limits_hotter_than_the_defaults_need_allow_hotter(board_url):
+    """Looser than a default (here each in turn) is refused without allow_hotter, on the host
+    with a one-line error before anything is sent, and by the board itself for a host that
+    skips the check; an accepted hotter set is in STATUS and in the host's record."""
+    from inchworm_lab.board.protocol import Msg
+    hotter = [{"duty_cap_permille": 900}, {"max_on_ms": 8000}, {"min_cool_ms": 1000},
+              {"heartbeat_ms": 240}, {"heat_permille": 600}]
+    with Board.open(board_url) as b:
+        before = b.status()["hotter_limits_accepted"]  # since the board's boot
+        for kw in hotter:
+            with pytest.raises(BoardError, match="hotter than the board's defaults.*"
+                               "allow_hotter"):
+                b.set_limits(**kw)
+        assert _raw(b, Msg.SET_LIMITS, 240, 900, 6000, 2000, 200, 500, 0) == 6  # refused
+        st = b.status()
+        assert not st["limits_hotter"] and st["hotter_limits_accepted"] == before
+        b.set_limits(duty_cap_permille=500, min_cool_ms=3000)  # tighter: no flag needed
+        b.set_limits(duty_cap_permille=900, heat_permille=600, allow_hotter=True)
+        st = b.status()
+        assert st["limits_hotter"] and st["hotter_limits_accepted"] == before + 1
+        assert [e["allow_hotter"] for e in b.limits_log][-2:] == [False, True]
+        assert b.limits_log[-1]["limits"]["duty_cap_permille"] == 900
+
+
+def test_cli_limits_need_allow_hotter(capsys):
+    """`board run-gait --limits` looser than a default: one line and exit 2 without
+    --allow-hotter; with it the run goes and the output records the limits."""
+    import json
+
+    from inchworm_lab.cli import main
+    gait = ["--rise-time", "0.05", "--actuation-time", "0.1", "--phase-shift", "0.05",
+            "--period", "0.3", "--duty", "500"]
+    code = main(["board", "run-gait", "--port", "sim://clilimits", "--limits",
+                 "min_cool_ms=1000,duty_cap_permille=900", *gait])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and len(err.splitlines()) == 1 and "--allow-hotter" in err
+    assert main(["board", "run-gait", "--port", "sim://clilimits", "--limits",
+                 "min_cool_ms=1000", "--allow-hotter", "--json", *gait]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["limits"]["min_cool_ms"] == 1000 and d["limits_log"][-1]["allow_hotter"]
+    assert d["status"]["limits_hotter"]
+    code = main(["board", "run-gait", "--limits", "cool=1", *gait])
+    assert code == 2 and "unknown limit 'cool'" in capsys.readouterr().err

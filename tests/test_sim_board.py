@@ -51,7 +51,7 @@ def _commands():
                                     s.duty_permille)]), st.integers(1, 30000), side, side)
     limits = st.builds(lambda *v: make(Msg.SET_LIMITS, 2, *v), st.integers(0, 1100),
                        st.integers(0, 70000), st.integers(0, 5000), st.integers(0, 300),
-                       st.integers(0, 1000))
+                       st.integers(0, 1000), st.sampled_from([0, 1, 1, 2]))  # flags
     simple = st.sampled_from([make(Msg.START, 3, 5), make(Msg.STOP, 4),
                               make(Msg.CLEAR_FAULTS, 5), make(Msg.ESTOP, 6)])
     return st.lists(st.tuples(st.one_of(gait, limits, simple), st.integers(10, 4000)),

@@ -54,6 +54,13 @@ void BoardCore::save_retained(uint64_t t) {
   r_.header_crc = header_crc(r_);
 }
 
+bool limits_hotter(const Limits& l) {
+  const Limits d;
+  return l.duty_cap_permille > d.duty_cap_permille || l.max_on_ms > d.max_on_ms ||
+         l.min_cool_ms < d.min_cool_ms || l.heartbeat_ms > d.heartbeat_ms ||
+         l.heat_permille > d.heat_permille;
+}
+
 void BoardCore::begin(uint32_t now_us, ResetCause cause) {
   last_raw_ = now_us;
   t_ = now_us;
@@ -94,6 +101,9 @@ void BoardCore::begin(uint32_t now_us, ResetCause cause) {
   }
   last_tel_ = last_tick_ = last_host_ = t_;
   last_type_ = last_seq_ = last_err_ = last_len_ = 0;
+  limits_ = Limits();
+  hotter_count_ = 0;
+  tx_dropped_ = 0;
   save_retained(t_);
 }
 
@@ -288,7 +298,7 @@ void BoardCore::dispatch(const Packet& p, uint64_t t) {
       return ack(p.type, p.seq, kOk);
     case kStatus: {
       if (p.len != 0) return ack(p.type, p.seq, kBadLength);
-      uint8_t pl[19];
+      uint8_t pl[21];
       pl[0] = state_;
       put_u16(pl + 1, faults_);
       put_u16(pl + 3, cycle_);
@@ -300,12 +310,15 @@ void BoardCore::dispatch(const Packet& p, uint64_t t) {
       put_u16(pl + 11, tel_count_);
       put_u16(pl + 13, edge_count_);
       put_u16(pl + 15, uint16_t(tx_dropped_ > 0xFFFF ? 0xFFFF : tx_dropped_));
-      pl[17] = cause_;                  // why the board last reset
-      pl[18] = restored_ ? 1 : 0;       // and whether its heat history survived it
-      return send(kStatusReply, p.seq, pl, 19);
+      pl[17] = cause_;  // why the board last reset
+      // whether its heat history survived it; whether the limits are hotter than the defaults
+      pl[18] = uint8_t((restored_ ? 1 : 0) | (limits_hotter(limits_) ? 2 : 0));
+      put_u16(pl + 19, hotter_count_);  // hotter limits accepted since boot
+      return send(kStatusReply, p.seq, pl, 21);
     }
     case kSetLimits: {
-      if (p.len != 14) return ack(p.type, p.seq, kBadLength);
+      // the limits, then a flags byte: kAllowHotter confirms limits looser than the defaults
+      if (p.len != 15) return ack(p.type, p.seq, kBadLength);
       if (state_ == kRunning) return ack(p.type, p.seq, kBusy);
       Limits l;
       l.duty_cap_permille = get_u16(d);
@@ -313,7 +326,10 @@ void BoardCore::dispatch(const Packet& p, uint64_t t) {
       l.min_cool_ms = get_u32(d + 6);
       l.heartbeat_ms = get_u16(d + 10);
       l.heat_permille = get_u16(d + 12);
-      if (!limits_valid(l)) return ack(p.type, p.seq, kBadValue);
+      if (!limits_valid(l) || (d[14] & ~kAllowHotter) != 0) return ack(p.type, p.seq, kBadValue);
+      const bool hotter = limits_hotter(l);
+      if (hotter && !(d[14] & kAllowHotter)) return ack(p.type, p.seq, kNotConfirmed);
+      if (hotter && hotter_count_ < 0xFFFF) ++hotter_count_;
       limits_ = l;
       return ack(p.type, p.seq, kOk);
     }

@@ -58,6 +58,10 @@ struct Limits {
 
 // True when `l` is no looser than the ceilings.
 bool limits_valid(const Limits& l);
+// True when any of `l` is looser than the defaults (Limits()): SET_LIMITS then needs its
+// kAllowHotter flag, and the board reports it (STATUS flags, a count since boot).
+bool limits_hotter(const Limits& l);
+constexpr uint8_t kAllowHotter = 1;  // SET_LIMITS flags
 
 enum State : uint8_t { kIdle = 0, kRunning = 1, kFaulted = 2 };
 enum FaultFlag : uint16_t {
@@ -114,6 +118,7 @@ class BoardCore {
   uint16_t cycle() const { return cycle_; }
   uint32_t rx_errors() const { return reader_.errors(); }
   uint32_t tx_dropped() const { return tx_dropped_; }
+  uint16_t hotter_count() const { return hotter_count_; }
   const Limits& limits() const { return limits_; }
   uint64_t time_us() const { return t_; }
   // The mean duty (permille) of a coil over the heat window so far.
@@ -164,6 +169,7 @@ class BoardCore {
   const Packet* current_ = nullptr;  // the command being handled (its ACK is remembered)
   uint16_t tel_count_ = 0, edge_count_ = 0;
   uint32_t tx_dropped_ = 0;  // frames of seq 0 the host link had no room for
+  uint16_t hotter_count_ = 0;  // SET_LIMITS accepted hotter than the defaults, since boot
 };
 
 }  // namespace iw

@@ -19,6 +19,7 @@ enum MsgType : uint8_t {
 
 enum AckError : uint8_t {
   kOk = 0, kBadLength = 1, kBadValue = 2, kBusy = 3, kFaultActive = 4, kUnknownType = 5,
+  kNotConfirmed = 6,  // SET_LIMITS looser than the defaults without kAllowHotter
 };
 
 uint16_t crc16(const uint8_t* data, size_t len);

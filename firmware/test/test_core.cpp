@@ -88,8 +88,10 @@ static Packet gait_packet(const Gait& g, uint8_t seq) {
   return pkt(kSetGait, seq, pl);
 }
 
-static Packet limits_packet(const Limits& l, uint8_t seq) {
-  std::vector<uint8_t> pl(14);
+// kAllowHotter by default: most tests play a host that confirms (the ceilings hold anyway)
+static Packet limits_packet(const Limits& l, uint8_t seq, uint8_t flags = kAllowHotter) {
+  std::vector<uint8_t> pl(15);
+  pl[14] = flags;
   put_u16(&pl[0], l.duty_cap_permille); put_u32(&pl[2], l.max_on_ms);
   put_u32(&pl[6], l.min_cool_ms); put_u16(&pl[10], l.heartbeat_ms);
   put_u16(&pl[12], l.heat_permille);
@@ -482,7 +484,7 @@ static void test_no_host_can_overheat_a_coil(int runs) {
             Limits l{uint16_t(kCeilDutyPermille + 60 - rng() % 200), 100 + rng() % 9000,
                      kFloorCoolMs - 100 + rng() % 2000, uint16_t(rng() % 300),
                      uint16_t(kCeilHeatPermille + 60 - rng() % 300)};
-            p = limits_packet(l, seq++);
+            p = limits_packet(l, seq++, uint8_t(rng() % 2));
             break;
           }
           case 2: p = start_packet(uint16_t(rng() % 20), seq++); break;
@@ -865,8 +867,8 @@ static void test_reset_causes_and_retained_heat() {
     CHECK(strcmp(reset_cause_name(c), names[c]) == 0);
     send(b, pkt(kStatus, 3), 1000);
     auto r = hal.replies();
-    CHECK(r.size() == 1 && r[0].len == 19 && r[0].payload[17] == c);
-    CHECK(r[0].payload[18] == (c == kResetPowerOn ? 0 : 1));  // valid after the first boot
+    CHECK(r.size() == 1 && r[0].len == 21 && r[0].payload[17] == c);
+    CHECK((r[0].payload[18] & 1) == (c == kResetPowerOn ? 0 : 1));  // valid after the first
     CHECK(bool(get_u16(r[0].payload + 1) & kFaultWatchdog) == (c == kResetWatchdog));
   }
   // a cold boot: the coils stay off for the default cool-down, then follow the gait
@@ -913,6 +915,44 @@ static void test_reset_causes_and_retained_heat() {
          "RAM owe a cool-down; a reset in a run needs its own acknowledgement\n");
 }
 
+// Limits with a safe floor: anything looser than the defaults needs the kAllowHotter flag
+// (refused with kNotConfirmed otherwise, and nothing changes); an accepted hotter set is
+// reported in STATUS (a flag, a count since boot); tighter limits need no flag.
+static void test_hotter_limits_need_confirmation() {
+  FakeHal hal;
+  Retained ram{};
+  BoardCore b(hal, 1, ram);
+  b.begin(0);
+  const Limits def;
+  Limits hot[5] = {def, def, def, def, def};
+  hot[0].duty_cap_permille = def.duty_cap_permille + 1;
+  hot[1].max_on_ms = def.max_on_ms + 1;
+  hot[2].min_cool_ms = def.min_cool_ms - 1;
+  hot[3].heartbeat_ms = uint16_t(def.heartbeat_ms + 1);
+  hot[4].heat_permille = uint16_t(def.heat_permille + 1);
+  uint8_t seq = 1;
+  for (const Limits& h : hot) {
+    send(b, limits_packet(h, seq++, 0), 0);
+    CHECK(last_ack(hal) == kNotConfirmed && !limits_hotter(b.limits()));
+  }
+  Limits tight = def;
+  tight.duty_cap_permille = 500;
+  tight.min_cool_ms = 3000;
+  send(b, limits_packet(tight, seq++, 0), 0);
+  CHECK(last_ack(hal) == kOk && b.limits().duty_cap_permille == 500 && b.hotter_count() == 0);
+  send(b, limits_packet(def, seq++, 0x80), 0);  // an unknown flag: refused
+  CHECK(last_ack(hal) == kBadValue);
+  for (const Limits& h : hot) {
+    send(b, limits_packet(h, seq++, kAllowHotter), 0);
+    CHECK(last_ack(hal) == kOk && limits_hotter(b.limits()));
+  }
+  send(b, pkt(kStatus, seq++), 0);
+  auto r = hal.replies();
+  CHECK(r.size() == 1 && (r[0].payload[18] & 2) && get_u16(r[0].payload + 19) == 5);
+  printf("limits: looser than the defaults only with allow-hotter (refused 5 of 5 without), "
+         "reported in STATUS\n");
+}
+
 static void test_command_payload_fuzz(long n) {
   // every command with payload lengths around its own and fields at their bounds and beyond
   std::mt19937 rng32(4242);
@@ -932,7 +972,7 @@ static void test_command_payload_fuzz(long n) {
   for (long i = 0; i < n; ++i) {
     uint8_t type = types[rng() % sizeof(types)];
     size_t len = rng() % 4 == 0 ? rng() % (kMaxPayload + 1)
-                                : size_t(type == kSetGait ? 40 : type == kSetLimits ? 14
+                                : size_t(type == kSetGait ? 40 : type == kSetLimits ? 15
                                          : type == kStart ? 2 : 0);
     std::vector<uint8_t> pl(len);
     for (size_t k = 0; k + 4 <= len; k += 4) put_u32(&pl[k], edge32[rng() % 17]);
@@ -967,6 +1007,7 @@ int main(int argc, char** argv) {
   test_board();
   test_period_drift();
   test_limits_only_tighten();
+  test_hotter_limits_need_confirmation();
   test_heat_budget_trips();
   test_no_host_can_overheat_a_coil(40);
   test_watchdog();

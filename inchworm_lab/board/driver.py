@@ -26,6 +26,8 @@ from ..errors import InchwormError
 from ..events import LedEdge, Telemetry  # what arrives: stamped t_ns (host), board_us
 from ..progress import SILENT, Progress, Task
 from .protocol import (
+    ALLOW_HOTTER,
+    DEFAULT_LIMITS,
     HOST_LEAD,
     PROTOCOL_VERSION,
     REQUIRED_CAPABILITIES,
@@ -38,6 +40,7 @@ from .protocol import (
     Packet,
     describe_faults,
     encode,
+    hotter_than_defaults,
     make,
     reset_cause_name,
 )
@@ -134,6 +137,10 @@ class Board:
         self.faults_at_open: list[str] = []
         #: why the board last reset ('power-on', 'brown-out', 'watchdog', ...), at open
         self.reset_cause = ""
+        #: the limits set in this session, and every change (host ns, limits, allow_hotter,
+        #: what was hotter than the defaults): for the session's record
+        self.limits: dict[str, int] = dict(DEFAULT_LIMITS)
+        self.limits_log: list[dict] = []
 
         #: unsolicited messages lost in transit (from the board's sequence counters)
         self.lost = {"telemetry": 0, "led_edges": 0}
@@ -455,12 +462,28 @@ class Board:
 
     def set_limits(self, duty_cap_permille: int = 800, max_on_ms: int = 6000,
                    min_cool_ms: int = 2000, heartbeat_ms: int = 200,
-                   heat_permille: int = 500) -> None:
-        """Tighten the board's limits (it refuses anything looser than its compile-time
-        ceilings, `info["ceilings"]`): duty cap, continuous on-time, cool-down, heartbeat
-        timeout, and the heat budget (the largest mean duty over the heat window)."""
-        self.command(Msg.SET_LIMITS, duty_cap_permille, max_on_ms, min_cool_ms, heartbeat_ms,
-                     heat_permille)
+                   heat_permille: int = 500, allow_hotter: bool = False) -> None:
+        """Set the board's limits: duty cap, continuous on-time, cool-down, heartbeat
+        timeout, and the heat budget (the largest mean duty over the heat window). The
+        defaults are the board's; tighter is always accepted, looser than a default only
+        with `allow_hotter` (the board refuses it otherwise, and reports an accepted hotter
+        set in STATUS), and never past its compile-time ceilings (`info["ceilings"]`). Each
+        change is logged and kept in `limits_log`."""
+        limits = {"duty_cap_permille": duty_cap_permille, "max_on_ms": max_on_ms,
+                  "min_cool_ms": min_cool_ms, "heartbeat_ms": heartbeat_ms,
+                  "heat_permille": heat_permille}
+        hotter = hotter_than_defaults(limits)
+        if hotter and not allow_hotter:
+            raise BoardError(f"{self.url}: limits hotter than the board's defaults "
+                             f"({', '.join(hotter)}): confirm with allow_hotter=True "
+                             "(--allow-hotter)")
+        self.command(Msg.SET_LIMITS, *limits.values(), ALLOW_HOTTER if allow_hotter else 0)
+        self.limits = limits
+        self.limits_log.append({"t_ns": self.clock_ns(), "limits": dict(limits),
+                                "allow_hotter": allow_hotter, "hotter": hotter})
+        if hotter:
+            log.warning("%s: limits hotter than the defaults, confirmed: %s", self.url,
+                        ", ".join(hotter))
 
     def start(self, cycles: int) -> None:
         self.command(Msg.START, cycles)
@@ -497,7 +520,7 @@ class Board:
     def status(self) -> dict:
         reply, got = self._exchange(Msg.STATUS)
         state, faults, cycle, t_us, rx_errors, tel_sent, edges_sent, tx_dropped, cause, \
-            restored = reply.fields()
+            flags, hotter_sets = reply.fields()
         for kind, count in (("telemetry", tel_sent), ("led_edges", edges_sent)):
             entry = self._sent.get(kind)
             if entry is None:  # baseline: [last raw count, sent since, received then]
@@ -518,7 +541,10 @@ class Board:
                 # that did not read): part of the lost counts above, which are exact
                 "board_tx_dropped": tx_dropped,
                 # why the board last reset, and whether its heat history survived it
-                "reset_cause": reset_cause_name(cause), "heat_restored": bool(restored)}
+                "reset_cause": reset_cause_name(cause), "heat_restored": bool(flags & 1),
+                # the board's own record: limits looser than its defaults now, and how many
+                # such sets it accepted since boot
+                "limits_hotter": bool(flags & 2), "hotter_limits_accepted": hotter_sets}
 
     def wait_idle(self, timeout_s: float, task: Task | None = None) -> dict:
         """Poll STATUS until the board is no longer running (advancing `task` by completed

@@ -40,6 +40,7 @@ class AckError(IntEnum):
     BUSY = 3
     FAULT_ACTIVE = 4
     UNKNOWN_TYPE = 5
+    NOT_CONFIRMED = 6      # SET_LIMITS looser than the defaults without ALLOW_HOTTER
 
 
 class Fault(IntEnum):
@@ -96,13 +97,16 @@ def describe_faults(flags: int) -> list[str]:
 LAYOUT = {
     Msg.SET_GAIT: "<I" + "IIIIH" * 2,     # period, then per side start, rise, on, fall, duty
     Msg.START: "<H",
-    Msg.SET_LIMITS: "<HIIHH",             # duty cap, max on, min cool, heartbeat, heat
+    Msg.SET_LIMITS: "<HIIHHB",            # duty cap, max on, min cool, heartbeat, heat,
+                                           # flags (ALLOW_HOTTER)
     Msg.CLEAR_FAULTS: "<H",                # optional: the faults to clear (a mask)
     Msg.ACK: "<BB",
     Msg.HELLO_ACK: "<BBBIHHIIIH",          # protocol, fw, id, caps, then the ceilings
-    Msg.STATUS_REPLY: "<BHHIHHHHBB",       # ..., telemetry and LED edges numbered so far,
+    Msg.STATUS_REPLY: "<BHHIHHHHBBH",      # ..., telemetry and LED edges numbered so far,
                                            # seq-0 frames dropped for want of link room,
-                                           # reset cause, heat history kept over it (1)
+                                           # reset cause, flags (1 heat history kept over
+                                           # it, 2 limits hotter than the defaults), hotter
+                                           # limit sets accepted since boot
     Msg.TELEMETRY: "<IHIHHBHHHH",          # ..., heat left, heat right, count
     Msg.LED_EDGE: "<IBBH",                 # ..., count
 }
@@ -269,6 +273,27 @@ def encode(p: Packet) -> bytes:
     raw += struct.pack("<H", crc16(raw))
     return cobs_encode(raw) + b"\x00"
 
+
+#: SET_LIMITS flags: the host confirms limits looser than the board's defaults
+ALLOW_HOTTER = 1
+
+#: the board's default limits (firmware/core/board.h `Limits`), in SET_LIMITS order: a
+#: SET_LIMITS looser than any of them needs ALLOW_HOTTER (the ceilings hold regardless)
+DEFAULT_LIMITS = {"duty_cap_permille": 800, "max_on_ms": 6000, "min_cool_ms": 2000,
+                  "heartbeat_ms": 200, "heat_permille": 500}
+
+
+def hotter_than_defaults(limits: dict[str, int]) -> list[str]:
+    """Each limit looser than its default, as 'name value > default' (the cool-down is
+    looser when shorter)."""
+    out = []
+    for name, default in DEFAULT_LIMITS.items():
+        v = limits[name]
+        if name == "min_cool_ms" and v < default:
+            out.append(f"{name} {v} < {default}")
+        elif name != "min_cool_ms" and v > default:
+            out.append(f"{name} {v} > {default}")
+    return out
 
 #: what the host sends before each frame: a delimiter, so that stray bytes on the line (a
 #: modem manager's "AT\r\n") end as a frame of their own and cost the next frame nothing

@@ -11,9 +11,10 @@ thermal response is the model's (`model.sma.SmaModel`); `protocol_sim` drives it
 from __future__ import annotations
 
 import struct
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 
 from .protocol import (
+    ALLOW_HOTTER,
     PROTOCOL_VERSION,
     AckError,
     Fault,
@@ -24,6 +25,7 @@ from .protocol import (
     ResetCause,
     SideGait,
     encode,
+    hotter_than_defaults,
 )
 
 FW_VERSION = (0, 3)
@@ -56,6 +58,10 @@ class Limits:
                 and FLOOR_COOL_MS <= self.min_cool_ms <= 600_000
                 and HEARTBEAT_MS_RANGE[0] <= self.heartbeat_ms <= HEARTBEAT_MS_RANGE[1]
                 and self.heat_permille <= CEIL_HEAT_PERMILLE)
+
+    def hotter(self) -> bool:
+        """Looser than the defaults in any limit (SET_LIMITS then needs ALLOW_HOTTER)."""
+        return bool(hotter_than_defaults(asdict(self)))
 
 
 def trapezoid_duty(s: SideGait, t: int) -> int:
@@ -96,6 +102,7 @@ class SimBoardCore:
     def __post_init__(self) -> None:
         self.reader = FrameDecoder()
         self.tx_dropped = 0
+        self.hotter_count = 0  # SET_LIMITS accepted hotter than the defaults, since boot
         # what begin() reads of the state before a reset
         self.duty, self.state, self.limits = [0, 0], IDLE, Limits()
         self.off_since, self.ever_on, self.cool_until = [0, 0], [False, False], [0, 0]
@@ -141,6 +148,7 @@ class SimBoardCore:
         self.last_cmd: tuple[int, int, bytes, int] | None = None
         self._current: Packet | None = None
         self.tel_count = self.edge_count = 0
+        self.tx_dropped = self.hotter_count = 0
 
     def _cool_owed_us(self, side: int, now_us: int, lim: Limits) -> int:
         """The cool-down this coil would owe if the board reset at now_us."""
@@ -255,18 +263,23 @@ class SimBoardCore:
             if n:
                 return self.ack(p, AckError.BAD_LENGTH)
             return self.send(Msg.STATUS_REPLY, p.seq, struct.pack(
-                "<BHHIHHHHBB", self.state, self.faults, self.cycle, now_us & 0xFFFFFFFF,
+                "<BHHIHHHHBBH", self.state, self.faults, self.cycle, now_us & 0xFFFFFFFF,
                 min(self.rx_errors, 0xFFFF), self.tel_count & 0xFFFF,
                 self.edge_count & 0xFFFF, min(self.tx_dropped, 0xFFFF), int(self.reset_cause),
-                int(self.restored)))
+                int(self.restored) | (2 if self.limits.hotter() else 0),
+                min(self.hotter_count, 0xFFFF)))
         if t == Msg.SET_LIMITS:
-            if n != 14:
+            if n != 15:
                 return self.ack(p, AckError.BAD_LENGTH)
             if self.state == RUNNING:
                 return self.ack(p, AckError.BUSY)
-            lim = Limits(*struct.unpack("<HIIHH", p.payload))
-            if not lim.valid():
+            *values, flags = struct.unpack("<HIIHHB", p.payload)
+            lim = Limits(*values)
+            if not lim.valid() or flags & ~ALLOW_HOTTER:
                 return self.ack(p, AckError.BAD_VALUE)
+            if lim.hotter() and not flags & ALLOW_HOTTER:
+                return self.ack(p, AckError.NOT_CONFIRMED)
+            self.hotter_count += lim.hotter()
             self.limits = lim
             return self.ack(p, AckError.OK)
         if t == Msg.HEARTBEAT:

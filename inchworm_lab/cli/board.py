@@ -2,12 +2,29 @@
 
 from __future__ import annotations
 
+import argparse
 import statistics
 
 from ..board.driver import MAX_CYCLES, Board
 from ..board.edges import write_edges
+from ..board.protocol import DEFAULT_LIMITS
 from ._common import add_command, add_gait, add_output, command_gait
 from ._types import float_in, int_in, output_file
+
+
+def board_limits(text: str) -> dict[str, int]:
+    """--limits NAME=VALUE,...: some of the board's limits (the others keep their defaults)."""
+    out = {}
+    for item in text.split(","):
+        name, _, value = item.partition("=")
+        if name.strip() not in DEFAULT_LIMITS:
+            raise argparse.ArgumentTypeError(f"unknown limit {name.strip()!r}; known: "
+                                             f"{', '.join(DEFAULT_LIMITS)}")
+        try:
+            out[name.strip()] = int(value)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{item!r} is not NAME=whole number") from None
+    return out
 
 
 def register(sub) -> None:
@@ -22,6 +39,13 @@ def register(sub) -> None:
     p.add_argument("--acknowledge-reset", action="store_true",
                    help="clear-faults: also clear reset_in_run, a board reset while a gait ran "
                         "(find out why first: status names the reset's cause)")
+    p.add_argument("--limits", type=board_limits, default={}, metavar="NAME=VALUE,...",
+                   help="run-gait: the board's limits for the run (" +
+                        ", ".join(f"{k} default {v}" for k, v in DEFAULT_LIMITS.items()) +
+                        "); looser than a default needs --allow-hotter")
+    p.add_argument("--allow-hotter", action="store_true",
+                   help="confirm --limits looser than the board's defaults (the board's "
+                        "ceilings still hold; the board and the output record it)")
     p.add_argument("--port", default="sim://", metavar="URL",
                    help="serial port or URL (default sim://, the simulated board)")
     p.add_argument("--timeout", type=float_in(0.0, 60.0, lo_open=True), default=1.0,
@@ -61,8 +85,11 @@ def run(args, out) -> int:
             text = f"{args.port}: outputs off"
         else:
             gait = command_gait(args)
+            if args.limits or args.allow_hotter:
+                board.set_limits(**args.limits, allow_hotter=args.allow_hotter)
             res = board.run_gait(gait, args.cycles, out.progress)
             data = {"port": args.port, "gait": gait, "status": res.status,
+                    "limits": board.limits, "limits_log": board.limits_log,
                     "telemetry_samples": len(res.telemetry), "led_edges": len(res.led_edges)}
             text = (f"{args.port}: {res.status['cycle']} cycles done, {len(res.telemetry)} "
                     f"telemetry samples, {len(res.led_edges)} LED edges")
