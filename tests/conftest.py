@@ -100,6 +100,10 @@ def fil_process():
     proc = subprocess.Popen([str(FIRMWARE / "build" / "fil")], stdin=subprocess.PIPE,
                             stdout=subprocess.PIPE, text=True)
     path = proc.stdout.readline().strip()
+    # a cold boot: the firmware keeps both coils off for its default cool-down (2 s), since
+    # it cannot know they were not on just before; let it pass, as a bench board has
+    import time
+    time.sleep(2.1)
     yield proc, path
     proc.stdin.close()  # the firmware-in-the-loop exits when its stdin closes
     proc.wait(timeout=5)

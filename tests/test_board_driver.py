@@ -17,7 +17,7 @@ SHORT = GaitCommand.symmetric(rise_ms=100, on_ms=200, fall_ms=0, phase_ms=100,
 
 def test_handshake_and_status(board_url):
     with Board.open(board_url) as b:
-        assert b.info["protocol"] == PROTOCOL_VERSION and b.info["capabilities"] == 0x1FF
+        assert b.info["protocol"] == PROTOCOL_VERSION and b.info["capabilities"] == 0x3FF
         st = b.status()
         assert st["state"] == "idle" and st["faults"] == []  # reset flag cleared on open
         assert b.ping() < 0.5
@@ -375,3 +375,75 @@ def test_cli_limits_need_allow_hotter(capsys):
     assert d["status"]["limits_hotter"]
     code = main(["board", "run-gait", "--limits", "cool=1", *gait])
     assert code == 2 and "unknown limit 'cool'" in capsys.readouterr().err
+
+
+def test_next_cycle_gait_swaps_at_the_boundary(board_url):
+    """set_next_gait while a gait runs: the next cycle runs it (its own period and duty);
+    refused gaits name their reason and change nothing."""
+    with Board.open(board_url) as b:
+        b.set_limits(min_cool_ms=1000, allow_hotter=True)
+        first = GaitCommand.symmetric(rise_ms=20, on_ms=100, phase_ms=50, period_ms=1100,
+                                      duty_permille=300)
+        nxt = GaitCommand.symmetric(rise_ms=20, on_ms=150, phase_ms=50, period_ms=1200,
+                                    duty_permille=550)
+        b.set_gait(first)
+        n = len(b.telemetry)
+        b.start(2)
+        with pytest.raises(BoardError, match="refused SET_NEXT_GAIT: too_long"):
+            b.set_next_gait(GaitCommand.symmetric(rise_ms=20, on_ms=6500, phase_ms=0,
+                                                  period_ms=9000, duty_permille=300))
+        with pytest.raises(BoardError, match="refused SET_NEXT_GAIT: too_hot"):
+            b.set_next_gait(GaitCommand.symmetric(rise_ms=20, on_ms=1000, phase_ms=0,
+                                                  period_ms=1100, duty_permille=800))
+        b.set_next_gait(nxt)
+        assert b.status()["next_gait_pending"]
+        st = b.wait_idle(5.0)
+        assert st["cycle"] == 2 and not st["next_gait_pending"]
+        tel = list(b.telemetry)[n:]
+        assert {t.cycle: max(x.duty_left for x in tel if x.cycle == t.cycle)
+                for t in tel if t.cycle < 2} == {0: 300, 1: 550}
+
+
+@pytest.mark.slow
+def test_fil_answers_next_gaits_as_predicted_and_holds_its_ceilings(fil_port):
+    """The firmware-in-the-loop build (the C++ core) under a stream of random next-cycle
+    gaits into a running gait: it accepts exactly what `check_next_gait` predicts (the
+    Python and C++ checks agree), and its telemetry never shows a duty past the cap or a
+    heat past the budget."""
+    from hypothesis import given, settings
+    from hypothesis import strategies as st
+
+    from inchworm_lab.board.protocol import AckError, SideGait, check_next_gait
+
+    side = st.builds(SideGait, st.integers(0, 300), st.integers(1, 400), st.integers(400, 7000),
+                     st.integers(0, 300), st.integers(0, 1000))
+    gaits = st.builds(lambda p, a, c: GaitCommand(p, a, c), st.integers(300, 9000), side, side)
+    with Board.open(fil_port) as b:
+        b.set_limits(duty_cap_permille=900, max_on_ms=8000, min_cool_ms=1000,
+                     heat_permille=600, allow_hotter=True)
+        b.set_gait(GaitCommand.symmetric(rise_ms=20, on_ms=80, phase_ms=40, period_ms=300,
+                                         duty_permille=400))
+        n = len(b.telemetry)
+        b.start(10000)
+        seen = {"ok": 0, "refused": 0}
+
+        @settings(max_examples=40, deadline=None)
+        @given(gaits)
+        def check(g):
+            want = check_next_gait(g, 900, 8000, 600) if g.valid() else AckError.BAD_VALUE
+            try:
+                b.set_next_gait(g)
+                got = AckError.OK
+            except BoardError as exc:
+                got = next(e for e in AckError if f": {e.name.lower()}" in str(exc))
+            assert got == want
+            seen["ok" if got == AckError.OK else "refused"] += 1
+            time.sleep(0.02)
+
+        check()
+        time.sleep(0.5)
+        b.stop()
+        tel = list(b.telemetry)[n:]
+    assert seen["ok"] > 0 and seen["refused"] > 0
+    assert max(max(t.duty_left, t.duty_right) for t in tel) <= 900
+    assert all(t.faults & 0x60 == 0 for t in tel)  # no heat fault: the budget held

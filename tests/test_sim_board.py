@@ -94,3 +94,93 @@ def test_no_command_sequence_gets_a_coil_past_its_limits():
             assert window.max() <= budget
 
     check()
+
+
+def _next_gaits():
+    from hypothesis import strategies as st
+
+    from inchworm_lab.board.protocol import GaitCommand, SideGait
+
+    @st.composite
+    def gait(draw):
+        period = draw(st.integers(150, 9000))
+        sides = []
+        for _ in range(2):
+            start = draw(st.integers(0, period // 3))
+            fall = draw(st.sampled_from([0, draw(st.integers(0, min(400, period // 3)))]))
+            room = period - start - fall
+            on = draw(st.integers(1, room + draw(st.sampled_from([0, 0, 0, 300]))))
+            sides.append(SideGait(start, draw(st.integers(1, on)), on, fall,
+                                  draw(st.integers(0, 1000))))
+        return GaitCommand(period, *sides)
+    return st.lists(st.tuples(gait(), st.integers(20, 3000)), min_size=1, max_size=12)
+
+
+@pytest.mark.slow
+def test_no_sequence_of_next_cycle_gaits_breaks_a_ceiling():
+    """Next-cycle gaits streamed into a running gait, with every limit at its ceiling: no coil
+    exceeds the duty or on-time ceiling or the heat budget; the board accepts exactly what
+    `check_next_gait` predicts, and each accepted gait takes over at a cycle boundary."""
+    from hypothesis import given, settings
+
+    from inchworm_lab.board import sim as S
+    from inchworm_lab.board.protocol import (
+        ALLOW_HOTTER,
+        AckError,
+        GaitCommand,
+        Msg,
+        check_next_gait,
+        encode,
+        make,
+    )
+
+    @settings(max_examples=25, deadline=None)
+    @given(_next_gaits())
+    def check(updates):
+        core = S.SimBoardCore()
+        now = 0
+        ceil = (S.CEIL_DUTY_PERMILLE, S.CEIL_ON_MS, S.FLOOR_COOL_MS, S.HEARTBEAT_MS_RANGE[1],
+                S.CEIL_HEAT_PERMILLE)
+        core.on_bytes(encode(make(Msg.CLEAR_FAULTS, 1)), now)
+        core.on_bytes(encode(make(Msg.SET_LIMITS, 2, *ceil, ALLOW_HOTTER)), now)
+        first = GaitCommand.symmetric(100, 400, 0, 200, 1500, 600)
+        core.on_bytes(encode(make(Msg.SET_GAIT, 3, *first.values())), now)
+        core.on_bytes(encode(make(Msg.START, 4, S.MAX_CYCLES)), now)
+        duty = [[], []]
+        seq = 5
+        pending = None  # the gait that must take over at the next boundary
+        for g, wait_ms in updates:
+            core.out.clear()
+            core.on_bytes(encode(make(Msg.SET_NEXT_GAIT, seq, *g.values())), now)
+            ack = core.reader.feed(bytes(core.out))  # the board's own bytes, decoded
+            err = [p.payload[1] for p in ack if p.type == Msg.ACK and p.seq == seq]
+            seq = seq % 250 + 5
+            want = check_next_gait(g, *ceil[:2], ceil[4]) if g.valid() else AckError.BAD_VALUE
+            assert err == [want]
+            if want == AckError.OK:
+                pending = g
+            swaps, cycle = core.gait_swaps, core.cycle
+            for _ in range(wait_ms):
+                now += 1000
+                if now % 50_000 == 0:
+                    core.on_bytes(encode(make(Msg.HEARTBEAT, 0)), now)
+                core.tick(now)
+                if core.gait_swaps != swaps:  # swapped exactly at a boundary
+                    assert core.cycle == cycle + 1 and core.gait == pending
+                    swaps, pending = core.gait_swaps, None
+                cycle = core.cycle
+                duty[0].append(core.duty[0])
+                duty[1].append(core.duty[1])
+            core.out.clear()
+        budget = S.CEIL_HEAT_PERMILLE * S.HEAT_WINDOW_MS + S.CEIL_DUTY_PERMILLE * (
+            S.HEAT_BUCKET_MS + 1)
+        for d in duty:
+            a = np.array(d)
+            assert a.max() <= S.CEIL_DUTY_PERMILLE
+            run = np.diff(np.flatnonzero(np.diff(np.r_[0, a > 0, 0])))[::2]
+            assert run.size == 0 or run.max() <= S.CEIL_ON_MS + 1
+            window = np.convolve(a, np.ones(S.HEAT_WINDOW_MS), "valid") if a.size >= \
+                S.HEAT_WINDOW_MS else np.array([a.sum()])
+            assert window.max() <= budget
+
+    check()

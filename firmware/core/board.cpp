@@ -54,6 +54,20 @@ void BoardCore::save_retained(uint64_t t) {
   r_.header_crc = header_crc(r_);
 }
 
+// the area under a linear ramp from 0 to a over `len` ms, the duty capped at c (permille x ms)
+static uint64_t ramp_energy(uint64_t a, uint64_t c, uint64_t len) {
+  if (len == 0 || a == 0) return 0;
+  if (a <= c) return (a * len + 1) / 2;
+  const uint64_t t_cap = len * c / a;  // when the ramp reaches the cap
+  return (c * t_cap + 1) / 2 + c * (len - t_cap) + 1;
+}
+
+uint64_t side_energy(const SideGait& s, uint16_t cap) {
+  const uint64_t a = s.duty_permille, c = cap, eff = a < c ? a : c;
+  return ramp_energy(a, c, s.rise_ms) + eff * (s.on_ms - s.rise_ms) +
+         ramp_energy(a, c, s.fall_ms);
+}
+
 bool limits_hotter(const Limits& l) {
   const Limits d;
   return l.duty_cap_permille > d.duty_cap_permille || l.max_on_ms > d.max_on_ms ||
@@ -102,6 +116,8 @@ void BoardCore::begin(uint32_t now_us, ResetCause cause) {
   last_tel_ = last_tick_ = last_host_ = t_;
   last_type_ = last_seq_ = last_err_ = last_len_ = 0;
   limits_ = Limits();
+  next_pending_ = false;
+  gait_swaps_ = 0;
   hotter_count_ = 0;
   tx_dropped_ = 0;
   save_retained(t_);
@@ -269,14 +285,26 @@ void BoardCore::dispatch(const Packet& p, uint64_t t) {
       if (p.len != 40) return ack(p.type, p.seq, kBadLength);
       if (state_ == kRunning) return ack(p.type, p.seq, kBusy);
       Gait g;
-      g.period_ms = get_u32(d);
-      for (int s = 0; s < 2; ++s) {
-        const uint8_t* q = d + 4 + 18 * s;
-        g.side[s] = SideGait{get_u32(q), get_u32(q + 4), get_u32(q + 8), get_u32(q + 12),
-                             get_u16(q + 16)};
-      }
-      if (!gait_valid(g)) return ack(p.type, p.seq, kBadValue);
+      if (!parse_gait(p, g)) return ack(p.type, p.seq, kBadValue);
       gait_ = g;
+      next_pending_ = false;
+      return ack(p.type, p.seq, kOk);
+    }
+    case kSetNextGait: {
+      // while a gait runs: the gait of the next cycle (the last one sent before the
+      // boundary wins), checked against the limits now; when idle: the gait, as SET_GAIT
+      if (p.len != 40) return ack(p.type, p.seq, kBadLength);
+      Gait g;
+      if (!parse_gait(p, g)) return ack(p.type, p.seq, kBadValue);
+      const uint8_t why = check_next(g);
+      if (why != kOk) return ack(p.type, p.seq, why);
+      if (state_ == kRunning) {
+        next_gait_ = g;
+        next_pending_ = true;
+      } else {
+        gait_ = g;
+        next_pending_ = false;
+      }
       return ack(p.type, p.seq, kOk);
     }
     case kStart: {
@@ -287,7 +315,7 @@ void BoardCore::dispatch(const Packet& p, uint64_t t) {
       if (faults_) return ack(p.type, p.seq, kFaultActive);
       cycles_total_ = n;
       cycle_ = 0;
-      start_ = t;
+      start_ = cycle_start_ = t;
       state_ = kRunning;
       return ack(p.type, p.seq, kOk);
     }
@@ -298,7 +326,7 @@ void BoardCore::dispatch(const Packet& p, uint64_t t) {
       return ack(p.type, p.seq, kOk);
     case kStatus: {
       if (p.len != 0) return ack(p.type, p.seq, kBadLength);
-      uint8_t pl[21];
+      uint8_t pl[23];
       pl[0] = state_;
       put_u16(pl + 1, faults_);
       put_u16(pl + 3, cycle_);
@@ -312,9 +340,12 @@ void BoardCore::dispatch(const Packet& p, uint64_t t) {
       put_u16(pl + 15, uint16_t(tx_dropped_ > 0xFFFF ? 0xFFFF : tx_dropped_));
       pl[17] = cause_;  // why the board last reset
       // whether its heat history survived it; whether the limits are hotter than the defaults
-      pl[18] = uint8_t((restored_ ? 1 : 0) | (limits_hotter(limits_) ? 2 : 0));
+      // and whether a next-cycle gait waits for the boundary
+      pl[18] = uint8_t((restored_ ? 1 : 0) | (limits_hotter(limits_) ? 2 : 0) |
+                       (next_pending_ ? 4 : 0));
       put_u16(pl + 19, hotter_count_);  // hotter limits accepted since boot
-      return send(kStatusReply, p.seq, pl, 21);
+      put_u16(pl + 21, gait_swaps_);    // next-cycle gaits swapped in since boot
+      return send(kStatusReply, p.seq, pl, 23);
     }
     case kSetLimits: {
       // the limits, then a flags byte: kAllowHotter confirms limits looser than the defaults
@@ -352,6 +383,32 @@ void BoardCore::dispatch(const Packet& p, uint64_t t) {
   }
 }
 
+bool BoardCore::parse_gait(const Packet& p, Gait& g) const {
+  const uint8_t* d = p.payload;
+  g.period_ms = get_u32(d);
+  for (int s = 0; s < 2; ++s) {
+    const uint8_t* q = d + 4 + 18 * s;
+    g.side[s] = SideGait{get_u32(q), get_u32(q + 4), get_u32(q + 8), get_u32(q + 12),
+                         get_u16(q + 16)};
+  }
+  return gait_valid(g);
+}
+
+// The checks a next-cycle gait passes before it is accepted: each side's pulse no longer
+// than the on-time limit, and its mean duty over a cycle (capped as it will run) within the
+// heat budget. (The supervisor's runtime checks still hold for the transition itself.)
+uint8_t BoardCore::check_next(const Gait& g) const {
+  for (const SideGait& s : g.side) {
+    if (s.duty_permille == 0) continue;
+    if (uint64_t(s.on_ms) + s.fall_ms > limits_.max_on_ms) return kTooLong;
+    if (side_energy(s, limits_.duty_cap_permille) >
+        uint64_t(limits_.heat_permille) * g.period_ms) {
+      return kTooHot;
+    }
+  }
+  return kOk;
+}
+
 void BoardCore::telemetry(uint64_t t, uint32_t phase_ms) {
   uint8_t pl[23];
   put_u32(pl, uint32_t(t));
@@ -382,15 +439,24 @@ void BoardCore::tick(uint32_t now_us) {
     if (since(t, last_host_) > uint64_t(limits_.heartbeat_ms) * 1000u) {
       raise(kFaultHeartbeat, t);
     } else {
-      const uint64_t elapsed_ms = since(t, start_) / 1000u;
-      const uint64_t cyc = elapsed_ms / gait_.period_ms;
-      if (cyc >= cycles_total_) {
+      // each cycle begins exactly one period (of the gait it ran) after the last: no drift,
+      // and a next-cycle gait takes over at the boundary
+      while (cycle_ < cycles_total_ && since(t, cycle_start_) / 1000u >= gait_.period_ms) {
+        cycle_start_ += uint64_t(gait_.period_ms) * 1000u;
+        ++cycle_;
+        if (next_pending_) {
+          gait_ = next_gait_;
+          next_pending_ = false;
+          ++gait_swaps_;
+        }
+      }
+      if (cycle_ >= cycles_total_) {
         all_off(t);
         state_ = kIdle;
         cycle_ = cycles_total_;
+        next_pending_ = false;
       } else {
-        cycle_ = uint16_t(cyc);
-        phase_ms = uint32_t(elapsed_ms % gait_.period_ms);
+        phase_ms = uint32_t(since(t, cycle_start_) / 1000u);
         for (int s = 0; s < 2; ++s) {
           uint32_t want = gait_duty(gait_, phase_ms, s);
           if (want > limits_.duty_cap_permille) want = limits_.duty_cap_permille;

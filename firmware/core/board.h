@@ -20,7 +20,8 @@ constexpr uint8_t kFwMajor = 0;
 constexpr uint8_t kFwMinor = 3;
 // telemetry, LED edges, fall time, limits, per-side gait, heat budget, sequence counters,
 // watchdog, reset causes (heat kept over warm resets, the reset-in-run fault)
-constexpr uint16_t kCapabilities = 0x01FF;
+// per-cycle gait updates (SET_NEXT_GAIT)
+constexpr uint16_t kCapabilities = 0x03FF;
 
 // -- compile-time ceilings: the host can only tighten these -------------------------------------
 constexpr uint16_t kCeilDutyPermille = 900;    // PWM duty of a coil
@@ -58,6 +59,10 @@ struct Limits {
 
 // True when `l` is no looser than the ceilings.
 bool limits_valid(const Limits& l);
+// The energy (permille x ms) one cycle of `s` puts into its coil with its duty capped at
+// `cap` (the exact area of the capped trapezoid, rounded up).
+uint64_t side_energy(const SideGait& s, uint16_t cap);
+
 // True when any of `l` is looser than the defaults (Limits()): SET_LIMITS then needs its
 // kAllowHotter flag, and the board reports it (STATUS flags, a count since boot).
 bool limits_hotter(const Limits& l);
@@ -119,6 +124,9 @@ class BoardCore {
   uint32_t rx_errors() const { return reader_.errors(); }
   uint32_t tx_dropped() const { return tx_dropped_; }
   uint16_t hotter_count() const { return hotter_count_; }
+  bool next_pending() const { return next_pending_; }
+  uint16_t gait_swaps() const { return gait_swaps_; }
+  const Gait& gait() const { return gait_; }
   const Limits& limits() const { return limits_; }
   uint64_t time_us() const { return t_; }
   // The mean duty (permille) of a coil over the heat window so far.
@@ -170,6 +178,13 @@ class BoardCore {
   uint16_t tel_count_ = 0, edge_count_ = 0;
   uint32_t tx_dropped_ = 0;  // frames of seq 0 the host link had no room for
   uint16_t hotter_count_ = 0;  // SET_LIMITS accepted hotter than the defaults, since boot
+  // the gait for the next cycle (SET_NEXT_GAIT while running), swapped in at the boundary
+  Gait next_gait_;
+  bool next_pending_ = false;
+  uint16_t gait_swaps_ = 0;
+  uint64_t cycle_start_ = 0;  // board µs at which the current cycle began
+  uint8_t check_next(const Gait& g) const;  // kOk or why it is refused
+  bool parse_gait(const Packet& p, Gait& g) const;
 };
 
 }  // namespace iw

@@ -14,12 +14,15 @@ constexpr size_t kMaxWire = kMaxPacket + kMaxPacket / 254 + 2;  // COBS overhead
 enum MsgType : uint8_t {
   kHello = 0x01, kSetGait = 0x02, kStart = 0x03, kStop = 0x04, kStatus = 0x05,
   kSetLimits = 0x06, kHeartbeat = 0x07, kEstop = 0x08, kClearFaults = 0x09,
+  kSetNextGait = 0x0A,
   kAck = 0x80, kHelloAck = 0x81, kStatusReply = 0x85, kTelemetry = 0x90, kLedEdge = 0x91,
 };
 
 enum AckError : uint8_t {
   kOk = 0, kBadLength = 1, kBadValue = 2, kBusy = 3, kFaultActive = 4, kUnknownType = 5,
   kNotConfirmed = 6,  // SET_LIMITS looser than the defaults without kAllowHotter
+  kTooHot = 7,        // SET_NEXT_GAIT: a side's mean duty over a cycle exceeds the heat budget
+  kTooLong = 8,       // SET_NEXT_GAIT: a side's pulse is longer than the on-time limit
 };
 
 uint16_t crc16(const uint8_t* data, size_t len);

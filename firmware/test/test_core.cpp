@@ -89,6 +89,12 @@ static Packet gait_packet(const Gait& g, uint8_t seq) {
 }
 
 // kAllowHotter by default: most tests play a host that confirms (the ceilings hold anyway)
+static Packet next_gait_packet(const Gait& g, uint8_t seq) {
+  Packet p = gait_packet(g, seq);
+  p.type = kSetNextGait;
+  return p;
+}
+
 static Packet limits_packet(const Limits& l, uint8_t seq, uint8_t flags = kAllowHotter) {
   std::vector<uint8_t> pl(15);
   pl[14] = flags;
@@ -867,7 +873,7 @@ static void test_reset_causes_and_retained_heat() {
     CHECK(strcmp(reset_cause_name(c), names[c]) == 0);
     send(b, pkt(kStatus, 3), 1000);
     auto r = hal.replies();
-    CHECK(r.size() == 1 && r[0].len == 21 && r[0].payload[17] == c);
+    CHECK(r.size() == 1 && r[0].len == 23 && r[0].payload[17] == c);
     CHECK((r[0].payload[18] & 1) == (c == kResetPowerOn ? 0 : 1));  // valid after the first
     CHECK(bool(get_u16(r[0].payload + 1) & kFaultWatchdog) == (c == kResetWatchdog));
   }
@@ -953,6 +959,142 @@ static void test_hotter_limits_need_confirmation() {
          "reported in STATUS\n");
 }
 
+// Per-cycle gait updates: a next-cycle gait sent while a gait runs takes over exactly at the
+// cycle boundary (its own period from then on); one that is too hot for the heat budget, too
+// long for the on-time limit or invalid is refused with its reason and changes nothing.
+static void test_next_cycle_gait() {
+  FakeHal hal;
+  Retained ram{};
+  BoardCore b(hal, 1, ram);
+  uint32_t now = 0;
+  b.begin(now);
+  for (int ms = 0; ms < 2100; ++ms) b.tick(now += 1000);  // the cold boot's cool-down
+  Limits l;
+  l.min_cool_ms = kFloorCoolMs;
+  send(b, pkt(kClearFaults, 1), now);
+  send(b, limits_packet(l, 2), now);
+  const Gait a = symmetric_gait(50, 100, 0, 50, 1200, 400, 1);  // cool by 1200 ms
+  Gait nb = symmetric_gait(200, 500, 100, 300, 1800, 600, -1);
+  send(b, gait_packet(a, 3), now);
+  send(b, start_packet(3, 4), now);
+  hal.replies();
+  const uint32_t t0 = now;
+  Gait hot = nb;
+  hot.side[0] = SideGait{0, 100, 1700, 0, 600};  // a mean of ~550 permille: over 500
+  Gait longg = symmetric_gait(100, 6500, 0, 0, 20000, 300, 1);  // on 6.5 s > 6 s
+  Gait bad = nb;
+  bad.side[1].rise_ms = 0;
+  std::vector<uint16_t> log[2];
+  uint8_t seq = 10;
+  int refused_ok = 0;
+  for (uint32_t ms = 1; ms <= 5000; ++ms) {
+    now += 1000;
+    if (ms % 50 == 0) send(b, pkt(kHeartbeat, 0), now);
+    if (ms == 400) {
+      send(b, next_gait_packet(hot, seq++), now);
+      refused_ok += last_ack(hal) == kTooHot;
+      send(b, next_gait_packet(longg, seq++), now);
+      refused_ok += last_ack(hal) == kTooLong;
+      send(b, next_gait_packet(bad, seq++), now);
+      refused_ok += last_ack(hal) == kBadValue;
+      CHECK(!b.next_pending());
+      send(b, next_gait_packet(nb, seq++), now);
+      CHECK(last_ack(hal) == kOk && b.next_pending());
+    }
+    b.tick(now);
+    for (int s = 0; s < 2; ++s) log[s].push_back(hal.duty[s]);
+    if (ms % 1000 == 0) hal.replies();
+  }
+  CHECK(refused_ok == 3 && b.gait_swaps() == 1 && b.state() == kIdle && b.faults() == 0);
+  // cycle 0 ran `a` (1200 ms), cycles 1 and 2 `nb` (1800 ms each): ended at 4800 ms
+  int wrong = 0;
+  for (uint32_t i = 0; i < 5000; ++i) {
+    const uint32_t ms = i + 1;
+    for (int s = 0; s < 2; ++s) {
+      uint16_t want = 0;
+      if (ms < 1200) want = gait_duty(a, ms, s);
+      else if (ms < 4800) want = gait_duty(nb, (ms - 1200) % 1800, s);
+      if (log[s][i] != want) ++wrong;
+    }
+  }
+  CHECK(wrong == 0);
+  (void)t0;
+  printf("next-cycle gait: refused too hot, too long and invalid; swapped in at the boundary, "
+         "%d ms off its trapezoid\n", wrong);
+}
+
+// A host that streams random next-cycle gaits (many hot, long or invalid) into running gaits
+// with every limit at its ceiling: no coil exceeds the duty or on-time ceiling or the heat
+// budget, and every accepted gait ran from a cycle boundary.
+static void test_no_next_gait_stream_breaks_a_ceiling(int runs) {
+  std::mt19937 rng32(1717);
+  auto rng = [&rng32]() { return uint32_t(rng32()); };
+  long worst_heat = 0, worst_on = 0, accepted = 0, refused = 0;
+  uint32_t worst_duty = 0;
+  for (int run = 0; run < runs; ++run) {
+    FakeHal hal;
+    Retained ram{};
+    BoardCore b(hal, 1, ram);
+    uint32_t now = rng();
+    b.begin(now);
+    const Limits ceil{kCeilDutyPermille, kCeilOnMs, kFloorCoolMs, kMaxHeartbeatMs,
+                      kCeilHeatPermille};
+    send(b, pkt(kClearFaults, 1), now);
+    send(b, limits_packet(ceil, 2), now);
+    send(b, gait_packet(symmetric_gait(100, 500, 0, 200, 2000, 700, 1), 3), now);
+    send(b, start_packet(kMaxCycles, 4), now);
+    std::vector<uint16_t> log[2];
+    uint8_t seq = 5;
+    for (int ms = 0; ms < 60000; ++ms) {
+      now += 1000;
+      if (rng() % 300 == 0) {
+        Gait g;
+        g.period_ms = 200 + rng() % 9000;
+        for (auto& s : g.side) {
+          s.start_ms = rng() % (g.period_ms / 3 + 1);
+          s.fall_ms = rng() % 2 ? 0 : rng() % 500;
+          uint32_t room = g.period_ms - s.start_ms - s.fall_ms;
+          s.on_ms = 1 + rng() % (room + (rng() % 10 == 0 ? 300 : 0));
+          s.rise_ms = 1 + rng() % s.on_ms;
+          s.duty_permille = uint16_t(rng() % 3 ? 1000 - rng() % 300 : rng() % 1001);
+        }
+        send(b, next_gait_packet(g, seq++), now);
+        if (seq == 0) seq = 1;
+        uint8_t e = last_ack(hal);
+        if (e == kOk) ++accepted;
+        else ++refused;
+      }
+      if (ms % 50 == 0) send(b, pkt(kHeartbeat, 0), now);
+      b.tick(now);
+      for (int s = 0; s < 2; ++s) log[s].push_back(hal.duty[s]);
+      if (b.state() == kFaulted) {  // a runtime fault: the host clears it and goes on
+        send(b, pkt(kClearFaults, seq++), now);
+        send(b, start_packet(kMaxCycles, seq++), now);
+        if (seq == 0) seq = 1;
+      }
+      if (ms % 1000 == 0) hal.replies();
+    }
+    for (int s = 0; s < 2; ++s) {
+      long window = 0, on = 0;
+      for (size_t i = 0; i < log[s].size(); ++i) {
+        window += log[s][i];
+        if (i >= kHeatWindowMs) window -= log[s][i - kHeatWindowMs];
+        worst_heat = std::max(worst_heat, window);
+        on = log[s][i] ? on + 1 : 0;
+        worst_on = std::max(worst_on, on);
+        worst_duty = std::max<uint32_t>(worst_duty, log[s][i]);
+      }
+    }
+  }
+  const long budget = long(kCeilHeatPermille) * kHeatWindowMs +
+                      long(kCeilDutyPermille) * (kHeatBucketMs + 1);
+  CHECK(worst_duty <= kCeilDutyPermille && worst_on <= long(kCeilOnMs) + 1 &&
+        worst_heat <= budget && accepted > 0 && refused > 0);
+  printf("next-gait streams: %d x 60 s, %ld accepted, %ld refused; worst duty %u, on-time %ld "
+         "ms, 20 s heat %.1f%% of the ceiling's budget\n", runs, accepted, refused, worst_duty,
+         worst_on, 100.0 * worst_heat / (double(kCeilHeatPermille) * kHeatWindowMs));
+}
+
 static void test_command_payload_fuzz(long n) {
   // every command with payload lengths around its own and fields at their bounds and beyond
   std::mt19937 rng32(4242);
@@ -963,7 +1105,7 @@ static void test_command_payload_fuzz(long n) {
   uint32_t now = 0;
   b.begin(now);
   const uint8_t types[] = {kHello, kSetGait, kStart, kStop, kStatus, kSetLimits, kHeartbeat,
-                           kEstop, kClearFaults, 0x0A, 0x7F, 0x80, 0xFF};
+                           kEstop, kClearFaults, kSetNextGait, 0x0B, 0x7F, 0x80, 0xFF};
   const uint32_t edge32[] = {0, 1, 2, 99, 100, 999, 1000, 1001, kFloorCoolMs, kCeilOnMs,
                              kCeilOnMs + 1, 12000, 65535, 65536, 0x7FFFFFFF, 0xFFFFFFFE,
                              0xFFFFFFFF};
@@ -972,7 +1114,7 @@ static void test_command_payload_fuzz(long n) {
   for (long i = 0; i < n; ++i) {
     uint8_t type = types[rng() % sizeof(types)];
     size_t len = rng() % 4 == 0 ? rng() % (kMaxPayload + 1)
-                                : size_t(type == kSetGait ? 40 : type == kSetLimits ? 15
+                                : size_t(type == kSetGait || type == kSetNextGait ? 40 : type == kSetLimits ? 15
                                          : type == kStart ? 2 : 0);
     std::vector<uint8_t> pl(len);
     for (size_t k = 0; k + 4 <= len; k += 4) put_u32(&pl[k], edge32[rng() % 17]);
@@ -1017,6 +1159,8 @@ int main(int argc, char** argv) {
   test_no_room_drops_telemetry_never_a_reply();
   test_resets_between_maximal_pulses();
   test_reset_causes_and_retained_heat();
+  test_next_cycle_gait();
+  test_no_next_gait_stream_breaks_a_ceiling(20);
   test_command_payload_fuzz(200000);
   test_week_long_run();
   test_fuzz(argc > 2 ? atol(argv[2]) : 1000000);

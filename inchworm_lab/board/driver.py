@@ -460,6 +460,14 @@ class Board:
     def set_gait(self, gait: GaitCommand) -> None:
         self.command(Msg.SET_GAIT, *gait.values())
 
+    def set_next_gait(self, gait: GaitCommand) -> None:
+        """The gait of the next cycle, while a gait runs (double-buffered on the board,
+        swapped in at the cycle boundary; the last one sent before it wins). The board checks
+        it against its limits first and refuses it with the reason: too_hot (a side's mean
+        duty over a cycle above the heat budget), too_long (a pulse longer than the on-time
+        limit) or bad_value. When idle it is the gait, as `set_gait`."""
+        self.command(Msg.SET_NEXT_GAIT, *gait.values())
+
     def set_limits(self, duty_cap_permille: int = 800, max_on_ms: int = 6000,
                    min_cool_ms: int = 2000, heartbeat_ms: int = 200,
                    heat_permille: int = 500, allow_hotter: bool = False) -> None:
@@ -520,7 +528,7 @@ class Board:
     def status(self) -> dict:
         reply, got = self._exchange(Msg.STATUS)
         state, faults, cycle, t_us, rx_errors, tel_sent, edges_sent, tx_dropped, cause, \
-            flags, hotter_sets = reply.fields()
+            flags, hotter_sets, swaps = reply.fields()
         for kind, count in (("telemetry", tel_sent), ("led_edges", edges_sent)):
             entry = self._sent.get(kind)
             if entry is None:  # baseline: [last raw count, sent since, received then]
@@ -544,7 +552,9 @@ class Board:
                 "reset_cause": reset_cause_name(cause), "heat_restored": bool(flags & 1),
                 # the board's own record: limits looser than its defaults now, and how many
                 # such sets it accepted since boot
-                "limits_hotter": bool(flags & 2), "hotter_limits_accepted": hotter_sets}
+                "limits_hotter": bool(flags & 2), "hotter_limits_accepted": hotter_sets,
+                # a next-cycle gait waiting for the boundary; next-cycle gaits swapped in
+                "next_gait_pending": bool(flags & 4), "gait_swaps": swaps}
 
     def wait_idle(self, timeout_s: float, task: Task | None = None) -> dict:
         """Poll STATUS until the board is no longer running (advancing `task` by completed

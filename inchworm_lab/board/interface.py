@@ -44,6 +44,10 @@ class BoardDevice(Protocol):
 
     def set_gait(self, gait: GaitCommand) -> None: ...
 
+    def set_next_gait(self, gait: GaitCommand) -> None:
+        """The gait of the next cycle while one runs (swapped in at the cycle boundary,
+        checked against the board's limits first; refused with the reason otherwise)."""
+
     def start(self, cycles: int) -> None: ...
 
     def stop(self) -> None:

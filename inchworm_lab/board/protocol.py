@@ -26,6 +26,7 @@ class Msg(IntEnum):
     HEARTBEAT = 0x07
     ESTOP = 0x08
     CLEAR_FAULTS = 0x09
+    SET_NEXT_GAIT = 0x0A    # the gait of the next cycle, while a gait runs
     ACK = 0x80
     HELLO_ACK = 0x81
     STATUS_REPLY = 0x85
@@ -41,6 +42,8 @@ class AckError(IntEnum):
     FAULT_ACTIVE = 4
     UNKNOWN_TYPE = 5
     NOT_CONFIRMED = 6      # SET_LIMITS looser than the defaults without ALLOW_HOTTER
+    TOO_HOT = 7            # SET_NEXT_GAIT: a side's mean duty over a cycle > the heat budget
+    TOO_LONG = 8           # SET_NEXT_GAIT: a side's pulse longer than the on-time limit
 
 
 class Fault(IntEnum):
@@ -83,10 +86,11 @@ class Capability(IntEnum):
     SEQUENCE_COUNTERS = 64
     WATCHDOG = 128
     RESET_CAUSE = 256      # reset cause, heat kept over warm resets, reset-in-run fault
+    NEXT_GAIT = 512        # SET_NEXT_GAIT: per-cycle gait updates
 
 
 #: what this host needs of a board (firmware 0.3 and later)
-REQUIRED_CAPABILITIES = 0x01FF
+REQUIRED_CAPABILITIES = 0x03FF
 
 
 def describe_faults(flags: int) -> list[str]:
@@ -96,17 +100,19 @@ def describe_faults(flags: int) -> list[str]:
 #: payload layouts (little-endian struct formats)
 LAYOUT = {
     Msg.SET_GAIT: "<I" + "IIIIH" * 2,     # period, then per side start, rise, on, fall, duty
+    Msg.SET_NEXT_GAIT: "<I" + "IIIIH" * 2,
     Msg.START: "<H",
     Msg.SET_LIMITS: "<HIIHHB",            # duty cap, max on, min cool, heartbeat, heat,
                                            # flags (ALLOW_HOTTER)
     Msg.CLEAR_FAULTS: "<H",                # optional: the faults to clear (a mask)
     Msg.ACK: "<BB",
     Msg.HELLO_ACK: "<BBBIHHIIIH",          # protocol, fw, id, caps, then the ceilings
-    Msg.STATUS_REPLY: "<BHHIHHHHBBH",      # ..., telemetry and LED edges numbered so far,
+    Msg.STATUS_REPLY: "<BHHIHHHHBBHH",     # ..., telemetry and LED edges numbered so far,
                                            # seq-0 frames dropped for want of link room,
                                            # reset cause, flags (1 heat history kept over
-                                           # it, 2 limits hotter than the defaults), hotter
-                                           # limit sets accepted since boot
+                                           # it, 2 limits hotter than the defaults, 4 a
+                                           # next-cycle gait pending), hotter limit sets
+                                           # accepted and next-cycle gaits swapped in
     Msg.TELEMETRY: "<IHIHHBHHHH",          # ..., heat left, heat right, count
     Msg.LED_EDGE: "<IBBH",                 # ..., count
 }
@@ -192,6 +198,38 @@ class GaitCommand:
     def from_values(cls, values) -> GaitCommand:
         v = list(values)
         return cls(v[0], SideGait(*v[1:6]), SideGait(*v[6:11]))
+
+
+def _ramp_energy(a: int, c: int, length: int) -> int:
+    if length == 0 or a == 0:
+        return 0
+    if a <= c:
+        return (a * length + 1) // 2
+    t_cap = length * c // a
+    return (c * t_cap + 1) // 2 + c * (length - t_cap) + 1
+
+
+def side_energy(s: SideGait, cap: int) -> int:
+    """Permille x ms one cycle of `s` puts into its coil with its duty capped at `cap` (the
+    capped trapezoid's area, rounded up as firmware/core/board.cpp `side_energy`)."""
+    a = s.duty_permille
+    return (_ramp_energy(a, cap, s.rise_ms) + min(a, cap) * (s.on_ms - s.rise_ms)
+            + _ramp_energy(a, cap, s.fall_ms))
+
+
+def check_next_gait(g: GaitCommand, duty_cap_permille: int, max_on_ms: int,
+                    heat_permille: int) -> AckError:
+    """What the board answers a valid SET_NEXT_GAIT under these limits: TOO_LONG when a
+    side's pulse outlasts the on-time limit, TOO_HOT when its mean duty over a cycle (capped
+    as it will run) exceeds the heat budget, else OK."""
+    for s in g.sides:
+        if s.duty_permille == 0:
+            continue
+        if s.on_ms + s.fall_ms > max_on_ms:
+            return AckError.TOO_LONG
+        if side_energy(s, duty_cap_permille) > heat_permille * g.period_ms:
+            return AckError.TOO_HOT
+    return AckError.OK
 
 
 def crc16(data: bytes) -> int:

@@ -24,12 +24,13 @@ from .protocol import (
     Packet,
     ResetCause,
     SideGait,
+    check_next_gait,
     encode,
     hotter_than_defaults,
 )
 
 FW_VERSION = (0, 3)
-CAPABILITIES = 0x01FF
+CAPABILITIES = 0x03FF
 
 # the firmware's compile-time ceilings (firmware/core/board.h)
 CEIL_DUTY_PERMILLE = 900
@@ -149,6 +150,10 @@ class SimBoardCore:
         self._current: Packet | None = None
         self.tel_count = self.edge_count = 0
         self.tx_dropped = self.hotter_count = 0
+        #: the gait of the next cycle (SET_NEXT_GAIT while running), swapped in at the boundary
+        self.next_gait: GaitCommand | None = None
+        self.gait_swaps = 0
+        self.cycle_start_us = now_us
 
     def _cool_owed_us(self, side: int, now_us: int, lim: Limits) -> int:
         """The cool-down this coil would owe if the board reset at now_us."""
@@ -237,7 +242,24 @@ class SimBoardCore:
             g = GaitCommand.from_values(struct.unpack("<I" + "IIIIH" * 2, p.payload))
             if not g.valid():
                 return self.ack(p, AckError.BAD_VALUE)
-            self.gait = g
+            self.gait, self.next_gait = g, None
+            return self.ack(p, AckError.OK)
+        if t == Msg.SET_NEXT_GAIT:
+            # while running: the next cycle's gait (the last before the boundary wins),
+            # checked against the limits now; when idle: the gait, as SET_GAIT
+            if n != 40:
+                return self.ack(p, AckError.BAD_LENGTH)
+            g = GaitCommand.from_values(struct.unpack("<I" + "IIIIH" * 2, p.payload))
+            if not g.valid():
+                return self.ack(p, AckError.BAD_VALUE)
+            why = check_next_gait(g, self.limits.duty_cap_permille, self.limits.max_on_ms,
+                                  self.limits.heat_permille)
+            if why != AckError.OK:
+                return self.ack(p, why)
+            if self.state == RUNNING:
+                self.next_gait = g
+            else:
+                self.gait, self.next_gait = g, None
             return self.ack(p, AckError.OK)
         if t == Msg.START:
             if n != 2:
@@ -250,6 +272,7 @@ class SimBoardCore:
             if self.faults:
                 return self.ack(p, AckError.FAULT_ACTIVE)
             self.cycles_total, self.cycle, self.start_us = cycles, 0, now_us
+            self.cycle_start_us = now_us
             self.state = RUNNING
             return self.ack(p, AckError.OK)
         if t == Msg.STOP:
@@ -263,11 +286,12 @@ class SimBoardCore:
             if n:
                 return self.ack(p, AckError.BAD_LENGTH)
             return self.send(Msg.STATUS_REPLY, p.seq, struct.pack(
-                "<BHHIHHHHBBH", self.state, self.faults, self.cycle, now_us & 0xFFFFFFFF,
+                "<BHHIHHHHBBHH", self.state, self.faults, self.cycle, now_us & 0xFFFFFFFF,
                 min(self.rx_errors, 0xFFFF), self.tel_count & 0xFFFF,
                 self.edge_count & 0xFFFF, min(self.tx_dropped, 0xFFFF), int(self.reset_cause),
-                int(self.restored) | (2 if self.limits.hotter() else 0),
-                min(self.hotter_count, 0xFFFF)))
+                int(self.restored) | (2 if self.limits.hotter() else 0)
+                | (4 if self.next_gait is not None else 0),
+                min(self.hotter_count, 0xFFFF), self.gait_swaps & 0xFFFF))
         if t == Msg.SET_LIMITS:
             if n != 15:
                 return self.ack(p, AckError.BAD_LENGTH)
@@ -332,14 +356,21 @@ class SimBoardCore:
             if now_us - self.last_host_us > lim.heartbeat_ms * 1000:
                 self.raise_fault(Fault.HEARTBEAT, now_us)
             else:
-                elapsed_ms = max(now_us - self.start_us, 0) // 1000
-                cyc = elapsed_ms // self.gait.period_ms
-                if cyc >= self.cycles_total:
+                # each cycle begins one period (of the gait it ran) after the last; a
+                # next-cycle gait takes over at the boundary
+                while (self.cycle < self.cycles_total and
+                       max(now_us - self.cycle_start_us, 0) // 1000 >= self.gait.period_ms):
+                    self.cycle_start_us += self.gait.period_ms * 1000
+                    self.cycle += 1
+                    if self.next_gait is not None:
+                        self.gait, self.next_gait = self.next_gait, None
+                        self.gait_swaps += 1
+                if self.cycle >= self.cycles_total:
                     self.all_off(now_us)
                     self.state, self.cycle = IDLE, self.cycles_total
+                    self.next_gait = None
                 else:
-                    self.cycle = cyc
-                    phase_ms = elapsed_ms % self.gait.period_ms
+                    phase_ms = max(now_us - self.cycle_start_us, 0) // 1000
                     for s in (0, 1):
                         want = min(gait_duty(self.gait, phase_ms, s), lim.duty_cap_permille)
                         cooling = self.duty[s] == 0 and (
