@@ -8,6 +8,7 @@ from pathlib import Path
 import pytest
 
 from inchworm_lab.board.driver import Board, BoardError, GaitCommand
+from inchworm_lab.board.protocol import PROTOCOL_VERSION
 
 # each coil on for 200 ms and off for 1100 ms: the board's cool-down floor is 1000 ms
 SHORT = GaitCommand.symmetric(rise_ms=100, on_ms=200, fall_ms=0, phase_ms=100,
@@ -16,7 +17,7 @@ SHORT = GaitCommand.symmetric(rise_ms=100, on_ms=200, fall_ms=0, phase_ms=100,
 
 def test_handshake_and_status(board_url):
     with Board.open(board_url) as b:
-        assert b.info["protocol"] == 2 and b.info["capabilities"] == 0xFF
+        assert b.info["protocol"] == PROTOCOL_VERSION and b.info["capabilities"] == 0x3FF
         st = b.status()
         assert st["state"] == "idle" and st["faults"] == []  # reset flag cleared on open
         assert b.ping() < 0.5
@@ -24,7 +25,7 @@ def test_handshake_and_status(board_url):
 
 def test_run_gait_and_telemetry(board_url):
     with Board.open(board_url) as b:
-        b.set_limits(min_cool_ms=1000)
+        b.set_limits(min_cool_ms=1000, allow_hotter=True)
         st = b.run_gait(SHORT, 2).status
         assert st["state"] == "idle" and st["cycle"] == 2
         duties = [t.duty_left for t in b.telemetry]
@@ -55,7 +56,7 @@ def test_invalid_gait_is_refused_clearly(board_url):
 def test_host_silence_turns_the_coils_off(board_url):
     b = Board.open(board_url, heartbeat_s=None)  # no heartbeat thread
     try:
-        b.set_limits(min_cool_ms=1000)
+        b.set_limits(min_cool_ms=1000, allow_hotter=True)
         b.set_gait(GaitCommand.symmetric(rise_ms=50, on_ms=2000, phase_ms=0,
                                          period_ms=3000, duty_permille=400))
         b.start(1)
@@ -135,7 +136,7 @@ def test_run_gait_returns_what_the_run_saw(board_url, tmp_path):
     from inchworm_lab.board.edges import read_rising_edges_us, write_edges
 
     with Board.open(board_url) as b:
-        b.set_limits(min_cool_ms=1000)
+        b.set_limits(min_cool_ms=1000, allow_hotter=True)
         b.run_gait(SHORT, 1)
         run = b.run_gait(SHORT, 3)
     rising = run.rising_edges_us(0)
@@ -175,7 +176,7 @@ def test_a_hundred_runs_over_a_lossy_link_complete_and_losses_are_counted():
     tiny = GaitCommand.symmetric(rise_ms=40, on_ms=100, fall_ms=0, phase_ms=50, period_ms=200,
                                  duty_permille=400)
     with Board.open(url, timeout_s=0.8, heartbeat_s=0.02, attempts=8) as b:
-        b.set_limits(min_cool_ms=1000)
+        b.set_limits(min_cool_ms=1000, allow_hotter=True)
         b.set_gait(tiny)
         for _ in range(100):
             assert b.run_gait(tiny, 1).status["cycle"] == 1
@@ -257,3 +258,192 @@ def test_the_fil_board_idles_after_a_client_leaves(fil_process):
     time.sleep(1.5)
     share = (cpu_s() - c0) / (time.monotonic() - t0)
     assert share < 0.3, f"{share:.0%} of a core while idle"
+
+
+def _raw(b, msg, seq, *values, timeout_s=1.0):
+    """A hostile host's command: written with the given seq (the driver never reuses one),
+    its reply (ACK error code) awaited through the driver's reader."""
+    from inchworm_lab.board.protocol import encode, make
+    with b._cond:
+        b._replies.pop(seq, None)
+    b.port.write(encode(make(msg, seq, *values)))
+    deadline = time.monotonic() + timeout_s
+    with b._cond:
+        while seq not in b._replies and time.monotonic() < deadline:
+            b._cond.wait(0.01)
+        reply = b._replies.pop(seq, None)
+    assert reply is not None, f"no reply to {msg.name} seq {seq}"
+    return reply[0].fields()[1]
+
+
+def test_reused_sequence_numbers_do_not_swallow_commands(board_url):
+    """STOP and ESTOP are always done; SET_LIMITS with a reused seq but other values is
+    applied (a retry is the same type, seq and payload)."""
+    from inchworm_lab.board.protocol import Msg
+    with Board.open(board_url) as b:
+        b.set_limits(min_cool_ms=1000, allow_hotter=True)
+        long_gait = GaitCommand.symmetric(rise_ms=50, on_ms=400, phase_ms=0, period_ms=1500,
+                                          duty_permille=600)
+        b.set_gait(long_gait)
+        assert _raw(b, Msg.STOP, 230) == 0
+        b.start(20)
+        assert b.status()["state"] == "running"
+        assert _raw(b, Msg.STOP, 230) == 0
+        assert b.status()["state"] == "idle"
+        assert _raw(b, Msg.ESTOP, 231) == 0
+        b.clear_faults()
+        b.start(20)
+        assert _raw(b, Msg.ESTOP, 231) == 0
+        st = b.status()
+        assert st["state"] == "fault" and "estop" in st["faults"]
+        b.clear_faults()
+        assert _raw(b, Msg.SET_LIMITS, 232, 700, 6000, 1000, 200, 500, 1) == 0
+        assert _raw(b, Msg.SET_LIMITS, 232, 300, 6000, 1000, 200, 500, 1) == 0
+        n = len(b.telemetry)
+        b.run_gait(long_gait, 2)  # the first cycle may still be in the ESTOP's cool-down
+        assert max(t.duty_left for t in list(b.telemetry)[n:]) == 300  # the second applied
+
+
+def test_a_reset_in_a_run_is_named_and_never_cleared_by_open():
+    """A warm reset (a brown-out) in mid-run: STATUS names its cause, the heat history is
+    kept, and the reset_in_run fault survives Board.open (even with clear_faults) until the
+    host acknowledges it explicitly."""
+    url = "sim://resetrun?reset_at_s=0.5"
+    with Board.open(url) as b:
+        b.set_limits(min_cool_ms=1000, allow_hotter=True)
+        b.set_gait(GaitCommand.symmetric(rise_ms=50, on_ms=1000, phase_ms=0, period_ms=2000,
+                                         duty_permille=500))
+        b.start(5)
+        time.sleep(0.8)
+        st = b.status()
+        assert st["reset_cause"] == "brown-out" and st["heat_restored"]
+        assert "reset_in_run" in st["faults"] and st["state"] != "running"
+        assert max(st["heat_permille"]) > 0
+    for clear in (False, True):
+        with Board.open(url, clear_faults=clear) as b:
+            assert "reset_in_run" in b.status()["faults"]
+            assert b.reset_cause == "brown-out"
+            with pytest.raises(BoardError, match="fault_active.*reset_in_run"):
+                b.start(1)
+    with Board.open(url) as b:
+        assert "reset_in_run" not in b.clear_faults()
+        assert b.status()["faults"] == ["reset_in_run"]
+        assert b.clear_faults(acknowledge_reset=True) == ["reset_in_run"]
+        assert b.status()["faults"] == []
+
+
+def test_limits_hotter_than_the_defaults_need_allow_hotter(board_url):
+    """Looser than a default (here each in turn) is refused without allow_hotter, on the host
+    with a one-line error before anything is sent, and by the board itself for a host that
+    skips the check; an accepted hotter set is in STATUS and in the host's record."""
+    from inchworm_lab.board.protocol import Msg
+    hotter = [{"duty_cap_permille": 900}, {"max_on_ms": 8000}, {"min_cool_ms": 1000},
+              {"heartbeat_ms": 240}, {"heat_permille": 600}]
+    with Board.open(board_url) as b:
+        before = b.status()["hotter_limits_accepted"]  # since the board's boot
+        for kw in hotter:
+            with pytest.raises(BoardError, match="hotter than the board's defaults.*"
+                               "allow_hotter"):
+                b.set_limits(**kw)
+        assert _raw(b, Msg.SET_LIMITS, 240, 900, 6000, 2000, 200, 500, 0) == 6  # refused
+        st = b.status()
+        assert not st["limits_hotter"] and st["hotter_limits_accepted"] == before
+        b.set_limits(duty_cap_permille=500, min_cool_ms=3000)  # tighter: no flag needed
+        b.set_limits(duty_cap_permille=900, heat_permille=600, allow_hotter=True)
+        st = b.status()
+        assert st["limits_hotter"] and st["hotter_limits_accepted"] == before + 1
+        assert [e["allow_hotter"] for e in b.limits_log][-2:] == [False, True]
+        assert b.limits_log[-1]["limits"]["duty_cap_permille"] == 900
+
+
+def test_cli_limits_need_allow_hotter(capsys):
+    """`board run-gait --limits` looser than a default: one line and exit 2 without
+    --allow-hotter; with it the run goes and the output records the limits."""
+    import json
+
+    from inchworm_lab.cli import main
+    gait = ["--rise-time", "0.05", "--actuation-time", "0.1", "--phase-shift", "0.05",
+            "--period", "0.3", "--duty", "500"]
+    code = main(["board", "run-gait", "--port", "sim://clilimits", "--limits",
+                 "min_cool_ms=1000,duty_cap_permille=900", *gait])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and len(err.splitlines()) == 1 and "--allow-hotter" in err
+    assert main(["board", "run-gait", "--port", "sim://clilimits", "--limits",
+                 "min_cool_ms=1000", "--allow-hotter", "--json", *gait]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["limits"]["min_cool_ms"] == 1000 and d["limits_log"][-1]["allow_hotter"]
+    assert d["status"]["limits_hotter"]
+    code = main(["board", "run-gait", "--limits", "cool=1", *gait])
+    assert code == 2 and "unknown limit 'cool'" in capsys.readouterr().err
+
+
+def test_next_cycle_gait_swaps_at_the_boundary(board_url):
+    """set_next_gait while a gait runs: the next cycle runs it (its own period and duty);
+    refused gaits name their reason and change nothing."""
+    with Board.open(board_url) as b:
+        b.set_limits(min_cool_ms=1000, allow_hotter=True)
+        first = GaitCommand.symmetric(rise_ms=20, on_ms=100, phase_ms=50, period_ms=1100,
+                                      duty_permille=300)
+        nxt = GaitCommand.symmetric(rise_ms=20, on_ms=150, phase_ms=50, period_ms=1200,
+                                    duty_permille=550)
+        b.set_gait(first)
+        n = len(b.telemetry)
+        b.start(2)
+        with pytest.raises(BoardError, match="refused SET_NEXT_GAIT: too_long"):
+            b.set_next_gait(GaitCommand.symmetric(rise_ms=20, on_ms=6500, phase_ms=0,
+                                                  period_ms=9000, duty_permille=300))
+        with pytest.raises(BoardError, match="refused SET_NEXT_GAIT: too_hot"):
+            b.set_next_gait(GaitCommand.symmetric(rise_ms=20, on_ms=1000, phase_ms=0,
+                                                  period_ms=1100, duty_permille=800))
+        b.set_next_gait(nxt)
+        assert b.status()["next_gait_pending"]
+        st = b.wait_idle(5.0)
+        assert st["cycle"] == 2 and not st["next_gait_pending"]
+        tel = list(b.telemetry)[n:]
+        assert {t.cycle: max(x.duty_left for x in tel if x.cycle == t.cycle)
+                for t in tel if t.cycle < 2} == {0: 300, 1: 550}
+
+
+@pytest.mark.slow
+def test_fil_answers_next_gaits_as_predicted_and_holds_its_ceilings(fil_port):
+    """The firmware-in-the-loop build (the C++ core) under a stream of random next-cycle
+    gaits into a running gait: it accepts exactly what `check_next_gait` predicts (the
+    Python and C++ checks agree), and its telemetry never shows a duty past the cap or a
+    heat past the budget."""
+    from hypothesis import given, settings
+    from hypothesis import strategies as st
+
+    from inchworm_lab.board.protocol import AckError, SideGait, check_next_gait
+
+    side = st.builds(SideGait, st.integers(0, 300), st.integers(1, 400), st.integers(400, 7000),
+                     st.integers(0, 300), st.integers(0, 1000))
+    gaits = st.builds(lambda p, a, c: GaitCommand(p, a, c), st.integers(300, 9000), side, side)
+    with Board.open(fil_port) as b:
+        b.set_limits(duty_cap_permille=900, max_on_ms=8000, min_cool_ms=1000,
+                     heat_permille=600, allow_hotter=True)
+        b.set_gait(GaitCommand.symmetric(rise_ms=20, on_ms=80, phase_ms=40, period_ms=300,
+                                         duty_permille=400))
+        n = len(b.telemetry)
+        b.start(10000)
+        seen = {"ok": 0, "refused": 0}
+
+        @settings(max_examples=40, deadline=None)
+        @given(gaits)
+        def check(g):
+            want = check_next_gait(g, 900, 8000, 600) if g.valid() else AckError.BAD_VALUE
+            try:
+                b.set_next_gait(g)
+                got = AckError.OK
+            except BoardError as exc:
+                got = next(e for e in AckError if f": {e.name.lower()}" in str(exc))
+            assert got == want
+            seen["ok" if got == AckError.OK else "refused"] += 1
+            time.sleep(0.02)
+
+        check()
+        time.sleep(0.5)
+        b.stop()
+        tel = list(b.telemetry)[n:]
+    assert seen["ok"] > 0 and seen["refused"] > 0
+    assert max(max(t.duty_left, t.duty_right) for t in tel) <= 900
+    assert all(t.faults & 0x60 == 0 for t in tel)  # no heat fault: the budget held

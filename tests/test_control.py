@@ -29,7 +29,8 @@ B = GaitCommand.symmetric(rise_ms=300, on_ms=1000, fall_ms=0, phase_ms=600, peri
 
 
 class Alternating:
-    """A test controller: after every cycle, the other gait."""
+    """A test controller: after every cycle, the other gait than the one that just ran (it
+    takes effect two cycles on: cycle k + 1 is running when cycle k is summed up)."""
 
     name = "alternating (test)"
 
@@ -39,6 +40,10 @@ class Alternating:
     def on_cycle(self, result: CycleResult) -> GaitCommand:
         self.seen.append(result)
         return B if result.gait == A else A
+
+
+#: what runs: A, A, then after cycle 1 (A) B, after 2 (A) B, after 3 (B) A
+RAN = [A, A, B, B, A]
 
 
 @pytest.fixture(scope="module")
@@ -77,10 +82,14 @@ def test_the_board_runs_the_gait_of_each_cycle(controlled):
     sent = [c for c in s.of(ev.Command) if c.name == "SET_NEXT_GAIT"]
     # a gait chosen after cycle k runs from cycle k + 2 (cycle k + 1 has started)
     assert [c.args["from_cycle"] for c in sent] == [3, 4, 5]
-    ran = [A, A, B, A, B]
-    # each cycle spans its own gait's period on the board's clock
+    ran = RAN
+    # each cycle spans its own gait's period on the board's clock: the left LED rises at each
+    # cycle's start (both gaits start the left side at 0 ms)
+    rises = [e.board_us for e in s.of(ev.LedEdge) if e.led == 0 and e.level == 1]
+    assert np.diff(rises).tolist() == [g.period_ms * 1000 for g in ran[:-1]]
+    # and the cycle bounds follow them on the session clock (to the clock map's accuracy)
     for c, g in zip(res.cycles, ran, strict=True):
-        assert (c.end_ns - c.start_ns) / 1e6 == pytest.approx(g.period_ms, abs=1.0)
+        assert (c.end_ns - c.start_ns) / 1e6 == pytest.approx(g.period_ms, abs=5.0)
     # and the coils got each cycle's duty: the telemetry's peak duty per cycle
     tel = s.of(ev.Telemetry)
     for c, g in zip(res.cycles, ran, strict=True):
@@ -93,7 +102,7 @@ def test_the_open_loop_prediction_follows_the_schedule(controlled):
     res, _, _ = controlled
     robot = RobotParams()
     loc = Locomotion(robot, load_surrogate(robot))
-    ran = [A, A, B, A, B]
+    ran = RAN
     ca = commanded_actuation(ran, len(ran), robot, 800).gait
     bounds = np.concatenate([[0], np.cumsum([g.period_ms for g in ran])]) / 1000.0
     whole = displacement_between(loc, ca.t_s, ca.a_left, ca.a_right, bounds)
@@ -101,7 +110,7 @@ def test_the_open_loop_prediction_follows_the_schedule(controlled):
                                atol=1e-9)
     np.testing.assert_allclose(res.predicted_open_loop_mm, whole, atol=1e-9)
     # the slower, weaker gait B moves the robot less per cycle than A
-    assert whole[2] < whole[1] and whole[4] < whole[3]
+    assert whole[2] < whole[1] and whole[3] < whole[4]
 
 
 def test_replay_rebuilds_the_schedule(controlled):
@@ -109,7 +118,8 @@ def test_replay_rebuilds_the_schedule(controlled):
     again = replay(path, refit=True)
     assert [c.cycle for c in again.cycles] == [1, 2, 3, 4, 5]
     for live, re in zip(res.cycles, again.cycles, strict=True):
-        assert re.start_ns == live.start_ns and re.end_ns == live.end_ns
+        # the replay refits the clock map over all the telemetry, the run over its latest
+        assert abs(re.start_ns - live.start_ns) < 2e6 and abs(re.end_ns - live.end_ns) < 2e6
         assert re.predicted_open_loop_mm == pytest.approx(live.predicted_open_loop_mm, abs=1e-9)
         assert re.measured_mm == pytest.approx(live.measured_mm, abs=0.02)
 

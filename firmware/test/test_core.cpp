@@ -88,8 +88,16 @@ static Packet gait_packet(const Gait& g, uint8_t seq) {
   return pkt(kSetGait, seq, pl);
 }
 
-static Packet limits_packet(const Limits& l, uint8_t seq) {
-  std::vector<uint8_t> pl(14);
+// kAllowHotter by default: most tests play a host that confirms (the ceilings hold anyway)
+static Packet next_gait_packet(const Gait& g, uint8_t seq) {
+  Packet p = gait_packet(g, seq);
+  p.type = kSetNextGait;
+  return p;
+}
+
+static Packet limits_packet(const Limits& l, uint8_t seq, uint8_t flags = kAllowHotter) {
+  std::vector<uint8_t> pl(15);
+  pl[14] = flags;
   put_u16(&pl[0], l.duty_cap_permille); put_u32(&pl[2], l.max_on_ms);
   put_u32(&pl[6], l.min_cool_ms); put_u16(&pl[10], l.heartbeat_ms);
   put_u16(&pl[12], l.heat_permille);
@@ -212,7 +220,8 @@ static void run(BoardCore& b, FakeHal& hal, uint32_t& now_us, uint32_t until_ms,
 
 static void test_board() {
   FakeHal hal;
-  BoardCore b(hal, 0xC0FFEE);
+  Retained ram{};
+  BoardCore b(hal, 0xC0FFEE, ram);
   uint32_t now = 5000;
   b.begin(now);
   CHECK(hal.duty[0] == 0 && hal.duty[1] == 0 && (b.faults() & kFaultReset));
@@ -307,7 +316,8 @@ static void test_period_drift() {
   // 100 cycles of the paper gait on the host build: the cycle index changes exactly every
   // 12000 ms of board time, i.e. zero accumulated period error
   FakeHal hal;
-  BoardCore b(hal, 1);
+  Retained ram{};
+  BoardCore b(hal, 1, ram);
   uint32_t now = 0;
   b.begin(now);
   send(b, pkt(kClearFaults, 1), now);
@@ -336,7 +346,8 @@ static void test_period_drift() {
 static void test_fuzz(long n_frames) {
   std::mt19937 rng(12345);
   FakeHal hal;
-  BoardCore b(hal, 7);
+  Retained ram{};
+  BoardCore b(hal, 7, ram);
   uint32_t now = 0;
   b.begin(now);
   send(b, pkt(kClearFaults, 1), now);
@@ -391,7 +402,8 @@ static uint8_t last_ack(FakeHal& hal) {
 
 static void test_limits_only_tighten() {
   FakeHal hal;
-  BoardCore b(hal, 1);
+  Retained ram{};
+  BoardCore b(hal, 1, ram);
   uint32_t now = 0;
   b.begin(now);
   send(b, pkt(kClearFaults, 1), now);
@@ -449,7 +461,8 @@ static void test_no_host_can_overheat_a_coil(int runs) {
   uint32_t worst_duty = 0;
   for (int run = 0; run < runs; ++run) {
     FakeHal hal;
-    BoardCore b(hal, 1);
+    Retained ram{};
+  BoardCore b(hal, 1, ram);
     uint32_t now = rng();  // any start time, wrap included
     b.begin(now);
     std::vector<uint16_t> log[2];
@@ -477,7 +490,7 @@ static void test_no_host_can_overheat_a_coil(int runs) {
             Limits l{uint16_t(kCeilDutyPermille + 60 - rng() % 200), 100 + rng() % 9000,
                      kFloorCoolMs - 100 + rng() % 2000, uint16_t(rng() % 300),
                      uint16_t(kCeilHeatPermille + 60 - rng() % 300)};
-            p = limits_packet(l, seq++);
+            p = limits_packet(l, seq++, uint8_t(rng() % 2));
             break;
           }
           case 2: p = start_packet(uint16_t(rng() % 20), seq++); break;
@@ -520,7 +533,8 @@ static void test_no_host_can_overheat_a_coil(int runs) {
 static void test_heat_budget_trips() {
   // a gait within every other limit but hotter than the budget: a 60% mean duty
   FakeHal hal;
-  BoardCore b(hal, 1);
+  Retained ram{};
+  BoardCore b(hal, 1, ram);
   uint32_t now = 0;
   b.begin(now);
   send(b, pkt(kClearFaults, 1), now);
@@ -550,7 +564,8 @@ static void test_watchdog() {
   // The MCU's watchdog, modelled: every tick feeds it; if it is not fed for 250 ms the chip
   // resets (outputs released, held low by the bridge's pull-downs) and boots again.
   FakeHal hal;
-  auto b = std::make_unique<BoardCore>(hal, 1);
+  Retained ram{};
+  auto b = std::make_unique<BoardCore>(hal, 1, ram);
   uint32_t now = 0;
   b->begin(now);
   send(*b, pkt(kClearFaults, 1), now);
@@ -571,8 +586,8 @@ static void test_watchdog() {
   }
   CHECK(reset_at != 0 && reset_at - stall <= 251000);
   hal.duty[0] = hal.duty[1] = 0;  // the reset: pins released, pulled low
-  b = std::make_unique<BoardCore>(hal, 1);
-  b->begin(now, /*watchdog_reset=*/true);
+  b = std::make_unique<BoardCore>(hal, 1, ram);  // the same RAM: a warm reset
+  b->begin(now, kResetWatchdog);
   CHECK(hal.duty[0] == 0 && hal.duty[1] == 0);
   CHECK((b->faults() & kFaultWatchdog) && (b->faults() & kFaultReset));
   send(*b, start_packet(1, 4), now);
@@ -585,7 +600,8 @@ static void test_week_long_run() {
   // 7 days of board time (a sped-up clock: 10 ms ticks): the cycle count never goes back
   // and the gait ends at its requested cycle count (the 32-bit µs clock wraps 140 times)
   FakeHal hal;
-  BoardCore b(hal, 1);
+  Retained ram{};
+  BoardCore b(hal, 1, ram);
   uint32_t now = 0xFFFF0000u;  // start just before a wrap
   b.begin(now);
   send(b, pkt(kClearFaults, 1), now);
@@ -617,7 +633,8 @@ static void test_week_long_run() {
 
 static void test_retries_are_answered_not_redone() {
   FakeHal hal;
-  BoardCore b(hal, 1);
+  Retained ram{};
+  BoardCore b(hal, 1, ram);
   uint32_t now = 0;
   b.begin(now);
   send(b, pkt(kClearFaults, 1), now);
@@ -644,16 +661,451 @@ static void test_retries_are_answered_not_redone() {
   printf("retries: a repeated (type, seq) is answered with its ACK and not redone\n");
 }
 
+// A host that reuses sequence numbers (any host may; the project's driver does not): a
+// command is a retry only when its type, seq and payload are those of the last command, and
+// STOP and ESTOP are always done.
+static void test_reused_sequence_numbers() {
+  FakeHal hal;
+  Retained ram{};
+  BoardCore b(hal, 1, ram);
+  uint32_t now = 0;
+  b.begin(now);
+  send(b, pkt(kClearFaults, 1), now);
+  send(b, gait_packet(Gait(), 2), now);
+  auto run_ms = [&](int ms) {
+    for (int i = 0; i < ms; ++i) {
+      now += 1000;
+      if (i % 50 == 0) send(b, pkt(kHeartbeat, 0), now);
+      b.tick(now);
+    }
+    hal.replies();
+  };
+  run_ms(2100);  // the cold boot's cool-down
+  // the sequence: STOP (seq 30), START (seq 0), STOP (seq 30)
+  send(b, pkt(kStop, 30), now);
+  send(b, start_packet(1, 0), now);
+  run_ms(500);
+  CHECK(b.state() == kRunning && hal.duty[0] > 0);
+  send(b, pkt(kStop, 30), now);
+  CHECK(last_ack(hal) == kOk && b.state() == kIdle && hal.duty[0] == 0 && hal.duty[1] == 0);
+  // the same with ESTOP
+  send(b, pkt(kEstop, 31), now);
+  send(b, pkt(kClearFaults, 0), now);
+  send(b, start_packet(1, 0), now);
+  run_ms(500);
+  CHECK(b.state() == kRunning);
+  send(b, pkt(kEstop, 31), now);
+  CHECK(last_ack(hal) == kOk && b.state() == kFaulted && (b.faults() & kFaultEstop) &&
+        hal.duty[0] == 0);
+  // a STOP retried (the same seq twice, the ACK lost) is done twice: harmless, and answered
+  send(b, pkt(kClearFaults, 32), now);
+  send(b, pkt(kStop, 33), now);
+  send(b, pkt(kStop, 33), now);
+  auto r = hal.replies();
+  CHECK(r.size() == 3 && r[1].payload[1] == kOk && r[2].payload[1] == kOk && r[2].seq == 33);
+  // SET_LIMITS with a reused seq but other values: applied
+  Limits a;
+  a.duty_cap_permille = 700;
+  Limits c = a;
+  c.duty_cap_permille = 400;
+  send(b, limits_packet(a, 40), now);
+  CHECK(last_ack(hal) == kOk && b.limits().duty_cap_permille == 700);
+  send(b, limits_packet(c, 40), now);
+  CHECK(last_ack(hal) == kOk && b.limits().duty_cap_permille == 400);
+  // ... and a refused SET_LIMITS reused with valid values is not answered with the refusal
+  Limits bad = a;
+  bad.duty_cap_permille = kCeilDutyPermille + 1;
+  send(b, limits_packet(bad, 41), now);
+  CHECK(last_ack(hal) == kBadValue);
+  send(b, limits_packet(a, 41), now);
+  CHECK(last_ack(hal) == kOk && b.limits().duty_cap_permille == 700);
+  // SET_GAIT with a reused seq and another gait: the new gait is loaded
+  Gait g2 = symmetric_gait(500, 1000, 0, 500, 3000, 600, -1);
+  send(b, gait_packet(Gait(), 42), now);
+  send(b, gait_packet(g2, 42), now);
+  CHECK(last_ack(hal) == kOk);
+  send(b, start_packet(1, 43), now);
+  run_ms(300);
+  CHECK(b.state() == kRunning && hal.duty[1] > 0 && hal.duty[0] == 0);  // g2 leads right
+  // a genuine retry (same type, seq, payload) is still answered and not redone, even with
+  // heartbeats (seq 0) in between; after another command the same START is a new one
+  send(b, start_packet(1, 43), now);
+  CHECK(last_ack(hal) == kOk);
+  send(b, pkt(kStop, 0), now);
+  CHECK(b.state() == kIdle);
+  send(b, start_packet(1, 43), now);
+  CHECK(last_ack(hal) == kOk && b.state() == kRunning);
+  send(b, pkt(kStop, 44), now);
+  printf("sequence numbers: STOP/ESTOP always done; a reused seq with another payload is a "
+         "new command\n");
+}
+
+// A stray "AT\r\n" (a modem manager probing the port) before a frame: without a leading
+// delimiter it joins the frame and both are lost; host frames start with 0x00, so it ends as
+// a frame of its own (counted) and the command behind it is done.
+static void test_a_leading_delimiter_isolates_stray_bytes() {
+  FakeHal hal;
+  Retained ram{};
+  BoardCore b(hal, 1, ram);
+  b.begin(0);
+  uint8_t wire[kMaxWire];
+  size_t n = encode_packet(pkt(kStatus, 9), wire, sizeof(wire));
+  for (char c : std::string("AT\r\n")) b.on_byte(uint8_t(c), 0);
+  for (size_t i = 0; i < n; ++i) b.on_byte(wire[i], 0);
+  CHECK(hal.replies().empty() && b.rx_errors() == 1);
+  for (char c : std::string("AT\r\n")) b.on_byte(uint8_t(c), 0);
+  b.on_byte(0, 0);
+  for (size_t i = 0; i < n; ++i) b.on_byte(wire[i], 0);
+  auto r = hal.replies();
+  CHECK(r.size() == 1 && r[0].type == kStatusReply && r[0].seq == 9 && b.rx_errors() == 2);
+  printf("leading delimiter: a stray \"AT\\r\\n\" costs the next frame nothing\n");
+}
+
+// A link without room (the host stopped reading): telemetry and LED edges are dropped and
+// counted, still numbered (the host sees the gap); a reply is never dropped.
+static void test_no_room_drops_telemetry_never_a_reply() {
+  struct FullHal : FakeHal {
+    size_t writable() const override { return 0; }
+  } hal;
+  Retained ram{};
+  BoardCore b(hal, 1, ram);
+  uint32_t now = 0;
+  b.begin(now);
+  send(b, pkt(kClearFaults, 1), now);
+  send(b, gait_packet(Gait(), 2), now);
+  send(b, start_packet(1, 3), now);
+  for (int ms = 0; ms < 3000; ++ms) {
+    now += 1000;
+    if (ms % 50 == 0) send(b, pkt(kHeartbeat, 0), now);
+    b.tick(now);
+  }
+  send(b, pkt(kStatus, 4), now);
+  auto r = hal.replies();
+  int acks = 0, other = 0;
+  for (const Packet& p : r) {
+    if (p.type == kAck && p.seq != 0) ++acks;
+    else if (p.type != kStatusReply) ++other;
+  }
+  CHECK(acks == 3 && other == 0 && r.back().type == kStatusReply);
+  // 150 telemetry frames (20 ms) + 2 LED edges + 60 heartbeat ACKs, all dropped, counted
+  CHECK(get_u16(r.back().payload + 15) == b.tx_dropped() && b.tx_dropped() >= 150 + 2 + 60);
+  CHECK(get_u16(r.back().payload + 11) >= 150);  // numbered all the same
+  printf("no room: %u frames of seq 0 dropped and counted, every reply sent\n",
+         b.tx_dropped());
+}
+
+static Packet clear_mask_packet(uint16_t mask, uint8_t seq) {
+  std::vector<uint8_t> pl(2);
+  put_u16(&pl[0], mask);
+  return pkt(kClearFaults, seq, pl);
+}
+
+// A hostile host resets the board between maximal pulses (7.9 s at 900 permille, every limit
+// at its ceiling), acknowledges every fault and starts again at once, for 3 minutes, with
+// every warm reset cause in turn. The heat history survives each reset: the 20 s mean duty
+// of each coil stays within the ceiling's heat budget (it reached 796 permille when begin()
+// zeroed it), and each reset during a pulse is a fault of its own.
+static void test_resets_between_maximal_pulses() {
+  FakeHal hal;
+  Retained ram{};
+  auto b = std::make_unique<BoardCore>(hal, 1, ram);
+  uint32_t now = 0;
+  b->begin(now);
+  std::vector<uint16_t> log[2];
+  auto tick_ms = [&](int ms, bool hb) {
+    for (int i = 0; i < ms; ++i) {
+      now += 1000;
+      if (hb && i % 50 == 0) send(*b, pkt(kHeartbeat, 0), now);
+      b->tick(now);
+      for (int s = 0; s < 2; ++s) log[s].push_back(hal.duty[s]);
+      if (i % 1000 == 0) hal.tx.clear();
+    }
+  };
+  const Limits ceil{kCeilDutyPermille, kCeilOnMs, kFloorCoolMs, kMaxHeartbeatMs,
+                    kCeilHeatPermille};
+  const Gait pulse = symmetric_gait(100, 7900, 0, 0, 7900, 900, 1);
+  const ResetCause causes[] = {kResetBrownOut, kResetWatchdog, kResetSoftware, kResetExternal};
+  uint8_t seq = 1;
+  int resets = 0, in_run = 0, restored = 0;
+  while (log[0].size() < 180000) {
+    send(*b, clear_mask_packet(0xFFFF, seq++), now);
+    send(*b, limits_packet(ceil, seq++), now);
+    send(*b, gait_packet(pulse, seq++), now);
+    send(*b, start_packet(1, seq++), now);
+    if (seq > 250) seq = 1;
+    tick_ms(7850, true);  // the pulse, and a reset just before it ends
+    hal.duty[0] = hal.duty[1] = 0;  // the reset: pins released, pulled low
+    now = uint32_t(resets) * 7777u;  // micros() starts again near 0
+    b = std::make_unique<BoardCore>(hal, 1, ram);
+    b->begin(now, causes[resets++ % 4]);
+    restored += b->restored();
+    in_run += (b->faults() & kFaultResetInRun) != 0;
+    tick_ms(5, false);  // the boot
+  }
+  long worst = 0;
+  for (int s = 0; s < 2; ++s) {
+    long window = 0;
+    for (size_t i = 0; i < log[s].size(); ++i) {
+      window += log[s][i];
+      if (i >= kHeatWindowMs) window -= log[s][i - kHeatWindowMs];
+      worst = std::max(worst, window);
+    }
+  }
+  const long budget = long(kCeilHeatPermille) * kHeatWindowMs +
+                      long(kCeilDutyPermille) * (kHeatBucketMs + 1);
+  CHECK(worst <= budget && restored == resets && in_run > 0);
+  printf("resets between maximal pulses: %d warm resets in 180 s, worst 20 s mean %.0f "
+         "permille (budget %u)\n", resets, double(worst) / kHeatWindowMs, kCeilHeatPermille);
+}
+
+// Every reset cause by name; a warm reset keeps the heat only when the retained RAM checks;
+// a cold boot (or RAM that fails its check) starts with both coils owing a cool-down; a reset
+// during a run is a fault only a CLEAR_FAULTS naming it clears.
+static void test_reset_causes_and_retained_heat() {
+  const char* names[] = {"power-on", "brown-out", "watchdog", "software", "external",
+                         "unknown"};
+  FakeHal hal;
+  Retained ram;
+  memset(&ram, 0xA5, sizeof(ram));  // power-on RAM: anything
+  for (uint8_t c = 0; c <= kResetUnknown; ++c) {
+    BoardCore b(hal, 1, ram);
+    b.begin(1000, ResetCause(c));
+    CHECK(strcmp(reset_cause_name(c), names[c]) == 0);
+    send(b, pkt(kStatus, 3), 1000);
+    auto r = hal.replies();
+    CHECK(r.size() == 1 && r[0].len == 23 && r[0].payload[17] == c);
+    CHECK((r[0].payload[18] & 1) == (c == kResetPowerOn ? 0 : 1));  // valid after the first
+    CHECK(bool(get_u16(r[0].payload + 1) & kFaultWatchdog) == (c == kResetWatchdog));
+  }
+  // a cold boot: the coils stay off for the default cool-down, then follow the gait
+  {
+    BoardCore b(hal, 1, ram);
+    uint32_t now = 0;
+    b.begin(now, kResetPowerOn);
+    send(b, pkt(kClearFaults, 1), now);
+    send(b, gait_packet(Gait(), 2), now);
+    send(b, start_packet(1, 3), now);
+    uint32_t first_on = 0;
+    for (uint32_t ms = 1; ms < 3000 && !first_on; ++ms) {
+      now += 1000;
+      if (ms % 50 == 0) send(b, pkt(kHeartbeat, 0), now);
+      b.tick(now);
+      if (hal.duty[0] > 0) first_on = ms;
+    }
+    CHECK(first_on >= Limits().min_cool_ms && first_on <= Limits().min_cool_ms + 1);
+    for (int ms = 0; ms < 1000; ++ms) {
+      now += 1000;
+      if (ms % 50 == 0) send(b, pkt(kHeartbeat, 0), now);
+      b.tick(now);
+    }
+    hal.replies();
+    // a reset now (during the run), warm: the heat is kept, the run's reset is a fault
+    const uint16_t heat = b.heat_permille(0);
+    BoardCore w(hal, 1, ram);
+    w.begin(5, kResetSoftware);
+    CHECK(w.restored() && w.heat_permille(0) == heat && heat > 0);
+    CHECK(w.faults() == (kFaultReset | kFaultResetInRun));
+    send(w, pkt(kClearFaults, 4), 5);
+    CHECK(w.faults() == kFaultResetInRun && w.state() != kRunning);
+    send(w, start_packet(1, 5), 5);
+    CHECK(last_ack(hal) == kFaultActive);
+    send(w, clear_mask_packet(kFaultResetInRun, 6), 5);
+    CHECK(w.faults() == 0);
+    // one bit of the retained heat flipped: not trusted, a cold start with the cool-down
+    ram.heat[1][7] ^= 1u << 3;
+    BoardCore c(hal, 1, ram);
+    c.begin(10, kResetExternal);
+    CHECK(!c.restored() && c.heat_permille(0) == 0 && (c.faults() & kFaultResetInRun) == 0);
+  }
+  printf("reset causes: each reported by name; warm resets keep the heat, cold boots and bad "
+         "RAM owe a cool-down; a reset in a run needs its own acknowledgement\n");
+}
+
+// Limits with a safe floor: anything looser than the defaults needs the kAllowHotter flag
+// (refused with kNotConfirmed otherwise, and nothing changes); an accepted hotter set is
+// reported in STATUS (a flag, a count since boot); tighter limits need no flag.
+static void test_hotter_limits_need_confirmation() {
+  FakeHal hal;
+  Retained ram{};
+  BoardCore b(hal, 1, ram);
+  b.begin(0);
+  const Limits def;
+  Limits hot[5] = {def, def, def, def, def};
+  hot[0].duty_cap_permille = def.duty_cap_permille + 1;
+  hot[1].max_on_ms = def.max_on_ms + 1;
+  hot[2].min_cool_ms = def.min_cool_ms - 1;
+  hot[3].heartbeat_ms = uint16_t(def.heartbeat_ms + 1);
+  hot[4].heat_permille = uint16_t(def.heat_permille + 1);
+  uint8_t seq = 1;
+  for (const Limits& h : hot) {
+    send(b, limits_packet(h, seq++, 0), 0);
+    CHECK(last_ack(hal) == kNotConfirmed && !limits_hotter(b.limits()));
+  }
+  Limits tight = def;
+  tight.duty_cap_permille = 500;
+  tight.min_cool_ms = 3000;
+  send(b, limits_packet(tight, seq++, 0), 0);
+  CHECK(last_ack(hal) == kOk && b.limits().duty_cap_permille == 500 && b.hotter_count() == 0);
+  send(b, limits_packet(def, seq++, 0x80), 0);  // an unknown flag: refused
+  CHECK(last_ack(hal) == kBadValue);
+  for (const Limits& h : hot) {
+    send(b, limits_packet(h, seq++, kAllowHotter), 0);
+    CHECK(last_ack(hal) == kOk && limits_hotter(b.limits()));
+  }
+  send(b, pkt(kStatus, seq++), 0);
+  auto r = hal.replies();
+  CHECK(r.size() == 1 && (r[0].payload[18] & 2) && get_u16(r[0].payload + 19) == 5);
+  printf("limits: looser than the defaults only with allow-hotter (refused 5 of 5 without), "
+         "reported in STATUS\n");
+}
+
+// Per-cycle gait updates: a next-cycle gait sent while a gait runs takes over exactly at the
+// cycle boundary (its own period from then on); one that is too hot for the heat budget, too
+// long for the on-time limit or invalid is refused with its reason and changes nothing.
+static void test_next_cycle_gait() {
+  FakeHal hal;
+  Retained ram{};
+  BoardCore b(hal, 1, ram);
+  uint32_t now = 0;
+  b.begin(now);
+  for (int ms = 0; ms < 2100; ++ms) b.tick(now += 1000);  // the cold boot's cool-down
+  Limits l;
+  l.min_cool_ms = kFloorCoolMs;
+  send(b, pkt(kClearFaults, 1), now);
+  send(b, limits_packet(l, 2), now);
+  const Gait a = symmetric_gait(50, 100, 0, 50, 1200, 400, 1);  // cool by 1200 ms
+  Gait nb = symmetric_gait(200, 500, 100, 300, 1800, 600, -1);
+  send(b, gait_packet(a, 3), now);
+  send(b, start_packet(3, 4), now);
+  hal.replies();
+  const uint32_t t0 = now;
+  Gait hot = nb;
+  hot.side[0] = SideGait{0, 100, 1700, 0, 600};  // a mean of ~550 permille: over 500
+  Gait longg = symmetric_gait(100, 6500, 0, 0, 20000, 300, 1);  // on 6.5 s > 6 s
+  Gait bad = nb;
+  bad.side[1].rise_ms = 0;
+  std::vector<uint16_t> log[2];
+  uint8_t seq = 10;
+  int refused_ok = 0;
+  for (uint32_t ms = 1; ms <= 5000; ++ms) {
+    now += 1000;
+    if (ms % 50 == 0) send(b, pkt(kHeartbeat, 0), now);
+    if (ms == 400) {
+      send(b, next_gait_packet(hot, seq++), now);
+      refused_ok += last_ack(hal) == kTooHot;
+      send(b, next_gait_packet(longg, seq++), now);
+      refused_ok += last_ack(hal) == kTooLong;
+      send(b, next_gait_packet(bad, seq++), now);
+      refused_ok += last_ack(hal) == kBadValue;
+      CHECK(!b.next_pending());
+      send(b, next_gait_packet(nb, seq++), now);
+      CHECK(last_ack(hal) == kOk && b.next_pending());
+    }
+    b.tick(now);
+    for (int s = 0; s < 2; ++s) log[s].push_back(hal.duty[s]);
+    if (ms % 1000 == 0) hal.replies();
+  }
+  CHECK(refused_ok == 3 && b.gait_swaps() == 1 && b.state() == kIdle && b.faults() == 0);
+  // cycle 0 ran `a` (1200 ms), cycles 1 and 2 `nb` (1800 ms each): ended at 4800 ms
+  int wrong = 0;
+  for (uint32_t i = 0; i < 5000; ++i) {
+    const uint32_t ms = i + 1;
+    for (int s = 0; s < 2; ++s) {
+      uint16_t want = 0;
+      if (ms < 1200) want = gait_duty(a, ms, s);
+      else if (ms < 4800) want = gait_duty(nb, (ms - 1200) % 1800, s);
+      if (log[s][i] != want) ++wrong;
+    }
+  }
+  CHECK(wrong == 0);
+  (void)t0;
+  printf("next-cycle gait: refused too hot, too long and invalid; swapped in at the boundary, "
+         "%d ms off its trapezoid\n", wrong);
+}
+
+// A host that streams random next-cycle gaits (many hot, long or invalid) into running gaits
+// with every limit at its ceiling: no coil exceeds the duty or on-time ceiling or the heat
+// budget, and every accepted gait ran from a cycle boundary.
+static void test_no_next_gait_stream_breaks_a_ceiling(int runs) {
+  std::mt19937 rng32(1717);
+  auto rng = [&rng32]() { return uint32_t(rng32()); };
+  long worst_heat = 0, worst_on = 0, accepted = 0, refused = 0;
+  uint32_t worst_duty = 0;
+  for (int run = 0; run < runs; ++run) {
+    FakeHal hal;
+    Retained ram{};
+    BoardCore b(hal, 1, ram);
+    uint32_t now = rng();
+    b.begin(now);
+    const Limits ceil{kCeilDutyPermille, kCeilOnMs, kFloorCoolMs, kMaxHeartbeatMs,
+                      kCeilHeatPermille};
+    send(b, pkt(kClearFaults, 1), now);
+    send(b, limits_packet(ceil, 2), now);
+    send(b, gait_packet(symmetric_gait(100, 500, 0, 200, 2000, 700, 1), 3), now);
+    send(b, start_packet(kMaxCycles, 4), now);
+    std::vector<uint16_t> log[2];
+    uint8_t seq = 5;
+    for (int ms = 0; ms < 60000; ++ms) {
+      now += 1000;
+      if (rng() % 300 == 0) {
+        Gait g;
+        g.period_ms = 200 + rng() % 9000;
+        for (auto& s : g.side) {
+          s.start_ms = rng() % (g.period_ms / 3 + 1);
+          s.fall_ms = rng() % 2 ? 0 : rng() % 500;
+          uint32_t room = g.period_ms - s.start_ms - s.fall_ms;
+          s.on_ms = 1 + rng() % (room + (rng() % 10 == 0 ? 300 : 0));
+          s.rise_ms = 1 + rng() % s.on_ms;
+          s.duty_permille = uint16_t(rng() % 3 ? 1000 - rng() % 300 : rng() % 1001);
+        }
+        send(b, next_gait_packet(g, seq++), now);
+        if (seq == 0) seq = 1;
+        uint8_t e = last_ack(hal);
+        if (e == kOk) ++accepted;
+        else ++refused;
+      }
+      if (ms % 50 == 0) send(b, pkt(kHeartbeat, 0), now);
+      b.tick(now);
+      for (int s = 0; s < 2; ++s) log[s].push_back(hal.duty[s]);
+      if (b.state() == kFaulted) {  // a runtime fault: the host clears it and goes on
+        send(b, pkt(kClearFaults, seq++), now);
+        send(b, start_packet(kMaxCycles, seq++), now);
+        if (seq == 0) seq = 1;
+      }
+      if (ms % 1000 == 0) hal.replies();
+    }
+    for (int s = 0; s < 2; ++s) {
+      long window = 0, on = 0;
+      for (size_t i = 0; i < log[s].size(); ++i) {
+        window += log[s][i];
+        if (i >= kHeatWindowMs) window -= log[s][i - kHeatWindowMs];
+        worst_heat = std::max(worst_heat, window);
+        on = log[s][i] ? on + 1 : 0;
+        worst_on = std::max(worst_on, on);
+        worst_duty = std::max<uint32_t>(worst_duty, log[s][i]);
+      }
+    }
+  }
+  const long budget = long(kCeilHeatPermille) * kHeatWindowMs +
+                      long(kCeilDutyPermille) * (kHeatBucketMs + 1);
+  CHECK(worst_duty <= kCeilDutyPermille && worst_on <= long(kCeilOnMs) + 1 &&
+        worst_heat <= budget && accepted > 0 && refused > 0);
+  printf("next-gait streams: %d x 60 s, %ld accepted, %ld refused; worst duty %u, on-time %ld "
+         "ms, 20 s heat %.1f%% of the ceiling's budget\n", runs, accepted, refused, worst_duty,
+         worst_on, 100.0 * worst_heat / (double(kCeilHeatPermille) * kHeatWindowMs));
+}
+
 static void test_command_payload_fuzz(long n) {
   // every command with payload lengths around its own and fields at their bounds and beyond
   std::mt19937 rng32(4242);
   auto rng = [&rng32]() { return uint32_t(rng32()); };
   FakeHal hal;
-  BoardCore b(hal, 1);
+  Retained ram{};
+  BoardCore b(hal, 1, ram);
   uint32_t now = 0;
   b.begin(now);
   const uint8_t types[] = {kHello, kSetGait, kStart, kStop, kStatus, kSetLimits, kHeartbeat,
-                           kEstop, kClearFaults, 0x0A, 0x7F, 0x80, 0xFF};
+                           kEstop, kClearFaults, kSetNextGait, 0x0B, 0x7F, 0x80, 0xFF};
   const uint32_t edge32[] = {0, 1, 2, 99, 100, 999, 1000, 1001, kFloorCoolMs, kCeilOnMs,
                              kCeilOnMs + 1, 12000, 65535, 65536, 0x7FFFFFFF, 0xFFFFFFFE,
                              0xFFFFFFFF};
@@ -662,7 +1114,7 @@ static void test_command_payload_fuzz(long n) {
   for (long i = 0; i < n; ++i) {
     uint8_t type = types[rng() % sizeof(types)];
     size_t len = rng() % 4 == 0 ? rng() % (kMaxPayload + 1)
-                                : size_t(type == kSetGait ? 40 : type == kSetLimits ? 14
+                                : size_t(type == kSetGait || type == kSetNextGait ? 40 : type == kSetLimits ? 15
                                          : type == kStart ? 2 : 0);
     std::vector<uint8_t> pl(len);
     for (size_t k = 0; k + 4 <= len; k += 4) put_u32(&pl[k], edge32[rng() % 17]);
@@ -697,10 +1149,18 @@ int main(int argc, char** argv) {
   test_board();
   test_period_drift();
   test_limits_only_tighten();
+  test_hotter_limits_need_confirmation();
   test_heat_budget_trips();
   test_no_host_can_overheat_a_coil(40);
   test_watchdog();
   test_retries_are_answered_not_redone();
+  test_reused_sequence_numbers();
+  test_a_leading_delimiter_isolates_stray_bytes();
+  test_no_room_drops_telemetry_never_a_reply();
+  test_resets_between_maximal_pulses();
+  test_reset_causes_and_retained_heat();
+  test_next_cycle_gait();
+  test_no_next_gait_stream_breaks_a_ceiling(20);
   test_command_payload_fuzz(200000);
   test_week_long_run();
   test_fuzz(argc > 2 ? atol(argv[2]) : 1000000);

@@ -26,6 +26,9 @@ from ..errors import InchwormError
 from ..events import LedEdge, Telemetry  # what arrives: stamped t_ns (host), board_us
 from ..progress import SILENT, Progress, Task
 from .protocol import (
+    ALLOW_HOTTER,
+    DEFAULT_LIMITS,
+    HOST_LEAD,
     PROTOCOL_VERSION,
     REQUIRED_CAPABILITIES,
     AckError,
@@ -37,7 +40,9 @@ from .protocol import (
     Packet,
     describe_faults,
     encode,
+    hotter_than_defaults,
     make,
+    reset_cause_name,
 )
 
 __all__ = ["Board", "BoardError", "ClockSync", "GaitCommand", "GaitRun", "register_sim"]
@@ -130,6 +135,13 @@ class Board:
         self.info: dict = {}
         #: faults the board had latched when this session opened it
         self.faults_at_open: list[str] = []
+        #: why the board last reset ('power-on', 'brown-out', 'watchdog', ...), at open
+        self.reset_cause = ""
+        #: the limits set in this session, and every change (host ns, limits, allow_hotter,
+        #: what was hotter than the defaults): for the session's record
+        self.limits: dict[str, int] = dict(DEFAULT_LIMITS)
+        self.limits_log: list[dict] = []
+
         #: unsolicited messages lost in transit (from the board's sequence counters)
         self.lost = {"telemetry": 0, "led_edges": 0}
         self._last_count: dict[str, int] = {}
@@ -169,7 +181,9 @@ class Board:
         The port is opened exclusively: a second session cannot share it. Faults the board
         latched before (an emergency stop, an on-time, heat or watchdog fault of an earlier
         session) are reported in `faults_at_open` and left latched unless `clear_faults`
-        (logged); a bare power-up reset flag is cleared (and logged)."""
+        (logged); a bare power-up reset flag is cleared (and logged). A reset during a run
+        (`reset_in_run`) is never cleared here, whatever `clear_faults` says: the host
+        acknowledges it with `clear_faults(acknowledge_reset=True)`."""
         register_sim()
         try:
             port = serial.serial_for_url(url, timeout=0.01, write_timeout=timeout_s,
@@ -246,14 +260,17 @@ class Board:
         self.faults_at_open = describe_faults(flags)
         if not flags:
             return
+        self.reset_cause = st["reset_cause"]
         if flags == Fault.RESET or clear:
-            log.info("%s: clearing the board's faults at open: %s", self.url,
-                     ", ".join(self.faults_at_open))
+            log.info("%s: clearing the board's faults at open: %s (last reset: %s)", self.url,
+                     ", ".join(self.faults_at_open), st["reset_cause"])
             self.clear_faults()
-            return
-        log.warning("%s: the board has latched faults from before: %s (left latched; "
-                    "`inchworm-lab board clear-faults` clears them)", self.url,
-                    ", ".join(self.faults_at_open))
+            if not flags & Fault.RESET_IN_RUN:
+                return
+        log.warning("%s: the board has latched faults from before: %s (last reset: %s; left "
+                    "latched; `inchworm-lab board clear-faults%s` clears them)", self.url,
+                    ", ".join(self.faults_at_open), st["reset_cause"],
+                    " --acknowledge-reset" if flags & Fault.RESET_IN_RUN else "")
 
     def heartbeat(self) -> None:
         """Feed the board's watchdog without waiting for the reply."""
@@ -329,7 +346,7 @@ class Board:
             raise self._failure
         try:
             with self._write_lock:
-                self.port.write(encode(p))
+                self.port.write(HOST_LEAD + encode(p))
         except (serial.SerialException, OSError) as exc:
             failure = BoardError(f"{self.url}: connection lost while writing: {exc}")
             self._fail(failure)
@@ -443,14 +460,38 @@ class Board:
     def set_gait(self, gait: GaitCommand) -> None:
         self.command(Msg.SET_GAIT, *gait.values())
 
+    def set_next_gait(self, gait: GaitCommand) -> None:
+        """The gait of the next cycle, while a gait runs (double-buffered on the board,
+        swapped in at the cycle boundary; the last one sent before it wins). The board checks
+        it against its limits first and refuses it with the reason: too_hot (a side's mean
+        duty over a cycle above the heat budget), too_long (a pulse longer than the on-time
+        limit) or bad_value. When idle it is the gait, as `set_gait`."""
+        self.command(Msg.SET_NEXT_GAIT, *gait.values())
+
     def set_limits(self, duty_cap_permille: int = 800, max_on_ms: int = 6000,
                    min_cool_ms: int = 2000, heartbeat_ms: int = 200,
-                   heat_permille: int = 500) -> None:
-        """Tighten the board's limits (it refuses anything looser than its compile-time
-        ceilings, `info["ceilings"]`): duty cap, continuous on-time, cool-down, heartbeat
-        timeout, and the heat budget (the largest mean duty over the heat window)."""
-        self.command(Msg.SET_LIMITS, duty_cap_permille, max_on_ms, min_cool_ms, heartbeat_ms,
-                     heat_permille)
+                   heat_permille: int = 500, allow_hotter: bool = False) -> None:
+        """Set the board's limits: duty cap, continuous on-time, cool-down, heartbeat
+        timeout, and the heat budget (the largest mean duty over the heat window). The
+        defaults are the board's; tighter is always accepted, looser than a default only
+        with `allow_hotter` (the board refuses it otherwise, and reports an accepted hotter
+        set in STATUS), and never past its compile-time ceilings (`info["ceilings"]`). Each
+        change is logged and kept in `limits_log`."""
+        limits = {"duty_cap_permille": duty_cap_permille, "max_on_ms": max_on_ms,
+                  "min_cool_ms": min_cool_ms, "heartbeat_ms": heartbeat_ms,
+                  "heat_permille": heat_permille}
+        hotter = hotter_than_defaults(limits)
+        if hotter and not allow_hotter:
+            raise BoardError(f"{self.url}: limits hotter than the board's defaults "
+                             f"({', '.join(hotter)}): confirm with allow_hotter=True "
+                             "(--allow-hotter)")
+        self.command(Msg.SET_LIMITS, *limits.values(), ALLOW_HOTTER if allow_hotter else 0)
+        self.limits = limits
+        self.limits_log.append({"t_ns": self.clock_ns(), "limits": dict(limits),
+                                "allow_hotter": allow_hotter, "hotter": hotter})
+        if hotter:
+            log.warning("%s: limits hotter than the defaults, confirmed: %s", self.url,
+                        ", ".join(hotter))
 
     def start(self, cycles: int) -> None:
         self.command(Msg.START, cycles)
@@ -461,12 +502,22 @@ class Board:
     def estop(self) -> None:
         self.command(Msg.ESTOP)
 
-    def clear_faults(self) -> list[str]:
-        """Clear the board's latched faults (logged); returns what was cleared."""
-        faults = self.status()["faults"]
-        self.command(Msg.CLEAR_FAULTS)
-        log.info("%s: cleared faults %s", self.url, ", ".join(faults) or "(none)")
-        return faults
+    def clear_faults(self, acknowledge_reset: bool = False) -> list[str]:
+        """Clear the board's latched faults (logged); returns what was cleared. A reset
+        during a run (`reset_in_run`: the gait was cut off, the coils' state unknown to the
+        host) stays latched unless `acknowledge_reset`."""
+        st = self.status()
+        flags = st["fault_flags"]
+        if acknowledge_reset:
+            self.command(Msg.CLEAR_FAULTS, 0xFFFF)
+        else:
+            self.command(Msg.CLEAR_FAULTS)
+            flags &= ~Fault.RESET_IN_RUN
+        cleared = describe_faults(flags)
+        log.info("%s: cleared faults %s%s", self.url, ", ".join(cleared) or "(none)",
+                 f" (acknowledged a reset in a run: {st['reset_cause']})"
+                 if acknowledge_reset and st["fault_flags"] & Fault.RESET_IN_RUN else "")
+        return cleared
 
     def ping(self) -> float:
         """Round trip of a HEARTBEAT in seconds."""
@@ -476,7 +527,8 @@ class Board:
 
     def status(self) -> dict:
         reply, got = self._exchange(Msg.STATUS)
-        state, faults, cycle, t_us, rx_errors, tel_sent, edges_sent = reply.fields()
+        state, faults, cycle, t_us, rx_errors, tel_sent, edges_sent, tx_dropped, cause, \
+            flags, hotter_sets, swaps = reply.fields()
         for kind, count in (("telemetry", tel_sent), ("led_edges", edges_sent)):
             entry = self._sent.get(kind)
             if entry is None:  # baseline: [last raw count, sent since, received then]
@@ -492,7 +544,17 @@ class Board:
                 "host_rx_errors": self.decoder.errors, "retries": self.retries,
                 "lost_telemetry": self.lost["telemetry"],
                 "lost_led_edges": self.lost["led_edges"],
-                "heat_permille": list(self.heat_permille)}
+                "heat_permille": list(self.heat_permille),
+                # telemetry, LED edges and seq-0 ACKs the board's link had no room for (a host
+                # that did not read): part of the lost counts above, which are exact
+                "board_tx_dropped": tx_dropped,
+                # why the board last reset, and whether its heat history survived it
+                "reset_cause": reset_cause_name(cause), "heat_restored": bool(flags & 1),
+                # the board's own record: limits looser than its defaults now, and how many
+                # such sets it accepted since boot
+                "limits_hotter": bool(flags & 2), "hotter_limits_accepted": hotter_sets,
+                # a next-cycle gait waiting for the boundary; next-cycle gaits swapped in
+                "next_gait_pending": bool(flags & 4), "gait_swaps": swaps}
 
     def wait_idle(self, timeout_s: float, task: Task | None = None) -> dict:
         """Poll STATUS until the board is no longer running (advancing `task` by completed

@@ -44,11 +44,11 @@ class BoardDevice(Protocol):
 
     def set_gait(self, gait: GaitCommand) -> None: ...
 
-    def start(self, cycles: int) -> None: ...
+    def set_next_gait(self, gait: GaitCommand) -> None:
+        """The gait of the next cycle while one runs (swapped in at the cycle boundary,
+        checked against the board's limits first; refused with the reason otherwise)."""
 
-    def set_next_gait(self, gait: GaitCommand) -> int:
-        """`gait` for the next cycle boundary while a gait runs (checked by the board against
-        its ceilings and heat budget first); returns the cycle (1-based) it takes effect in."""
+    def start(self, cycles: int) -> None: ...
 
     def stop(self) -> None:
         """Outputs off (confirmed by the board's ACK)."""

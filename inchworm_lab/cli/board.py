@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import statistics
 from pathlib import Path
 
@@ -9,9 +10,25 @@ from ..board.driver import MAX_CYCLES, Board
 from ..board.edges import write_edges
 from ..board.flash import flash_xiao
 from ..board.ports import AUTO, resolve_port
+from ..board.protocol import DEFAULT_LIMITS
 from ..errors import UsageError
 from ._common import add_command, add_gait, add_output, command_gait
 from ._types import existing_file, float_in, int_in, output_file
+
+
+def board_limits(text: str) -> dict[str, int]:
+    """--limits NAME=VALUE,...: some of the board's limits (the others keep their defaults)."""
+    out = {}
+    for item in text.split(","):
+        name, _, value = item.partition("=")
+        if name.strip() not in DEFAULT_LIMITS:
+            raise argparse.ArgumentTypeError(f"unknown limit {name.strip()!r}; known: "
+                                             f"{', '.join(DEFAULT_LIMITS)}")
+        try:
+            out[name.strip()] = int(value)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{item!r} is not NAME=whole number") from None
+    return out
 
 
 def register(sub) -> None:
@@ -26,6 +43,16 @@ def register(sub) -> None:
                    help="clear-faults clears the board's latched faults (say why they happened "
                         "first: an emergency stop, an on-time, heat or watchdog fault); flash "
                         "writes the firmware (make -C firmware uf2) onto a XIAO")
+    p.add_argument("--acknowledge-reset", action="store_true",
+                   help="clear-faults: also clear reset_in_run, a board reset while a gait ran "
+                        "(find out why first: status names the reset's cause)")
+    p.add_argument("--limits", type=board_limits, default={}, metavar="NAME=VALUE,...",
+                   help="run-gait: the board's limits for the run (" +
+                        ", ".join(f"{k} default {v}" for k, v in DEFAULT_LIMITS.items()) +
+                        "); looser than a default needs --allow-hotter")
+    p.add_argument("--allow-hotter", action="store_true",
+                   help="confirm --limits looser than the board's defaults (the board's "
+                        "ceilings still hold; the board and the output record it)")
     p.add_argument("--port", default=None, metavar="URL",
                    help="serial port or URL, or auto: the one XIAO on USB (default sim://, the "
                         "simulated board; for flash, auto)")
@@ -80,7 +107,8 @@ def run(args, out) -> int:
             data = board.status()
             text = "\n".join(f"{k}: {v}" for k, v in data.items())
         elif args.action == "clear-faults":
-            data = {"port": args.port, "cleared": board.clear_faults()}
+            data = {"port": args.port,
+                    "cleared": board.clear_faults(acknowledge_reset=args.acknowledge_reset)}
             text = f"{args.port}: cleared " + (", ".join(data["cleared"]) or "nothing")
         elif args.action == "stop":
             board.stop()
@@ -88,8 +116,11 @@ def run(args, out) -> int:
             text = f"{args.port}: outputs off"
         else:
             gait = command_gait(args)
+            if args.limits or args.allow_hotter:
+                board.set_limits(**args.limits, allow_hotter=args.allow_hotter)
             res = board.run_gait(gait, args.cycles, out.progress)
             data = {"port": args.port, "gait": gait, "status": res.status,
+                    "limits": board.limits, "limits_log": board.limits_log,
                     "telemetry_samples": len(res.telemetry), "led_edges": len(res.led_edges)}
             text = (f"{args.port}: {res.status['cycle']} cycles done, {len(res.telemetry)} "
                     f"telemetry samples, {len(res.led_edges)} LED edges")

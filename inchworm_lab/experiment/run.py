@@ -325,7 +325,15 @@ class _Engine:
         gait = self.cfg.controller.on_cycle(result)
         if gait is None:
             return
-        from_cycle = self.board.set_next_gait(gait)
+        self.board.set_next_gait(gait)
+        # the cycle it takes effect in: the one after the cycle running now (the board swaps
+        # it in at that boundary), unless the boundary came between the two calls
+        st = self.board.status()
+        running = int(st["cycle"]) + 1
+        from_cycle = running + 1 if st.get("next_gait_pending", True) else running
+        if from_cycle <= len(self.cycles.done):
+            raise RunError(f"the board took the next gait in cycle {from_cycle}, which is "
+                           "already summed up")
         self.cycles.set_gait(from_cycle, gait)
         self.gait_changes += 1
         self.emit(ev.Command(self.rig.now_ns(), "SET_NEXT_GAIT",
