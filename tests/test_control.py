@@ -8,13 +8,12 @@ import numpy as np
 import pytest
 
 from inchworm_lab import events as ev
-from inchworm_lab.board.protocol import GaitCommand
-from inchworm_lab.board.response import commanded_actuation
 from inchworm_lab.experiment.control import CycleResult
 from inchworm_lab.experiment.predict import displacement_between
 from inchworm_lab.experiment.replay import replay
 from inchworm_lab.experiment.rig import SceneOptions, SimulatedRig
 from inchworm_lab.experiment.run import RunConfig, run_experiment
+from inchworm_lab.model.command import GaitCommand, commanded_actuation
 from inchworm_lab.model.locomotion import Locomotion
 from inchworm_lab.model.params import RobotParams
 from inchworm_lab.session.reader import read_session

@@ -9,10 +9,8 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from inchworm_lab.bench.solver import solver_rows
-from inchworm_lab.board.protocol import GaitCommand, SideGait
-from inchworm_lab.board.response import commanded_actuation
-from inchworm_lab.board.sim import gait_duty
 from inchworm_lab.model import kernels
+from inchworm_lab.model.command import GaitCommand, SideGait, commanded_actuation, gait_duty
 from inchworm_lab.model.contact import find_contacts, friction
 from inchworm_lab.model.friction.coulomb import COULOMB_RTOL_MIN, coulomb, coulomb_consts
 from inchworm_lab.model.gait import Leg, Trapezoid

@@ -15,11 +15,11 @@ import numpy as np
 import pytest
 
 from inchworm_lab import events as ev
-from inchworm_lab.board.protocol import GaitCommand
 from inchworm_lab.cli import main
 from inchworm_lab.experiment.replay import replay
 from inchworm_lab.experiment.rig import RealRig, SceneOptions, SimulatedRig
 from inchworm_lab.experiment.run import RunConfig, run_experiment
+from inchworm_lab.model.command import GaitCommand
 from inchworm_lab.model.params import RobotParams
 from inchworm_lab.session.reader import read_session
 from inchworm_lab.session.writer import SessionWriter

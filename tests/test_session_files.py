@@ -132,9 +132,9 @@ def test_a_disk_that_fills_during_a_run_ends_it_cleanly(tmp_path, monkeypatch):
     on any error, coils off, and the file is finalised with what was written."""
     from collections import namedtuple
 
-    from inchworm_lab.board.protocol import GaitCommand
     from inchworm_lab.experiment.rig import SceneOptions, SimulatedRig
     from inchworm_lab.experiment.run import RunConfig, run_experiment
+    from inchworm_lab.model.command import GaitCommand
     from inchworm_lab.model.params import RobotParams
     from inchworm_lab.session.writer import SessionWriter
 

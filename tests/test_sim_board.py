@@ -3,8 +3,7 @@
 import numpy as np
 import pytest
 
-from inchworm_lab.board.protocol import GaitCommand
-from inchworm_lab.board.sim import gait_duty
+from inchworm_lab.model.command import GaitCommand, gait_duty
 from inchworm_lab.model.gait import Trapezoid
 from inchworm_lab.model.sma import SmaModel
 
@@ -99,7 +98,7 @@ def test_no_command_sequence_gets_a_coil_past_its_limits():
 def _next_gaits():
     from hypothesis import strategies as st
 
-    from inchworm_lab.board.protocol import GaitCommand, SideGait
+    from inchworm_lab.model.command import GaitCommand, SideGait
 
     @st.composite
     def gait(draw):

@@ -26,7 +26,6 @@ import cv2
 import numpy as np
 
 from .. import events as ev
-from ..board.protocol import GaitCommand
 from ..camera.markers import MarkerSpec
 from ..camera.pipeline import FramePipeline
 from ..camera.scene import SceneStyle, render
@@ -35,6 +34,7 @@ from ..camera.track import TrackConfig
 from ..experiment.predict import displacement_between
 from ..experiment.rig import RealRig, SceneOptions, SimulatedRig
 from ..experiment.run import RunConfig, run_experiment
+from ..model.command import GaitCommand
 from ..model.locomotion import Locomotion
 from ..model.params import RobotParams
 from ..model.shape_fit import ShapeFitter

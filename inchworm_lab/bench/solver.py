@@ -12,8 +12,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
-from ..board.protocol import GaitCommand
-from ..board.response import commanded_actuation
+from ..model.command import GaitCommand, commanded_actuation
 from ..model.locomotion import Locomotion, choose_solver
 from ..model.params import RobotParams
 from ..progress import SILENT, Progress

@@ -10,6 +10,8 @@ import struct
 from dataclasses import dataclass
 from enum import IntEnum
 
+from ..model.command import GaitCommand, SideGait
+
 PROTOCOL_VERSION = 3
 MAX_PAYLOAD = 64
 MAX_PACKET = MAX_PAYLOAD + 4
@@ -116,88 +118,6 @@ LAYOUT = {
     Msg.TELEMETRY: "<IHIHHBHHHH",          # ..., heat left, heat right, count
     Msg.LED_EDGE: "<IBBH",                 # ..., count
 }
-
-
-@dataclass(frozen=True)
-class SideGait:
-    """One side's trapezoid, as the board runs it: from start_ms into the cycle, a ramp to
-    duty_permille over rise_ms, held until on_ms (ramp included), a fall over fall_ms."""
-
-    start_ms: int = 0
-    rise_ms: int = 2000
-    on_ms: int = 4000
-    fall_ms: int = 0
-    duty_permille: int = 750
-
-    def valid(self, period_ms: int) -> bool:
-        return (0 < self.rise_ms <= self.on_ms and 0 <= self.duty_permille <= 1000
-                and min(self.start_ms, self.fall_ms) >= 0
-                and self.start_ms + self.on_ms + self.fall_ms <= period_ms)
-
-
-@dataclass(frozen=True)
-class GaitCommand:
-    """The gait as SET_GAIT carries it (docs/protocol.md): integer ms, permille, each side
-    its own timing and amplitude (the paper's two sides differ)."""
-
-    period_ms: int = 12000
-    left: SideGait = SideGait(0)
-    right: SideGait = SideGait(2000)
-
-    @classmethod
-    def symmetric(cls, rise_ms: int = 2000, on_ms: int = 4000, fall_ms: int = 0,
-                  phase_ms: int = 2000, period_ms: int = 12000, duty_permille: int = 750,
-                  direction: int = 1) -> GaitCommand:
-        """Both sides alike, the second phase_ms after the first; direction +1 leads with the
-        left side, -1 with the right (the paper's asymmetric trapezoid, Fig. 6b)."""
-        lead = SideGait(0, rise_ms, on_ms, fall_ms, duty_permille)
-        follow = SideGait(phase_ms, rise_ms, on_ms, fall_ms, duty_permille)
-        return cls(period_ms, lead, follow) if direction == 1 else cls(period_ms, follow, lead)
-
-    @classmethod
-    def from_trapezoid(cls, trap, duty_permille: int) -> GaitCommand:
-        """From a model Trapezoid (seconds) at a given duty."""
-        def ms(s: float) -> int:
-            return int(round(s * 1000))
-        return cls.symmetric(ms(trap.rise_time_s), ms(trap.actuation_time_s),
-                             ms(trap.fall_time_s), ms(trap.phase_shift_s), ms(trap.period_s),
-                             duty_permille, trap.direction)
-
-    @classmethod
-    def from_dict(cls, d: dict) -> GaitCommand:
-        """From `dataclasses.asdict` of one (a session's metadata, a gait file's tables), or
-        the symmetric form sessions of protocol 1 recorded (rise_ms, ..., direction)."""
-        if "left" not in d:
-            return cls.symmetric(**d)
-        return cls(int(d["period_ms"]), SideGait(**d["left"]), SideGait(**d["right"]))
-
-    @property
-    def sides(self) -> tuple[SideGait, SideGait]:
-        return self.left, self.right
-
-    @property
-    def direction(self) -> int:
-        """+1 when the left side starts first (or with the right), else -1."""
-        return 1 if self.left.start_ms <= self.right.start_ms else -1
-
-    @property
-    def lead(self) -> int:
-        """The side (0 left, 1 right) whose LED rises at the start of each cycle."""
-        return 0 if self.direction == 1 else 1
-
-    def valid(self) -> bool:
-        """The constraints the board enforces (it answers BAD_VALUE otherwise)."""
-        return self.period_ms > 0 and all(s.valid(self.period_ms) for s in self.sides)
-
-    def values(self) -> tuple:
-        return (self.period_ms, *(v for s in self.sides for v in
-                                  (s.start_ms, s.rise_ms, s.on_ms, s.fall_ms,
-                                   s.duty_permille)))
-
-    @classmethod
-    def from_values(cls, values) -> GaitCommand:
-        v = list(values)
-        return cls(v[0], SideGait(*v[1:6]), SideGait(*v[6:11]))
 
 
 def _ramp_energy(a: int, c: int, length: int) -> int:

@@ -13,6 +13,7 @@ from __future__ import annotations
 import struct
 from dataclasses import asdict, dataclass, field
 
+from ..model.command import gait_duty
 from .protocol import (
     ALLOW_HOTTER,
     PROTOCOL_VERSION,
@@ -23,7 +24,6 @@ from .protocol import (
     Msg,
     Packet,
     ResetCause,
-    SideGait,
     check_next_gait,
     encode,
     hotter_than_defaults,
@@ -63,24 +63,6 @@ class Limits:
     def hotter(self) -> bool:
         """Looser than the defaults in any limit (SET_LIMITS then needs ALLOW_HOTTER)."""
         return bool(hotter_than_defaults(asdict(self)))
-
-
-def trapezoid_duty(s: SideGait, t: int) -> int:
-    """One side's duty (permille) t ms after its start, integer-rounded as the firmware."""
-    a = s.duty_permille
-    if t < s.rise_ms:
-        return (a * t + s.rise_ms // 2) // s.rise_ms
-    if t < s.on_ms:
-        return a
-    if t < s.on_ms + s.fall_ms:
-        return (a * (s.on_ms + s.fall_ms - t) + s.fall_ms // 2) // s.fall_ms
-    return 0
-
-
-def gait_duty(g: GaitCommand, t_ms: int, side: int) -> int:
-    """Duty of `side` (0 left, 1 right) t_ms into the cycle."""
-    s = g.sides[side]
-    return 0 if t_ms < s.start_ms else trapezoid_duty(s, t_ms - s.start_ms)
 
 
 IDLE, RUNNING, FAULTED = 0, 1, 2

@@ -8,9 +8,9 @@ import argparse
 from typing import Any
 
 from ..board.gait_file import read_gait
-from ..board.protocol import GaitCommand
 from ..errors import UsageError
 from ..jsonable import to_json
+from ..model.command import GaitCommand
 from ..model.gait import Trapezoid
 from ..model.params import RobotParams
 from ..progress import SILENT, Progress

@@ -22,7 +22,7 @@ from typing import Protocol
 import numpy as np
 
 from .. import events as ev
-from ..board.protocol import GaitCommand
+from ..model.command import GaitCommand
 
 
 @dataclass(frozen=True)

@@ -16,7 +16,7 @@ from collections.abc import Callable
 import numpy as np
 
 from .. import events as ev
-from ..board.protocol import GaitCommand
+from ..model.command import GaitCommand
 from ..model.locomotion import Locomotion
 from .control import CycleResult
 from .predict import OpenLoopPrediction, displacement_between

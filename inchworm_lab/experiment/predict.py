@@ -5,15 +5,14 @@ Both use the quasi-static shape-centric model (the paper's assumption, Sec. III-
 robot calibration: the displacement over a piece of the shape path is the line integral
 -int K grad(Delta-lambda) . dA (locomotion.Locomotion.qs_legs) along straight legs between
 samples of A(t). The open-loop A(t) is the command through the robot's SMA response
-(board/response.py), stepped every board millisecond exactly as the firmware's trapezoid.
+(model/command.py), stepped every board millisecond exactly as the firmware's trapezoid.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from ..board.protocol import GaitCommand
-from ..board.response import commanded_actuation
+from ..model.command import GaitCommand, commanded_actuation
 from ..model.gait import Leg
 from ..model.locomotion import Locomotion
 

@@ -17,14 +17,13 @@ import numpy as np
 
 from .. import events as ev
 from ..board.driver import BoardError, ClockSync
-from ..board.protocol import GaitCommand
-from ..board.response import commanded_actuation
 from ..camera.calibration import CameraCalibration
 from ..camera.markers import MarkerSpec
 from ..camera.pipeline import FramePipeline, PipelineError
 from ..camera.track import TrackConfig
 from ..errors import InchwormError
 from ..jsonable import no_json
+from ..model.command import GaitCommand, commanded_actuation
 from ..model.locomotion import Locomotion
 from ..model.params import RobotParams
 from ..model.shape_fit import ShapeFitter, marker_fractions

@@ -32,13 +32,14 @@ import numpy as np
 from .. import __version__
 from .. import events as ev
 from ..board.driver import BoardError
-from ..board.protocol import GaitCommand, describe_faults
+from ..board.protocol import describe_faults
 from ..camera.markers import MarkerSpec
 from ..camera.pipeline import FramePipeline
 from ..camera.track import TrackConfig, led_edges
 from ..clocks import SyncError, match_edges
 from ..errors import InchwormError
 from ..jsonable import jsonable
+from ..model.command import GaitCommand
 from ..model.locomotion import Locomotion
 from ..model.params import RobotParams
 from ..model.shape_fit import ShapeFitter, marker_fractions

@@ -5,7 +5,7 @@ short heating and a long cooling time constant and saturation, so A(t) trails th
 the paper's Fig. 8 (the shape "follows an almost symmetric trapezoidal pattern" although the
 current is stepped off). Its parameters are each robot's (RobotParams: gain_left/right,
 sma_tau_heat_s, sma_tau_cool_s, sma_duty_saturation). Used by the simulated board, the
-simulated scene and the model's prediction from a commanded gait (board/response.py).
+simulated scene and the model's prediction from a commanded gait (model/command.py).
 
 The update `SmaModel.step` is the exact solution of the lag for a duty held constant over the
 step, so a duty that changes once per board millisecond (the firmware's integer trapezoid) is

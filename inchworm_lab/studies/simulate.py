@@ -2,7 +2,7 @@
 
 The default chain is the one a lab runs: the board's gait (per side: start, ramp, hold, fall,
 duty) -> each coil's duty, millisecond by millisecond as the firmware computes it -> the SMA
-response (heating and cooling lag, saturation, each side's gain; board/response.py) -> A(t)
+response (heating and cooling lag, saturation, each side's gain; model/command.py) -> A(t)
 -> the shape-centric model. An idealised A(t) (the paper's trapezoid in A, `ideal=`) stays
 available. Both models are reported: the quasi-static one (inertia neglected, the paper's
 assumption, Sec. III-B) and the body-frame dynamics, with the inertia time constant and the
@@ -16,10 +16,9 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from ..board.protocol import GaitCommand
-from ..board.response import commanded_actuation
 from ..errors import UsageError
 from ..jsonable import no_json
+from ..model.command import GaitCommand, commanded_actuation
 from ..model.gait import Gait, GaitError, Trapezoid
 from ..model.locomotion import Locomotion, LocomotionResult, choose_solver
 from ..model.params import RobotParams
