@@ -1,5 +1,8 @@
 """The project's clock maps: one clock against another.
 
+* `ClockSync`: the board's µs against the host's ns, fitted live from the telemetry's arrival
+  stamps (the driver keeps one; a replay refits one from the recorded telemetry). Every
+  board time in a session goes to the session clock through it.
 * `match_edges` -> `TimeMap`: a camera's video time against the board's time from the same
   LED's edges seen in the frames and reported by the board (fitted by least squares over
   matched edge pairs; the pairing tries each board edge as the partner of the first video
@@ -10,11 +13,86 @@
 
 from __future__ import annotations
 
+import threading
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
 
 from .errors import InchwormError
+
+
+class ClockError(InchwormError, RuntimeError):
+    """A clock map that cannot be made yet (too few samples, a clock that did not move)."""
+
+
+class ClockSync:
+    """Board µs against host ns: least-squares offset and drift over the recent samples. The
+    lower envelope is used (each sample's host stamp is late by the transport delay).
+
+    Thread-safe (the reader thread adds while others fit). A board time that goes backwards
+    without wrapping is a board reset: the model starts again from the samples after it."""
+
+    def __init__(self, keep: int = 2000) -> None:
+        self.samples: deque[tuple[int, int]] = deque(maxlen=keep)
+        self._last_raw: int | None = None
+        self._wraps = 0
+        self.resets = 0
+        self._lock = threading.Lock()
+        self._version = 0                     # samples added or cleared so far
+        self._fitted: tuple[int, tuple[int, int, float, float]] | None = None
+
+    def unwrap(self, raw_us: int) -> int:
+        with self._lock:
+            if self._last_raw is not None and raw_us < self._last_raw:
+                if raw_us < self._last_raw - (1 << 31):
+                    self._wraps += 1          # the 32-bit µs counter wrapped (71.6 min)
+                else:                         # time went back: the board restarted
+                    self._wraps = 0
+                    self.samples.clear()
+                    self._version += 1
+                    self.resets += 1
+            self._last_raw = raw_us
+            return raw_us + (self._wraps << 32)
+
+    def add(self, board_us: int, host_ns: int) -> None:
+        with self._lock:
+            self.samples.append((board_us, host_ns))
+            self._version += 1
+
+    def _model(self) -> tuple[int, int, float, float]:
+        """(host ns, board µs) of the first sample, the fitted offset (ns) and slope (ns/µs)
+        relative to it: fitted on differences, so nanosecond epochs keep their precision;
+        refitted only when samples came or went since the last fit (a run asks for it every
+        frame, the telemetry comes every 50 ms)."""
+        with self._lock:
+            version = self._version
+            if self._fitted is not None and self._fitted[0] == version:
+                return self._fitted[1]
+            samples = list(self.samples)
+        if len(samples) < 2:
+            raise ClockError("not enough telemetry to estimate the board clock")
+        b0, h0 = samples[0]
+        b = np.array([s[0] - b0 for s in samples], dtype=float)
+        h = np.array([s[1] - h0 for s in samples], dtype=float)
+        if np.ptp(b) == 0:
+            raise ClockError("the board clock has not advanced between telemetry samples")
+        slope, intercept = np.polyfit(b, h, 1)
+        intercept += float(np.min(h - (slope * b + intercept)))  # the least-delayed sample
+        model = (h0, b0, float(intercept), float(slope))
+        with self._lock:
+            if self._version == version:
+                self._fitted = (version, model)
+        return model
+
+    def fit(self) -> tuple[float, float]:
+        """(host_ns at board_us = 0, drift in ppm of the board clock against the host)."""
+        h0, b0, intercept, slope = self._model()
+        return h0 + intercept - slope * b0, (slope / 1000.0 - 1.0) * 1e6
+
+    def to_host_ns(self, board_us: int) -> int:
+        h0, b0, intercept, slope = self._model()
+        return h0 + int(round(intercept + slope * (board_us - b0)))
 
 
 class SyncError(InchwormError, ValueError):

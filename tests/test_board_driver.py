@@ -192,7 +192,7 @@ def test_a_hundred_runs_over_a_lossy_link_complete_and_losses_are_counted():
 def test_clock_sync_under_concurrent_appends_and_a_board_reset():
     import threading
 
-    from inchworm_lab.board.driver import ClockSync
+    from inchworm_lab.clocks import ClockError, ClockSync
 
     clock = ClockSync()
     stop = threading.Event()
@@ -212,7 +212,7 @@ def test_clock_sync_under_concurrent_appends_and_a_board_reset():
             try:
                 clock.to_host_ns(1_000_000)
                 fits += 1
-            except BoardError:
+            except ClockError:
                 pass  # fewer than two samples yet
             except RuntimeError:
                 errors += 1

@@ -19,9 +19,9 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 
-import numpy as np
 import serial
 
+from ..clocks import ClockSync
 from ..errors import InchwormError
 from ..events import LedEdge, Telemetry  # what arrives: stamped t_ns (host), board_us
 from ..progress import SILENT, Progress, Task
@@ -45,7 +45,7 @@ from .protocol import (
     reset_cause_name,
 )
 
-__all__ = ["Board", "BoardError", "ClockSync", "GaitCommand", "GaitRun", "register_sim"]
+__all__ = ["Board", "BoardError", "GaitCommand", "GaitRun", "register_sim"]
 
 #: the most cycles one START may ask for (docs/protocol.md)
 MAX_CYCLES = 10000
@@ -63,62 +63,6 @@ def register_sim() -> None:
 
 class BoardError(InchwormError, RuntimeError):
     """Something went wrong talking to the board; the message names the port."""
-
-
-class ClockSync:
-    """Board µs against host ns: least-squares offset and drift over the recent samples. The
-    lower envelope is used (each sample's host stamp is late by the transport delay).
-
-    Thread-safe (the reader thread adds while others fit). A board time that goes backwards
-    without wrapping is a board reset: the model starts again from the samples after it."""
-
-    def __init__(self, keep: int = 2000) -> None:
-        self.samples: deque[tuple[int, int]] = deque(maxlen=keep)
-        self._last_raw: int | None = None
-        self._wraps = 0
-        self.resets = 0
-        self._lock = threading.Lock()
-
-    def unwrap(self, raw_us: int) -> int:
-        with self._lock:
-            if self._last_raw is not None and raw_us < self._last_raw:
-                if raw_us < self._last_raw - (1 << 31):
-                    self._wraps += 1          # the 32-bit µs counter wrapped (71.6 min)
-                else:                         # time went back: the board restarted
-                    self._wraps = 0
-                    self.samples.clear()
-                    self.resets += 1
-            self._last_raw = raw_us
-            return raw_us + (self._wraps << 32)
-
-    def add(self, board_us: int, host_ns: int) -> None:
-        with self._lock:
-            self.samples.append((board_us, host_ns))
-
-    def _model(self) -> tuple[int, int, float, float]:
-        """(host ns, board µs) of the first sample, the fitted offset (ns) and slope (ns/µs)
-        relative to it: fitted on differences, so nanosecond epochs keep their precision."""
-        with self._lock:
-            samples = list(self.samples)
-        if len(samples) < 2:
-            raise BoardError("not enough telemetry to estimate the board clock")
-        b0, h0 = samples[0]
-        b = np.array([s[0] - b0 for s in samples], dtype=float)
-        h = np.array([s[1] - h0 for s in samples], dtype=float)
-        if np.ptp(b) == 0:
-            raise BoardError("the board clock has not advanced between telemetry samples")
-        slope, intercept = np.polyfit(b, h, 1)
-        intercept += float(np.min(h - (slope * b + intercept)))  # the least-delayed sample
-        return h0, b0, float(intercept), float(slope)
-
-    def fit(self) -> tuple[float, float]:
-        """(host_ns at board_us = 0, drift in ppm of the board clock against the host)."""
-        h0, b0, intercept, slope = self._model()
-        return h0 + intercept - slope * b0, (slope / 1000.0 - 1.0) * 1e6
-
-    def to_host_ns(self, board_us: int) -> int:
-        h0, b0, intercept, slope = self._model()
-        return h0 + int(round(intercept + slope * (board_us - b0)))
 
 
 class Board:

@@ -16,11 +16,11 @@ from pathlib import Path
 import numpy as np
 
 from .. import events as ev
-from ..board.driver import BoardError, ClockSync
 from ..camera.calibration import CameraCalibration
 from ..camera.markers import MarkerSpec
 from ..camera.pipeline import FramePipeline, PipelineError
 from ..camera.track import TrackConfig
+from ..clocks import ClockError, ClockSync
 from ..errors import InchwormError
 from ..jsonable import no_json
 from ..model.command import GaitCommand, commanded_actuation
@@ -124,7 +124,7 @@ def _cycles(session: Session, robot: RobotParams, frames: list[ev.Frame]
     def to_host_ns(board_us: int) -> int | None:
         try:
             return clock.to_host_ns(board_us)
-        except BoardError:
+        except ClockError:
             return None
 
     loc = Locomotion(robot, load_surrogate(robot))

@@ -36,7 +36,7 @@ from ..board.protocol import describe_faults
 from ..camera.markers import MarkerSpec
 from ..camera.pipeline import FramePipeline
 from ..camera.track import TrackConfig, led_edges
-from ..clocks import SyncError, match_edges
+from ..clocks import ClockError, SyncError, match_edges
 from ..errors import InchwormError
 from ..jsonable import jsonable
 from ..model.command import GaitCommand
@@ -381,7 +381,7 @@ def _clock(board):
     def to_host_ns(board_us: int) -> int | None:
         try:
             return board.clock.to_host_ns(board_us)
-        except BoardError:
+        except ClockError:
             return None
     return to_host_ns
 
