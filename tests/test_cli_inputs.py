@@ -223,3 +223,17 @@ def test_the_inputs_the_sessions_issue_lists(work, capsys, argv, needle):
     code, _, err = _check(capsys, [a.format(**names) for a in argv])
     assert code == 2 and needle in err, err
     assert copy.read_bytes() == SAMPLE.read_bytes()  # nothing lost
+
+
+def test_a_viewer_without_a_display_is_refused_before_the_run(monkeypatch, capsys):
+    """Issue 18: `run --view` on a machine without a display ran the whole experiment and then
+    lost the table to a gRPC traceback."""
+    import sys
+
+    if not sys.platform.startswith("linux"):
+        pytest.skip("the display check is Linux's DISPLAY / WAYLAND_DISPLAY")
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    for argv in (["run", "--view"], ["replay", str(SAMPLE), "--view"]):
+        code, _, err = _check(capsys, argv)
+        assert code == 2 and "no display" in err and "--serve" in err, err

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from ..camera.markers import MarkerSpec
+from ..errors import UsageError
 from ..events import Sink
 from ..experiment.replay import replay
 from ..session.csvfile import write_frames_csv
@@ -48,7 +49,10 @@ def run(args, out) -> int:
         spec = MarkerSpec.parse(args.color, max_area_px=args.max_area)
     sinks: list[Sink] = []
     if args.view or args.rrd:
-        from ..view.rerun_view import RerunView
+        from ..view.rerun_view import RerunView, display_problem
+        problem = display_problem() if args.view else None
+        if problem:
+            raise UsageError(problem)
         sinks.append(RerunView.open(spawn=args.view, rrd=args.rrd, max_image_fps=0))
     res = replay(args.session, sinks, args.retrack, args.refit, params, spec, out.progress,
                  traces=bool(args.plot))

@@ -9,6 +9,7 @@ from pathlib import Path
 
 from ..board.ports import resolve_port
 from ..camera.markers import MarkerSpec
+from ..errors import UsageError
 from ..events import Sink
 from ..experiment.rig import open_rig
 from ..experiment.run import RunConfig, run_experiment
@@ -69,6 +70,11 @@ def register(sub) -> None:
 
 
 def run(args, out) -> int:
+    if args.view:  # before anything starts: a run that cannot be shown is not begun
+        from ..view.rerun_view import display_problem
+        problem = display_problem()
+        if problem:
+            raise UsageError(problem)
     if args.port is not None:
         args.port = resolve_port(args.port)  # `auto`: the XIAO on USB, before the rig opens it
     params = robot(args)
@@ -80,10 +86,13 @@ def run(args, out) -> int:
     rig = open_rig(params, args.port, args.camera, args.camera_calibration,
                    tuple(args.leds or ()),
                    grey=spec.brightness is not None, progress=out.progress)
-    sinks: list[Sink] = [SessionWriter(path)]
+    view = None
     if args.view or args.serve or args.rrd:
         from ..view.rerun_view import RerunView
-        sinks.append(RerunView.open(spawn=args.view, serve=args.serve, rrd=args.rrd))
+        view = RerunView.open(spawn=args.view, serve=args.serve, rrd=args.rrd)
+        if view.web_url:
+            print(f"inchworm-lab run: watch the run at {view.web_url}", file=sys.stderr)
+    sinks: list[Sink] = [SessionWriter(path)] + ([view] if view is not None else [])
     cfg = RunConfig(gait, args.cycles, spec, args.markers,
                     origin="inchworm-lab " + shlex.join(sys.argv[1:]))
     try:

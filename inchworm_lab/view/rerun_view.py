@@ -9,6 +9,9 @@ left out of the view (never out of the session file), so the view cannot slow a 
 
 from __future__ import annotations
 
+import os
+import socket
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +22,18 @@ from .. import events as ev
 
 APP_ID = "inchworm_lab"
 TIMELINE = "capture_time"
+#: the port rerun's web viewer is served on (`--serve`)
+WEB_PORT = 9090
+
+
+def display_problem() -> str | None:
+    """Why a viewer window cannot open here (None: it can): checked before a run starts,
+    not after it ends."""
+    if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY")
+                                                 or os.environ.get("WAYLAND_DISPLAY")):
+        return ("--view opens a rerun window and this machine has no display (DISPLAY is not "
+                "set): use --serve to watch in a browser, or --rrd FILE to save a recording")
+    return None
 
 
 def blueprint() -> rrb.Blueprint:
@@ -41,6 +56,8 @@ class RerunView:
 
     def __init__(self, recording: rr.RecordingStream, max_image_fps: float = 15.0):
         self.rec = recording
+        #: where to watch a served recording (`serve`), else None
+        self.web_url: str | None = None
         self.min_gap_ns = int(1e9 / max_image_fps) if max_image_fps > 0 else 0
         self._last_image_ns: int | None = None
         self._x0: float | None = None   # foot x at the start: displacement is against it
@@ -56,10 +73,12 @@ class RerunView:
             rec.save(str(rrd), default_blueprint=bp)
         if spawn:
             rec.spawn(default_blueprint=bp)
+        view = cls(rec, max_image_fps)
         if serve:
             url = rec.serve_grpc(default_blueprint=bp)
-            rr.serve_web_viewer(connect_to=url, open_browser=False)
-        return cls(rec, max_image_fps)
+            rr.serve_web_viewer(web_port=WEB_PORT, connect_to=url, open_browser=False)
+            view.web_url = f"http://{socket.gethostname()}:{WEB_PORT}/?url={url}"
+        return view
 
     # -- the sink ------------------------------------------------------------------------------
     def handle(self, e: ev.Event) -> None:
