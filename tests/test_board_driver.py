@@ -447,3 +447,27 @@ def test_fil_answers_next_gaits_as_predicted_and_holds_its_ceilings(fil_port):
     assert seen["ok"] > 0 and seen["refused"] > 0
     assert max(max(t.duty_left, t.duty_right) for t in tel) <= 900
     assert all(t.faults & 0x60 == 0 for t in tel)  # no heat fault: the budget held
+
+
+@pytest.mark.parametrize("query, match", [
+    ("drop=2", "drop=2 must be a probability"), ("garbage=-0.1", "garbage=-0.1 must be"),
+    ("lose=nan", "lose=nan must be"), ("latency_ms=-1", "latency_ms=-1 must be"),
+    ("speed=0", "speed=0 must be"), ("reset_at_s=inf", "reset_at_s=inf must be"),
+    ("drop=x", "is not a number"), ("protocol=300", "protocol=300 must be"),
+])
+def test_bad_sim_url_values_are_one_line_errors(query, match):
+    with pytest.raises(BoardError, match=match) as info:
+        Board.open(f"sim://bad?{query}")
+    assert "\n" not in str(info.value) and "cannot open the port" in str(info.value)
+
+
+def test_the_margin_benchmark_counts_runs_and_failures():
+    """bench.board's pieces on a clean link and a dead one (no timing asserted)."""
+    from inchworm_lab.bench.board import runs_row, text
+    ok = runs_row("sim://benchtest?seed=1", 3, busy=0)
+    assert ok.completed == 3 and ok.failures == [] and ok.coils_off_after_failure
+    dead = runs_row("sim://benchdead?unplug_at_s=0", 2, busy=0, timeout_s=0.3, attempts=2)
+    assert dead.completed == 0 and len(dead.failures) == 2
+    assert all("\n" not in f and "sim://benchdead" in f for f in dead.failures)
+    out = text({"stalls": [], "runs": [ok, dead]})
+    assert "3/3 complete" in out and "0/2 complete" in out and "failed x2" in out

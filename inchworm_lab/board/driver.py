@@ -49,6 +49,10 @@ __all__ = ["Board", "BoardError", "ClockSync", "GaitCommand", "GaitRun", "regist
 
 #: the most cycles one START may ask for (docs/protocol.md)
 MAX_CYCLES = 10000
+#: the link's settings (README.md "The board link's margin" has the measurements)
+DEFAULT_TIMEOUT_S = 2.0
+DEFAULT_HEARTBEAT_S = 0.02
+DEFAULT_ATTEMPTS = 40
 #: the reply each command gets when it is not an ACK
 REPLY_TYPE = {Msg.HELLO: Msg.HELLO_ACK, Msg.STATUS: Msg.STATUS_REPLY}
 
@@ -141,6 +145,10 @@ class Board:
         #: what was hotter than the defaults): for the session's record
         self.limits: dict[str, int] = dict(DEFAULT_LIMITS)
         self.limits_log: list[dict] = []
+        #: the gait the board holds (acknowledged in this session), so that run_gait sends
+        #: it once, not before every run: a long frame is the likeliest lost on a bad link
+        self._loaded_gait: GaitCommand | None = None
+        self._loaded_resets = 0
 
         #: unsolicited messages lost in transit (from the board's sequence counters)
         self.lost = {"telemetry": 0, "led_edges": 0}
@@ -152,7 +160,7 @@ class Board:
         self._resets_seen = 0
         self.malformed = 0
         self.retries = 0
-        self.attempts = 4  # sends of a command before giving up (each a share of timeout_s)
+        self.attempts = DEFAULT_ATTEMPTS  # sends of a command (each a share of timeout_s)
         self.heat_permille = (0, 0)
         #: called from the reader thread with every Telemetry and LedEdge as it arrives
         self.listeners: list[Callable[[Telemetry | LedEdge], None]] = []
@@ -170,9 +178,10 @@ class Board:
 
     # -- lifecycle ---------------------------------------------------------------------------
     @classmethod
-    def open(cls, url: str, timeout_s: float = 1.0, heartbeat_s: float | None = 0.05,
-             clear_faults: bool = False, clock_ns: Callable[[], int] = time.monotonic_ns,
-             attempts: int = 4) -> Board:
+    def open(cls, url: str, timeout_s: float = DEFAULT_TIMEOUT_S,
+             heartbeat_s: float | None = DEFAULT_HEARTBEAT_S, clear_faults: bool = False,
+             clock_ns: Callable[[], int] = time.monotonic_ns,
+             attempts: int = DEFAULT_ATTEMPTS) -> Board:
         """Open the port and handshake (the XIAO does not reset on open, so HELLO is retried
         until it answers or `timeout_s` passes). `heartbeat_s=None` sends no heartbeats (the
         caller feeds the board's watchdog with `heartbeat()`); `clock_ns` stamps what
@@ -458,7 +467,9 @@ class Board:
                                   "heat_permille": ceil_heat}}
 
     def set_gait(self, gait: GaitCommand) -> None:
+        self._loaded_gait = None
         self.command(Msg.SET_GAIT, *gait.values())
+        self._loaded_gait = gait
 
     def set_next_gait(self, gait: GaitCommand) -> None:
         """The gait of the next cycle, while a gait runs (double-buffered on the board,
@@ -466,6 +477,7 @@ class Board:
         it against its limits first and refuses it with the reason: too_hot (a side's mean
         duty over a cycle above the heat budget), too_long (a pulse longer than the on-time
         limit) or bad_value. When idle it is the gait, as `set_gait`."""
+        self._loaded_gait = None  # the board's gait changes at the boundary
         self.command(Msg.SET_NEXT_GAIT, *gait.values())
 
     def set_limits(self, duty_cap_permille: int = 800, max_on_ms: int = 6000,
@@ -582,7 +594,9 @@ class Board:
             raise BoardError(f"{self.url}: cycles must be 1..{MAX_CYCLES}, got {cycles}")
         first_edge = len(self.led_edges)
         first_tel = len(self.telemetry)
-        self.set_gait(gait)
+        if gait != self._loaded_gait or self.clock.resets != self._loaded_resets:
+            self.set_gait(gait)  # (a board that reset meanwhile refuses START anyway)
+            self._loaded_resets = self.clock.resets
         self.start(cycles)
         task = progress.task("gait cycles", cycles, "cycles")
         try:

@@ -117,11 +117,24 @@ class Serial(SerialBase):
                 opts[key] = values[-1]
                 continue
             try:
-                opts[key] = int(values[-1], 0) if key in ("seed", "protocol", "caps") else \
+                v: float = int(values[-1], 0) if key in ("seed", "protocol", "caps") else \
                     float(values[-1])
             except ValueError:
                 raise SerialException(
                     f"{url}: option {key}={values[-1]!r} is not a number") from None
+            opts[key] = v
+            if key in ("drop", "garbage", "lose") and not 0.0 <= v <= 1.0:
+                why = "a probability in [0, 1]"
+            elif key in ("latency_ms", "reset_at_s", "unplug_at_s") and not 0.0 <= v < 1e9:
+                why = "a finite time >= 0"
+            elif key == "speed" and not 0.0 < v <= 1000.0:
+                why = "in (0, 1000]"
+            elif key in ("protocol", "caps") and not 0 <= v <= (255 if key == "protocol"
+                                                                  else 0xFFFF):
+                why = f"in 0..{255 if key == 'protocol' else 0xFFFF}"
+            else:
+                continue
+            raise SerialException(f"{url}: option {key}={values[-1]} must be {why}")
         return opts
 
     def _reconfigure_port(self) -> None:
