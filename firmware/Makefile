@@ -9,6 +9,11 @@ ARM_CXX ?= arm-none-eabi-g++
 ARM_SIZE ?= arm-none-eabi-size
 BUILD := build
 CORE := core/protocol.cpp core/waveform.cpp core/board.cpp
+# the build hash in HELLO_ACK: the first 32 bits of the SHA-256 of the sources, in name order
+# (the host computes the same from its checkout: inchworm_lab/board/protocol.py)
+HASHED := $(sort $(wildcard core/*.cpp core/*.h)) inchworm/inchworm.ino
+BUILD_HASH := 0x$(shell cat $(HASHED) | sha256sum | cut -c1-8)
+HASH_DEF := -DIW_BUILD_HASH=$(BUILD_HASH)
 WARN := -Wall -Wextra -Werror -Wshadow
 FUZZ_FRAMES ?= 1000000
 # XIAO SAMD21: 256 KB flash of which the UF2 bootloader keeps 8 KB; 32 KB RAM
@@ -19,8 +24,8 @@ RAM_LIMIT := 32768
 
 fil: $(BUILD)/fil
 
-$(BUILD)/fil: $(CORE) core/*.h fil/main.cpp | $(BUILD)
-	$(CXX) -std=c++17 -O2 $(WARN) $(CORE) fil/main.cpp -o $@
+$(BUILD)/fil: $(CORE) core/*.h fil/main.cpp $(HASHED) | $(BUILD)
+	$(CXX) -std=c++17 -O2 $(WARN) $(HASH_DEF) $(CORE) fil/main.cpp -o $@
 
 test: $(BUILD)/test_core $(BUILD)/test_xiao
 	./$(BUILD)/test_core test/protocol_vectors.txt $(FUZZ_FRAMES)
@@ -29,12 +34,13 @@ test: $(BUILD)/test_core $(BUILD)/test_xiao
 # the real sketch (inchworm/inchworm.ino) on a pin-level model of the XIAO (test/xiao_model)
 $(BUILD)/test_xiao: $(CORE) core/*.h inchworm/inchworm.ino test/test_xiao.cpp \
 		test/xiao_model/Arduino.h test/xiao_model/xiao_model.cpp | $(BUILD)
-	$(CXX) -std=c++17 -O1 -g $(WARN) -fsanitize=address,undefined -fno-sanitize-recover=all \
-		-Itest/xiao_model -Icore $(CORE) test/xiao_model/xiao_model.cpp test/test_xiao.cpp -o $@
+	$(CXX) -std=c++17 -O1 -g $(WARN) $(HASH_DEF) -fsanitize=address,undefined \
+		-fno-sanitize-recover=all -Itest/xiao_model -Icore $(CORE) test/xiao_model/xiao_model.cpp \
+		test/test_xiao.cpp -o $@
 
-$(BUILD)/test_core: $(CORE) core/*.h test/test_core.cpp | $(BUILD)
-	$(CXX) -std=c++17 -O1 -g $(WARN) -fsanitize=address,undefined -fno-sanitize-recover=all \
-		$(CORE) test/test_core.cpp -o $@
+$(BUILD)/test_core: $(CORE) core/*.h test/test_core.cpp $(HASHED) | $(BUILD)
+	$(CXX) -std=c++17 -O1 -g $(WARN) $(HASH_DEF) -fsanitize=address,undefined \
+		-fno-sanitize-recover=all $(CORE) test/test_core.cpp -o $@
 
 $(BUILD)/firmware.elf: $(CORE) core/*.h size/main_stub.cpp | $(BUILD)
 	$(ARM_CXX) -std=c++17 -mcpu=cortex-m0plus -mthumb -Os -fno-exceptions -fno-rtti \
@@ -79,7 +85,7 @@ XIAO_CXXFLAGS := $(XIAO_COMMON) $(XIAO_INC) -std=gnu++14 -fno-threadsafe-statics
 	-fno-exceptions -w
 # our code: C++17 and our own warnings (the vendored headers as system headers)
 XIAO_OURFLAGS := $(XIAO_COMMON) $(subst -I,-isystem ,$(XIAO_INC)) -std=gnu++17 \
-	-fno-threadsafe-statics -fno-rtti -fno-exceptions $(WARN) -Icore
+	-fno-threadsafe-statics -fno-rtti -fno-exceptions $(WARN) $(HASH_DEF) -Icore
 # math_helper.c needs CMSIS-DSP, which the vendored core leaves out (see its README)
 XIAO_SRC := $(filter-out %/math_helper.c,$(shell find $(XIAO_CORE)/cores/arduino \
 	$(XIAO_CORE)/variants/XIAO_m0 -name '*.c' -o -name '*.cpp' -o -name '*.S' 2>/dev/null))
@@ -113,7 +119,7 @@ $(XB)/vendor/%.S.o: $(XIAO_CORE)/%.S
 	@mkdir -p $(dir $@)
 	$(ARM_CC) -mcpu=cortex-m0plus -mthumb -x assembler-with-cpp $(XIAO_DEFS) $(XIAO_INC) -c $< -o $@
 
-$(XB)/core/%.o: core/%.cpp core/*.h
+$(XB)/core/%.o: core/%.cpp core/*.h $(HASHED)
 	@mkdir -p $(dir $@)
 	$(ARM_CXX) $(XIAO_OURFLAGS) -c $< -o $@
 

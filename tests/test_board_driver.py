@@ -453,7 +453,7 @@ def test_fil_answers_next_gaits_as_predicted_and_holds_its_ceilings(fil_port):
     ("drop=2", "drop=2 must be a probability"), ("garbage=-0.1", "garbage=-0.1 must be"),
     ("lose=nan", "lose=nan must be"), ("latency_ms=-1", "latency_ms=-1 must be"),
     ("speed=0", "speed=0 must be"), ("reset_at_s=inf", "reset_at_s=inf must be"),
-    ("drop=x", "is not a number"), ("protocol=300", "protocol=300 must be"),
+    ("drop=x", "is not a number"), ("protocol=300", "protocol=300 must be in range"),
 ])
 def test_bad_sim_url_values_are_one_line_errors(query, match):
     with pytest.raises(BoardError, match=match) as info:
@@ -471,3 +471,19 @@ def test_the_margin_benchmark_counts_runs_and_failures():
     assert all("\n" not in f and "sim://benchdead" in f for f in dead.failures)
     out = text({"stalls": [], "runs": [ok, dead]})
     assert "3/3 complete" in out and "0/2 complete" in out and "failed x2" in out
+
+
+def test_the_handshake_carries_the_build_hash(board_url, caplog):
+    """The board's build hash is this checkout's (sim:// mirrors it; the FIL is built from
+    it); one flashed from other sources of the same protocol is one warning line."""
+    import logging
+
+    from inchworm_lab.board.protocol import firmware_source_hash
+    with Board.open(board_url) as b:
+        assert b.info["build"] == f"{firmware_source_hash():08x}"
+        assert b.info["build_matches_host"] is True
+    with caplog.at_level(logging.WARNING, logger="inchworm_lab.board.driver"):
+        with Board.open("sim://otherbuild?build=0x1234abcd") as b:
+            assert b.info["build"] == "1234abcd" and b.info["build_matches_host"] is False
+    lines = [r.getMessage() for r in caplog.records if "firmware build" in r.getMessage()]
+    assert len(lines) == 1 and "1234abcd is not this checkout's" in lines[0]

@@ -271,7 +271,7 @@ void BoardCore::dispatch(const Packet& p, uint64_t t) {
     case kHello: {
       if (p.len != 0) return ack(p.type, p.seq, kBadLength);
       last_type_ = last_seq_ = last_len_ = 0;  // a new session: no retry of the last one's
-      uint8_t pl[25] = {kProtocolVersion, kFwMajor, kFwMinor};
+      uint8_t pl[29] = {kProtocolVersion, kFwMajor, kFwMinor};
       put_u32(pl + 3, board_id_);
       put_u16(pl + 7, kCapabilities);
       put_u16(pl + 9, kCeilDutyPermille);
@@ -279,7 +279,8 @@ void BoardCore::dispatch(const Packet& p, uint64_t t) {
       put_u32(pl + 15, kFloorCoolMs);
       put_u32(pl + 19, kHeatWindowMs);
       put_u16(pl + 23, kCeilHeatPermille);
-      return send(kHelloAck, p.seq, pl, 25);
+      put_u32(pl + 25, kBuildHash);
+      return send(kHelloAck, p.seq, pl, 29);
     }
     case kSetGait: {
       if (p.len != 40) return ack(p.type, p.seq, kBadLength);

@@ -16,6 +16,15 @@
 
 namespace iw {
 
+// The build: the first 32 bits of the SHA-256 of the firmware's sources (core/*.cpp,
+// core/*.h, inchworm/inchworm.ino, in name order), set by the Makefile; 0 when built
+// elsewhere (the Arduino IDE). The host computes the same from its checkout and says so
+// when they differ (inchworm_lab/board/protocol.py `firmware_source_hash`).
+#ifndef IW_BUILD_HASH
+#define IW_BUILD_HASH 0
+#endif
+constexpr uint32_t kBuildHash = IW_BUILD_HASH;
+
 constexpr uint8_t kFwMajor = 0;
 constexpr uint8_t kFwMinor = 3;
 // telemetry, LED edges, fall time, limits, per-side gait, heat budget, sequence counters,

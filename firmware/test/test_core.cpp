@@ -233,7 +233,8 @@ static void test_board() {
   send(b, pkt(kHello, 3), now);
   r = hal.replies();
   CHECK(r.size() == 2 && r[1].type == kHelloAck && r[1].payload[0] == kProtocolVersion &&
-        get_u32(r[1].payload + 3) == 0xC0FFEE && r[1].len == 25 &&
+        get_u32(r[1].payload + 3) == 0xC0FFEE && r[1].len == 29 &&
+        get_u32(r[1].payload + 25) == kBuildHash && kBuildHash != 0 &&
         get_u16(r[1].payload + 9) == kCeilDutyPermille && get_u32(r[1].payload + 11) == kCeilOnMs);
   // paper gait, one cycle, duty within the cap, period exact on the board clock
   Gait g;

@@ -40,6 +40,7 @@ from .protocol import (
     Packet,
     describe_faults,
     encode,
+    firmware_source_hash,
     hotter_than_defaults,
     make,
     reset_cause_name,
@@ -413,6 +414,10 @@ class Board:
                 f"type 0x{reply.type:02X}"
             raise BoardError(f"{self.url}: {msg.name} was answered with {name}, not "
                              f"{expected.name}: not an inchworm board, or incompatible firmware")
+        if reply.type == Msg.HELLO_ACK and reply.payload and \
+                reply.payload[0] != PROTOCOL_VERSION:  # its layout may differ: say which
+            raise BoardError(f"{self.url}: the board speaks protocol {reply.payload[0]}, this "
+                             f"host {PROTOCOL_VERSION}: flash firmware/inchworm of this version")
         try:
             fields = reply.fields()
         except struct.error:
@@ -444,23 +449,33 @@ class Board:
                 reply = self.command(Msg.HELLO, timeout_s=min(0.3, self.timeout_s))
             except BoardError as exc:
                 if self._failure is not None or "echoed" in str(exc) or \
-                        "answered with" in str(exc) or "does not fit" in str(exc):
+                        "answered with" in str(exc) or "does not fit" in str(exc) or \
+                        "speaks protocol" in str(exc):
                     raise
                 last = exc
         if reply is None:
             raise BoardError(f"{self.url}: no answer to HELLO within {self.timeout_s:g} s "
                              f"(is this an inchworm board? {last})")
-        proto, major, minor, board_id, caps, ceil_duty, ceil_on, floor_cool, heat_win, \
-            ceil_heat = reply.fields()
+        proto = reply.payload[0] if reply.payload else None
         if proto != PROTOCOL_VERSION:
             raise BoardError(f"{self.url}: the board speaks protocol {proto}, this host "
                              f"{PROTOCOL_VERSION}: flash firmware/inchworm of this version")
+        _, major, minor, board_id, caps, ceil_duty, ceil_on, floor_cool, heat_win, \
+            ceil_heat, build = reply.fields()
         missing = [c.name.lower() for c in Capability if (REQUIRED_CAPABILITIES & c)
                    and not (caps & c)]
         if missing:
             raise BoardError(f"{self.url}: firmware {major}.{minor} lacks "
                              f"{', '.join(missing)}: flash firmware/inchworm of this version")
+        host_build = firmware_source_hash()
+        if build and host_build is not None and build != host_build:
+            log.warning("%s: the board's firmware build %08x is not this checkout's %08x "
+                        "(same protocol %d): flash firmware/inchworm to match", self.url,
+                        build, host_build, proto)
         self.info = {"port": self.url, "protocol": proto, "firmware": f"{major}.{minor}",
+                     "build": f"{build:08x}" if build else "unknown",
+                     "build_matches_host": None if not build or host_build is None
+                     else build == host_build,
                      "board_id": f"0x{board_id:06X}", "capabilities": caps,
                      "ceilings": {"duty_permille": ceil_duty, "on_ms": ceil_on,
                                   "cool_ms": floor_cool, "heat_window_ms": heat_win,

@@ -6,9 +6,11 @@ checked against the shared vectors in firmware/test/protocol_vectors.txt.
 
 from __future__ import annotations
 
+import hashlib
 import struct
 from dataclasses import dataclass
 from enum import IntEnum
+from pathlib import Path
 
 PROTOCOL_VERSION = 3
 MAX_PAYLOAD = 64
@@ -93,6 +95,25 @@ class Capability(IntEnum):
 REQUIRED_CAPABILITIES = 0x03FF
 
 
+#: the firmware's sources in this checkout (absent from an installed wheel)
+FIRMWARE_DIR = Path(__file__).resolve().parents[2] / "firmware"
+
+
+def firmware_source_hash(root: Path = FIRMWARE_DIR) -> int | None:
+    """The build hash a board flashed from `root` reports in HELLO_ACK: the first 32 bits of
+    the SHA-256 of core/*.cpp, core/*.h and inchworm/inchworm.ino in name order (as
+    firmware/Makefile computes it); None when the sources are not there."""
+    files = sorted([*root.glob("core/*.cpp"), *root.glob("core/*.h")],
+                   key=lambda p: p.relative_to(root).as_posix())
+    files.append(root / "inchworm" / "inchworm.ino")
+    if not all(f.is_file() for f in files):
+        return None
+    h = hashlib.sha256()
+    for f in files:
+        h.update(f.read_bytes())
+    return int(h.hexdigest()[:8], 16)
+
+
 def describe_faults(flags: int) -> list[str]:
     return [f.name.lower() for f in Fault if flags & f]
 
@@ -106,7 +127,7 @@ LAYOUT = {
                                            # flags (ALLOW_HOTTER)
     Msg.CLEAR_FAULTS: "<H",                # optional: the faults to clear (a mask)
     Msg.ACK: "<BB",
-    Msg.HELLO_ACK: "<BBBIHHIIIH",          # protocol, fw, id, caps, then the ceilings
+    Msg.HELLO_ACK: "<BBBIHHIIIHI",         # protocol, fw, id, caps, the ceilings, build hash
     Msg.STATUS_REPLY: "<BHHIHHHHBBHH",     # ..., telemetry and LED edges numbered so far,
                                            # seq-0 frames dropped for want of link room,
                                            # reset cause, flags (1 heat history kept over

@@ -14,7 +14,8 @@ monotonic clock, times `speed`; the board is advanced in 1 ms ticks whenever the
 * unplug_at_s: from this board time on the port raises SerialException, as when unplugged
 * lose: probability that a frame from the board (telemetry, LED edge, reply) is lost whole;
   `lost_frames` counts them by message type, for checking what the host counted
-* protocol, caps: what HELLO_ACK claims (an incompatible board, for the handshake's checks)
+* protocol, caps, build: what HELLO_ACK claims (an incompatible board, or one flashed from
+  other sources, for the handshake's checks)
 * clock=virtual: board time does not follow the host clock but moves only when the simulated
   rig calls `advance_to_us` (a run faster than real time; the rig feeds the watchdog)
 """
@@ -86,6 +87,8 @@ class Serial(SerialBase):
             self.board.protocol = opts["protocol"]
         if opts["caps"] is not None:
             self.board.capabilities = opts["caps"]
+        if opts["build"] is not None:
+            self.board.build_hash = opts["build"]
         self.lost_frames: dict[int, int] = {}
         self.actuation_history = self.dev.actuation_history
         self._virtual_us = 0
@@ -107,7 +110,7 @@ class Serial(SerialBase):
             raise SerialException(f"expected a sim:// URL, got {url!r}")
         opts = {"seed": 0, "latency_ms": 0.0, "drop": 0.0, "garbage": 0.0, "lose": 0.0,
                 "reset_at_s": None, "unplug_at_s": None, "speed": 1.0, "clock": "host",
-                "protocol": None, "caps": None}
+                "protocol": None, "caps": None, "build": None}
         for key, values in urllib.parse.parse_qs(parts.query, strict_parsing=False).items():
             if key not in opts:
                 raise SerialException(f"{url}: unknown option {key!r}; known: {sorted(opts)}")
@@ -117,7 +120,7 @@ class Serial(SerialBase):
                 opts[key] = values[-1]
                 continue
             try:
-                v: float = int(values[-1], 0) if key in ("seed", "protocol", "caps") else \
+                v: float = int(values[-1], 0) if key in ("seed", "protocol", "caps", "build") else \
                     float(values[-1])
             except ValueError:
                 raise SerialException(
@@ -129,9 +132,9 @@ class Serial(SerialBase):
                 why = "a finite time >= 0"
             elif key == "speed" and not 0.0 < v <= 1000.0:
                 why = "in (0, 1000]"
-            elif key in ("protocol", "caps") and not 0 <= v <= (255 if key == "protocol"
-                                                                  else 0xFFFF):
-                why = f"in 0..{255 if key == 'protocol' else 0xFFFF}"
+            elif key in ("protocol", "caps", "build") and not 0 <= v <= {
+                    "protocol": 255, "caps": 0xFFFF, "build": 0xFFFFFFFF}[key]:
+                why = "in range"
             else:
                 continue
             raise SerialException(f"{url}: option {key}={values[-1]} must be {why}")

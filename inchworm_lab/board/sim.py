@@ -26,6 +26,7 @@ from .protocol import (
     SideGait,
     check_next_gait,
     encode,
+    firmware_source_hash,
     hotter_than_defaults,
 )
 
@@ -99,6 +100,8 @@ class SimBoardCore:
     out: bytearray = field(default_factory=bytearray)
     protocol: int = PROTOCOL_VERSION
     capabilities: int = CAPABILITIES
+    #: the simulated board mirrors this checkout's firmware: its sources' build hash
+    build_hash: int = field(default_factory=lambda: firmware_source_hash() or 0)
 
     def __post_init__(self) -> None:
         self.reader = FrameDecoder()
@@ -231,9 +234,9 @@ class SimBoardCore:
                 return self.ack(p, AckError.BAD_LENGTH)
             self.last_cmd = None  # a new session
             return self.send(Msg.HELLO_ACK, p.seq, struct.pack(
-                "<BBBIHHIIIH", self.protocol, *FW_VERSION, self.board_id, self.capabilities,
+                "<BBBIHHIIIHI", self.protocol, *FW_VERSION, self.board_id, self.capabilities,
                 CEIL_DUTY_PERMILLE, CEIL_ON_MS, FLOOR_COOL_MS, HEAT_WINDOW_MS,
-                CEIL_HEAT_PERMILLE))
+                CEIL_HEAT_PERMILLE, self.build_hash))
         if t == Msg.SET_GAIT:
             if n != 40:
                 return self.ack(p, AckError.BAD_LENGTH)
