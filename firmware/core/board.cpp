@@ -214,6 +214,7 @@ void BoardCore::all_off(uint64_t t) {
 
 void BoardCore::raise(uint16_t flag, uint64_t t) {
   all_off(t);
+  next_pending_ = false;
   faults_ |= flag;
   state_ = kFaulted;
 }
@@ -317,12 +318,14 @@ void BoardCore::dispatch(const Packet& p, uint64_t t) {
       cycles_total_ = n;
       cycle_ = 0;
       start_ = cycle_start_ = t;
+      next_pending_ = false;  // a next-cycle gait belongs to the run it was sent into
       state_ = kRunning;
       return ack(p.type, p.seq, kOk);
     }
     case kStop:
       if (p.len != 0) return ack(p.type, p.seq, kBadLength);
       all_off(t);
+      next_pending_ = false;
       if (state_ == kRunning) state_ = kIdle;
       return ack(p.type, p.seq, kOk);
     case kStatus: {

@@ -1020,6 +1020,15 @@ static void test_next_cycle_gait() {
   }
   CHECK(wrong == 0);
   (void)t0;
+  // a next-cycle gait left over when a run is stopped does not reach the next run
+  send(b, start_packet(5, seq++), now);
+  send(b, next_gait_packet(a, seq++), now);
+  CHECK(last_ack(hal) == kOk && b.next_pending());
+  send(b, pkt(kStop, seq++), now);
+  CHECK(!b.next_pending());
+  send(b, start_packet(1, seq++), now);
+  CHECK(!b.next_pending() && b.gait().period_ms == nb.period_ms);
+  send(b, pkt(kStop, seq++), now);
   printf("next-cycle gait: refused too hot, too long and invalid; swapped in at the boundary, "
          "%d ms off its trapezoid\n", wrong);
 }

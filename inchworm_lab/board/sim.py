@@ -218,6 +218,7 @@ class SimBoardCore:
 
     def raise_fault(self, flag: Fault, now_us: int) -> None:
         self.all_off(now_us)
+        self.next_gait = None
         self.faults |= int(flag)
         self.state = FAULTED
 
@@ -276,12 +277,14 @@ class SimBoardCore:
                 return self.ack(p, AckError.FAULT_ACTIVE)
             self.cycles_total, self.cycle, self.start_us = cycles, 0, now_us
             self.cycle_start_us = now_us
+            self.next_gait = None  # a next-cycle gait belongs to the run it was sent into
             self.state = RUNNING
             return self.ack(p, AckError.OK)
         if t == Msg.STOP:
             if n:
                 return self.ack(p, AckError.BAD_LENGTH)
             self.all_off(now_us)
+            self.next_gait = None
             if self.state == RUNNING:
                 self.state = IDLE
             return self.ack(p, AckError.OK)
