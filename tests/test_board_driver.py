@@ -308,14 +308,15 @@ def test_a_reset_in_a_run_is_named_and_never_cleared_by_open():
     """A warm reset (a brown-out) in mid-run: STATUS names its cause, the heat history is
     kept, and the reset_in_run fault survives Board.open (even with clear_faults) until the
     host acknowledges it explicitly."""
-    url = "sim://resetrun?reset_at_s=0.5"
+    url = "sim://resetrun?reset_at_s=1.5"
     with Board.open(url) as b:
         b.set_limits(min_cool_ms=1000, allow_hotter=True)
         b.set_gait(GaitCommand.symmetric(rise_ms=50, on_ms=1000, phase_ms=0, period_ms=2000,
                                          duty_permille=500))
-        b.start(5)
-        time.sleep(0.8)
-        st = b.status()
+        b.start(5)  # 1.5 s after open, mid-run: the brown-out
+        deadline = time.monotonic() + 10.0
+        while "reset" not in (st := b.status())["faults"] and time.monotonic() < deadline:
+            time.sleep(0.05)
         assert st["reset_cause"] == "brown-out" and st["heat_restored"]
         assert "reset_in_run" in st["faults"] and st["state"] != "running"
         assert max(st["heat_permille"]) > 0
