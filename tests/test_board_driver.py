@@ -308,14 +308,15 @@ def test_a_reset_in_a_run_is_named_and_never_cleared_by_open():
     """A warm reset (a brown-out) in mid-run: STATUS names its cause, the heat history is
     kept, and the reset_in_run fault survives Board.open (even with clear_faults) until the
     host acknowledges it explicitly."""
-    url = "sim://resetrun?reset_at_s=0.5"
+    url = "sim://resetrun?reset_at_s=1.5"
     with Board.open(url) as b:
         b.set_limits(min_cool_ms=1000, allow_hotter=True)
         b.set_gait(GaitCommand.symmetric(rise_ms=50, on_ms=1000, phase_ms=0, period_ms=2000,
                                          duty_permille=500))
-        b.start(5)
-        time.sleep(0.8)
-        st = b.status()
+        b.start(5)  # 1.5 s after open, mid-run: the brown-out
+        deadline = time.monotonic() + 10.0
+        while "reset" not in (st := b.status())["faults"] and time.monotonic() < deadline:
+            time.sleep(0.05)
         assert st["reset_cause"] == "brown-out" and st["heat_restored"]
         assert "reset_in_run" in st["faults"] and st["state"] != "running"
         assert max(st["heat_permille"]) > 0
@@ -447,3 +448,43 @@ def test_fil_answers_next_gaits_as_predicted_and_holds_its_ceilings(fil_port):
     assert seen["ok"] > 0 and seen["refused"] > 0
     assert max(max(t.duty_left, t.duty_right) for t in tel) <= 900
     assert all(t.faults & 0x60 == 0 for t in tel)  # no heat fault: the budget held
+
+
+@pytest.mark.parametrize("query, match", [
+    ("drop=2", "drop=2 must be a probability"), ("garbage=-0.1", "garbage=-0.1 must be"),
+    ("lose=nan", "lose=nan must be"), ("latency_ms=-1", "latency_ms=-1 must be"),
+    ("speed=0", "speed=0 must be"), ("reset_at_s=inf", "reset_at_s=inf must be"),
+    ("drop=x", "is not a number"), ("protocol=300", "protocol=300 must be in range"),
+])
+def test_bad_sim_url_values_are_one_line_errors(query, match):
+    with pytest.raises(BoardError, match=match) as info:
+        Board.open(f"sim://bad?{query}")
+    assert "\n" not in str(info.value) and "cannot open the port" in str(info.value)
+
+
+def test_the_margin_benchmark_counts_runs_and_failures():
+    """bench.board's pieces on a clean link and a dead one (no timing asserted)."""
+    from inchworm_lab.bench.board import runs_row, text
+    ok = runs_row("sim://benchtest?seed=1", 3, busy=0)
+    assert ok.completed == 3 and ok.failures == [] and ok.coils_off_after_failure
+    dead = runs_row("sim://benchdead?unplug_at_s=0", 2, busy=0, timeout_s=0.3, attempts=2)
+    assert dead.completed == 0 and len(dead.failures) == 2
+    assert all("\n" not in f and "sim://benchdead" in f for f in dead.failures)
+    out = text({"stalls": [], "runs": [ok, dead]})
+    assert "3/3 complete" in out and "0/2 complete" in out and "failed x2" in out
+
+
+def test_the_handshake_carries_the_build_hash(board_url, caplog):
+    """The board's build hash is this checkout's (sim:// mirrors it; the FIL is built from
+    it); one flashed from other sources of the same protocol is one warning line."""
+    import logging
+
+    from inchworm_lab.board.protocol import firmware_source_hash
+    with Board.open(board_url) as b:
+        assert b.info["build"] == f"{firmware_source_hash():08x}"
+        assert b.info["build_matches_host"] is True
+    with caplog.at_level(logging.WARNING, logger="inchworm_lab.board.driver"):
+        with Board.open("sim://otherbuild?build=0x1234abcd") as b:
+            assert b.info["build"] == "1234abcd" and b.info["build_matches_host"] is False
+    lines = [r.getMessage() for r in caplog.records if "firmware build" in r.getMessage()]
+    assert len(lines) == 1 and "1234abcd is not this checkout's" in lines[0]

@@ -214,6 +214,7 @@ void BoardCore::all_off(uint64_t t) {
 
 void BoardCore::raise(uint16_t flag, uint64_t t) {
   all_off(t);
+  next_pending_ = false;
   faults_ |= flag;
   state_ = kFaulted;
 }
@@ -271,7 +272,7 @@ void BoardCore::dispatch(const Packet& p, uint64_t t) {
     case kHello: {
       if (p.len != 0) return ack(p.type, p.seq, kBadLength);
       last_type_ = last_seq_ = last_len_ = 0;  // a new session: no retry of the last one's
-      uint8_t pl[25] = {kProtocolVersion, kFwMajor, kFwMinor};
+      uint8_t pl[29] = {kProtocolVersion, kFwMajor, kFwMinor};
       put_u32(pl + 3, board_id_);
       put_u16(pl + 7, kCapabilities);
       put_u16(pl + 9, kCeilDutyPermille);
@@ -279,7 +280,8 @@ void BoardCore::dispatch(const Packet& p, uint64_t t) {
       put_u32(pl + 15, kFloorCoolMs);
       put_u32(pl + 19, kHeatWindowMs);
       put_u16(pl + 23, kCeilHeatPermille);
-      return send(kHelloAck, p.seq, pl, 25);
+      put_u32(pl + 25, kBuildHash);
+      return send(kHelloAck, p.seq, pl, 29);
     }
     case kSetGait: {
       if (p.len != 40) return ack(p.type, p.seq, kBadLength);
@@ -316,12 +318,14 @@ void BoardCore::dispatch(const Packet& p, uint64_t t) {
       cycles_total_ = n;
       cycle_ = 0;
       start_ = cycle_start_ = t;
+      next_pending_ = false;  // a next-cycle gait belongs to the run it was sent into
       state_ = kRunning;
       return ack(p.type, p.seq, kOk);
     }
     case kStop:
       if (p.len != 0) return ack(p.type, p.seq, kBadLength);
       all_off(t);
+      next_pending_ = false;
       if (state_ == kRunning) state_ = kIdle;
       return ack(p.type, p.seq, kOk);
     case kStatus: {

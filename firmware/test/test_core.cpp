@@ -233,7 +233,8 @@ static void test_board() {
   send(b, pkt(kHello, 3), now);
   r = hal.replies();
   CHECK(r.size() == 2 && r[1].type == kHelloAck && r[1].payload[0] == kProtocolVersion &&
-        get_u32(r[1].payload + 3) == 0xC0FFEE && r[1].len == 25 &&
+        get_u32(r[1].payload + 3) == 0xC0FFEE && r[1].len == 29 &&
+        get_u32(r[1].payload + 25) == kBuildHash && kBuildHash != 0 &&
         get_u16(r[1].payload + 9) == kCeilDutyPermille && get_u32(r[1].payload + 11) == kCeilOnMs);
   // paper gait, one cycle, duty within the cap, period exact on the board clock
   Gait g;
@@ -1019,6 +1020,15 @@ static void test_next_cycle_gait() {
   }
   CHECK(wrong == 0);
   (void)t0;
+  // a next-cycle gait left over when a run is stopped does not reach the next run
+  send(b, start_packet(5, seq++), now);
+  send(b, next_gait_packet(a, seq++), now);
+  CHECK(last_ack(hal) == kOk && b.next_pending());
+  send(b, pkt(kStop, seq++), now);
+  CHECK(!b.next_pending());
+  send(b, start_packet(1, seq++), now);
+  CHECK(!b.next_pending() && b.gait().period_ms == nb.period_ms);
+  send(b, pkt(kStop, seq++), now);
   printf("next-cycle gait: refused too hot, too long and invalid; swapped in at the boundary, "
          "%d ms off its trapezoid\n", wrong);
 }

@@ -40,6 +40,7 @@ from .protocol import (
     Packet,
     describe_faults,
     encode,
+    firmware_source_hash,
     hotter_than_defaults,
     make,
     reset_cause_name,
@@ -49,6 +50,10 @@ __all__ = ["Board", "BoardError", "GaitCommand", "GaitRun", "register_sim"]
 
 #: the most cycles one START may ask for (docs/protocol.md)
 MAX_CYCLES = 10000
+#: the link's settings (README.md "The board link's margin" has the measurements)
+DEFAULT_TIMEOUT_S = 2.0
+DEFAULT_HEARTBEAT_S = 0.02
+DEFAULT_ATTEMPTS = 40
 #: the reply each command gets when it is not an ACK
 REPLY_TYPE = {Msg.HELLO: Msg.HELLO_ACK, Msg.STATUS: Msg.STATUS_REPLY}
 
@@ -85,6 +90,10 @@ class Board:
         #: what was hotter than the defaults): for the session's record
         self.limits: dict[str, int] = dict(DEFAULT_LIMITS)
         self.limits_log: list[dict] = []
+        #: the gait the board holds (acknowledged in this session), so that run_gait sends
+        #: it once, not before every run: a long frame is the likeliest lost on a bad link
+        self._loaded_gait: GaitCommand | None = None
+        self._loaded_resets = 0
 
         #: unsolicited messages lost in transit (from the board's sequence counters)
         self.lost = {"telemetry": 0, "led_edges": 0}
@@ -96,7 +105,7 @@ class Board:
         self._resets_seen = 0
         self.malformed = 0
         self.retries = 0
-        self.attempts = 4  # sends of a command before giving up (each a share of timeout_s)
+        self.attempts = DEFAULT_ATTEMPTS  # sends of a command (each a share of timeout_s)
         self.heat_permille = (0, 0)
         #: called from the reader thread with every Telemetry and LedEdge as it arrives
         self.listeners: list[Callable[[Telemetry | LedEdge], None]] = []
@@ -114,9 +123,10 @@ class Board:
 
     # -- lifecycle ---------------------------------------------------------------------------
     @classmethod
-    def open(cls, url: str, timeout_s: float = 1.0, heartbeat_s: float | None = 0.05,
-             clear_faults: bool = False, clock_ns: Callable[[], int] = time.monotonic_ns,
-             attempts: int = 4) -> Board:
+    def open(cls, url: str, timeout_s: float = DEFAULT_TIMEOUT_S,
+             heartbeat_s: float | None = DEFAULT_HEARTBEAT_S, clear_faults: bool = False,
+             clock_ns: Callable[[], int] = time.monotonic_ns,
+             attempts: int = DEFAULT_ATTEMPTS) -> Board:
         """Open the port and handshake (the XIAO does not reset on open, so HELLO is retried
         until it answers or `timeout_s` passes). `heartbeat_s=None` sends no heartbeats (the
         caller feeds the board's watchdog with `heartbeat()`); `clock_ns` stamps what
@@ -348,6 +358,10 @@ class Board:
                 f"type 0x{reply.type:02X}"
             raise BoardError(f"{self.url}: {msg.name} was answered with {name}, not "
                              f"{expected.name}: not an inchworm board, or incompatible firmware")
+        if reply.type == Msg.HELLO_ACK and reply.payload and \
+                reply.payload[0] != PROTOCOL_VERSION:  # its layout may differ: say which
+            raise BoardError(f"{self.url}: the board speaks protocol {reply.payload[0]}, this "
+                             f"host {PROTOCOL_VERSION}: flash firmware/inchworm of this version")
         try:
             fields = reply.fields()
         except struct.error:
@@ -379,30 +393,42 @@ class Board:
                 reply = self.command(Msg.HELLO, timeout_s=min(0.3, self.timeout_s))
             except BoardError as exc:
                 if self._failure is not None or "echoed" in str(exc) or \
-                        "answered with" in str(exc) or "does not fit" in str(exc):
+                        "answered with" in str(exc) or "does not fit" in str(exc) or \
+                        "speaks protocol" in str(exc):
                     raise
                 last = exc
         if reply is None:
             raise BoardError(f"{self.url}: no answer to HELLO within {self.timeout_s:g} s "
                              f"(is this an inchworm board? {last})")
-        proto, major, minor, board_id, caps, ceil_duty, ceil_on, floor_cool, heat_win, \
-            ceil_heat = reply.fields()
+        proto = reply.payload[0] if reply.payload else None
         if proto != PROTOCOL_VERSION:
             raise BoardError(f"{self.url}: the board speaks protocol {proto}, this host "
                              f"{PROTOCOL_VERSION}: flash firmware/inchworm of this version")
+        _, major, minor, board_id, caps, ceil_duty, ceil_on, floor_cool, heat_win, \
+            ceil_heat, build = reply.fields()
         missing = [c.name.lower() for c in Capability if (REQUIRED_CAPABILITIES & c)
                    and not (caps & c)]
         if missing:
             raise BoardError(f"{self.url}: firmware {major}.{minor} lacks "
                              f"{', '.join(missing)}: flash firmware/inchworm of this version")
+        host_build = firmware_source_hash()
+        if build and host_build is not None and build != host_build:
+            log.warning("%s: the board's firmware build %08x is not this checkout's %08x "
+                        "(same protocol %d): flash firmware/inchworm to match", self.url,
+                        build, host_build, proto)
         self.info = {"port": self.url, "protocol": proto, "firmware": f"{major}.{minor}",
+                     "build": f"{build:08x}" if build else "unknown",
+                     "build_matches_host": None if not build or host_build is None
+                     else build == host_build,
                      "board_id": f"0x{board_id:06X}", "capabilities": caps,
                      "ceilings": {"duty_permille": ceil_duty, "on_ms": ceil_on,
                                   "cool_ms": floor_cool, "heat_window_ms": heat_win,
                                   "heat_permille": ceil_heat}}
 
     def set_gait(self, gait: GaitCommand) -> None:
+        self._loaded_gait = None
         self.command(Msg.SET_GAIT, *gait.values())
+        self._loaded_gait = gait
 
     def set_next_gait(self, gait: GaitCommand) -> None:
         """The gait of the next cycle, while a gait runs (double-buffered on the board,
@@ -410,6 +436,7 @@ class Board:
         it against its limits first and refuses it with the reason: too_hot (a side's mean
         duty over a cycle above the heat budget), too_long (a pulse longer than the on-time
         limit) or bad_value. When idle it is the gait, as `set_gait`."""
+        self._loaded_gait = None  # the board's gait changes at the boundary
         self.command(Msg.SET_NEXT_GAIT, *gait.values())
 
     def set_limits(self, duty_cap_permille: int = 800, max_on_ms: int = 6000,
@@ -526,7 +553,9 @@ class Board:
             raise BoardError(f"{self.url}: cycles must be 1..{MAX_CYCLES}, got {cycles}")
         first_edge = len(self.led_edges)
         first_tel = len(self.telemetry)
-        self.set_gait(gait)
+        if gait != self._loaded_gait or self.clock.resets != self._loaded_resets:
+            self.set_gait(gait)  # (a board that reset meanwhile refuses START anyway)
+            self._loaded_resets = self.clock.resets
         self.start(cycles)
         task = progress.task("gait cycles", cycles, "cycles")
         try:

@@ -26,6 +26,7 @@ from .protocol import (
     ResetCause,
     check_next_gait,
     encode,
+    firmware_source_hash,
     hotter_than_defaults,
 )
 
@@ -81,6 +82,8 @@ class SimBoardCore:
     out: bytearray = field(default_factory=bytearray)
     protocol: int = PROTOCOL_VERSION
     capabilities: int = CAPABILITIES
+    #: the simulated board mirrors this checkout's firmware: its sources' build hash
+    build_hash: int = field(default_factory=lambda: firmware_source_hash() or 0)
 
     def __post_init__(self) -> None:
         self.reader = FrameDecoder()
@@ -197,6 +200,7 @@ class SimBoardCore:
 
     def raise_fault(self, flag: Fault, now_us: int) -> None:
         self.all_off(now_us)
+        self.next_gait = None
         self.faults |= int(flag)
         self.state = FAULTED
 
@@ -213,9 +217,9 @@ class SimBoardCore:
                 return self.ack(p, AckError.BAD_LENGTH)
             self.last_cmd = None  # a new session
             return self.send(Msg.HELLO_ACK, p.seq, struct.pack(
-                "<BBBIHHIIIH", self.protocol, *FW_VERSION, self.board_id, self.capabilities,
+                "<BBBIHHIIIHI", self.protocol, *FW_VERSION, self.board_id, self.capabilities,
                 CEIL_DUTY_PERMILLE, CEIL_ON_MS, FLOOR_COOL_MS, HEAT_WINDOW_MS,
-                CEIL_HEAT_PERMILLE))
+                CEIL_HEAT_PERMILLE, self.build_hash))
         if t == Msg.SET_GAIT:
             if n != 40:
                 return self.ack(p, AckError.BAD_LENGTH)
@@ -255,12 +259,14 @@ class SimBoardCore:
                 return self.ack(p, AckError.FAULT_ACTIVE)
             self.cycles_total, self.cycle, self.start_us = cycles, 0, now_us
             self.cycle_start_us = now_us
+            self.next_gait = None  # a next-cycle gait belongs to the run it was sent into
             self.state = RUNNING
             return self.ack(p, AckError.OK)
         if t == Msg.STOP:
             if n:
                 return self.ack(p, AckError.BAD_LENGTH)
             self.all_off(now_us)
+            self.next_gait = None
             if self.state == RUNNING:
                 self.state = IDLE
             return self.ack(p, AckError.OK)
