@@ -86,9 +86,10 @@ def test_the_board_runs_the_gait_of_each_cycle(controlled):
     # cycle's start (both gaits start the left side at 0 ms)
     rises = [e.board_us for e in s.of(ev.LedEdge) if e.led == 0 and e.level == 1]
     assert np.diff(rises).tolist() == [g.period_ms * 1000 for g in ran[:-1]]
-    # and the cycle bounds follow them on the session clock (to the clock map's accuracy)
+    # and the cycle bounds follow them on the session clock: the simulated rig stamps what
+    # the board sends with the virtual time it was made at, so the clock map is exact
     for c, g in zip(res.cycles, ran, strict=True):
-        assert (c.end_ns - c.start_ns) / 1e6 == pytest.approx(g.period_ms, abs=5.0)
+        assert (c.end_ns - c.start_ns) / 1e6 == pytest.approx(g.period_ms, abs=0.01)
     # and the coils got each cycle's duty: the telemetry's peak duty per cycle
     tel = s.of(ev.Telemetry)
     for c, g in zip(res.cycles, ran, strict=True):

@@ -77,6 +77,10 @@ class Board:
                  clock_ns: Callable[[], int] = time.monotonic_ns):
         self.port, self.url, self.timeout_s = port, url, timeout_s
         self.clock_ns = clock_ns
+        #: the session ns of a port's own µs, where the port says when its bytes arrived
+        #: (`made_at_us`: the simulated board on a virtual clock); else bytes are stamped when
+        #: the reader thread reads them
+        self.port_clock_ns: Callable[[int], int] | None = None
         self.decoder = FrameDecoder()
         self.clock = ClockSync()
         self.telemetry: deque[Telemetry] = deque(maxlen=100_000)
@@ -199,7 +203,9 @@ class Board:
                 return
             if not data:
                 continue
-            now = self.clock_ns()
+            made = getattr(self.port, "made_at_us", None)
+            now = (self.port_clock_ns(made) if self.port_clock_ns is not None and made is not None
+                   else self.clock_ns())
             for p in self.decoder.feed(data):
                 self._dispatch(p, now)
 

@@ -92,8 +92,14 @@ class Serial(SerialBase):
         self.lost_frames: dict[int, int] = {}
         self.actuation_history = self.dev.actuation_history
         self._virtual_us = 0
-        self._pending: deque[tuple[float, bytes]] = deque()
+        self._pending: deque[tuple[float, bytes, int]] = deque()
         self._rx = bytearray()
+        #: for each run of bytes in _rx: [how many, the board µs the board made them at]
+        self._rx_made: deque[list[int]] = deque()
+        #: the board µs at which the newest byte the last read returned was made: where the
+        #: bytes arrive on the virtual clock (the driver stamps by it, not by when its reader
+        #: thread got round to them, which a loaded host delays)
+        self.made_at_us: int | None = None
         self._reset_done = False
         self.is_open = True
         # the device idled while nobody was connected: one late tick catches it up (what it
@@ -192,7 +198,9 @@ class Serial(SerialBase):
         ready = time.monotonic()
         if self._pending and self._pending[0][0] <= ready:
             while self._pending and self._pending[0][0] <= ready:
-                self._rx += self._pending.popleft()[1]
+                _, data, made = self._pending.popleft()
+                self._rx += data
+                self._rx_made.append([len(data), made])
             self._readable.notify_all()
 
     def _flush_board(self) -> None:
@@ -213,7 +221,8 @@ class Serial(SerialBase):
                 return
         if self._opts["garbage"] and self._rng.random() < self._opts["garbage"]:
             data = self._rng.randbytes(self._rng.randrange(1, 12)) + b"\x00" + data
-        self._pending.append((time.monotonic() + self._opts["latency_ms"] / 1000.0, data))
+        self._pending.append((time.monotonic() + self._opts["latency_ms"] / 1000.0, data,
+                              self.dev.tick_us))
 
     def actuation_since(self, t_us: int | None) -> list[tuple[int, float, float]]:
         """The coils' actuation (board µs, A_L, A_R) at every tick after `t_us` (all kept
@@ -246,9 +255,20 @@ class Serial(SerialBase):
         with self._lock:
             while True:
                 self._advance()
-                take = min(size - len(out), len(self._rx))
+                # at most to the end of one run of bytes the board made at one time, so that
+                # each read's bytes have one arrival time (`made_at_us`)
+                take = min(size - len(out), len(self._rx),
+                           self._rx_made[0][0] if self._rx_made else len(self._rx))
                 out += self._rx[:take]
                 del self._rx[:take]
+                if take and self._rx_made:
+                    run = self._rx_made[0]
+                    run[0] -= take
+                    self.made_at_us = run[1]
+                    if run[0] == 0:
+                        self._rx_made.popleft()
+                        if out:
+                            return bytes(out)
                 left = None if deadline is None else deadline - time.monotonic()
                 if len(out) >= size or (left is not None and left <= 0):
                     return bytes(out)
@@ -272,6 +292,7 @@ class Serial(SerialBase):
     def reset_input_buffer(self) -> None:
         with self._lock:
             self._rx.clear()
+            self._rx_made.clear()
             self._pending.clear()
 
     def reset_output_buffer(self) -> None:

@@ -175,6 +175,10 @@ class SimulatedRig:
         self._now_us = 0
         self.board = Board.open(board_url, heartbeat_s=None, clock_ns=self.now_ns)
         self.port = self.board.port        # the sim:// serial: its clock and SMA state
+        # what the board sends is stamped with the virtual time it was made at, not with
+        # when the driver's reader thread read it: the clock map, and so every cycle's
+        # bounds, are then the same whatever else loads the host
+        self.board.port_clock_ns = lambda us: self.epoch_ns + us * 1000
         for sma in self.port.sma:
             sma.a_sat = robot.a_max_cm
         if not kernels_compiled():
