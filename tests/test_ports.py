@@ -109,14 +109,15 @@ def test_a_symlinked_port_is_looked_up_by_its_target(tmp_path, bus):
 ])
 def test_the_cli_resolves_auto_before_it_opens_the_port(bus, capsys, monkeypatch, tmp_path,
                                                         argv):
-    from inchworm_lab.cli import run
+    from inchworm_lab.camera.calibration import CameraCalibration
+    from inchworm_lab.experiment import rig as rigs
     monkeypatch.setenv("INCHWORM_LAB_HOME", str(tmp_path))
     from inchworm_lab.errors import InchwormError
 
     def rig(port, *a, **k):  # the real rig would open the port first
         raise InchwormError(f"{port}: cannot open the port")
-    monkeypatch.setattr(run, "RealRig", rig)
-    monkeypatch.setattr(run.CameraCalibration, "from_toml", staticmethod(lambda path: None))
+    monkeypatch.setattr(rigs, "RealRig", rig)
+    monkeypatch.setattr(CameraCalibration, "from_toml", staticmethod(lambda path: None))
     code = main(argv)
     err = capsys.readouterr().err
     assert code == 2 and err.count("\n") == 1 and "no Seeed XIAO SAMD21 found on USB" in err

@@ -161,6 +161,10 @@ class SceneOptions:
         return SceneCamera(w, h, 900.0 * w / 640.0, origin_px=(w * 0.1, h * 0.69))
 
 
+#: the simulated host's heartbeat period, board µs (the board times out after 200 ms)
+HEARTBEAT_US = 50_000
+
+
 class SimulatedRig:
     """The simulated board and camera on a virtual clock (see the module docstring)."""
 
@@ -228,10 +232,17 @@ class SimulatedRig:
         return self.epoch_ns + self._now_us * 1000
 
     def step_to(self, t_us: int) -> tuple[float, float, float]:
-        """Feed the watchdog, advance the board to `t_us`, move the twin; (A_L, A_R, foot)."""
+        """Advance the board to `t_us`, feeding its watchdog at least every HEARTBEAT_US of
+        board time as a host's heartbeat thread does (a slow camera's frames are further
+        apart than the board's 200 ms timeout), and move the twin; (A_L, A_R, foot)."""
         t0 = time.perf_counter()
-        self.board.heartbeat()
-        self.port.advance_to_us(t_us)
+        step = max(self._now_us, 0)
+        while True:
+            step = min(step + HEARTBEAT_US, t_us)
+            self.board.heartbeat()
+            self.port.advance_to_us(step)
+            if step >= t_us:
+                break
         self._now_us = t_us
         new = self.port.actuation_since(self.twin.t_us)
         t1 = time.perf_counter()
