@@ -464,7 +464,8 @@ def test_bad_sim_url_values_are_one_line_errors(query, match):
 
 def test_the_margin_benchmark_counts_runs_and_failures():
     """bench.board's pieces on a clean link and a dead one (no timing asserted)."""
-    from inchworm_lab.bench.board import runs_row, text
+    from inchworm_lab.bench.board import runs_row
+    from inchworm_lab.cli.bench import _board_text as text
     ok = runs_row("sim://benchtest?seed=1", 3, busy=0)
     assert ok.completed == 3 and ok.failures == [] and ok.coils_off_after_failure
     dead = runs_row("sim://benchdead?unplug_at_s=0", 2, busy=0, timeout_s=0.3, attempts=2)

@@ -108,6 +108,11 @@ def test_the_figure_traces_agree_with_the_cycle_table(simulated, tmp_path):
 def test_the_session_file_holds_the_whole_run(simulated):
     res, path = simulated
     s = read_session(path)
+    # the board's firmware build, its limits and why it last reset are in the record
+    meta = s.metadata["session"]
+    assert json.loads(meta["board_json"])["build"]
+    board = json.loads(meta["board_limits_json"])
+    assert board["limits"]["duty_cap_permille"] == 800 and board["reset_cause"]
     assert s.complete and s.exit_status == "ok" and s.problem is None
     assert len(s.frames) == res.frames
     assert [f.index for f in s.frames] == list(range(res.frames))

@@ -1,7 +1,7 @@
 """The board link's margin under load: how late this host's threads run with busy processes
 beside it, and how many one-cycle runs complete over a lossy simulated link.
 
-    python -m inchworm_lab.bench.board [--quick] [--busy 2]
+    inchworm-lab bench board [--quick] [--busy 2]
 
 Two measurements, side by side with the link settings they justify:
 
@@ -16,12 +16,9 @@ Two measurements, side by side with the link settings they justify:
 
 from __future__ import annotations
 
-import argparse
-import logging
 import multiprocessing as mp
 import threading
 import time
-from collections import Counter
 from dataclasses import dataclass, field
 
 from ..board.driver import DEFAULT_ATTEMPTS, DEFAULT_HEARTBEAT_S, DEFAULT_TIMEOUT_S, Board
@@ -144,35 +141,3 @@ def margin(quick: bool = False, busy: int = 2) -> dict:
             # the peer: the settings before issue 17 (50 ms heartbeat, 1 s x 4 attempts)
             runs_row("sim://bench-c?seed=12&drop=0.05&garbage=0.1", 20, busy, 0.05, 1.0, 4)]
     return {"stalls": stalls, "runs": runs}
-
-
-def text(result: dict) -> str:
-    lines = ["thread lateness (a 20 ms sleep, the main thread busy in Python):"]
-    for s in result["stalls"]:
-        lines.append(f"  {s['busy_processes']} busy processes: p50 {s['p50_ms']:.1f} ms, p99 "
-                     f"{s['p99_ms']:.1f} ms, max {s['max_ms']:.1f} ms ({s['samples']} wakes)")
-    lines.append("one-cycle runs over a lossy sim:// link:")
-    for r in result["runs"]:
-        st = r.settings
-        lines.append(f"  {r.url} ({r.busy_processes} busy, heartbeat {st['heartbeat_s']:g} s, "
-                     f"timeout {st['timeout_s']:g} s x {st['attempts']} attempts): "
-                     f"{r.completed}/{r.runs} complete in {r.seconds:.0f} s, {r.retries} "
-                     f"retries, coils off after every failure: {r.coils_off_after_failure}")
-        for msg, n in Counter(f.split(": ", 1)[-1] for f in r.failures).most_common():
-            lines.append(f"    failed x{n}: {msg}")
-    return "\n".join(lines)
-
-
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m inchworm_lab.bench.board",
-                                description=__doc__.split("\n\n")[0])
-    p.add_argument("--quick", action="store_true", help="shorter probe, 20 runs at each level")
-    p.add_argument("--busy", type=int, default=2, help="busy processes beside (default 2)")
-    args = p.parse_args(argv)
-    logging.getLogger("inchworm_lab.board.driver").setLevel(logging.ERROR)  # per-run notes
-    print(text(margin(args.quick, args.busy)))
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -28,6 +28,18 @@ class BoardDevice(Protocol):
     def telemetry(self) -> Sequence[Any]: ...
 
     @property
+    def limits(self) -> dict[str, int]:
+        """The limits the board holds, as this session set them (its defaults otherwise)."""
+
+    @property
+    def limits_log(self) -> list[dict]:
+        """Every limit change this session made (time, limits, whether hotter)."""
+
+    @property
+    def reset_cause(self) -> str:
+        """Why the board last reset, by name, as it said at the handshake."""
+
+    @property
     def led_edges(self) -> Sequence[Any]: ...
 
     @property

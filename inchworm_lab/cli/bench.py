@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import math
+from collections import Counter
 
 from ..errors import UsageError
+from ._types import int_in
 
 
 def register(sub) -> None:
@@ -12,11 +14,15 @@ def register(sub) -> None:
     p = sub.add_parser("bench", help="speed against error benchmarks",
                        description="Benchmarks that print speed and error side by side. "
                                    "Run with OMP_NUM_THREADS=1 for one-core numbers.")
-    p.add_argument("target", choices=("model", "track", "run", "solver"),
+    p.add_argument("target", choices=("model", "track", "run", "solver", "board"),
                    help="model: the shape and locomotion computations; track: markers and "
                         "the A(t) fit; run: the live pipeline's budget per frame; solver: "
                         "the auto solver's inertia estimate against the measured effect over "
-                        "masses, gait speeds and both friction laws")
+                        "masses, gait speeds and both friction laws; board: the board link's "
+                        "margin (this host's thread lateness with busy processes beside it, "
+                        "one-cycle runs over a lossy sim:// link)")
+    p.add_argument("--busy", type=int_in(0, 64), default=2,
+                   help="board: busy processes beside the measurement (default 2)")
     p.add_argument("--quick", action="store_true", help="fewer repetitions (for CI)")
     add_robot(p)
     add_output(p)
@@ -34,6 +40,14 @@ def run(args, out) -> int:
                            speeds=(1.0,) if args.quick else (0.5, 1.0, 2.0),
                            progress=out.progress)
         out.emit({"rows": solver}, _solver_text(solver))
+        return 0
+    if args.target == "board":
+        import logging
+
+        from ..bench.board import margin
+        logging.getLogger("inchworm_lab.board.driver").setLevel(logging.ERROR)  # per-run notes
+        result = margin(args.quick, args.busy)
+        out.emit(result, _board_text(result))
         return 0
     if args.target in ("track", "run") and args.robot_calibration is not None:
         raise UsageError(f"bench {args.target} renders the paper's robot; "
@@ -55,6 +69,24 @@ def run(args, out) -> int:
     rows = model_rows(robot(args), args.quick)
     out.emit({"rows": rows}, _model_text(rows))
     return 0
+
+
+def _board_text(result: dict) -> str:
+    lines = ["thread lateness (a 20 ms sleep, the main thread busy in Python):"]
+    for s in result["stalls"]:
+        lines.append(f"  {s['busy_processes']} busy processes: p50 {s['p50_ms']:.1f} ms, p99 "
+                     f"{s['p99_ms']:.1f} ms, max {s['max_ms']:.1f} ms ({s['samples']} wakes)")
+    lines.append("one-cycle runs over a lossy sim:// link:")
+    for r in result["runs"]:
+        st = r.settings
+        lines.append(f"  {r.url} ({r.busy_processes} busy, heartbeat {st['heartbeat_s']:g} s, "
+                     f"timeout {st['timeout_s']:g} s x {st['attempts']} attempts): "
+                     f"{r.completed}/{r.runs} complete in {r.seconds:.0f} s, {r.retries} "
+                     f"retries, coils off after every failure: {r.coils_off_after_failure}")
+        for msg, n in Counter(f.split(": ", 1)[-1] for f in r.failures).most_common():
+            lines.append(f"    failed x{n}: {msg}")
+    return "\n".join(lines)
+
 
 
 def _solver_text(rows) -> str:

@@ -120,6 +120,11 @@ def _metadata(rig: Rig, robot: RobotParams, cfg: RunConfig, start_ns: int) -> di
         "gait_json": json.dumps(asdict(cfg.gait)), "cycles": str(cfg.cycles),
         "markers": str(cfg.n_markers), "marker_spec_json": json.dumps(jsonable(asdict(cfg.spec))),
         "board_json": json.dumps(jsonable(rig.board.info)), "origin": cfg.origin,
+        # the board's limits and every change this session made (a hotter set included),
+        # and why it last reset
+        "board_limits_json": json.dumps(jsonable({
+            "limits": rig.board.limits, "log": rig.board.limits_log,
+            "reset_cause": rig.board.reset_cause})),
         "leds_px_json": json.dumps(jsonable(rig.leds_px)), "controller": cfg.controller.name,
         **rig.metadata(),
     }
