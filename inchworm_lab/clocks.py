@@ -21,6 +21,9 @@ import numpy as np
 
 from .errors import InchwormError
 
+#: ClockSync refits after this many new samples (once it holds 4x as many)
+REFIT_EVERY = 10
+
 
 class ClockError(InchwormError, RuntimeError):
     """A clock map that cannot be made yet (too few samples, a clock that did not move)."""
@@ -40,7 +43,8 @@ class ClockSync:
         self.resets = 0
         self._lock = threading.Lock()
         self._version = 0                     # samples added or cleared so far
-        self._fitted: tuple[int, tuple[int, int, float, float]] | None = None
+        #: (version, resets, model) of the last fit
+        self._fitted: tuple[int, int, tuple[int, int, float, float]] | None = None
 
     def unwrap(self, raw_us: int) -> int:
         with self._lock:
@@ -63,12 +67,17 @@ class ClockSync:
     def _model(self) -> tuple[int, int, float, float]:
         """(host ns, board µs) of the first sample, the fitted offset (ns) and slope (ns/µs)
         relative to it: fitted on differences, so nanosecond epochs keep their precision;
-        refitted only when samples came or went since the last fit (a run asks for it every
-        frame, the telemetry comes every 50 ms)."""
+        refitted once REFIT_EVERY samples came since the last fit (at once while the window
+        is short, or after a reset): a run asks for it every frame, and a refit over the
+        window's 2,000 samples cost a frame's budget, while ten more samples move a map fitted
+        on hundreds by far less than their jitter."""
         with self._lock:
-            version = self._version
-            if self._fitted is not None and self._fitted[0] == version:
-                return self._fitted[1]
+            version, resets = self._version, self.resets
+            fit = self._fitted
+            if fit is not None and fit[1] == resets and (
+                    fit[0] == version or (version - fit[0] < REFIT_EVERY
+                                          and len(self.samples) >= 4 * REFIT_EVERY)):
+                return fit[2]
             samples = list(self.samples)
         if len(samples) < 2:
             raise ClockError("not enough telemetry to estimate the board clock")
@@ -82,7 +91,7 @@ class ClockSync:
         model = (h0, b0, float(intercept), float(slope))
         with self._lock:
             if self._version == version:
-                self._fitted = (version, model)
+                self._fitted = (version, resets, model)
         return model
 
     def fit(self) -> tuple[float, float]:

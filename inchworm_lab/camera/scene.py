@@ -82,8 +82,8 @@ class SceneStyle:
     ss: int = 4
 
 
-def _body_curve(fitter: ShapeFitter, a_left: float, a_right: float, foot_x_mm: float
-                ) -> np.ndarray:
+def body_curve(fitter: ShapeFitter, a_left: float, a_right: float, foot_x_mm: float
+               ) -> np.ndarray:
     """The body's centre line (200, 2) on the plane, mm."""
     sig = np.linspace(0, 1, 200)
     d = float(fitter.sur.delta_lambda(a_left, a_right))
@@ -93,12 +93,12 @@ def _body_curve(fitter: ShapeFitter, a_left: float, a_right: float, foot_x_mm: f
 
 
 def body_region(fitter: ShapeFitter, cam: SceneCamera, style: SceneStyle, a_left: float,
-                a_right: float, foot_x_mm: float, margin_px: int = 12
-                ) -> tuple[int, int, int, int]:
+                a_right: float, foot_x_mm: float, margin_px: int = 12,
+                curve_mm: np.ndarray | None = None) -> tuple[int, int, int, int]:
     """The frame region (x0, y0, x1, y1) px that holds the body, its markers and the LEDs,
     `margin_px` beyond the body's thickness and the markers' radius, inside the frame."""
-    pts = np.vstack([_body_curve(fitter, a_left, a_right, foot_x_mm),
-                     np.asarray(style.led_xz_mm, float)])
+    curve = body_curve(fitter, a_left, a_right, foot_x_mm) if curve_mm is None else curve_mm
+    pts = np.vstack([curve, np.asarray(style.led_xz_mm, float)])
     uv = cam.project(pts)
     scale = cam.focal_px / cam.distance_mm
     pad = margin_px + scale * max(style.body_thickness_mm / 2, style.marker_radius_mm,
@@ -128,20 +128,21 @@ def render(fitter: ShapeFitter, cam: SceneCamera, style: SceneStyle, a_left: flo
            a_right: float, foot_x_mm: float, leds=(False, False), t_s: float = 0.0,
            rng: np.random.Generator | None = None, as_float: bool = False,
            markers: bool = True, body_points_mm: np.ndarray | None = None,
-           region: tuple[int, int, int, int] | None = None, body: bool = True
-           ) -> tuple[np.ndarray, np.ndarray]:
+           region: tuple[int, int, int, int] | None = None, body: bool = True,
+           curve_mm: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """One grey frame (uint8; float32 before noise and quantisation with as_float), or a BGR
     one where the style's markers are coloured, and the true marker pixel positions (7, 2);
     without `markers`, the scene behind them (for their Cramér-Rao bound); without `body`,
     the empty scene (ground, LEDs). With `region` (x0, y0, x1, y1) px, only that part of the
     frame is drawn, as it is in the whole frame (the supersampled blocks are the frame's
     own), and returned; the truth stays in frame pixels (`body_region` gives a region that
-    holds the body and its markers)."""
+    holds the body and its markers; `curve_mm`, the body's centre line, where the caller has
+    it: `body_curve`)."""
     ss = style.ss
     x0, y0, x1, y1 = region if region is not None else (0, 0, cam.width, cam.height)
     w, h = (x1 - x0) * ss, (y1 - y0) * ss
     img: np.ndarray = np.full((h, w), style.background, np.float32)
-    curve = _body_curve(fitter, a_left, a_right, foot_x_mm)
+    curve = body_curve(fitter, a_left, a_right, foot_x_mm) if curve_mm is None else curve_mm
     scale_px = cam.focal_px / cam.distance_mm * ss  # px per mm on the plane (supersampled)
     corner = np.array([x0, y0], float) * ss
 

@@ -28,7 +28,7 @@ from .. import events as ev
 from ..board.driver import Board
 from ..board.interface import BoardDevice
 from ..camera.calibration import CameraCalibration
-from ..camera.scene import SceneCamera, SceneStyle, body_region, render
+from ..camera.scene import SceneCamera, SceneStyle, body_curve, body_region, render
 from ..camera.sources import FrameSource, RenderedSource, ThreadedSource, open_source
 from ..errors import UsageError
 from ..model.params import RobotParams
@@ -268,9 +268,12 @@ class SimulatedRig:
             empty, _ = render(self.fitter, self.cam, self.style, 0.0, 0.0, foot_mm,
                               as_float=True, body=False)
             self._empty = _quantise(_noisy(empty, self.style.noise, rng))
-        x0, y0, x1, y1 = body_region(self.fitter, self.cam, self.style, a_l, a_r, foot_mm)
+        curve = body_curve(self.fitter, a_l, a_r, foot_mm)  # once, for the region and drawing
+        x0, y0, x1, y1 = body_region(self.fitter, self.cam, self.style, a_l, a_r, foot_mm,
+                                     curve_mm=curve)
         part, _ = render(self.fitter, self.cam, self.style, a_l, a_r, foot_mm, leds, t_s,
-                         as_float=True, body_points_mm=pts, region=(x0, y0, x1, y1))
+                         as_float=True, body_points_mm=pts, region=(x0, y0, x1, y1),
+                         curve_mm=curve)
         img = self._empty.copy()
         img[y0:y1, x0:x1] = _quantise(_noisy(part, self.style.noise, rng))
         return img
