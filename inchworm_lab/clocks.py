@@ -103,6 +103,13 @@ class ClockSync:
         h0, b0, intercept, slope = self._model()
         return h0 + int(round(intercept + slope * (board_us - b0)))
 
+    def host_ns_or_none(self, board_us: int) -> int | None:
+        """to_host_ns, or None while there is no map yet (a cycle that cannot be placed)."""
+        try:
+            return self.to_host_ns(board_us)
+        except ClockError:
+            return None
+
 
 class SyncError(InchwormError, ValueError):
     """LED edges that cannot be matched between the video and the board."""

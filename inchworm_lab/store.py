@@ -119,6 +119,12 @@ COMPILING_NOTE = ("compiling the model's kernels (the first run after installing
                   "20 s, cached afterwards)")
 
 
+def note_if_compiling(progress: Progress) -> None:
+    """Tell the user why the first run after installing is slow (the kernels compile)."""
+    if not kernels_compiled():
+        progress.note(COMPILING_NOTE)
+
+
 # -- robot calibrations ---------------------------------------------------------------------
 def read_robot(path: str | Path) -> RobotParams:
     """A robot calibration TOML file (one-line errors for a missing or unreadable file)."""

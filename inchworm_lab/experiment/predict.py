@@ -36,12 +36,6 @@ def displacement_between(loc: Locomotion, t_s: np.ndarray, a_left: np.ndarray,
     return np.bincount(which, dx, minlength=edges.size - 1)[: edges.size - 1]
 
 
-def open_loop_per_cycle(loc: Locomotion, gait: GaitCommand, cycles: int,
-                        duty_cap: int = 800) -> list[float]:
-    """The displacement per cycle (mm) the model expects from the commanded gait."""
-    return OpenLoopPrediction(loc, gait, cycles, duty_cap).per_cycle()
-
-
 class OpenLoopPrediction:
     """The model's displacement per cycle from what the board is commanded, for a gait that
     may change from one cycle to the next (a controller's): each cycle is predicted from the

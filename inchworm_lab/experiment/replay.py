@@ -20,7 +20,7 @@ from ..camera.calibration import CameraCalibration
 from ..camera.markers import MarkerSpec
 from ..camera.pipeline import FramePipeline, PipelineError
 from ..camera.track import TrackConfig
-from ..clocks import ClockError, ClockSync
+from ..clocks import ClockSync
 from ..errors import InchwormError
 from ..jsonable import no_json
 from ..model.command import GaitCommand, commanded_actuation
@@ -121,15 +121,9 @@ def _cycles(session: Session, robot: RobotParams, frames: list[ev.Frame]
     for t in session.of(ev.Telemetry):
         clock.add(t.board_us, t.t_ns)
 
-    def to_host_ns(board_us: int) -> int | None:
-        try:
-            return clock.to_host_ns(board_us)
-        except ClockError:
-            return None
-
     loc = Locomotion(robot, load_surrogate(robot))
     recorded = {c.cycle: c for c in session.cycles}
-    book = CycleBook(loc, _prediction(session, loc, gait, cycles), to_host_ns,
+    book = CycleBook(loc, _prediction(session, loc, gait, cycles), clock.host_ns_or_none,
                      lambda s, e: float("nan"))
     for e in session.of(ev.LedEdge):
         book.edge(e.board_us, e.led, e.level)

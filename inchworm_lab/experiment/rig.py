@@ -34,7 +34,7 @@ from ..errors import UsageError
 from ..model.params import RobotParams
 from ..model.shape_fit import ShapeFitter
 from ..progress import SILENT, Progress
-from ..store import COMPILING_NOTE, kernels_compiled, load_surrogate
+from ..store import load_surrogate, note_if_compiling
 from .twin import DEFAULT_HIDDEN, Twin, hidden_params
 
 
@@ -185,8 +185,7 @@ class SimulatedRig:
         self.board.port_clock_ns = lambda us: self.epoch_ns + us * 1000
         for sma in self.port.sma:
             sma.a_sat = robot.a_max_cm
-        if not kernels_compiled():
-            progress.note(COMPILING_NOTE)
+        note_if_compiling(progress)
         sur = load_surrogate(robot, progress=progress)
         self.hidden = hidden_params(robot, self.scene.f_gnd_mm, self.scene.c_min_mm,
                                     self.scene.mu_low_scale, self.scene.mu_high_scale)

@@ -36,7 +36,7 @@ from ..board.protocol import describe_faults
 from ..camera.markers import MarkerSpec
 from ..camera.pipeline import FramePipeline
 from ..camera.track import TrackConfig, led_edges
-from ..clocks import ClockError, SyncError, match_edges
+from ..clocks import SyncError, match_edges
 from ..errors import InchwormError
 from ..jsonable import jsonable
 from ..model.command import GaitCommand
@@ -44,7 +44,7 @@ from ..model.locomotion import Locomotion
 from ..model.params import RobotParams
 from ..model.shape_fit import ShapeFitter, marker_fractions
 from ..progress import SILENT, Progress
-from ..store import COMPILING_NOTE, kernels_compiled, load_surrogate
+from ..store import load_surrogate, note_if_compiling
 from .control import Controller, OpenLoop
 from .cycles import CycleBook
 from .predict import OpenLoopPrediction
@@ -166,8 +166,7 @@ class _Engine:
         self.rig, self.robot, self.cfg, self.sinks = rig, robot, cfg, sinks
         self.board = rig.board
         self.progress = progress
-        if not kernels_compiled():
-            progress.note(COMPILING_NOTE)
+        note_if_compiling(progress)
         sur = load_surrogate(robot, progress=progress)
         loc = Locomotion(robot, sur)
         fitter = ShapeFitter(sur, marker_fractions(robot, cfg.n_markers))
@@ -176,8 +175,7 @@ class _Engine:
             cfg.spec, n_markers=cfg.n_markers, leds_px=tuple(rig.leds_px)))
         self.cycles = CycleBook(loc, OpenLoopPrediction(loc, cfg.gait, cfg.cycles,
                                                         cfg.duty_cap_permille),
-                                _clock(self.board), rig.twin_displacement_mm
-                                if rig.simulated else None)
+                                self.board.clock.host_ns_or_none, rig.twin_displacement_mm)
         self.inbox: queue.SimpleQueue = queue.SimpleQueue()
         self.board.listeners.append(self.inbox.put)
         self.counts = {"frames": 0, "dropped": 0, "failed": 0, "missing": 0}
@@ -379,16 +377,6 @@ class _Engine:
                 status = "error"
                 message = (message + "; " if message else "") + p
         return status, message, confirmed
-
-
-def _clock(board):
-    """Board µs -> session ns through the driver's live clock map (None until it has one)."""
-    def to_host_ns(board_us: int) -> int | None:
-        try:
-            return board.clock.to_host_ns(board_us)
-        except ClockError:
-            return None
-    return to_host_ns
 
 
 def _coils_off(board) -> tuple[bool, str]:

@@ -24,7 +24,7 @@ from ..model.locomotion import Locomotion, LocomotionResult, choose_solver
 from ..model.params import RobotParams
 from ..model.shape import InfeasibleActuation
 from ..progress import SILENT, Progress
-from ..store import COMPILING_NOTE, kernels_compiled, load_surrogate
+from ..store import load_surrogate, note_if_compiling
 
 CM_TO_MM = 10.0
 SOLVERS = ("auto", "quasi-static", "dynamic")
@@ -134,8 +134,7 @@ def simulate(params: RobotParams, command: GaitCommand | None = None,
     if command is not None and not command.valid():
         raise UsageError(f"the board would refuse this gait: {command}")
     rtol = default_rtol(tol_mm, params, cycles) if rtol is None else rtol
-    if not kernels_compiled():
-        progress.note(COMPILING_NOTE)
+    note_if_compiling(progress)
     sur = load_surrogate(params, surrogate_tol_cm(tol_mm), progress=progress)
     loc = Locomotion(params, sur)
     knot_err_cm = 0.0

@@ -33,7 +33,7 @@ from ..jsonable import jsonable, no_json
 from ..model.params import RobotParams
 from ..model.shape_fit import ShapeFitter, marker_fractions
 from ..progress import SILENT, Progress
-from ..store import COMPILING_NOTE, kernels_compiled, load_surrogate
+from ..store import load_surrogate, note_if_compiling
 
 
 class TrackError(InchwormError):
@@ -100,8 +100,7 @@ def track_video(source: FrameSource, params: RobotParams, camera: CameraCalibrat
     require_plane(camera, source.name)
     leds = _leds(source, leds_px, progress)
     leds_px = tuple(leds["discs_px"])
-    if not kernels_compiled():
-        progress.note(COMPILING_NOTE)
+    note_if_compiling(progress)
     fitter = ShapeFitter(load_surrogate(params, progress=progress),
                          marker_fractions(params, n_markers))
     fitter.prepare(progress)
