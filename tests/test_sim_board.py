@@ -8,6 +8,22 @@ from inchworm_lab.model.gait import Trapezoid
 from inchworm_lab.model.sma import SmaModel
 
 
+def _assert_within_ceilings(duty) -> None:
+    """Each coil's duty (one value per board ms) under the compile-time ceilings: duty, the
+    longest continuous on-time, and the heat budget over every window (one bucket's slack)."""
+    from inchworm_lab.board import sim as S
+    budget = S.CEIL_HEAT_PERMILLE * S.HEAT_WINDOW_MS + S.CEIL_DUTY_PERMILLE * (
+        S.HEAT_BUCKET_MS + 1)
+    for d in duty:
+        a = np.array(d)
+        assert a.max() <= S.CEIL_DUTY_PERMILLE
+        run = np.diff(np.flatnonzero(np.diff(np.r_[0, a > 0, 0])))[::2]
+        assert run.size == 0 or run.max() <= S.CEIL_ON_MS + 1
+        window = np.convolve(a, np.ones(S.HEAT_WINDOW_MS), "valid") if a.size >= \
+            S.HEAT_WINDOW_MS else np.array([a.sum()])
+        assert window.max() <= budget
+
+
 def test_waveform_matches_the_model_gait_every_ms():
     """The board's integer trapezoid equals the model's gait (per unit duty) to rounding."""
     spec = GaitCommand.symmetric(rise_ms=2000, on_ms=4000, fall_ms=500, phase_ms=2000,
@@ -81,16 +97,7 @@ def test_no_command_sequence_gets_a_coil_past_its_limits():
                 duty[0].append(core.duty[0])
                 duty[1].append(core.duty[1])
             core.out.clear()
-        budget = S.CEIL_HEAT_PERMILLE * S.HEAT_WINDOW_MS + S.CEIL_DUTY_PERMILLE * (
-            S.HEAT_BUCKET_MS + 1)
-        for d in duty:
-            a = np.array(d)
-            assert a.max() <= S.CEIL_DUTY_PERMILLE
-            run = np.diff(np.flatnonzero(np.diff(np.r_[0, a > 0, 0])))[::2]
-            assert run.size == 0 or run.max() <= S.CEIL_ON_MS + 1
-            window = np.convolve(a, np.ones(S.HEAT_WINDOW_MS), "valid") if a.size >= \
-                S.HEAT_WINDOW_MS else np.array([a.sum()])
-            assert window.max() <= budget
+        _assert_within_ceilings(duty)
 
     check()
 
@@ -171,15 +178,6 @@ def test_no_sequence_of_next_cycle_gaits_breaks_a_ceiling():
                 duty[0].append(core.duty[0])
                 duty[1].append(core.duty[1])
             core.out.clear()
-        budget = S.CEIL_HEAT_PERMILLE * S.HEAT_WINDOW_MS + S.CEIL_DUTY_PERMILLE * (
-            S.HEAT_BUCKET_MS + 1)
-        for d in duty:
-            a = np.array(d)
-            assert a.max() <= S.CEIL_DUTY_PERMILLE
-            run = np.diff(np.flatnonzero(np.diff(np.r_[0, a > 0, 0])))[::2]
-            assert run.size == 0 or run.max() <= S.CEIL_ON_MS + 1
-            window = np.convolve(a, np.ones(S.HEAT_WINDOW_MS), "valid") if a.size >= \
-                S.HEAT_WINDOW_MS else np.array([a.sum()])
-            assert window.max() <= budget
+        _assert_within_ceilings(duty)
 
     check()
