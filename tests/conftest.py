@@ -26,9 +26,15 @@ settings.load_profile("fixed")
 
 
 @pytest.fixture(scope="session", autouse=True)
-def _isolated_cache(tmp_path_factory):
-    """Surrogates built by the tests go to a per-session cache, never the user's."""
-    path = tmp_path_factory.mktemp("cache")
+def _isolated_cache(tmp_path_factory, worker_id):
+    """Surrogates built by the tests go to a per-session cache, never the user's; the
+    workers of one `pytest -n N` session share it (its writes are atomic renames), so a
+    robot's surrogate is built once per session, not once per worker."""
+    if worker_id == "master":
+        path = tmp_path_factory.mktemp("cache")
+    else:
+        path = tmp_path_factory.getbasetemp().parent / "cache"
+        path.mkdir(exist_ok=True)
     old = os.environ.get("INCHWORM_LAB_CACHE")
     os.environ["INCHWORM_LAB_CACHE"] = str(path)
     yield path

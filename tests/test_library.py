@@ -253,8 +253,9 @@ def test_a_study_runs_its_cells_through_the_task_map_it_is_given(paper):
         def __init__(self):
             self.cases = []
 
-        def map(self, fn, cases, progress=None, label=""):
+        def map(self, fn, cases, progress=None, label="", prepare=None):
             fn = pickle.loads(pickle.dumps(fn))
+            pickle.loads(pickle.dumps(prepare))()  # what a worker runs before the cases
             self.cases = [pickle.loads(pickle.dumps(c)) for c in cases]
             done = [fn(c) for c in self.cases[:2]]
             return done + [done[-1]] * (len(cases) - 2)

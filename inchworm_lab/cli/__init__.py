@@ -24,13 +24,14 @@ from . import (
     session,
     shape,
     simulate,
+    sweep,
     synth,
     track,
 )
 from ._common import Output, Parser
 
-COMMANDS = (run, replay, session, shape, simulate, board, calibrate, calibrate_camera, markers,
-            synth, track, bench)
+COMMANDS = (run, replay, session, shape, simulate, sweep, board, calibrate, calibrate_camera,
+            markers, synth, track, bench)
 
 
 def build_parser() -> Parser:

@@ -31,6 +31,23 @@ def add_output(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress output on stderr")
 
 
+def add_task_map(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("where the cases run (serial in this process by default)")
+    g = g.add_mutually_exclusive_group()
+    g.add_argument("--workers", type=int_in(1, 1024), default=None, metavar="N",
+                   help="run the cases on N local Dask worker processes (needs "
+                        "pip install 'inchworm-lab[dask]'); results identical to serial")
+    g.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
+                   help="run the cases on a running Dask cluster (e.g. one started by "
+                        "dask-jobqueue on SLURM machines); its workers need inchworm-lab")
+
+
+def task_map_of(args):
+    """The task map the options ask for, as a context manager (see studies.taskmap)."""
+    from ..studies.taskmap import task_map
+    return task_map(args.workers, args.scheduler)
+
+
 def add_robot(p: argparse.ArgumentParser) -> None:
     p.add_argument("--robot-calibration", metavar="TOML", type=existing_file, default=None,
                    help="the robot's calibration (shape, mass, friction; default: the paper's "

@@ -14,15 +14,21 @@ def register(sub) -> None:
     p = sub.add_parser("bench", help="speed against error benchmarks",
                        description="Benchmarks that print speed and error side by side. "
                                    "Run with OMP_NUM_THREADS=1 for one-core numbers.")
-    p.add_argument("target", choices=("model", "track", "run", "solver", "board"),
+    p.add_argument("target", choices=("model", "track", "run", "solver", "board", "sweep"),
                    help="model: the shape and locomotion computations; track: markers and "
                         "the A(t) fit; run: the live pipeline's budget per frame; solver: "
                         "the auto solver's inertia estimate against the measured effect over "
                         "masses, gait speeds and both friction laws; board: the board link's "
                         "margin (this host's thread lateness with busy processes beside it, "
-                        "one-cycle runs over a lossy sim:// link)")
+                        "one-cycle runs over a lossy sim:// link); sweep: a sweep's throughput "
+                        "on a Dask LocalCluster against serial, the per-task overhead and the "
+                        "break-even task size")
     p.add_argument("--busy", type=int_in(0, 64), default=2,
                    help="board: busy processes beside the measurement (default 2)")
+    p.add_argument("--cases", type=int_in(10, 1_000_000), default=10_000,
+                   help="sweep: cases in the design (default 10000)")
+    p.add_argument("--workers", type=int_in(2, 1024), default=2,
+                   help="sweep: Dask workers of the LocalCluster (default 2)")
     p.add_argument("--quick", action="store_true", help="fewer repetitions (for CI)")
     add_robot(p)
     add_output(p)
@@ -49,6 +55,13 @@ def run(args, out) -> int:
         result = margin(args.quick, args.busy)
         out.emit(result, _board_text(result))
         return 0
+    if args.target == "sweep":
+        from ..bench.sweep import sweep_bench
+        from ._common import robot
+        result = sweep_bench(200 if args.quick else args.cases, args.workers, robot(args),
+                             out.progress)
+        out.emit(result, _sweep_text(result))
+        return 0 if result["identical"] else 1
     if args.target in ("track", "run") and args.robot_calibration is not None:
         raise UsageError(f"bench {args.target} renders the paper's robot; "
                          "--robot-calibration applies to bench model only")
@@ -69,6 +82,20 @@ def run(args, out) -> int:
     rows = model_rows(robot(args), args.quick)
     out.emit({"rows": rows}, _model_text(rows))
     return 0
+
+
+def _sweep_text(r: dict) -> str:
+    return "\n".join([
+        f"{r['cases']} idealised gaits ({r['failed_cases']} outside the feasible gaits), "
+        f"serial against {r['workers']} Dask workers:",
+        f"  serial {r['serial_s']:8.1f} s  {r['serial_cases_per_s']:8.1f} cases/s  "
+        f"({1000 * r['task_s']:.1f} ms a case)",
+        f"  dask   {r['dask_s']:8.1f} s  {r['dask_cases_per_s']:8.1f} cases/s  "
+        f"speed-up x{r['speedup']:.2f} (cluster start {r['cluster_start_s']:.1f} s, not "
+        "counted)",
+        f"  tables identical: {'yes' if r['identical'] else 'NO'}",
+        f"  per-task overhead {1000 * r['overhead_per_task_s']:.2f} ms (a no-op task map); "
+        f"break-even task size {1000 * r['break_even_task_s']:.2f} ms"])
 
 
 def _board_text(result: dict) -> str:

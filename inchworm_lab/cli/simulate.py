@@ -9,7 +9,17 @@ from ..model.gait import Trapezoid
 from ..studies.sensitivity import sensitivity_grid
 from ..studies.simulate import SOLVERS, simulate
 from ..view.plots import plot_simulation
-from ._common import add_command, add_gait, add_output, add_robot, command_gait, robot, trapezoid
+from ._common import (
+    add_command,
+    add_gait,
+    add_output,
+    add_robot,
+    add_task_map,
+    command_gait,
+    robot,
+    task_map_of,
+    trapezoid,
+)
 from ._types import figure_file, float_in, int_in
 
 
@@ -49,6 +59,7 @@ def register(sub) -> None:
     p.add_argument("--sensitivity", action="store_true",
                    help="displacement per cycle over a grid of the paper's unstated "
                         "parameters (f_GND, c_min, friction rule, mu units)")
+    add_task_map(p)
     add_robot(p)
     add_output(p)
     p.set_defaults(func=run)
@@ -59,7 +70,11 @@ def run(args, out) -> int:
     if args.friction_law:
         params = params.replace(friction_law=args.friction_law)
     if args.sensitivity:
-        return _sensitivity(params, trapezoid(args, params), out)
+        with task_map_of(args) as tasks:
+            return _sensitivity(params, trapezoid(args, params), out, tasks)
+    if args.workers is not None or args.scheduler is not None:
+        raise UsageError("--workers and --scheduler spread the cases of --sensitivity; one "
+                         "simulation runs in this process")
     if args.ideal:
         if args.gait is not None:
             raise UsageError("--ideal drives the model with the trapezoid options; a --gait "
@@ -123,8 +138,8 @@ def _text(r) -> str:
     return "\n".join(lines)
 
 
-def _sensitivity(params, trap: Trapezoid, out) -> int:
-    r = sensitivity_grid(params, trap.gait(), progress=out.progress)
+def _sensitivity(params, trap: Trapezoid, out, tasks) -> int:
+    r = sensitivity_grid(params, trap.gait(), progress=out.progress, tasks=tasks)
     head = (f"{'f_GND mm':>8} {'c_min mm':>8} {'rule':>14} {'mu units':>9} "
             f"{'QS mm':>8} {'dyn mm':>8} {'dyn %L':>7}")
     lines = [head, "-" * len(head)]

@@ -5,6 +5,7 @@ The shape (and so the surrogate) does not depend on them, so one surrogate serve
 
 from __future__ import annotations
 
+import functools
 import itertools
 from dataclasses import dataclass
 
@@ -51,7 +52,8 @@ def sensitivity_grid(params: RobotParams, gait: Gait, cycles: int = 2,
     load_surrogate(params, 1e-9, progress=progress)  # built here, with progress, if new
     cases = [(params, gait, cycles, f_gnd, c_min, rule, unit, scale) for f_gnd, c_min, rule,
              (unit, scale) in itertools.product(F_GND_MM, C_MIN_MM, RULES, MU_UNITS.items())]
-    rows = (tasks or SerialMap()).map(_cell, cases, progress, "sensitivity grid")
+    rows = (tasks or SerialMap()).map(_cell, cases, progress, "sensitivity grid",
+                                      prepare=functools.partial(load_surrogate, params, 1e-9))
     return SensitivityResult(rows)
 
 
