@@ -113,6 +113,32 @@ class CycleSummary:
 
 
 @dataclass(frozen=True)
+class ControlStep:
+    """A closed-loop controller's state after a cycle (experiment/ilc.py)."""
+
+    t_ns: int
+    cycle: int                          # the cycle it learned from (from 1)
+    controller: str
+    frozen: bool                        # the command was kept, without learning
+    reason: str                         # why it was kept ("" when it learned)
+    gain_left: float                    # the learning gain used (NaN: none)
+    gain_right: float
+    rms_error_left: float               # RMS of target - measured A over the cycle
+    rms_error_right: float
+    peak_error_left: float              # |measured peak - target peak| / target peak
+    peak_error_right: float
+    coil_left_gain: float               # the controller's model of each coil, refitted
+    coil_left_tau_heat_s: float
+    coil_left_tau_cool_s: float
+    coil_right_gain: float
+    coil_right_tau_heat_s: float
+    coil_right_tau_cool_s: float
+    #: the gait sent (GaitCommand.values(): period, then per side start, rise, on, fall,
+    #: duty), or () when none was
+    command: tuple[int, ...] = ()
+
+
+@dataclass(frozen=True)
 class SessionStop:
     t_ns: int
     exit_status: str                    # "ok", "interrupted", "error"
@@ -120,7 +146,7 @@ class SessionStop:
 
 
 Event = SessionStart | Frame | Telemetry | LedEdge | Command | TwinState | CycleSummary | \
-    SessionStop
+    ControlStep | SessionStop
 
 
 class Sink(Protocol):

@@ -40,6 +40,9 @@ class Alternating:
         self.seen.append(result)
         return B if result.gait == A else A
 
+    def step_event(self):
+        return None
+
 
 #: what runs: A, A, then after cycle 1 (A) B, after 2 (A) B, after 3 (B) A
 RAN = [A, A, B, B, A]

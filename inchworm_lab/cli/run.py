@@ -16,7 +16,7 @@ from ..experiment.run import RunConfig, run_experiment
 from ..paths import default_output
 from ..session.writer import SessionWriter
 from ._common import add_command, add_gait, add_output, add_robot, command_gait, robot
-from ._types import figure_file, int_in, output_file, refuse_existing
+from ._types import existing_file, figure_file, int_in, output_file, refuse_existing
 from .markers import add_body_markers
 from .tables import cycle_table
 from .track import led_disc
@@ -51,6 +51,13 @@ def register(sub) -> None:
     add_body_markers(p)
     p.add_argument("--max-area", type=int_in(1, 10**7), default=4000,
                    help="largest marker blob, px")
+    p.add_argument("--closed-loop", action="store_true",
+                   help="correct the gait cycle by cycle so that the A(t) the camera measures "
+                        "follows --target (iterative learning control; the board's ceilings "
+                        "and heat budget hold; docs/closed-loop.md)")
+    p.add_argument("--target", type=existing_file, default=None, metavar="TOML",
+                   help="the closed loop's target A(t) per side over one cycle (default: the "
+                        "paper's idealised trapezoid in A with the gait's timing)")
     p.add_argument("--out", type=output_file, default=None, metavar="MCAP",
                    help="the session file (default: sessions/run-DATE.mcap in the working "
                         "folder)")
@@ -79,6 +86,8 @@ def run(args, out) -> int:
         args.port = resolve_port(args.port)  # `auto`: the XIAO on USB, before the rig opens it
     params = robot(args)
     gait = command_gait(args)
+    if args.target is not None and not args.closed_loop:
+        raise UsageError("--target is the closed loop's: give --closed-loop too")
     spec = MarkerSpec.parse(args.color, count=args.markers, max_area_px=args.max_area)
     refuse_existing(args.out, args.overwrite, "--out")
     path = args.out or default_output(
@@ -95,6 +104,8 @@ def run(args, out) -> int:
     sinks: list[Sink] = [SessionWriter(path)] + ([view] if view is not None else [])
     cfg = RunConfig(gait, args.cycles, spec, args.markers,
                     origin="inchworm-lab " + shlex.join(sys.argv[1:]))
+    if args.closed_loop:
+        cfg = _closed_loop(cfg, params, rig, args.target)
     try:
         res = run_experiment(rig, params, cfg, sinks, path, out.progress)
     finally:
@@ -114,3 +125,17 @@ def run(args, out) -> int:
     if res.exit_status == "interrupted":
         return 130
     return 0 if res.ok else 2
+
+
+def _closed_loop(cfg: RunConfig, params, rig, target_file: Path | None) -> RunConfig:
+    """The run with the shape ILC as its controller, its target in the session's metadata."""
+    import json
+    from dataclasses import replace
+
+    from ..experiment.ilc import Limits, ShapeILC, ShapeTarget
+    limits = Limits.of(rig.board.limits)
+    target = (ShapeTarget.from_toml(target_file) if target_file is not None else
+              ShapeTarget.default(params, cfg.gait, limits.duty_cap_permille))
+    controller = ShapeILC(params, cfg.gait, target, limits)
+    return replace(cfg, controller=controller,
+                   metadata={**cfg.metadata, "control_target_json": json.dumps(target.as_dict())})

@@ -30,8 +30,26 @@ def cycle_table(res) -> str:
     lines.append(f"{res.frames} frames ({res.frames_dropped} dropped, {res.fits_failed} fits "
                  f"failed) over {res.session_s:.1f} s in {res.wall_s:.1f} s; exit status "
                  f"{res.exit_status}" + (f": {res.message}" if res.message else ""))
+    lines += control_lines(getattr(res, "control", []))
     video = getattr(res, "video_to_board", None)
     if video:
         lines.append(f"camera against board (sync LED, {video['matched_edges']} edges): "
                      f"latency {video['latency_ms']:.1f} ms")
     return "\n".join(lines)
+
+
+def control_lines(steps) -> list[str]:
+    """A closed-loop controller's learning, a line per cycle it learned from."""
+    if not steps:
+        return []
+    lines = [f"{steps[0].controller}: A(t) against the target after each cycle (RMS error "
+             "and peak error left/right; the gait sent takes effect two cycles on)"]
+    for s in steps:
+        sent = s.command
+        what = (f"sent duty {sent[5]}/{sent[10]} permille, on {sent[3]}/{sent[8]} ms"
+                if sent else "kept the command")
+        gains = "" if math.isnan(s.gain_left) else f", gain {s.gain_left:g}/{s.gain_right:g}"
+        lines.append(f"  cycle {s.cycle}: RMS {s.rms_error_left:.4f}/{s.rms_error_right:.4f}, "
+                     f"peak {100 * s.peak_error_left:.1f}%/{100 * s.peak_error_right:.1f}%; "
+                     f"{what}{gains}" + (f" ({s.reason})" if s.reason else ""))
+    return lines

@@ -11,7 +11,9 @@ cycle's summary, the gait it ran and the A(t) the camera measured in it; a retur
 to the board as the next cycle's (the board swaps it in at a cycle boundary, checked against
 its ceilings and heat budget first), is recorded in the session as a SET_NEXT_GAIT command, and
 the cycle bounds and the open-loop prediction follow it from the cycle it takes effect in.
-`OpenLoop` (the default) never changes the gait.
+`step_event` is the controller's state after it, recorded in the session (`/control`).
+`OpenLoop` (the default) never changes the gait; `ilc.ShapeILC` learns the gait that makes
+the measured A(t) follow a target.
 """
 
 from __future__ import annotations
@@ -50,6 +52,10 @@ class Controller(Protocol):
     def on_cycle(self, result: CycleResult) -> GaitCommand | None:
         """The gait for the next cycle the board can still change, or None to keep it."""
 
+    def step_event(self) -> ev.ControlStep | None:
+        """Its state after the last on_cycle, for the session file (None: nothing to
+        record)."""
+
 
 class OpenLoop:
     """The gait as commanded, every cycle."""
@@ -57,4 +63,7 @@ class OpenLoop:
     name = "open loop"
 
     def on_cycle(self, result: CycleResult) -> GaitCommand | None:
+        return None
+
+    def step_event(self) -> ev.ControlStep | None:
         return None

@@ -62,6 +62,8 @@ class ReplayResult:
     damaged: list[str] = field(default_factory=list)
     #: the session over time beside both predictions (for the figure; with `traces`)
     traces: SessionTraces | None = no_json(default=None)
+    #: a closed-loop controller's state after each cycle it learned from, as recorded
+    control: list[ev.ControlStep] = field(default_factory=list)
 
 
 def _robot(session: Session, robot: RobotParams | None) -> RobotParams:
@@ -292,4 +294,4 @@ def replay(path: str | Path, sinks: Sequence[ev.Sink] = (), retrack: bool = Fals
                         int(sum(not f.fit_ok for f in frames)), span,
                         time.monotonic() - wall0, body, list(frames),
                         session.of(ev.Telemetry), session.of(ev.TwinState), session.damaged,
-                        over_time)
+                        over_time, session.of(ev.ControlStep))

@@ -74,6 +74,8 @@ class RunConfig:
     origin: str = ""
     #: after each cycle, may change the gait of a later one (default: never)
     controller: Controller = field(default_factory=OpenLoop)
+    #: more for the session's metadata record (e.g. a closed-loop controller's target)
+    metadata: dict[str, str] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -104,6 +106,8 @@ class RunResult:
     #: simulated rig: drawing the frame, moving the board and the twin), the pipeline's
     #: detect, fit, model and encode, the sinks (log) and the cycles' bookkeeping
     stage_s: dict[str, float] = field(default_factory=dict)
+    #: a closed-loop controller's state after each cycle it learned from
+    control: list[ev.ControlStep] = field(default_factory=list)
 
     @property
     def ok(self) -> bool:
@@ -126,7 +130,7 @@ def _metadata(rig: Rig, robot: RobotParams, cfg: RunConfig, start_ns: int) -> di
             "limits": rig.board.limits, "log": rig.board.limits_log,
             "reset_cause": rig.board.reset_cause})),
         "leds_px_json": json.dumps(jsonable(rig.leds_px)), "controller": cfg.controller.name,
-        **rig.metadata(),
+        **rig.metadata(), **cfg.metadata,
     }
 
 
@@ -187,6 +191,7 @@ class _Engine:
         self.notes: Counter[str] = Counter()
         self.last_fit_ns = self.started_ns = 0
         self.gait_changes = 0
+        self.control_steps: list[ev.ControlStep] = []
         self.stage_s = dict.fromkeys(("camera", "detect", "fit", "model", "encode", "log",
                                       "cycles"), 0.0)
 
@@ -247,7 +252,8 @@ class _Engine:
                          _twin_report(rig.twin_description(), self.twin_err),
                          _video_clock(self.led_seen, [self.cycles.to_host_ns(b)
                                                       for b in self.board_rising]),
-                         self.cfg.controller.name, self.gait_changes, dict(self.stage_s))
+                         self.cfg.controller.name, self.gait_changes, dict(self.stage_s),
+                         list(self.control_steps))
 
     def on_frame(self, frame, task) -> int:
         """One frame: tracked and fitted, its events and the board's emitted, cycles summed
@@ -327,6 +333,10 @@ class _Engine:
         tel = self.board.telemetry[-1] if self.board.telemetry else None
         result = self.cycles.result(summary, tel.faults if tel else 0)
         gait = self.cfg.controller.on_cycle(result)
+        step = self.cfg.controller.step_event()
+        if step is not None:
+            self.emit(step)
+            self.control_steps.append(step)
         if gait is None:
             return
         self.board.set_next_gait(gait)

@@ -46,6 +46,18 @@ class SmaModel:
         return self.a_sat * (1 - np.exp(-np.asarray(duty, float) / self.d_sat)) / (
             1 - math.exp(-1 / self.d_sat))
 
+    def follow(self, duty, dt_s: float) -> np.ndarray:
+        """A after each of the steps, `duty` (n,) held over each in turn (the state moves
+        on): `step` unrolled, exact for the lag."""
+        target = self.steady(duty).tolist()
+        heat, cool = math.exp(-dt_s / self.tau_heat_s), math.exp(-dt_s / self.tau_cool_s)
+        a, out = self.a, np.empty(len(target))
+        for i, tgt in enumerate(target):
+            a = tgt + (a - tgt) * (heat if tgt > a else cool)
+            out[i] = a
+        self.a = float(a)
+        return out
+
     def step(self, duty: float, dt_s: float) -> float:
         target = self.steady(duty)
         tau = self.tau_heat_s if target > self.a else self.tau_cool_s
@@ -63,13 +75,8 @@ def respond(params: RobotParams, duty: np.ndarray, dt_s: float,
     out[0] = a0
     for side in (0, 1):
         coil = SmaModel.of(params, side)
-        # SmaModel.step unrolled: the targets at once, then the sequential lag
-        target = coil.steady(duty[:, side])
-        heat, cool = math.exp(-dt_s / coil.tau_heat_s), math.exp(-dt_s / coil.tau_cool_s)
-        a, col = float(a0[side]), out[:, side]
-        for i, tgt in enumerate(target.tolist()):
-            a = tgt + (a - tgt) * (heat if tgt > a else cool)
-            col[i + 1] = a
+        coil.a = float(a0[side])
+        out[1:, side] = coil.follow(duty[:, side], dt_s)
     return out
 
 

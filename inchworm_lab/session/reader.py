@@ -33,6 +33,7 @@ DECODERS = {
     "/board/command": schemas.BoardCommand,
     "/twin": schemas.TwinStateMsg,
     "/cycle": schemas.CycleSummaryMsg,
+    "/control": schemas.ControlStepMsg,
 }
 
 
@@ -189,5 +190,13 @@ def _event(topic: str, msg, rec: Message, pending: dict) -> ev.Event | None:
         return ev.CycleSummary(t, msg.cycle, msg.start_ns, msg.end_ns, msg.measured_mm,
                                msg.predicted_open_loop_mm, msg.predicted_measured_a_mm,
                                msg.twin_mm, msg.complete)
+    if topic == "/control":
+        return ev.ControlStep(t, msg.cycle, msg.controller, msg.frozen, msg.reason,
+                              msg.gain_left, msg.gain_right, msg.rms_error_left,
+                              msg.rms_error_right, msg.peak_error_left, msg.peak_error_right,
+                              msg.coil_left_gain, msg.coil_left_tau_heat_s,
+                              msg.coil_left_tau_cool_s, msg.coil_right_gain,
+                              msg.coil_right_tau_heat_s, msg.coil_right_tau_cool_s,
+                              tuple(msg.command))
     return None
 

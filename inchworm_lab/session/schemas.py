@@ -52,9 +52,20 @@ MESSAGES: dict[str, list[tuple[str, int]]] = {
         ("predicted_open_loop_mm", F.TYPE_DOUBLE), ("predicted_measured_a_mm", F.TYPE_DOUBLE),
         ("twin_mm", F.TYPE_DOUBLE), ("complete", F.TYPE_BOOL),
     ],
+    "ControlStep": [
+        ("timestamp_ns", F.TYPE_INT64), ("cycle", F.TYPE_INT32), ("controller", F.TYPE_STRING),
+        ("frozen", F.TYPE_BOOL), ("reason", F.TYPE_STRING),
+        ("gain_left", F.TYPE_DOUBLE), ("gain_right", F.TYPE_DOUBLE),
+        ("rms_error_left", F.TYPE_DOUBLE), ("rms_error_right", F.TYPE_DOUBLE),
+        ("peak_error_left", F.TYPE_DOUBLE), ("peak_error_right", F.TYPE_DOUBLE),
+        ("coil_left_gain", F.TYPE_DOUBLE), ("coil_left_tau_heat_s", F.TYPE_DOUBLE),
+        ("coil_left_tau_cool_s", F.TYPE_DOUBLE), ("coil_right_gain", F.TYPE_DOUBLE),
+        ("coil_right_tau_heat_s", F.TYPE_DOUBLE), ("coil_right_tau_cool_s", F.TYPE_DOUBLE),
+        ("command", F.TYPE_INT32),          # repeated: the gait sent, or none
+    ],
 }
 REPEATED = {("Markers", "x_px"), ("Markers", "y_px"), ("Markers", "curve_x_px"),
-            ("Markers", "curve_y_px")}
+            ("Markers", "curve_y_px"), ("ControlStep", "command")}
 
 
 def _build():
@@ -83,3 +94,4 @@ LedEdgeMsg = CLASSES["LedEdge"]
 BoardCommand = CLASSES["BoardCommand"]
 TwinStateMsg = CLASSES["TwinState"]
 CycleSummaryMsg = CLASSES["CycleSummary"]
+ControlStepMsg = CLASSES["ControlStep"]

@@ -11,6 +11,7 @@ Channels (protobuf; Foxglove well-known schemas where one fits):
     /board/command       inchworm.BoardCommand      what the host sent
     /twin                inchworm.TwinState         the simulated rig's truth
     /cycle               inchworm.CycleSummary      measured displacement beside the predictions
+    /control             inchworm.ControlStep       a closed-loop controller's state per cycle
 
 Metadata records: "session" (calibrations, gait, versions, host, start time) at the start,
 "session_end" (exit status, message) at the end. Log times are the events' capture times in
@@ -35,6 +36,7 @@ import queue
 import shutil
 import threading
 import time
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -193,6 +195,10 @@ class SessionWriter:
                 measured_mm=e.measured_mm, predicted_open_loop_mm=e.predicted_open_loop_mm,
                 predicted_measured_a_mm=e.predicted_measured_a_mm, twin_mm=e.twin_mm,
                 complete=e.complete), e.t_ns)
+        elif isinstance(e, ev.ControlStep):
+            d = asdict(e)
+            d["timestamp_ns"] = d.pop("t_ns")
+            self._put("/control", schemas.ControlStepMsg(**d), e.t_ns)
         elif isinstance(e, ev.SessionStop):
             self._end = e
             self._mcap.add_metadata("session_end", {

@@ -1,0 +1,483 @@
+"""A gait that corrects itself: iterative learning control of the coils' shape A(t).
+
+    controller = ShapeILC(robot, gait, ShapeTarget.default(robot, gait), limits)
+    run_experiment(rig, robot, RunConfig(gait, cycles=6, controller=controller), ...)
+
+Each cycle of a run is one trial of the same task: make each side's actuation A(t) follow a
+target over the cycle. After trial k the controller has the A(t) the camera measured in it
+(each frame's fit with its sigma) and the command the board ran; it sends the command of the
+next cycle the board can still change (k + 2: the board swaps gaits at cycle boundaries and
+cycle k + 1 is running). The command is the board's waveform family, per side: the duty
+amplitude, the start, the ramp, the on time and the fall (a duty ramp-down, which slows a coil
+that cools faster than the target).
+
+The learning law, per side:
+
+1. **The model, corrected by the trial.** The controller's model of a coil is the first-order
+   lag of `model/sma.py`. Its gain, saturation duty (which takes a coil's electrical power
+   gain: a hotter coil saturates at a lower duty) and both time constants are refitted to the
+   trial (weighted least squares on the frames' A with their sigma, from the A measured at the
+   trial's start).
+2. **The best command**: the (duty, start, ramp, on time, fall) whose predicted A(t) is closest
+   to the target over the cycle and whose peak is the target's (bounded least squares, the
+   peak weighted as the whole cycle). The prediction is the ILC form: the trial's measured A
+   plus what the model says a change of command changes, A_meas + M(u) - M(u_ran), so what the
+   model does not explain is carried as measured (smoothed over 0.3 s). The board's ceilings
+   hold: duty at most the duty cap, on time plus fall at most the on-time limit, the side's
+   mean duty over any 20 s window at most 90 % of the heat budget (the duty is lowered until
+   it holds), and every gait sent passes the board's own next-gait check. Constraints apply to
+   the command itself, so nothing accumulates beyond them (no windup).
+3. **The step**: u_{k+2} = u_{k+1} + gamma (u*_k - u_{k+1}), from the latest command sent.
+   gamma = 1 while a side's peak error exceeds 5 %, then `gamma_fine` (0.5): with noise making
+   u* noisy, the command's cycle-to-cycle spread is then sqrt(gamma / (2 - gamma)) = 0.58 of
+   u*'s. A side whose peak is within 2 % and whose predicted RMS error would improve by less
+   than DEADBAND (0.002) keeps its command: the model cannot tell that change from the noise,
+   and without the deadband the command wanders along directions the target does not see (a
+   longer fall for a shorter on time).
+
+Convergence (the ILC condition): locally the tracking error evolves as e_{k+2} = (I - gamma
+J_true J_model^+) e_k; along each direction the controller corrects it shrinks when the ratio
+r of the true sensitivity of A to the command to the model's satisfies 0 < gamma r < 2.
+Without step 1's refit (`adapt=False`, the nominal model), r is the coil's true gain over the
+nominal: the law converges for coils up to 2 / gamma times as sensitive (x2 at gamma = 1,
+which covers -40..+40 %); with the refit r is the corrected model's residual error, near 1
+wherever the lag describes the coil. Outside the condition the error does not improve: the
+controller **freezes** (the best command so far, kept for the rest of the run) when a side's
+RMS error is worse than its best by more than 25 % (and by more than the noise) in two trials.
+It keeps the last command, without learning, for one trial at a time, when the board reports
+a fault, when fewer than `min_frames` frames were fitted, or when the refit fails.
+
+What it cannot do: a coil colder than the target needs (below about 0.89 of the nominal
+power for the default target at the 800 permille cap) saturates at the cap; a coil that cools
+slower than the target's fall cannot be made to cool faster (the duty is never negative), so
+the RMS error keeps that part (docs/closed-loop.md has the figures).
+
+Every trial's state (the errors, the command sent, the gain, the refitted coil, frozen or not
+and why) is a `ControlStep`, in the session file (/control) and the run's table.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from .. import events as ev
+from ..board.protocol import AckError, check_next_gait
+from ..errors import UsageError
+from ..model.command import GaitCommand, SideGait
+from ..model.params import RobotParams
+from ..model.sma import SmaModel
+from .control import CycleResult
+
+#: the controller's time step: the duty is held over each (the firmware's 1 ms integer ramp
+#: differs from it by under 0.2 % of the ramp in A; the lag's step is exact for a held duty)
+DT_S = 0.01
+#: grid of the target and of the tracking error
+GRID_S = 0.05
+HEAT_WINDOW_S = 20.0
+HEAT_MARGIN = 0.9
+#: the predicted RMS improvement in A below which a converged side keeps its command
+DEADBAND = 0.002
+#: the command's change that costs as much as 0.0003 RMS error in A (duty, then the times)
+REG_STEP = np.array([10.0, 100.0, 100.0, 100.0, 100.0])
+
+
+@dataclass(frozen=True)
+class ShapeTarget:
+    """A(t) per side over one cycle: (n,) times from the cycle's start (s), (n, 2) A."""
+
+    period_s: float
+    t_s: np.ndarray
+    a: np.ndarray
+    description: str = ""
+
+    @classmethod
+    def default(cls, robot: RobotParams, gait: GaitCommand, duty_cap_permille: int = 800,
+                amplitude: float | None = None) -> ShapeTarget:
+        """The paper's idealised trapezoid in A with the gait's timing: each side rises to
+        the amplitude over its ramp, holds until its on time ends and falls as the coil
+        cools freely (the fastest fall a coil can make: the nominal cooling time constant).
+        The amplitude is the paper's a-bar (the robot's a_max) where the nominal coil can
+        reach it under the duty cap, else 95 % of what it reaches."""
+        reach = float(min(SmaModel.of(robot, side).steady(duty_cap_permille / 1000.0)
+                          for side in (0, 1)))
+        amp = amplitude if amplitude is not None else min(robot.a_max_cm, 0.95 * reach)
+        period = gait.period_ms / 1000.0
+        t = np.arange(0.0, period + 1e-9, GRID_S)
+        a = np.zeros((t.size, 2))
+        for side, s in enumerate(gait.sides):
+            rise, on = s.rise_ms / 1000.0, s.on_ms / 1000.0
+
+            def shape(u, rise=rise, on=on):  # the side's A, u s after it starts
+                up = np.clip(u / rise, 0.0, 1.0) * amp
+                down = amp * np.exp(-np.maximum(u - on, 0.0) / robot.sma_tau_cool_s)
+                return np.where(u < 0, 0.0, np.where(u < on, up, down))
+            u = t - s.start_ms / 1000.0
+            # this cycle's trapezoid, or the previous cycle's fall still cooling
+            a[:, side] = np.maximum(shape(u), shape(u + period))
+        why = f"the idealised trapezoid in A to {amp:.3f}, free cooling after each on time"
+        if amp < robot.a_max_cm and amplitude is None:
+            why += (f" (the paper's a-bar {robot.a_max_cm:g} is beyond the nominal coil under "
+                    f"the {duty_cap_permille} permille cap: it reaches {reach:.3f})")
+        return cls(period, t, a, why)
+
+    def at(self, t_s: np.ndarray) -> np.ndarray:
+        t = np.mod(np.asarray(t_s, float), self.period_s)
+        return np.column_stack([np.interp(t, self.t_s, self.a[:, i]) for i in (0, 1)])
+
+    def as_dict(self) -> dict:
+        return {"period_ms": int(round(self.period_s * 1000)),
+                "t_ms": [float(v * 1000.0) for v in self.t_s],
+                "a_left": self.a[:, 0].tolist(), "a_right": self.a[:, 1].tolist(),
+                "description": self.description}
+
+    def to_toml_text(self) -> str:
+        d = self.as_dict()
+        return ("# a closed-loop target: A per side over one cycle (inchworm-lab run "
+                "--closed-loop --target)\n[target]\n"
+                f"period_ms = {d['period_ms']}\ndescription = {d['description']!r}\n"
+                f"t_ms = {d['t_ms']}\na_left = {d['a_left']}\na_right = {d['a_right']}\n"
+                ).replace("'", '"')
+
+    @classmethod
+    def from_toml(cls, path: str | Path) -> ShapeTarget:
+        p = Path(path)
+        try:
+            data = tomllib.loads(p.read_text(encoding="utf-8"))["target"]
+            t = np.asarray(data["t_ms"], float) / 1000.0
+            a = np.column_stack([np.asarray(data["a_left"], float),
+                                 np.asarray(data["a_right"], float)])
+            period = float(data["period_ms"]) / 1000.0
+        except FileNotFoundError:
+            raise UsageError(f"{p}: no such target file") from None
+        except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError, KeyError, TypeError,
+                ValueError) as e:
+            raise UsageError(f"{p}: not a target file ([target] with period_ms, t_ms, "
+                             f"a_left, a_right): {e}") from None
+        if not (t.ndim == 1 and t.size >= 2 and a.shape == (t.size, 2) and np.all(np.diff(t) > 0)
+                and np.all(np.isfinite(a)) and np.all(a >= 0) and np.all(a <= 1.5)
+                and t[0] >= 0 and t[-1] <= period + 1e-9):
+            raise UsageError(f"{p}: t_ms must increase within one period and A lie in "
+                             "[0, 1.5], one value per time and side")
+        return cls(period, t, a, str(data.get("description", p.name)))
+
+
+@dataclass
+class Coil:
+    """The controller's model of one coil: the lag of model/sma.py with its own gain and
+    time constants (refitted to each trial)."""
+
+    gain: float
+    d_sat: float
+    tau_heat_s: float
+    tau_cool_s: float
+
+    @classmethod
+    def of(cls, robot: RobotParams, side: int) -> Coil:
+        m = SmaModel.of(robot, side)
+        return cls(m.a_sat, m.d_sat, m.tau_heat_s, m.tau_cool_s)
+
+    def response(self, duty: np.ndarray, a0: float) -> np.ndarray:
+        """A at the end of each DT_S step under the duty (0..1) held over it."""
+        return SmaModel(self.gain, self.d_sat, self.tau_heat_s, self.tau_cool_s,
+                        a0).follow(duty, DT_S)
+
+
+def side_duty(s: SideGait | tuple, period_s: float, t_s: np.ndarray) -> np.ndarray:
+    """One side's trapezoid duty (0..1) at times into the cycle, for continuous (start, rise,
+    on, fall, duty) in ms and permille (as the firmware's, without its integer rounding)."""
+    start, rise, on, fall, duty = (asdict(s).values() if isinstance(s, SideGait) else s)
+    u = (np.asarray(t_s, float) - start / 1000.0) % period_s
+    rise_s, on_s, fall_s = rise / 1000.0, on / 1000.0, fall / 1000.0
+    up = np.clip(u / max(rise_s, 1e-9), 0.0, 1.0)
+    down = 1.0 - np.clip((u - on_s) / fall_s, 0.0, 1.0) if fall_s > 0 else np.zeros_like(u)
+    return duty / 1000.0 * np.where(u < on_s, up, np.where(u < on_s + fall_s, down, 0.0))
+
+
+def heat_ok(s: SideGait, period_ms: int, heat_permille: int) -> bool:
+    """Whether the side's mean duty over every 20 s window of the repeated gait stays within
+    HEAT_MARGIN of the board's heat budget."""
+    period_s = period_ms / 1000.0
+    n_window = int(round(HEAT_WINDOW_S / DT_S))
+    t = (np.arange(int(round(period_s / DT_S)) * 2 + n_window) + 0.5) * DT_S
+    d = side_duty(s, period_s, t)
+    c = np.concatenate([[0.0], np.cumsum(d)])
+    means = (c[n_window:] - c[:-n_window]) / n_window
+    return float(means.max()) * 1000.0 <= HEAT_MARGIN * heat_permille
+
+
+@dataclass
+class Limits:
+    """What the board enforces on a gait (its current limits; see board/sim.Limits)."""
+
+    duty_cap_permille: int = 800
+    max_on_ms: int = 6000
+    heat_permille: int = 500
+
+    @classmethod
+    def of(cls, limits: dict) -> Limits:
+        return cls(int(limits.get("duty_cap_permille", 800)),
+                   int(limits.get("max_on_ms", 6000)), int(limits.get("heat_permille", 500)))
+
+
+@dataclass
+class _Side:
+    coil: Coil
+    best: SideGait
+    best_rms: float = math.inf
+    rms: list[float] = field(default_factory=list)
+    grew: int = 0
+
+
+class ShapeILC:
+    """Iterative learning control of A(t) (module docstring): a `control.Controller`."""
+
+    name = "closed loop (shape ILC)"
+
+    def __init__(self, robot: RobotParams, gait: GaitCommand, target: ShapeTarget,
+                 limits: Limits | None = None, gamma_fine: float = 0.5, adapt: bool = True,
+                 min_frames: int = 10, gamma: float = 1.0, noise_floor: float = 0.005):
+        if abs(target.period_s * 1000 - gait.period_ms) > 0.5:
+            raise UsageError(f"the target spans {target.period_s:g} s, the gait's period is "
+                             f"{gait.period_ms / 1000:g} s")
+        if not (0 < gamma_fine <= gamma < 2):
+            raise UsageError("learning gains: 0 < gamma_fine <= gamma < 2")
+        self.robot, self.target, self.limits = robot, target, limits or Limits()
+        self.gamma, self.gamma_fine, self.adapt = gamma, gamma_fine, adapt
+        self.min_frames, self.noise_floor = min_frames, noise_floor
+        self.command = gait
+        self.sides = [_Side(Coil.of(robot, i), gait.sides[i]) for i in (0, 1)]
+        self.frozen = ""          # why learning stopped for good ("" while it learns)
+        self.steps: list[ev.ControlStep] = []
+
+    # -- the Controller protocol ---------------------------------------------------------
+    def on_cycle(self, result: CycleResult) -> GaitCommand | None:
+        k = result.summary.cycle
+        ran = result.gait
+        err_rms, err_peak = self._errors(result)
+        hold = self._hold_reason(result)
+        sent: GaitCommand | None = None
+        gains = [math.nan, math.nan]
+        if not self.frozen and not hold:
+            self._watch(err_rms, ran)
+        if self.frozen:
+            why = self.frozen
+            keep = GaitCommand(self.command.period_ms, self.sides[0].best, self.sides[1].best)
+            if keep != self.command:
+                sent = self.command = keep
+        elif hold:
+            why = hold
+        else:
+            why = ""
+            new_sides = []
+            for i in (0, 1):
+                side, s_ran = self.sides[i], ran.sides[i]
+                if self.adapt:
+                    ok = self._refit(side, i, result, s_ran)
+                    if not ok:
+                        why = f"side {i}: the refit of the coil failed; command kept"
+                        new_sides = list(self.command.sides)
+                        break
+                best = self._best(side.coil, i, s_ran, result)
+                latest = self.command.sides[i]  # sent after the trial ran: build on it
+                if best is None:                # within the deadband
+                    new_sides.append(latest)
+                    continue
+                g = self.gamma if err_peak[i] > 0.05 else self.gamma_fine
+                gains[i] = g
+                new_sides.append(self._constrain(self._blend(latest, best, g)))
+            cmd = GaitCommand(self.command.period_ms, *new_sides)
+            lim = self.limits
+            if (cmd != self.command and cmd.valid() and check_next_gait(
+                    cmd, lim.duty_cap_permille, lim.max_on_ms, lim.heat_permille) == AckError.OK):
+                sent = self.command = cmd
+        left, right = (side.coil for side in self.sides)
+        self.steps.append(ev.ControlStep(
+            result.summary.t_ns, k, self.name, bool(self.frozen or hold), why,
+            float(gains[0]), float(gains[1]), float(err_rms[0]), float(err_rms[1]),
+            float(err_peak[0]), float(err_peak[1]), left.gain, left.tau_heat_s,
+            left.tau_cool_s, right.gain, right.tau_heat_s, right.tau_cool_s,
+            sent.values() if sent is not None else ()))
+        return sent
+
+    def step_event(self) -> ev.ControlStep | None:
+        return self.steps[-1] if self.steps else None
+
+    # -- pieces ------------------------------------------------------------------------------
+    def _errors(self, r: CycleResult) -> tuple[list[float], list[float]]:
+        """Per side: the RMS over the cycle of target - measured (frames interpolated to the
+        target grid where frames cover it) and the relative error of the peak."""
+        if r.t_s.size < 2:
+            return [math.nan, math.nan], [math.nan, math.nan]
+        grid = self.target.t_s[(self.target.t_s >= r.t_s[0]) & (self.target.t_s <= r.t_s[-1])]
+        want = self.target.at(grid)
+        rms, peak = [], []
+        for i, a in enumerate((r.a_left, r.a_right)):
+            got = np.interp(grid, r.t_s, a)
+            rms.append(float(np.sqrt(np.mean((want[:, i] - got) ** 2))))
+            top = float(self.target.a[:, i].max())
+            # the measured peak from a 5-frame running mean (a single frame's noise biases
+            # the maximum upwards by about 2 sigma)
+            smooth = np.convolve(a, np.ones(5) / 5, mode="valid") if a.size >= 5 else a
+            peak.append(abs(float(np.max(smooth)) - top) / top if top > 0 else math.nan)
+        return rms, peak
+
+    def _hold_reason(self, r: CycleResult) -> str:
+        if r.faults:
+            return f"the board reported faults ({r.faults:#x}): command kept"
+        if r.t_s.size < self.min_frames:
+            return (f"{r.t_s.size} frames fitted in the cycle (at least {self.min_frames} "
+                    "needed): command kept")
+        return ""
+
+    def _watch(self, rms: list[float], ran: GaitCommand) -> None:
+        """Freeze when a side's error is worse than its best so far by more than 25 % (and
+        the noise) in two trials: a converging law only improves on its best (an oscillation
+        that the board's ceilings bound, or a steady climb, does not)."""
+        for i, side in enumerate(self.sides):
+            if not math.isfinite(rms[i]):
+                continue
+            side.rms.append(rms[i])
+            if rms[i] > 1.25 * side.best_rms + self.noise_floor:
+                side.grew += 1
+                if side.grew >= 2 and not self.frozen:
+                    self.frozen = (f"side {i}: the error was worse than its best "
+                                   f"({side.best_rms:.4f}) by more than 25 % in two cycles "
+                                   f"(now {rms[i]:.4f}): the model is outside the "
+                                   "convergence condition; the best command is kept")
+        for i, side in enumerate(self.sides):
+            if math.isfinite(rms[i]) and rms[i] < side.best_rms:
+                side.best_rms = rms[i]
+                side.best = ran.sides[i]       # the command that made this error
+
+    def _refit(self, side: _Side, i: int, r: CycleResult, ran: SideGait) -> bool:
+        """The coil's gain and time constants from the trial (a0: the A at its start)."""
+        a = (r.a_left, r.a_right)[i]
+        sig = np.maximum((r.sigma_left, r.sigma_right)[i], 2e-3)
+        t_end = float(r.t_s[-1])
+        steps = int(math.ceil(t_end / DT_S)) + 1
+        duty = side_duty(ran, self.target.period_s, (np.arange(steps) + 0.5) * DT_S)
+        a0 = float(a[0])
+        t_model = np.arange(1, steps + 1) * DT_S
+        c0 = side.coil
+
+        def resid(th):
+            coil = Coil(*th)
+            return (np.interp(r.t_s, t_model, coil.response(duty, a0)) - a) / sig
+        try:
+            fit = least_squares(resid, [c0.gain, c0.d_sat, c0.tau_heat_s, c0.tau_cool_s],
+                                bounds=([0.02, 0.05, 0.01, 0.02], [3.0, 5.0, 20.0, 60.0]),
+                                x_scale=[0.1, 0.1, 0.1, 0.3], max_nfev=300)
+        except ValueError:
+            return False
+        if not (fit.success and np.all(np.isfinite(fit.x))):
+            return False
+        side.coil = Coil(*(float(v) for v in fit.x))
+        return True
+
+    def _best(self, coil: Coil, i: int, ran: SideGait, r: CycleResult) -> SideGait | None:
+        """The (duty, start, ramp, on time, fall) whose A is predicted closest to the target
+        (and whose peak is the target's). The prediction is the trial's measured A plus what
+        the model says the change of command changes: A_meas + M(u) - M(u_ran), so what the
+        model does not explain is kept as measured (the ILC form; with a perfect model it is
+        the model's own prediction). From the A the side will start the cycle with (the end
+        of this one, as measured)."""
+        period = self.target.period_s
+        steps = int(round(period / DT_S))
+        t_mid = (np.arange(steps) + 0.5) * DT_S
+        t_end = np.arange(1, steps + 1) * DT_S
+        want = self.target.at(t_end)[:, i]
+        meas = (r.a_left, r.a_right)[i]
+        seen = np.interp(t_end, r.t_s, meas)
+        a_end = float(np.median(meas[-5:]))
+        lim = self.limits
+        cap = float(min(lim.duty_cap_permille, 1000))
+        period_ms = float(self.command.period_ms)
+        on_max = float(min(lim.max_on_ms, period_ms))
+        peak_w = math.sqrt(steps)  # the peak's error weighs as much as the whole RMS
+        reg = 0.0003 * math.sqrt(steps)
+
+        def side(x) -> tuple:
+            duty, start, rise, hold, fall = x
+            return (start, rise, rise + hold, fall, duty)
+
+        def model(x):
+            return coil.response(side_duty(side(x), period, t_mid), a_end)
+        x_ran = np.array([ran.duty_permille, ran.start_ms, ran.rise_ms,
+                          ran.on_ms - ran.rise_ms, ran.fall_ms], float)
+        # what the model does not explain, smoothed over 0.3 s (the frames' noise would
+        # otherwise bias the predicted peak upwards; the model's errors vary more slowly)
+        base = _smooth(seen - model(x_ran), int(round(0.3 / DT_S)) | 1)
+
+        def resid(x):
+            duty, start, rise, hold, fall = x
+            over = (max(start + rise + hold + fall - period_ms, 0.0)
+                    + max(rise + hold + fall - on_max, 0.0))  # the board's pulse limit
+            a = base + model(x)
+            # the period and on-time limits as a penalty (the box bounds cannot hold them),
+            # and a small cost of change: 100 ms or 10 permille weigh as 0.0003 of RMS error,
+            # so directions the target does not see (a longer fall for a shorter on time)
+            # do not wander with the noise
+            return np.concatenate([a - want, [peak_w * (a.max() - want.max()), over / 100.0],
+                                   reg * (x - x_ran) / REG_STEP])
+        x0 = x_ran.copy()
+        x0[0] = min(x0[0], cap)
+        lo = np.array([0.0, 0.0, 20.0, 0.0, 0.0])
+        hi = np.array([cap, period_ms - 40.0, on_max - 1.0, on_max - 20.0, period_ms / 2])
+        # two starts: the command that ran, and the same with a 1 s fall (from no fall the
+        # fall's gradient is one-sided, and a coil cooling faster than the target needs one)
+        fits = []
+        for fall0 in (x0[4], 1000.0):
+            start_x = np.clip(np.array([*x0[:4], fall0]), lo, hi)
+            # dogbox: the trust-region reflective method stalls with variables on their
+            # bounds (a start at 0, no fall), which is where a command usually sits
+            fits.append(least_squares(resid, start_x, bounds=(lo, hi), method="dogbox",
+                                      max_nfev=300))
+        fit = min(fits, key=lambda f: f.cost)
+        start, rise, on, fall, duty = (int(round(v)) for v in side(fit.x))
+
+        def score(x):  # the predicted RMS error and relative peak error
+            a = base + model(x)
+            return (float(np.sqrt(np.mean((a - want) ** 2))),
+                    abs(float(a.max() - want.max())) / max(float(want.max()), 1e-9))
+        now, then = score(x_ran), score(fit.x)
+        # the deadband: a change that the model says gains less than DEADBAND of RMS error,
+        # with the peak already within 2 %, is the noise's, and is not made (None)
+        if now[1] < 0.02 and then[1] < 0.02 and now[0] - then[0] < DEADBAND:
+            return None
+        return SideGait(start, rise, on, fall, duty)
+
+    @staticmethod
+    def _blend(ran: SideGait, best: SideGait, g: float) -> SideGait:
+        """ran + g (best - ran), field by field, in whole ms and permille."""
+        return SideGait(*(int(round(a + g * (b - a))) for a, b in
+                          zip(asdict(ran).values(), asdict(best).values(), strict=True)))
+
+    def _constrain(self, s: SideGait) -> SideGait:
+        """Within the board's limits: duty cap, on time, ramp within it, the gait's period,
+        and the heat budget (duty lowered until it holds)."""
+        lim = self.limits
+        period = self.command.period_ms
+        start = min(max(s.start_ms, 0), period - 2)
+        fall = min(max(s.fall_ms, 0), period - start - 2, lim.max_on_ms - 2)
+        # the board's pulse (on time and fall) within its on-time limit and the period
+        on = max(min(s.on_ms, lim.max_on_ms - fall, period - start - fall), 2)
+        rise = min(max(s.rise_ms, 1), on)
+        duty = min(max(s.duty_permille, 0), lim.duty_cap_permille, 1000)
+        s = SideGait(start, rise, on, fall, duty)
+        while duty > 0 and not heat_ok(s, period, lim.heat_permille):
+            duty = int(duty * 0.97)
+            s = replace(s, duty_permille=duty)
+        return s
+
+
+def _smooth(x: np.ndarray, n: int) -> np.ndarray:
+    """Running mean over n samples (odd), the ends reflected."""
+    pad = n // 2
+    y = np.pad(x, pad, mode="reflect")
+    return np.convolve(y, np.ones(n) / n, mode="valid")
