@@ -80,7 +80,7 @@ def run_loop(hidden, cycles, closed=True, noise=0.004, seed=0, amplitude=None, *
 def test_the_default_target_is_the_idealised_trapezoid_the_coil_can_reach():
     t = ShapeTarget.default(ROBOT, GAIT)
     reach = SmaModel.of(ROBOT, 0).steady(0.8)
-    amp = min(ROBOT.a_max_cm, 0.95 * reach)
+    amp = min(ROBOT.a_max_cm, 0.9 * reach)
     assert t.a.max() == pytest.approx(amp) and amp < ROBOT.a_max_cm  # 0.75 is out of reach
     left = t.at(np.array([0.0, 1.0, 2.0, 3.9, 4.0 + ROBOT.sma_tau_cool_s]))[:, 0]
     tail = amp * math.exp(-8.0 / ROBOT.sma_tau_cool_s)  # the last cycle's fall, 8 s on
@@ -110,11 +110,11 @@ def test_a_target_file_round_trips_and_bad_ones_are_one_line_errors(tmp_path):
         ShapeILC(ROBOT, GaitCommand(period_ms=10000), t)
 
 
-#: a coil with less than 0.89x the nominal power cannot reach the default target (95 % of what
+#: a coil with less than 0.79x the nominal power cannot reach the default target (90 % of what
 #: the nominal coil reaches at the 800 permille cap): those are tested against a lower one
 @pytest.mark.parametrize("hidden", [
-    [(1.4, 1.0), (0.9, 1.0)],     # a hot and a cold coil
-    [(1.2, 0.5), (0.95, 2.0)],    # and time constants halved / doubled
+    [(1.4, 1.0), (0.8, 1.0)],     # a hot and a cold coil
+    [(1.2, 0.5), (0.85, 2.0)],    # and time constants halved / doubled
     [(1.0, 1.0), (1.0, 1.0)],     # the nominal coil
 ])
 def test_the_peak_reaches_the_target_by_cycle_3_and_the_error_shrinks(hidden):

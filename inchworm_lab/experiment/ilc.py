@@ -47,7 +47,7 @@ RMS error is worse than its best by more than 25 % (and by more than the noise) 
 It keeps the last command, without learning, for one trial at a time, when the board reports
 a fault, when fewer than `min_frames` frames were fitted, or when the refit fails.
 
-What it cannot do: a coil colder than the target needs (below about 0.89 of the nominal
+What it cannot do: a coil colder than the target needs (below about 0.79 of the nominal
 power for the default target at the 800 permille cap) saturates at the cap; a coil that cools
 slower than the target's fall cannot be made to cool faster (the duty is never negative), so
 the RMS error keeps that part (docs/closed-loop.md has the figures).
@@ -103,10 +103,11 @@ class ShapeTarget:
         the amplitude over its ramp, holds until its on time ends and falls as the coil
         cools freely (the fastest fall a coil can make: the nominal cooling time constant).
         The amplitude is the paper's a-bar (the robot's a_max) where the nominal coil can
-        reach it under the duty cap, else 95 % of what it reaches."""
+        reach it under the duty cap, else 90 % of what it reaches (the margin a coil a little
+        colder than the nominal needs)."""
         reach = float(min(SmaModel.of(robot, side).steady(duty_cap_permille / 1000.0)
                           for side in (0, 1)))
-        amp = amplitude if amplitude is not None else min(robot.a_max_cm, 0.95 * reach)
+        amp = amplitude if amplitude is not None else min(robot.a_max_cm, 0.9 * reach)
         period = gait.period_ms / 1000.0
         t = np.arange(0.0, period + 1e-9, GRID_S)
         a = np.zeros((t.size, 2))
