@@ -24,6 +24,8 @@ def _toml(d: dict) -> str:
     def val(v):
         if isinstance(v, str):
             return f'"{v}"'
+        if isinstance(v, (tuple, list)):  # the thermal SMA model's (left, right) pairs
+            return "[" + ", ".join(repr(float(x)) for x in v) + "]"
         return repr(float(v))
     return "[robot]\n" + "".join(f"{k} = {val(v)}\n" for k, v in d.items())
 

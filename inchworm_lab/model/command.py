@@ -6,9 +6,9 @@ This is the chain a prediction "from the commanded gait" needs: command -> duty 
 locomotion. The board's simulator and the firmware-in-the-loop tests use the same duty
 function (`gait_duty`, integer-rounded as firmware/core/waveform.cpp), so what the firmware
 computes is the model's, not the simulator's. The response is exact at every board
-millisecond (the lag's update is exact for a duty held over the millisecond); the Gait handed
-to the model interpolates it linearly between knots every `knot_ms` and at every corner of
-the command, and states the largest deviation.
+millisecond (both SMA models' updates are exact for a duty held over the millisecond); the
+Gait handed to the model interpolates it linearly between knots every `knot_ms` and at every
+corner of the command, and states the largest deviation.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ import numpy as np
 
 from .gait import Gait
 from .params import RobotParams
-from .sma import knots_of, respond
+from .sma import CoilState, knots_of, response
 
 
 @dataclass(frozen=True)
@@ -137,6 +137,8 @@ class CommandedActuation:
     cycles: int
     period_s: float
     duty_cap_permille: int
+    #: the coils' state at the end (to continue from: `commanded_actuation(start=...)`)
+    end: tuple[CoilState, CoilState] | None = None
 
     @property
     def peak(self) -> tuple[float, float]:
@@ -171,18 +173,30 @@ def command_corners_ms(gait: GaitCommand) -> list[int]:
 
 def commanded_actuation(gait: GaitCommand | Sequence[GaitCommand], cycles: int,
                         params: RobotParams, duty_cap_permille: int = 1000,
-                        knot_ms: int = KNOT_MS, a0: tuple[float, float] = (0.0, 0.0)
+                        knot_ms: int = KNOT_MS, a0: tuple[float, float] = (0.0, 0.0),
+                        start: tuple[CoilState, CoilState] | None = None
                         ) -> CommandedActuation:
     """The actuation both coils reach under `gait` for `cycles` cycles, or under a gait per
-    cycle (a sequence of `cycles` gaits, as a controller sends them), from `a0` (cold)."""
+    cycle (a sequence of `cycles` gaits, as a controller sends them), in the robot's SMA
+    model, from `start` (a state a previous call ended in: exact) or else from the coils at
+    rest at `a0` (cold by default; exact for the lag, whose state is A)."""
     gaits = [gait] * cycles if isinstance(gait, GaitCommand) else list(gait)
     if len(gaits) != cycles:
         raise ValueError(f"{len(gaits)} gaits for {cycles} cycles")
     table = np.concatenate([duty_table(g, duty_cap_permille) for g in gaits]) / 1000.0
-    a = respond(params, table, 1e-3, a0)
+    r = response(params, table, 1e-3, start or (CoilState(a0[0]), CoilState(a0[1])))
+    a = r.a
     t = np.arange(a.shape[0]) * 1e-3
     starts = np.concatenate([[0], np.cumsum([g.period_ms for g in gaits])])
     corners = np.array([s + c for s, g in zip(starts, gaits, strict=False)
                         for c in command_corners_ms(g)], float) * 1e-3
+    if params.sma_model == "thermal":
+        # and where a side's A starts or stops moving: the thermal model's kinks (its
+        # fraction leaves or joins a branch there, inside a command's smooth piece, within
+        # the millisecond after the knot)
+        moving = np.diff(a, axis=0) != 0.0
+        kinks = np.flatnonzero(np.any(moving[1:] != moving[:-1], axis=1)) + 1
+        corners = np.union1d(corners, t[np.union1d(kinks, np.minimum(kinks + 1, t.size - 1))])
     g, err = knots_of(t, a, corners, knot_ms * 1e-3, name="commanded")
-    return CommandedActuation(g, err, cycles, gaits[0].period_ms / 1000.0, duty_cap_permille)
+    return CommandedActuation(g, err, cycles, gaits[0].period_ms / 1000.0, duty_cap_permille,
+                              r.end)

@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import re
 import tomllib
 from dataclasses import dataclass, fields
 from typing import Any
@@ -22,6 +23,12 @@ FRICTION_RULES = ("contact-length", "tangent-angle")
 #: "viscous": the paper's law, force = mu * velocity * contact length (eqs. 13-16);
 #: "coulomb": rate-independent, force = mu_c * normal load, the load spread over the contact
 FRICTION_LAWS = ("viscous", "coulomb")
+#: the coils' response (model/sma.py): "lag", the first-order lag in A (SmaModel); "thermal",
+#: a temperature with Newton cooling and a transformation fraction with hysteresis (ThermalSma)
+SMA_MODELS = ("lag", "thermal")
+#: the thermal model's per-side parameters, each a (left, right) pair
+THERMAL_FIELDS = ("sma_thermal_tau_s", "sma_thermal_power", "sma_thermal_heat_start",
+                  "sma_thermal_heat_finish", "sma_thermal_cool_start", "sma_thermal_cool_finish")
 #: what a robot calibration file must state: the parameters the paper measures (the others
 #: have documented defaults, docs/model.md "Unstated parameters")
 REQUIRED = ("alpha", "beta", "sigma_min_cm", "length_cm", "rho0_g_per_cm", "a_max_cm",
@@ -30,6 +37,26 @@ REQUIRED = ("alpha", "beta", "sigma_min_cm", "length_cm", "rho0_g_per_cm", "a_ma
 
 class ParameterError(InchwormError, ValueError):
     """A parameter set that cannot describe a physical robot."""
+
+
+def thermal_problem(tau_s: float, power: float, heat_start: float, heat_finish: float,
+                    cool_start: float, cool_finish: float) -> str | None:
+    """What makes one coil's thermal parameters unphysical (model/sma.py, ThermalSma), or
+    None: positive time constant and power, 0 <= cool_finish < cool_start, 0 <= heat_start <
+    heat_finish, and the cooling branch at or below the heating one in temperature
+    (cool_finish <= heat_start, cool_start <= heat_finish), without which the hysteresis
+    loop is not a loop."""
+    if not (tau_s > 0 and power > 0):
+        return f"tau_s and power must be > 0, got {tau_s} and {power}"
+    if not 0 <= heat_start < heat_finish:
+        return f"need 0 <= heat_start < heat_finish, got {heat_start}, {heat_finish}"
+    if not 0 <= cool_finish < cool_start:
+        return f"need 0 <= cool_finish < cool_start, got {cool_finish}, {cool_start}"
+    if cool_finish > heat_start or cool_start > heat_finish:
+        return (f"the cooling window [{cool_finish}, {cool_start}] must lie at or below the "
+                f"heating window [{heat_start}, {heat_finish}] (cool_finish <= heat_start, "
+                "cool_start <= heat_finish)")
+    return None
 
 
 @dataclass(frozen=True)
@@ -64,6 +91,18 @@ class RobotParams:
             share of the weight, the weight spread evenly over the contact length.
         coulomb_mu_high, coulomb_mu_low: the Coulomb friction coefficients (dimensionless)
             of the high- and low-friction state (the same friction rule picks them).
+        sma_model: which response the coils follow: "lag" (the first-order lag above, the
+            default) or "thermal" (the sma_thermal_* parameters and each side's gain;
+            `inchworm-lab identify` fits both and chooses).
+        sma_thermal_*: the thermal model with hysteresis (model/sma.py, ThermalSma), each a
+            (left, right) pair: tau_s the coil's thermal time constant (Newton cooling);
+            power p, heating proportional to duty^p (1: Joule heating at a constant
+            resistance); heat_start, heat_finish the transformation window on heating and
+            cool_start, cool_finish the one on cooling (the literature's A_s, A_f, M_s, M_f),
+            in units of the temperature rise full duty settles at (0 ambient, 1 full duty);
+            cool_finish <= heat_start, cool_start <= heat_finish (the cooling branch lies
+            below the heating one in temperature: hysteresis). A = gain * fraction; duties
+            below heat_start^(1/p) give no actuation from cold (the dead zone).
     """
 
     alpha: float = 2.0
@@ -92,6 +131,13 @@ class RobotParams:
     #: the markers' arclength positions along the body, 0 at the left foot, 1 at the right;
     #: empty: seven equally spaced from foot to foot
     marker_fractions: tuple[float, ...] = ()
+    sma_model: str = "lag"
+    sma_thermal_tau_s: tuple[float, float] = (0.8, 0.8)
+    sma_thermal_power: tuple[float, float] = (1.0, 1.0)
+    sma_thermal_heat_start: tuple[float, float] = (0.15, 0.15)
+    sma_thermal_heat_finish: tuple[float, float] = (0.6, 0.6)
+    sma_thermal_cool_start: tuple[float, float] = (0.45, 0.45)
+    sma_thermal_cool_finish: tuple[float, float] = (0.05, 0.05)
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -153,6 +199,19 @@ class RobotParams:
         object.__setattr__(self, "marker_fractions", tuple(float(v) for v in fr))
         if not 0.0 < self.dfm_critical_angle_deg < 90.0:
             raise ParameterError("dfm_critical_angle_deg must lie in (0, 90)")
+        if self.sma_model not in SMA_MODELS:
+            raise ParameterError(f"sma_model must be one of {SMA_MODELS}, got {self.sma_model!r}")
+        for name in THERMAL_FIELDS:
+            v = getattr(self, name)
+            if isinstance(v, (str, bytes)) or not hasattr(v, "__len__") or len(v) != 2 or not all(
+                    isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+                    for x in v):
+                raise ParameterError(f"{name} must be a (left, right) pair of numbers, got {v!r}")
+            object.__setattr__(self, name, (float(v[0]), float(v[1])))
+        for side, label in ((0, "left"), (1, "right")):
+            why = thermal_problem(*(getattr(self, n)[side] for n in THERMAL_FIELDS))
+            if why:
+                raise ParameterError(f"the {label} coil's thermal model: {why}")
 
     # -- derived quantities -------------------------------------------------------------
     @property
@@ -209,4 +268,8 @@ class RobotParams:
         """The calibration as TOML text (a [robot] table), `comment` lines at its head; files
         are read and written by `inchworm_lab.store`."""
         head = "".join(f"# {c}\n" for c in comment.splitlines())
-        return head + tomli_w.dumps({"robot": self.as_dict()})
+        text = tomli_w.dumps({"robot": self.as_dict()})
+        # arrays of numbers on one line (tomli_w writes one element a line)
+        return head + re.sub(r"\[\n((?:    [^\n\[\]]*,\n)+)\]",
+                             lambda m: "[" + ", ".join(v.strip().rstrip(",") for v in
+                                                       m.group(1).splitlines()) + "]", text)

@@ -21,7 +21,7 @@ from ..jsonable import no_json
 from ..model.command import GaitCommand, commanded_actuation
 from ..model.gait import Gait, GaitError, Trapezoid
 from ..model.locomotion import Locomotion, LocomotionResult, choose_solver
-from ..model.params import RobotParams
+from ..model.params import THERMAL_FIELDS, RobotParams
 from ..model.shape import InfeasibleActuation
 from ..progress import SILENT, Progress
 from ..store import load_surrogate, note_if_compiling
@@ -218,7 +218,13 @@ def _samples(gait: Gait, extra: dict) -> dict:
 
 
 def _sma(params: RobotParams) -> dict:
-    return {"gain_left": params.gain_left, "gain_right": params.gain_right,
+    """The coils' model and its parameters (the thermal model's as (left, right) pairs)."""
+    if params.sma_model == "thermal":
+        return {"model": "thermal", "gain_left": params.gain_left,
+                "gain_right": params.gain_right,
+                **{n.removeprefix("sma_thermal_"): list(getattr(params, n))
+                   for n in THERMAL_FIELDS}}
+    return {"model": "lag", "gain_left": params.gain_left, "gain_right": params.gain_right,
             "tau_heat_s": params.sma_tau_heat_s, "tau_cool_s": params.sma_tau_cool_s,
             "duty_saturation": params.sma_duty_saturation}
 

@@ -19,6 +19,7 @@ results. In order:
 * legs.py: the friction-switch search along gait legs and the shape-space fields at
   quadrature nodes (locomotion.py; `LEG` names their columns);
 * fit.py: the warm Levenberg-Marquardt A(t) fit on the marker surrogate (shape_fit.py);
+* sma.py: the SMA coils' response to the duty, the lag and the thermal model (model/sma.py);
 * cache.py: the one stamp that keeps numba's on-disk cache right across these files.
 
 Column layouts are NamedTuples of indices (`FR.damping`, `CO.ratio`, ...): numba reads a
@@ -27,7 +28,7 @@ global tuple as a compile-time constant, so a named column costs what a literal 
 
 from __future__ import annotations
 
-from . import cache, chebyshev, contacts, coulomb, fit, friction, legs, ode, shape
+from . import cache, chebyshev, contacts, coulomb, fit, friction, legs, ode, shape, sma
 from .chebyshev import (
     CW,
     SUR,
@@ -63,8 +64,9 @@ from .friction import FR, N_ROW, FrictionRow, friction_many, friction_one, frict
 from .legs import LEG, N_EVENTS, LegField, leg_fields, switch_points
 from .ode import piece_jac, piece_rhs
 from .shape import CONSTS, Consts, height, height_slope, slope
+from .sma import lag_response, thermal_response
 
-_MODULES = (chebyshev, contacts, coulomb, fit, friction, legs, ode, shape)
+_MODULES = (chebyshev, contacts, coulomb, fit, friction, legs, ode, shape, sma)
 
 
 #: the folders numba caches the kernels in, checked against one stamp of this package's
@@ -85,7 +87,8 @@ __all__ = [
     "chart_point", "contacts_many", "contacts_one", "coulomb_force", "coulomb_leg_jac",
     "coulomb_leg_points", "coulomb_leg_rhs", "coulomb_loads", "coulomb_many", "coulomb_one",
     "friction_many", "friction_one", "friction_tracked", "height", "height_slope", "is_compiled",
-    "leg_fields", "marker_fit", "piece_jac", "piece_rhs", "radius_point", "surrogate_batch",
+    "lag_response", "leg_fields", "marker_fit", "piece_jac", "piece_rhs", "radius_point",
+    "surrogate_batch",
     "surrogate_feasible", "surrogate_many", "surrogate_point", "surrogate_work", "slope",
-    "switch_points", "track_crossing",
+    "switch_points", "thermal_response", "track_crossing",
 ]
