@@ -41,7 +41,8 @@ def coils(draw):
 
 def _kernel(c: ThermalSma, duty, dt_s, theta0=0.0, frac0=0.0):
     out = np.empty(len(duty) + 1)
-    th, f = thermal_response(np.asarray(duty, float), dt_s, c.gain, c.tau_s, c.power,
+    duty = np.asarray(duty, float)
+    th, f = thermal_response(duty, np.full(duty.size, dt_s), c.gain, c.tau_s, c.power,
                              c.heat_start, c.heat_finish, c.cool_start, c.cool_finish,
                              theta0, frac0, out)
     return out, th, f
@@ -148,8 +149,8 @@ def test_lag_kernel_is_respond():
     ref = respond(p, np.stack([duty, duty[::-1]], axis=1), 1e-3, (0.1, 0.0))
     for side, gain, a0 in ((0, 0.6, 0.1), (1, 0.8, 0.0)):
         out = np.empty(duty.size + 1)
-        lag_response(np.ascontiguousarray((duty, duty[::-1])[side]), 1e-3, gain, 0.5, 0.3,
-                     1.4, a0, out)
+        lag_response(np.ascontiguousarray((duty, duty[::-1])[side]), np.full(duty.size, 1e-3),
+                     gain, 0.5, 0.3, 1.4, a0, out)
         np.testing.assert_allclose(out, ref[:, side], atol=1e-14)
 
 

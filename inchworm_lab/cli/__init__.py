@@ -18,6 +18,7 @@ from . import (
     board,
     calibrate,
     calibrate_camera,
+    identify,
     markers,
     replay,
     run,
@@ -29,8 +30,8 @@ from . import (
 )
 from ._common import Output, Parser
 
-COMMANDS = (run, replay, session, shape, simulate, board, calibrate, calibrate_camera, markers,
-            synth, track, bench)
+COMMANDS = (run, replay, session, shape, simulate, board, calibrate, calibrate_camera, identify,
+            markers, synth, track, bench)
 
 
 def build_parser() -> Parser:

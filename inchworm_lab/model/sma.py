@@ -190,6 +190,7 @@ def response(params: RobotParams, duty: np.ndarray, dt_s: float,
         a = respond(params, duty, dt_s, (start[0].a, start[1].a))
         return SmaResponse(a, (CoilState(float(a[-1, 0])), CoilState(float(a[-1, 1]))))
     out = np.zeros((duty.shape[0] + 1, 2))
+    steps = np.full(duty.shape[0], float(dt_s))
     end = []
     for side in (0, 1):
         c = ThermalSma.of(params, side)
@@ -198,7 +199,7 @@ def response(params: RobotParams, duty: np.ndarray, dt_s: float,
             c.at_rest(s.a)
             s = CoilState(c.a, c.theta, c.frac)
         col = np.empty(duty.shape[0] + 1)
-        th, f = _k.thermal_response(np.ascontiguousarray(duty[:, side]), dt_s, c.gain,
+        th, f = _k.thermal_response(np.ascontiguousarray(duty[:, side]), steps, c.gain,
                                     c.tau_s, c.power, c.heat_start, c.heat_finish,
                                     c.cool_start, c.cool_finish, s.theta, s.frac, col)
         out[:, side] = col

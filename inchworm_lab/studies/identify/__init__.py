@@ -1,0 +1,202 @@
+"""`inchworm-lab identify`: learn the robot from its sessions (issue 20).
+
+    result = identify(["a.mcap", "b.mcap"], base=robot, task_map=SerialMap())
+    write_robot(result.params, "robot.toml", comment=result.calibration_comment())
+    print(result.report())
+
+Three parts, one module each:
+
+* sessions.py: each session file on the board's clock (the measured A(t) with its σ, the duty
+  every board millisecond, the cycles);
+* actuator.py: the SMA response, the first-order lag and the thermal model with hysteresis,
+  fitted, compared on held-out cycles and by an information criterion, the better chosen,
+  with σ, the condition number and what the data cannot determine;
+* contact.py: contact and friction: NOT BUILT YET (the result and the report say "not yet
+  identified" and the calibration keeps the base calibration's values).
+
+The result holds the base calibration with the identified actuator (`params`), the report
+(`report()`), the calibration file's head comment (values, σ and the source sessions) and the
+figure (`plot_identification`).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ...jsonable import no_json
+from ...model.params import RobotParams
+from ...progress import SILENT, Progress
+from ..taskmap import SerialMap, TaskMap
+from .actuator import LAG, THERMAL, ActuatorResult, Estimate, ModelFit, identify_actuator
+from .contact import ContactResult, identify_contact
+from .sessions import IdentifyError, SessionData, read_sessions
+
+__all__ = ["IdentifyError", "IdentifyResult", "SessionSummary", "identify", "identify_data",
+           "plot_identification"]
+
+
+@dataclass(frozen=True)
+class SessionSummary:
+    path: str
+    frames: int
+    span_s: float
+    complete_cycles: int
+    duty_source: str
+    notes: list[str]
+
+
+@dataclass(frozen=True)
+class IdentifyResult:
+    sessions: list[SessionSummary]
+    actuator: ActuatorResult
+    contact: ContactResult
+    #: where the base calibration (everything not identified) came from
+    base_source: str
+    wall_s: float
+    #: the base calibration with the identified actuator: the calibration to write
+    params: RobotParams
+    base: RobotParams = no_json()
+    data: list[SessionData] = no_json(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+
+    def _estimates(self, fit: ModelFit) -> list[str]:
+        lines = []
+        for side in ("left", "right", "both"):
+            mine = [e for e in fit.estimates if e.side == side]
+            if mine:
+                label = "both sides" if side == "both" else f"{side} coil"
+                lines.append(f"    {label}: " + ", ".join(e.text() for e in mine))
+        return lines
+
+    def report(self) -> str:
+        a = self.actuator
+        frames = sum(s.frames for s in self.sessions)
+        cycles = sum(s.complete_cycles for s in self.sessions)
+        out = [f"identify: {len(self.sessions)} session(s), {frames} fitted frames, {cycles} "
+               f"complete cycle(s) ({self.wall_s:.1f} s)"]
+        out += [f"  {s.path}: {s.frames} frames over {s.span_s:.1f} s, {s.complete_cycles} "
+                f"cycle(s); duty from {s.duty_source}" for s in self.sessions]
+        out += [f"  note: {n}" for s in self.sessions for n in s.notes]
+        out.append(f"  base calibration: {self.base_source}")
+        out.append(f"  held out: {a.heldout}")
+        out.append("")
+        out.append("actuator (the SMA response): measured A(t) against each model")
+        out.append(f"  {'model':<16}{'k':>3}{'χ²/frame':>10}{'BIC':>12}   held-out RMS of A "
+                   "(left, right)   χ²/frame")
+        rows = [(f"base ({a.base_model})", None, a.base)] + [
+            (f.model, f, f.scores) for f in (a.lag, a.thermal)]
+        for name, fit, sc in rows:
+            k = f"{fit.k:>3}" if fit else "  -"
+            train = sum(s.train_chi2 * s.n_train for s in sc) / max(
+                sum(s.n_train for s in sc), 1)
+            bic = f"{fit.bic:>12.1f}" if fit else f"{'':>12}"
+            ho = sum(s.heldout_chi2 * s.n_heldout for s in sc) / max(
+                sum(s.n_heldout for s in sc), 1)
+            out.append(f"  {name:<16}{k}{train:>10.3g}{bic}   {sc[0].heldout_rms:.2e}, "
+                       f"{sc[1].heldout_rms:.2e}{'':>13}{ho:.3g}")
+        out.append(f"  chosen: {a.chosen}: {a.reason}")
+        for fit in (a.lag, a.thermal):
+            out.append(f"  {fit.model} ({fit.starts} least-squares starts, {fit.at_best} at the "
+                       f"best; condition number {', '.join(f'{c:.3g}' for c in fit.condition)}"
+                       f"; reduced χ² {fit.chi2_red:.3g}):")
+            out += self._estimates(fit)
+        chosen = a.fit
+        undetermined = [f"{e.name} ({e.side})" for e in chosen.estimates
+                        if e.status == "not determined"]
+        pinned = [f"{e.name} ({e.side})" for e in chosen.estimates if e.status == "at bound"]
+        out.append("  not determined by these data (chosen model): " +
+                   (", ".join(undetermined) if undetermined else "none"))
+        if pinned:
+            out.append("  at a constraint (not a regular estimate): " + ", ".join(pinned))
+        out += [f"  flat direction: {f}" for f in chosen.flat]
+        if chosen.chi2_red > 2.0:
+            out.append(f"  the chosen model does not fit to the fit's σ (reduced χ² "
+                       f"{chosen.chi2_red:.3g}): its σ are scaled by √χ², and the difference "
+                       "is either a model the coils do not follow or an A(t) whose σ is "
+                       "too small")
+        out += [f"  note: {n}" for n in a.notes]
+        out.append(f"  held-out RMS of A, before (base) -> after ({a.chosen}): "
+                   f"{a.base_heldout_rms:.2e} -> {a.fit.heldout_rms:.2e}")
+        out.append("")
+        c = self.contact
+        out.append(f"contact and friction: {c.status}: {c.reason}")
+        if c.kept:
+            out.append("  kept: " + ", ".join(f"{k} = {v}" for k, v in c.kept.items()))
+        out += [f"note: {n}" for n in self.notes]
+        return "\n".join(out)
+
+    def calibration_comment(self) -> str:
+        """The calibration file's head: what was identified, from what, with σ."""
+        a = self.actuator
+        fit = a.fit
+        lines = ["robot calibration by inchworm-lab identify from " +
+                 ", ".join(s.path for s in self.sessions),
+                 f"base (everything not identified): {self.base_source}",
+                 f"actuator: sma_model = {a.chosen!r}: {a.reason}",
+                 f"held out: {a.heldout}",
+                 f"held-out RMS of A: {a.fit.heldout_rms:.2e} identified, "
+                 f"{a.base_heldout_rms:.2e} the base calibration ({a.base_model})",
+                 "identified values (1-sigma; 'fixed' = kept from the base):"]
+        lines += [f"  {e.side}: {e.text()}" for e in fit.estimates]
+        undetermined = [e.name for e in fit.estimates if e.status == "not determined"]
+        if undetermined:
+            lines.append("not determined by the data (kept as fitted, do not trust): " +
+                         ", ".join(undetermined))
+        other = a.thermal if a.chosen == LAG else a.lag
+        lines.append(f"the other model ({other.model}, not used): held-out RMS "
+                     f"{other.heldout_rms:.2e}")
+        lines += [f"  {e.side}: {e.text()}" for e in other.estimates if e.status != "fixed"]
+        lines.append(f"contact and friction: {self.contact.status} (the base's values)")
+        return "\n".join(lines)
+
+
+def identify(paths: Sequence[str | Path], base: RobotParams | None = None,
+             task_map: TaskMap | None = None, progress: Progress = SILENT, starts: int = 8,
+             seed: int = 0) -> IdentifyResult:
+    """The robot's actuator identified from session files (contact and friction: not yet),
+    on top of `base` (default: the first session's recorded calibration, else the paper's
+    robot). `starts`: least-squares starts of the thermal model per side."""
+    wall0 = time.monotonic()
+    return identify_data(read_sessions(paths), base, task_map, progress, starts, seed, wall0)
+
+
+def identify_data(data: Sequence[SessionData], base: RobotParams | None = None,
+                  task_map: TaskMap | None = None, progress: Progress = SILENT,
+                  starts: int = 8, seed: int = 0, wall0: float | None = None
+                  ) -> IdentifyResult:
+    """`identify` on sessions already read (or made: a synthetic session for a test)."""
+    wall0 = time.monotonic() if wall0 is None else wall0
+    data = list(data)
+    for d in data:
+        if d.complete_cycles < 1:
+            raise IdentifyError(f"{d.path}: too few cycles: the fitted frames cover no "
+                                "complete gait cycle (identify needs at least one per session "
+                                "and three or more to hold out whole cycles)")
+    notes = []
+    if base is not None:
+        source = "given (--robot-calibration)"
+    elif data[0].robot is not None:
+        base, source = data[0].robot, f"the calibration {data[0].path.name} was recorded with"
+    else:
+        base, source = RobotParams(), "the paper's robot (no calibration given or recorded)"
+    recorded = {d.robot for d in data if d.robot is not None}
+    if len(recorded) > 1:
+        notes.append("the sessions were recorded with different robot calibrations; the base "
+                     f"is {source}")
+    actuator = identify_actuator(data, base, task_map or SerialMap(), progress, starts, seed)
+    contact = identify_contact(data, actuator.fit.params)
+    summaries = [SessionSummary(d.path.name, int(d.t_s.size), d.span_s[1] - d.span_s[0],
+                                d.complete_cycles, d.duty_source, list(d.notes)) for d in data]
+    return IdentifyResult(summaries, actuator, contact, source, time.monotonic() - wall0,
+                          actuator.fit.params, base, data, notes)
+
+
+def plot_identification(result: IdentifyResult, path: str | Path) -> Path:
+    from .figure import plot_identification as plot
+    return plot(result, path)
+
+
+__all__ += ["ActuatorResult", "ContactResult", "Estimate", "LAG", "ModelFit", "THERMAL"]
