@@ -66,39 +66,58 @@ def test_held_duty_steps_compose_exactly(c, duties, k):
                                atol=1e-13)
 
 
+@settings(max_examples=40, deadline=None)
+@given(coils(), st.lists(st.tuples(st.sampled_from([0.0, 0.3, 0.75, 1.0]), st.integers(1, 60)),
+                         min_size=1, max_size=25))
+def test_a_run_at_one_duty_is_one_step(c, runs):
+    """Both kernels: a run of milliseconds at one duty as one long step gives the per-ms
+    response at the run's end (what identification's compressed steps rely on)."""
+    per_ms = np.concatenate([np.full(n, u) for u, n in runs])
+    ends = np.cumsum([n for _, n in runs])
+    one = np.array([u for u, _ in runs])
+    lengths = np.array([n * 1e-3 for _, n in runs])
+    a_ms, th_ms, f_ms = _kernel(c, per_ms, 1e-3)
+    out = np.empty(one.size + 1)
+    th, f = thermal_response(one, lengths, c.gain, c.tau_s, c.power, c.heat_start,
+                             c.heat_finish, c.cool_start, c.cool_finish, 0.0, 0.0, out)
+    np.testing.assert_allclose(out[1:], a_ms[ends], atol=1e-12)
+    assert abs(th - th_ms) < 1e-12 and abs(f - f_ms) < 1e-12
+    lag_ms, lag_one = np.empty(per_ms.size + 1), np.empty(one.size + 1)
+    lag_response(per_ms, np.full(per_ms.size, 1e-3), c.gain, 0.5, 0.3, 1.2, 0.0, lag_ms)
+    lag_response(one, lengths, c.gain, 0.5, 0.3, 1.2, 0.0, lag_one)
+    np.testing.assert_allclose(lag_one[1:], lag_ms[ends], atol=1e-12)
+
+
 def test_stepping_against_an_independent_integration():
     """The millisecond response equals theta integrated by an adaptive Runge-Kutta solver
-    (rtol 1e-11) with the play operator applied every 10 µs: the stepping bound is rounding
-    (the reference's own error, here < 1e-8, is what the comparison can resolve)."""
-    c = ThermalSma(0.8, 0.7, 1.2, 0.15, 0.55, 0.4, 0.05)
-    g = GaitCommand(3000, SideGait(0, 500, 1200, 300, 900), SideGait(0, 500, 1200, 300, 900))
-    duty = duty_table(g)[:, 0] / 1000.0
+    (rtol 1e-11, piece by piece of constant duty) with the play operator applied every
+    10 µs: the stepping bound is rounding (the reference's own error, here < 1e-8, is what
+    the comparison can resolve)."""
+    c = ThermalSma(0.8, 0.3, 1.2, 0.15, 0.55, 0.4, 0.05)
+    side = SideGait(0, 200, 500, 100, 900)
+    duty = duty_table(GaitCommand(1200, side, side))[:, 0] / 1000.0
     a_ms, _, _ = _kernel(c, duty, 1e-3)
-    t_ms = np.arange(duty.size + 1) * 1e-3
-
-    def rhs(t, th):
-        u = duty[min(int(t * 1000), duty.size - 1)]
-        return [(u ** c.power - th[0]) / c.tau_s]
-    theta = [0.0]
     sub = 100
-    dense = []
-    for i in range(duty.size):  # piece by piece: the duty jumps at every millisecond
-        sol = solve_ivp(rhs, (i * 1e-3, (i + 1) * 1e-3), theta, rtol=1e-11, atol=1e-14,
-                        t_eval=np.linspace(i * 1e-3, (i + 1) * 1e-3, sub + 1)[1:],
-                        method="DOP853")
+    cuts = np.r_[0, np.flatnonzero(np.diff(duty)) + 1, duty.size]
+    theta, dense = 0.0, [np.zeros(1)]
+    for i, j in zip(cuts[:-1], cuts[1:]):  # the duty is constant on [i, j) ms
+        u = duty[i]
+        sol = solve_ivp(lambda t, th: [(u ** c.power - th[0]) / c.tau_s], (i * 1e-3, j * 1e-3),
+                        [theta], rtol=1e-11, atol=1e-14, method="DOP853",
+                        t_eval=np.linspace(i * 1e-3, j * 1e-3, (j - i) * sub + 1)[1:])
         dense.append(sol.y[0])
-        theta = [sol.y[0, -1]]
-    th = np.concatenate([[0.0], np.concatenate(dense)])
+        theta = float(sol.y[0, -1])
+    th = np.concatenate(dense)
     f, frac = 0.0, [0.0]
-    for v in th[1:]:
-        f = min(max(f, float(c.heating_branch(v))), float(c.cooling_branch(v)))
+    for hb, cb in zip(c.heating_branch(th[1:]).tolist(), c.cooling_branch(th[1:]).tolist()):
+        f = min(max(f, hb), cb)
         frac.append(f)
     ref = c.gain * np.array(frac)[::sub]
-    assert ref.size == t_ms.size
+    assert ref.size == a_ms.size
     err = np.max(np.abs(ref - a_ms))
     print(f"thermal stepping vs RK + dense play operator: max |dA| = {err:.2e}")
     assert err < 1e-8
-    assert a_ms.max() > 0.5 * c.gain  # the test moved the coil through its windows
+    assert a_ms.max() > 0.5 * c.gain and a_ms[-1] < 0.1 * c.gain  # through both windows
 
 
 @settings(max_examples=40, deadline=None)

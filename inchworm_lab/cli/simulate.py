@@ -18,7 +18,8 @@ def register(sub) -> None:
         "simulate", help="predict displacement per gait cycle",
         description="Predict the displacement per gait cycle from what the board commands: "
                     "the gait's duty, millisecond by millisecond, through each coil's SMA "
-                    "response (heating and cooling lag, the robot calibration's sma_* and "
+                    "response (the robot calibration's sma_model: the heating and cooling "
+                    "lag, or the thermal model with hysteresis `identify` fits; its sma_* and "
                     "gain_* fields) into A(t), then the shape-centric model, quasi-static "
                     "(the paper's assumption) and dynamic side by side. --ideal drives the "
                     "model with the paper's idealised trapezoid in A instead.")
@@ -88,10 +89,13 @@ def _text(r) -> str:
     act = r.actuation
     if r.gait_source == "command":
         c = r.command
+        sma = act["sma"]
+        how = (f"thermal model, time constants {sma['tau_s'][0]:g} / {sma['tau_s'][1]:g} s"
+               if sma.get("model") == "thermal" else
+               f"heating {sma['tau_heat_s']:g} s, cooling {sma['tau_cool_s']:g} s")
         src = (f"gait: the board's command (duty {c['left']['duty_permille']}/"
                f"{c['right']['duty_permille']} permille, cap {c['duty_cap_permille']}) "
-               f"through the SMA response (heating {act['sma']['tau_heat_s']:g} s, cooling "
-               f"{act['sma']['tau_cool_s']:g} s): A peaks at {act['peak'][0]:.3f} / "
+               f"through the SMA response ({how}): A peaks at {act['peak'][0]:.3f} / "
                f"{act['peak'][1]:.3f}")
     else:
         src = (f"gait: idealised trapezoid in A (amplitude {r.ideal['amplitude']:g}, fall "
