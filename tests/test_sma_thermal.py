@@ -100,16 +100,18 @@ def test_stepping_against_an_independent_integration():
     sub = 100
     cuts = np.r_[0, np.flatnonzero(np.diff(duty)) + 1, duty.size]
     theta, dense = 0.0, [np.zeros(1)]
-    for i, j in zip(cuts[:-1], cuts[1:]):  # the duty is constant on [i, j) ms
-        u = duty[i]
-        sol = solve_ivp(lambda t, th: [(u ** c.power - th[0]) / c.tau_s], (i * 1e-3, j * 1e-3),
-                        [theta], rtol=1e-11, atol=1e-14, method="DOP853",
+    for i, j in zip(cuts[:-1], cuts[1:], strict=True):  # the duty is constant on [i, j) ms
+        def rhs(t, th, u=duty[i]):
+            return [(u ** c.power - th[0]) / c.tau_s]
+        sol = solve_ivp(rhs, (i * 1e-3, j * 1e-3), [theta], rtol=1e-11, atol=1e-14,
+                        method="DOP853",
                         t_eval=np.linspace(i * 1e-3, j * 1e-3, (j - i) * sub + 1)[1:])
         dense.append(sol.y[0])
         theta = float(sol.y[0, -1])
     th = np.concatenate(dense)
     f, frac = 0.0, [0.0]
-    for hb, cb in zip(c.heating_branch(th[1:]).tolist(), c.cooling_branch(th[1:]).tolist()):
+    for hb, cb in zip(c.heating_branch(th[1:]).tolist(), c.cooling_branch(th[1:]).tolist(),
+                      strict=True):
         f = min(max(f, hb), cb)
         frac.append(f)
     ref = c.gain * np.array(frac)[::sub]
