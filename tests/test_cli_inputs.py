@@ -51,6 +51,8 @@ def work(tmp_path_factory):
                 "--out", str(root / "run.mcap"), "--overwrite", "--json", "--quiet"],
         "replay": ["replay", str(SAMPLE), "--json", "--quiet"],
         "session": ["session", "check", str(SAMPLE), "--json"],
+        "identify": ["identify", str(SAMPLE), "--out", str(root / "identified.toml"),
+                     "--overwrite", "--starts", "1", "--json", "--quiet"],
     }
     return {"root": root, "a_file": a_file, "base": base}
 

@@ -215,6 +215,18 @@ def test_thermal_data_are_identified_as_thermal():
         THERMAL_TRUTH.sma_thermal_heat_start, abs=0.01)
 
 
+def test_each_sides_own_lag_checks_the_shared_time_constants():
+    """The calibration's lag shares its time constants: the check fits each side's own and
+    says whether they agree (the lag truth: yes; coils with other constants: no)."""
+    same = identify_data([synthetic(LAG_TRUTH, 4)], RobotParams(), starts=1)
+    assert "they agree" in same.actuator.lag.notes[0]
+    left, right = synthetic(LAG_TRUTH, 5), synthetic(LAG_TRUTH.replace(
+        sma_tau_heat_s=0.5, sma_tau_cool_s=0.9), 5)
+    mixed = replace(left, a=np.stack([left.a[:, 0], right.a[:, 1]], axis=1))
+    r = identify_data([mixed], RobotParams(), starts=1)
+    assert "they differ" in r.actuator.lag.notes[0] and "they differ" in r.report()
+
+
 def test_what_the_data_cannot_determine_is_named():
     """A left coil whose heating window ends above the temperature 750 ‰ reaches never
     transforms fully: its gain and window top trade against each other (a flat direction),

@@ -103,6 +103,7 @@ class IdentifyResult:
                        f"best; condition number {', '.join(f'{c:.3g}' for c in fit.condition)}"
                        f"; reduced χ² {fit.chi2_red:.3g}):")
             out += self._estimates(fit)
+            out += [f"    {n}" for n in fit.notes]
         chosen = a.fit
         undetermined = [f"{e.name} ({e.side})" for e in chosen.estimates
                         if e.status == "not determined"]

@@ -176,9 +176,15 @@ class StartResult:
     message: str
 
 
-def _lag_phys(x: np.ndarray, fixed: dict) -> dict[str, float]:
-    p = {"gain_left": x[0], "gain_right": x[1], "tau_heat_s": x[2], "tau_cool_s": x[3]}
-    p["duty_saturation"] = x[4] if x.size > 4 else fixed["duty_saturation"]
+def _lag_phys(x: np.ndarray, fixed: dict, side: int = -1) -> dict[str, float]:
+    """Fit coordinates -> physical: both sides (gain_left, gain_right, tau_heat, tau_cool,
+    [d]) or one side's own lag (gain, tau_heat, tau_cool, [d])."""
+    if side < 0:
+        p = {"gain_left": x[0], "gain_right": x[1], "tau_heat_s": x[2], "tau_cool_s": x[3]}
+        p["duty_saturation"] = x[4] if x.size > 4 else fixed["duty_saturation"]
+    else:
+        p = {("gain_left", "gain_right")[side]: x[0], "tau_heat_s": x[1], "tau_cool_s": x[2]}
+        p["duty_saturation"] = x[3] if x.size > 3 else fixed["duty_saturation"]
     return {k: float(v) for k, v in p.items()}
 
 
@@ -217,13 +223,13 @@ def _predict(model: str, side_series: Sequence[SideSeries], phys: dict[str, floa
 
 def _phys(case: FitCase, x: np.ndarray) -> dict[str, float]:
     fixed = dict(case.fixed)
-    return _lag_phys(x, fixed) if case.model == LAG else _thermal_phys(x, fixed)
+    return _lag_phys(x, fixed, case.side) if case.model == LAG else _thermal_phys(x, fixed)
 
 
 def residuals_of(case: FitCase, phys: dict[str, float], held: bool = False) -> np.ndarray:
     """The weighted residuals of a problem's training frames (or its held-out frames)."""
     out = []
-    sides = (0, 1) if case.model == LAG else (case.side,)
+    sides = (0, 1) if case.side < 0 else (case.side,)
     for j, side in enumerate(sides):
         for s, m in zip(case.series[j], _predict(case.model, case.series[j], phys, side),
                         strict=True):
@@ -445,8 +451,11 @@ def _best(results: Sequence[StartResult]) -> tuple[StartResult, int]:
 
 def fit_lag(series: tuple[tuple[SideSeries, ...], tuple[SideSeries, ...]], base: RobotParams,
             fit_saturation: bool, task_map: TaskMap, progress: Progress
-            ) -> tuple[dict[str, float], list[Estimate], int, int, float, list[str], int]:
-    """The lag on both sides: (values, estimates, k, starts, condition, flat, at_best)."""
+            ) -> tuple[dict[str, float], list[Estimate], int, int, float, list[str], int,
+                       list[str]]:
+    """The lag on both sides, its time constants shared as the calibration holds them, and
+    each side's own as a check: (values, estimates, k, starts, condition, flat, at_best,
+    notes)."""
     x0 = [base.gain_left, base.gain_right, base.sma_tau_heat_s, base.sma_tau_cool_s]
     lower, upper = [1e-3, 1e-3, 1e-3, 1e-3], [5.0, 5.0, 100.0, 100.0]
     if fit_saturation:
@@ -479,7 +488,45 @@ def fit_lag(series: tuple[tuple[SideSeries, ...], tuple[SideSeries, ...]], base:
         side = {"gain_left": "left", "gain_right": "right"}.get(name, "both")
         est.append(Estimate(name, side, phys[name], unc.sigma.get(name, float("nan")),
                             UNITS[name], status))
-    return phys, est, len(free), len(starts), unc.condition, unc.flat, same
+    notes = _lag_sides(series, phys, fixed, lower, upper, task_map, progress)
+    return phys, est, len(free), len(starts), unc.condition, unc.flat, same, notes
+
+
+def _lag_sides(series, joint: dict[str, float], fixed, lower, upper,
+               task_map: TaskMap, progress: Progress) -> list[str]:
+    """Each side's own lag, from the joint fit: whether one pair of time constants (as the
+    calibration holds it) serves both coils, in words."""
+    cases = []
+    for side in (0, 1):
+        gain = joint[("gain_left", "gain_right")[side]]
+        x0 = [gain, joint["tau_heat_s"], joint["tau_cool_s"]]
+        lo, hi = [lower[side], lower[2], lower[3]], [upper[side], upper[2], upper[3]]
+        if len(lower) > 4:
+            x0.append(joint["duty_saturation"])
+            lo.append(lower[4])
+            hi.append(upper[4])
+        cases.append(FitCase(LAG, side, (series[side],), tuple(x0), tuple(lo), tuple(hi),
+                             fixed))
+    results = task_map.map(fit_start, cases, progress, "lag per side")
+    own = []
+    for side, (case, r) in enumerate(zip(cases, results, strict=True)):
+        phys = _lag_phys(np.asarray(r.x), dict(fixed), side)
+        free = [("gain_left", "gain_right")[side], "tau_heat_s", "tau_cool_s"] + (
+            ["duty_saturation"] if len(case.x0) > 3 else [])
+        n = residuals_of(case, phys).size
+        unc = _uncertainty(case, phys, free, 2 * r.cost / max(n - len(free), 1),
+                           f"lag {SIDES[side]}")
+        own.append((phys, unc.sigma))
+    parts, worst = [], 0.0
+    for name in ("tau_heat_s", "tau_cool_s"):
+        (a, sa), (b, sb) = ((p[name], sg.get(name, math.inf)) for p, sg in own)
+        z = abs(a - b) / math.hypot(sa, sb) if math.isfinite(math.hypot(sa, sb)) else 0.0
+        worst = max(worst, z)
+        parts.append(f"{name} {a:.4g} ± {sa:.2g} (left) and {b:.4g} ± {sb:.2g} (right)")
+    verdict = ("they agree (within 2σ): one pair serves both coils" if worst <= 2 else
+               f"they differ by {worst:.1f}σ: the calibration's lag holds one pair (the joint "
+               "fit above, written); the thermal model is fitted per side")
+    return [f"each side's own lag: {'; '.join(parts)}: {verdict}"]
 
 
 def _thermal_starts(series: tuple[SideSeries, ...], side: int, base: RobotParams,
@@ -584,20 +631,22 @@ def identify_actuator(sessions: Sequence[SessionData], base: RobotParams,
                      "exponent are not observable (each trades against the gain): kept at the "
                      "base calibration's saturation and at power 1 (Joule heating); record "
                      "gaits at two or more duties to fit them")
-    lag_v, lag_est, lag_k, lag_starts, lag_cond, lag_flat, lag_same = fit_lag(
+    lag_v, lag_est, lag_k, lag_starts, lag_cond, lag_flat, lag_same, lag_notes = fit_lag(
         (series[0], series[1]), base, any(multi), task_map, progress)
     lag_rp = lag_params(base, lag_v)
     th_v, th_est, th_k, th_starts, th_cond, th_flat, th_same = fit_thermal(
         (series[0], series[1]), base, (multi[0], multi[1]), starts, seed, task_map, progress)
     th_rp = thermal_params(base, th_v)
     fits = []
-    for model, rp, est, k, cond, flat, n_st, same in (
-            (LAG, lag_rp, lag_est, lag_k, [lag_cond], lag_flat, lag_starts, lag_same),
-            (THERMAL, th_rp, th_est, th_k, th_cond, th_flat, th_starts, th_same)):
+    for model, rp, est, k, cond, flat, n_st, same, fit_notes in (
+            (LAG, lag_rp, lag_est, lag_k, [lag_cond], lag_flat, lag_starts, lag_same,
+             lag_notes),
+            (THERMAL, th_rp, th_est, th_k, th_cond, th_flat, th_starts, th_same, [])):
         sc = score(rp, sessions, held)
         chi2 = sum(s.train_chi2 * s.n_train for s in sc)
         n = sum(s.n_train for s in sc)
-        fits.append(ModelFit(model, est, chi2, n, k, sc, cond, flat, n_st, same, [], rp))
+        fits.append(ModelFit(model, est, chi2, n, k, sc, cond, flat, n_st, same, fit_notes,
+                             rp))
     lag, thermal = fits
     base_scores = score(base, sessions, held)
     chosen, reason = choose(lag, thermal)
