@@ -227,6 +227,34 @@ def test_each_sides_own_lag_checks_the_shared_time_constants():
     assert "they differ" in r.actuator.lag.notes[0] and "they differ" in r.report()
 
 
+class PicklingMap:
+    """A task map that sends every case and result through pickle, as a cluster's (Dask's
+    `Client.map`) would, and counts them."""
+
+    def __init__(self):
+        self.cases = 0
+
+    def map(self, fn, cases, progress=None, label="tasks"):
+        import pickle
+        out = []
+        for case in cases:
+            self.cases += 1
+            remote_fn, remote_case = pickle.loads(pickle.dumps((fn, case)))
+            out.append(pickle.loads(pickle.dumps(remote_fn(remote_case))))
+        return out
+
+
+def test_the_fits_go_through_any_task_map():
+    """Every least-squares start is a picklable case of a top-level function: a map that
+    pickles them (as a cluster does) gives the serial result."""
+    data = [synthetic(THERMAL_TRUTH, 6, cycles=2)]
+    tm = PicklingMap()
+    remote = identify_data(data, RobotParams(), task_map=tm, starts=3)
+    local = identify_data(data, RobotParams(), starts=3)
+    assert tm.cases == 4 + 2 + 2 * 3  # the lag's starts, its per-side check, 3 per side
+    assert remote.params == local.params and remote.actuator.chosen == "thermal"
+
+
 def test_what_the_data_cannot_determine_is_named():
     """A left coil whose heating window ends above the temperature 750 ‰ reaches never
     transforms fully: its gain and window top trade against each other (a flat direction),
