@@ -356,3 +356,23 @@ def test_simulate_uses_an_identified_thermal_actuator(tmp_path, capsys):
     assert "thermal model, time constants 0.6 / 0.75 s" in capsys.readouterr().out
     from inchworm_lab.studies.simulate import _sma
     assert _sma(THERMAL_TRUTH)["tau_s"] == [0.6, 0.75] and _sma(RobotParams())["model"] == "lag"
+
+
+def test_the_runs_prediction_uses_an_identified_thermal_actuator():
+    """The open-loop prediction every run makes (experiment/predict.py) goes through the
+    calibration's SMA model: a thermal calibration predicts its own A(t)'s displacement, not
+    the lag's."""
+    from inchworm_lab.experiment.predict import OpenLoopPrediction, displacement_between
+    from inchworm_lab.model.command import commanded_actuation
+    from inchworm_lab.model.locomotion import Locomotion
+    from inchworm_lab.store import load_surrogate
+    g = GaitCommand()
+    sur = load_surrogate(RobotParams())
+    lag = OpenLoopPrediction(Locomotion(RobotParams(), sur), g, 1).cycle_mm(1)
+    thermal_loc = Locomotion(THERMAL_TRUTH, sur)
+    thermal = OpenLoopPrediction(thermal_loc, g, 1, duty_cap=800).cycle_mm(1)
+    ca = commanded_actuation(g, 1, THERMAL_TRUTH, 800).gait
+    direct = float(displacement_between(thermal_loc, ca.t_s, ca.a_left, ca.a_right,
+                                        np.array([0.0, 12.0]))[0])
+    print(f"one cycle: {lag:.4f} mm (default lag), {thermal:.4f} mm (thermal calibration)")
+    assert thermal == pytest.approx(direct, abs=1e-12) and abs(thermal - lag) > 0.05
