@@ -376,3 +376,28 @@ def test_the_runs_prediction_uses_an_identified_thermal_actuator():
                                         np.array([0.0, 12.0]))[0])
     print(f"one cycle: {lag:.4f} mm (default lag), {thermal:.4f} mm (thermal calibration)")
     assert thermal == pytest.approx(direct, abs=1e-12) and abs(thermal - lag) > 0.05
+
+
+@pytest.mark.slow
+def test_a_session_whose_board_held_the_coils_off(tmp_path):
+    """A recorded session whose gait leaves the coils less than the board's 2 s cooling time:
+    the board holds them off at the next cycle's start. The duty from its telemetry (and LED
+    edges) identifies the simulated board's own lag (0.75, 0.35 s, 1.2 s) to 1%; the
+    commanded gait alone, which the board did not run, would not."""
+    from inchworm_lab.studies.identify.sessions import _command_duty
+    path = tmp_path / "hold.mcap"
+    assert main(["run", "--cycles", "3", "--period", "2.5", "--rise-time", "0.3",
+                 "--actuation-time", "1.2", "--phase-shift", "0.4", "--camera",
+                 "scene://?fps=12", "--out", str(path), "--quiet"]) == 0
+    d = read_identification(path)
+    assert "differ from the commanded gait" in d.duty_source and "LED edges" in d.duty_source
+    r = identify_data([d], starts=1)
+    lag = {e.name: e.value for e in r.actuator.lag.estimates}
+    print("held coils:", r.actuator.chosen, lag)
+    assert r.actuator.chosen == "lag"
+    assert lag["gain_left"] == pytest.approx(0.75, rel=0.01)
+    assert lag["tau_heat_s"] == pytest.approx(0.35, rel=0.01)
+    assert lag["tau_cool_s"] == pytest.approx(1.2, rel=0.01)
+    cmd = _command_duty(d.gaits, 800, int(round(-d.duty_start_s * 1000)), d.duty.shape[0])
+    naive = identify_data([replace(d, duty=cmd / 1000.0)], starts=1)
+    assert naive.actuator.lag.chi2_red > 100 * r.actuator.lag.chi2_red

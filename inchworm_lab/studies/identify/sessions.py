@@ -12,7 +12,8 @@ seconds from the first cycle's start), with the cycles' bounds.
   changes) through the firmware's integer trapezoid (model/command.py), capped by the board's
   duty cap, every millisecond. Where the board's telemetry (every 20 ms while running) reports
   another duty than that (a coil held off to cool, a fault), the telemetry is taken, held
-  until its next sample: the board's word over the command's.
+  until its next sample: the board's word over the command's; and then the LED edges (a
+  coil's LED is lit while its duty is above zero) time the switching off and on to the µs.
 
 Before the first cycle and after the last the duty is zero; the coils are taken as cold one
 second before the first cycle (the board drives nothing before START).
@@ -165,6 +166,22 @@ def _board_duty(cmd: np.ndarray, telemetry: list[ev.Telemetry], origin_us: int
     return out, len(rows), bad
 
 
+def _led_on(edges: list[ev.LedEdge], origin_us: int, n_ms: int) -> np.ndarray | None:
+    """Per board ms and side, whether the board's LED (lit while the coil's duty is above
+    zero) was on, from its edges (off before the first); None without edges."""
+    if not edges:
+        return None
+    on = np.zeros((n_ms, 2), bool)
+    for side in (0, 1):
+        level, row = False, 0
+        for e in sorted((e for e in edges if e.led == side), key=lambda e: e.board_us):
+            k = min(max((e.board_us - origin_us) // 1000, 0), n_ms)
+            on[row:k, side] = level
+            level, row = bool(e.level), k
+        on[row:, side] = level
+    return on
+
+
 def read_identification(path: str | Path) -> SessionData:
     """One session file as identification data (a clear error when it cannot be)."""
     session = read_session(path)
@@ -196,11 +213,19 @@ def read_identification(path: str | Path) -> SessionData:
     n_ms = lead_ms + int(math.ceil(max(t_s[-1], bounds[-1]) * 1000)) + 2
     cap = duty_cap_permille(session)
     cmd = _command_duty(gaits, cap, lead_ms, n_ms)
-    duty, used, bad = _board_duty(cmd, telemetry, cycle0_us - 1000 * lead_ms)
+    origin_us = cycle0_us - 1000 * lead_ms
+    duty, used, bad = _board_duty(cmd, telemetry, origin_us)
+    on = _led_on(session.of(ev.LedEdge), origin_us, n_ms) if bad else None
+    if on is not None:
+        # the LEDs' edges time where the board switched a coil off and on again to the µs:
+        # off, the duty is zero; on again inside a held sample, the command's
+        duty = np.where(on, np.where(duty > 0, duty, cmd), 0.0)
     if used:
         source = (f"the board's telemetry ({used} samples; " +
                   ("all agree with the commanded gait, which fills in between)" if not bad else
-                   f"{bad} differ from the commanded gait and are held to the next sample)"))
+                   f"{bad} differ from the commanded gait and are held to the next sample" +
+                   (", the coils' on and off times from the LED edges)" if on is not None
+                    else ")")))
     else:
         source = f"the commanded gait (no telemetry; cycle clock from {clock_from})"
     frame_s = float(np.median(np.diff(t_s))) if t_s.size > 1 else 0.0
