@@ -272,14 +272,16 @@ def test_what_the_data_cannot_determine_is_named():
 
 
 def test_two_duty_levels_make_the_saturation_observable():
-    """Cycles at 750 and at 450 ‰: the lag's duty saturation scale is fitted (one level
-    keeps it from the base, and says so)."""
+    """Cycles at 750 and at 450 ‰: the lag's duty saturation scale (and the thermal model's
+    power exponent) are fitted (one level keeps them from the base, and says so)."""
     truth = LAG_TRUTH.replace(sma_duty_saturation=0.35)
     low = GaitCommand.symmetric(duty_permille=450)
     data = synthetic(truth, 3, gaits=[GaitCommand(), low, GaitCommand(), low])
     r = identify_data([data], RobotParams(), starts=2)
     sat = next(e for e in r.actuator.lag.estimates if e.name == "duty_saturation")
     assert sat.status == "determined" and abs(sat.value - 0.35) < 3 * sat.sigma
+    assert all(e.status != "fixed" for e in r.actuator.thermal.estimates if e.name == "power")
+    assert r.actuator.lag.k == 5 and r.actuator.thermal.k == 14
     one = identify_data([synthetic(truth, 3)], RobotParams(), starts=2)
     assert next(e for e in one.actuator.lag.estimates if e.name == "duty_saturation"
                 ).status == "fixed"
