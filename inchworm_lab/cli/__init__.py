@@ -18,6 +18,7 @@ from . import (
     board,
     calibrate,
     calibrate_camera,
+    identify,
     markers,
     replay,
     run,
@@ -30,8 +31,8 @@ from . import (
 )
 from ._common import Output, Parser
 
-COMMANDS = (run, replay, session, shape, simulate, sweep, board, calibrate, calibrate_camera,
-            markers, synth, track, bench)
+COMMANDS = (run, replay, session, shape, simulate, sweep, identify, board, calibrate,
+            calibrate_camera, markers, synth, track, bench)
 
 
 def build_parser() -> Parser:
