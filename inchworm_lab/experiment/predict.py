@@ -47,7 +47,9 @@ class OpenLoopPrediction:
     def __init__(self, loc: Locomotion, gait: GaitCommand, cycles: int, duty_cap: int = 800):
         self.loc, self.duty_cap = loc, duty_cap
         self.gaits = [gait] * cycles
-        self._start: list[tuple[float, float]] = [(0.0, 0.0)]   # coils at cycle k's start
+        #: the coils' state at cycle k's start (None: cold): the exact state of either
+        #: actuator model (a thermal one carries heat, not only A)
+        self._start: list = [None]
         self._mm: list[float] = []
 
     def set_gait(self, from_cycle: int, gait: GaitCommand) -> None:
@@ -62,11 +64,12 @@ class OpenLoopPrediction:
         while len(self._mm) < k:
             i = len(self._mm)
             g = self.gaits[i]
-            ca = commanded_actuation(g, 1, self.loc.params, self.duty_cap, a0=self._start[i])
+            ca = commanded_actuation(g, 1, self.loc.params, self.duty_cap,
+                                     start=self._start[i])
             a = ca.gait
             self._mm.append(float(displacement_between(
                 self.loc, a.t_s, a.a_left, a.a_right, np.array([0.0, g.period_ms / 1000.0]))[0]))
-            self._start.append((float(a.a_left[-1]), float(a.a_right[-1])))
+            self._start.append(ca.end)
         return self._mm[k - 1]
 
     def per_cycle(self) -> list[float]:
