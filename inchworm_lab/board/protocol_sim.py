@@ -18,6 +18,11 @@ monotonic clock, times `speed`; the board is advanced in 1 ms ticks whenever the
   other sources, for the handshake's checks)
 * clock=virtual: board time does not follow the host clock but moves only when the simulated
   rig calls `advance_to_us` (a run faster than real time; the rig feeds the watchdog)
+* coil=thermal|lag and the coils' parameters (gain_left, gain_right, supply_v, ...; see
+  board/coils.py): what the duty does to each side's actuation A. The default is a thermal
+  wire with hysteresis and a dead zone, which is not the model's first-order lag; `coil=lag`
+  is that lag. A board on the host clock keeps the coils it was first opened with (they stay
+  warm between connections); opening it again with other coil options is an error.
 """
 
 from __future__ import annotations
@@ -27,10 +32,11 @@ import threading
 import time
 import urllib.parse
 from collections import deque
+from typing import Any
 
 from serial.serialutil import PortNotOpenError, SerialBase, SerialException
 
-from ..model.sma import SmaModel
+from .coils import CoilOptionError, CoilSpec
 from .protocol import ResetCause, decode_frame
 from .sim import SimBoardCore
 
@@ -43,9 +49,11 @@ class _Device:
     """One simulated board: it stays powered between connections (as a XIAO does when its
     port is closed and opened again), so latched faults survive a reconnect."""
 
-    def __init__(self) -> None:
+    def __init__(self, coils: CoilSpec) -> None:
         self.board = SimBoardCore()
-        self.sma = [SmaModel(), SmaModel()]
+        #: what the coils are (the options they were made from) and the coils themselves
+        self.coil_spec = coils
+        self.sma = coils.coils()
         #: the coils' actuation at every 1 ms tick: (board µs, A_L, A_R), for a twin physics
         self.actuation_history: deque[tuple[int, float, float]] = deque(maxlen=20_000)
         self.t0 = time.monotonic()
@@ -77,11 +85,22 @@ class Serial(SerialBase):
         self._opts = opts
         self._lock = threading.RLock()
         self._readable = threading.Condition(self._lock)  # notified when bytes arrive
+        coils = opts["coils"]
         if opts["clock"] == "virtual":
-            self.dev = _Device()
+            self.dev = _Device(coils)
         else:
             with _OPEN_LOCK:
-                self.dev = _DEVICES.setdefault(self._name, _Device())
+                self.dev = _DEVICES.setdefault(self._name, _Device(coils))
+            if self.dev.coil_spec != coils:
+                if self._held:
+                    with _OPEN_LOCK:
+                        _OPEN.discard(self._name)
+                    self._held = False
+                were = self.dev.coil_spec.options() or "the defaults"
+                raise SerialException(
+                    f"{self._port}: this simulated board's coils are {were} (it stays powered "
+                    "between connections); open it with the same coil options or give it "
+                    "another name (sim://NAME?...)")
         self.board, self.sma = self.dev.board, self.dev.sma
         if opts["protocol"] is not None:
             self.board.protocol = opts["protocol"]
@@ -114,12 +133,19 @@ class Serial(SerialBase):
         parts = urllib.parse.urlsplit(url)
         if parts.scheme != "sim":
             raise SerialException(f"expected a sim:// URL, got {url!r}")
-        opts = {"seed": 0, "latency_ms": 0.0, "drop": 0.0, "garbage": 0.0, "lose": 0.0,
-                "reset_at_s": None, "unplug_at_s": None, "speed": 1.0, "clock": "host",
-                "protocol": None, "caps": None, "build": None}
+        opts: dict[str, Any] = {
+            "seed": 0, "latency_ms": 0.0, "drop": 0.0, "garbage": 0.0, "lose": 0.0,
+            "reset_at_s": None, "unplug_at_s": None, "speed": 1.0, "clock": "host",
+            "protocol": None, "caps": None, "build": None}
+        coil_keys = CoilSpec.keys()
+        coil_opts: dict[str, str] = {}
         for key, values in urllib.parse.parse_qs(parts.query, strict_parsing=False).items():
+            if key in coil_keys:
+                coil_opts[key] = values[-1]
+                continue
             if key not in opts:
-                raise SerialException(f"{url}: unknown option {key!r}; known: {sorted(opts)}")
+                raise SerialException(f"{url}: unknown option {key!r}; known: "
+                                      f"{sorted([*opts, *coil_keys])}")
             if key == "clock":
                 if values[-1] not in ("host", "virtual"):
                     raise SerialException(f"{url}: clock must be host or virtual")
@@ -144,6 +170,10 @@ class Serial(SerialBase):
             else:
                 continue
             raise SerialException(f"{url}: option {key}={values[-1]} must be {why}")
+        try:
+            opts["coils"] = CoilSpec.from_options(coil_opts, f"{url}: ")
+        except CoilOptionError as exc:
+            raise SerialException(str(exc)) from None
         return opts
 
     def _reconfigure_port(self) -> None:
@@ -223,6 +253,17 @@ class Serial(SerialBase):
             data = self._rng.randbytes(self._rng.randrange(1, 12)) + b"\x00" + data
         self._pending.append((time.monotonic() + self._opts["latency_ms"] / 1000.0, data,
                               self.dev.tick_us))
+
+    @property
+    def coil_spec(self) -> CoilSpec:
+        """What this board's coils are (the options they were made from)."""
+        return self.dev.coil_spec
+
+    def set_coils(self, coils: list) -> None:
+        """Replace both coils (the simulated rig gives a lag coil its robot's calibration)."""
+        with self._lock:
+            self.dev.sma[:] = coils
+            self.sma = self.dev.sma
 
     def actuation_since(self, t_us: int | None) -> list[tuple[int, float, float]]:
         """The coils' actuation (board µs, A_L, A_R) at every tick after `t_us` (all kept

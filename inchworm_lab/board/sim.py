@@ -5,7 +5,8 @@ runs against both, and against the firmware-in-the-loop build of the C++ core): 
 gait, the compile-time ceilings the host can only tighten, the heat budget, latched faults,
 retried commands answered without being redone, numbered telemetry and LED edges. Board time
 is a Python int (the firmware's 64-bit µs); the wire carries its low 32 bits. The coils'
-thermal response is the model's (`model.sma.SmaModel`); `protocol_sim` drives it from the duty.
+response to the duty (board/coils.py: a thermal wire with hysteresis by default, or the
+model's first-order lag) is `protocol_sim`'s, which ticks them each board millisecond.
 """
 
 from __future__ import annotations

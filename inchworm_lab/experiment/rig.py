@@ -1,10 +1,12 @@
 """Rigs: a board and a camera on one clock. The experiment runs the same loop on either.
 
 * `SimulatedRig` (the default of `run`): the simulated board (`sim://?clock=virtual`, with
-  its SMA thermal lag) and a simulated camera (`scene://`) that renders the robot as the
-  board's coils shape it and as a twin physics with hidden friction moves it. The clock is
-  virtual: each frame advances the board to the frame's time, so a run goes faster than real
-  time and is reproducible.
+  its thermal SMA coils, board/coils.py) and a simulated camera (`scene://`) that renders the
+  robot as the board's coils shape it, with its markers glued a little off their nominal
+  places, and as a twin physics (the dynamic model, hidden contact and friction drifting
+  along the track: experiment/twin.py) moves it. The clock is virtual: each frame advances
+  the board to the frame's time, so a run goes faster than real time and is reproducible.
+  docs/twin.md states the twin whole.
 * `RealRig`: a serial port (or any pyserial URL) and a camera (device index or path, stream
   URL, or a video file played at its own frame rate), on the host's clock, the camera read by
   a capture thread whose queue drops the oldest frame (counted) when processing falls behind.
@@ -18,24 +20,26 @@ from __future__ import annotations
 import json
 import time
 import urllib.parse
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Protocol
 
 import numpy as np
 
 from .. import events as ev
+from ..board.coils import CoilOptionError, CoilSpec
 from ..board.driver import Board
 from ..board.interface import BoardDevice
 from ..camera.calibration import CameraCalibration
 from ..camera.scene import SceneCamera, SceneStyle, body_curve, body_region, render
 from ..camera.sources import FrameSource, RenderedSource, ThreadedSource, open_source
 from ..errors import UsageError
-from ..model.params import RobotParams
+from ..jsonable import jsonable
+from ..model.params import FRICTION_LAWS, RobotParams
 from ..model.shape_fit import ShapeFitter
 from ..progress import SILENT, Progress
 from ..store import load_surrogate, note_if_compiling
-from .twin import DEFAULT_HIDDEN, Twin, hidden_params
+from .twin import DEFAULT_HIDDEN, MOTIONS, FrictionDrift, Twin, hidden_params
 
 
 class Rig(Protocol):
@@ -103,7 +107,16 @@ def open_rig(robot: RobotParams, port: str | None = None, camera: str | None = N
 
 @dataclass(frozen=True)
 class SceneOptions:
-    """The simulated camera and the hidden twin, from a `scene://?key=value&...` URL."""
+    """The simulated camera and the hidden twin, from a `scene://?key=value&...` URL.
+
+    The twin (docs/twin.md): contact and friction (f_gnd_mm, c_min_mm, mu_low_scale,
+    mu_high_scale, friction = viscous | coulomb), its motion (motion = dynamic |
+    quasi-static, mass_scale times the calibration's mass), friction drift along the track
+    (drift: the relative amplitude), the markers' placement error (marker_sigma_mm: each
+    marker glued at a fixed, seeded offset from its nominal place, tangential and normal, of
+    this standard deviation; the camera's fit assumes the nominal places), and the coils
+    (coil = thermal | lag and their parameters, board/coils.py; passed on to the simulated
+    board, where they may be given on the sim:// URL instead)."""
 
     fps: float = 30.0
     size: str = "640x480"
@@ -118,23 +131,40 @@ class SceneOptions:
     mu_high_scale: float = DEFAULT_HIDDEN["mu_high_scale"]
     #: the camera stops delivering at this time (s; 0: never), as an unplugged webcam
     lose_at_s: float = 0.0
+    friction: str = "viscous"
+    motion: str = "dynamic"
+    mass_scale: float = 1.0
+    drift: float = 0.05
+    marker_sigma_mm: float = 0.2
+    #: the simulated board's coils (their URL options are this record's fields)
+    coils: CoilSpec = field(default_factory=CoilSpec)
 
     @classmethod
     def parse(cls, url: str) -> SceneOptions:
         parts = urllib.parse.urlsplit(url)
         if parts.scheme != "scene":
             raise UsageError(f"{url!r}: a simulated camera URL starts with scene://")
-        known = {f.name: f.type for f in fields(cls)}
+        known = {f.name: f.type for f in fields(cls) if f.name != "coils"}
+        coil_keys = CoilSpec.keys()
         kw: dict = {}
+        coil: dict[str, str] = {}
         for key, values in urllib.parse.parse_qs(parts.query).items():
-            if key not in known:
-                raise UsageError(f"{url}: unknown option {key!r}; known: {sorted(known)}")
             v = values[-1]
+            if key in coil_keys:
+                coil[key] = v
+                continue
+            if key not in known:
+                raise UsageError(f"{url}: unknown option {key!r}; known: "
+                                 f"{sorted([*known, *coil_keys])}")
             try:
-                kw[key] = v if key == "size" else int(v) if known[key] in ("int", int) \
-                    else float(v)
+                kw[key] = v if known[key] in ("str", str) else int(v) \
+                    if known[key] in ("int", int) else float(v)
             except ValueError:
                 raise UsageError(f"{url}: {key}={v!r} is not a number") from None
+        try:
+            kw["coils"] = CoilSpec.from_options(coil, f"{url}: ")
+        except CoilOptionError as exc:
+            raise UsageError(str(exc)) from None
         opts = cls(**kw)
         opts.dimensions()  # validate
         if not (1 <= opts.fps <= 240 and 0 <= opts.noise <= 50 and 1 <= opts.quality <= 100
@@ -144,6 +174,15 @@ class SceneOptions:
             raise UsageError(f"{url}: fps in [1, 240], noise in [0, 50], quality 1..100, "
                              "ss 1..8, seed >= 0, lose_at_s >= 0, f_gnd_mm and c_min_mm >= 0, "
                              "mu_low_scale and mu_high_scale > 0")
+        if opts.friction not in FRICTION_LAWS:
+            raise UsageError(f"{url}: friction must be one of {FRICTION_LAWS}, got "
+                             f"{opts.friction!r}")
+        if opts.motion not in MOTIONS:
+            raise UsageError(f"{url}: motion must be one of {MOTIONS}, got {opts.motion!r}")
+        if not (1e-6 <= opts.mass_scale <= 100 and 0 <= opts.drift <= 0.5
+                and 0 <= opts.marker_sigma_mm <= 2):
+            raise UsageError(f"{url}: mass_scale in [1e-6, 100], drift in [0, 0.5] (a "
+                             "relative amplitude), marker_sigma_mm in [0, 2]")
         return opts
 
     def dimensions(self) -> tuple[int, int]:
@@ -172,24 +211,30 @@ class SimulatedRig:
 
     def __init__(self, robot: RobotParams, scene: SceneOptions | None = None,
                  board_url: str = "sim://?clock=virtual", progress: Progress = SILENT):
-        if "clock=virtual" not in board_url:
-            board_url += ("&" if "?" in board_url else "?") + "clock=virtual"
         self.robot, self.scene = robot, scene or SceneOptions()
+        board_url = _board_url(board_url, self.scene.coils)
+        gains = self.scene.coils.gains(robot)
+        if max(gains) > robot.a_max_cm:
+            raise UsageError(f"coil gains {gains} exceed the robot's a_max_cm "
+                             f"({robot.a_max_cm}): the shape is infeasible beyond it")
         self.epoch_ns = time.time_ns()
         self._now_us = 0
         self.board = Board.open(board_url, heartbeat_s=None, clock_ns=self.now_ns)
-        self.port = self.board.port        # the sim:// serial: its clock and SMA state
+        self.port = self.board.port        # the sim:// serial: its clock and coils
         # what the board sends is stamped with the virtual time it was made at, not with
         # when the driver's reader thread read it: the clock map, and so every cycle's
         # bounds, are then the same whatever else loads the host
         self.board.port_clock_ns = lambda us: self.epoch_ns + us * 1000
-        for sma in self.port.sma:
-            sma.a_sat = robot.a_max_cm
+        #: the coils the board runs (a lag's unset values are this robot's calibration)
+        self.coil_spec: CoilSpec = self.port.coil_spec
+        self.port.set_coils(self.coil_spec.coils(robot))
         note_if_compiling(progress)
         sur = load_surrogate(robot, progress=progress)
-        self.hidden = hidden_params(robot, self.scene.f_gnd_mm, self.scene.c_min_mm,
-                                    self.scene.mu_low_scale, self.scene.mu_high_scale)
-        self.twin = Twin(self.hidden, self.scene.x_start_mm, sur)
+        sc = self.scene
+        self.hidden = hidden_params(robot, sc.f_gnd_mm, sc.c_min_mm, sc.mu_low_scale,
+                                    sc.mu_high_scale, sc.friction)
+        self.twin = Twin(self.hidden, sc.x_start_mm, sur, motion=sc.motion,
+                         mass_scale=sc.mass_scale, drift=FrictionDrift.seeded(sc.drift, sc.seed))
         self.cam = self.scene.camera()
         self.style = SceneStyle(noise=self.scene.noise, ss=self.scene.ss)
         self.calibration = self.cam.calibration()
@@ -199,6 +244,10 @@ class SimulatedRig:
         self.leds_px = tuple((*self.cam.project(np.array([xz]))[0].tolist(),
                               self.style.led_radius_mm * scale + 1.0)
                              for xz in self.style.led_xz_mm)
+        #: each marker's fixed offset from its nominal place (mm; along the body's tangent
+        #: and its normal there), drawn once from the scene's seed
+        self.marker_offsets_mm = marker_offsets(len(self.fitter.fractions), sc.marker_sigma_mm,
+                                                sc.seed)
         self._rng = np.random.default_rng(self.scene.seed)
         self.camera = RenderedSource("scene://", self.scene.fps, self._frame_at,
                                      self.scene.quality, self.scene.lose_at_s)
@@ -216,7 +265,8 @@ class SimulatedRig:
 
     def metadata(self) -> dict[str, str]:
         return {"rig": "simulated", "scene_json": json.dumps(asdict(self.scene)),
-                "twin_calibration_toml": self.hidden.to_toml_text()}
+                "twin_calibration_toml": self.hidden.to_toml_text(),
+                "twin_json": json.dumps(jsonable(self.twin_description()))}
 
     def truth_events(self) -> list[ev.Event]:
         return [] if self._truth is None else [ev.TwinState(*self._truth)]
@@ -225,7 +275,14 @@ class SimulatedRig:
         return self.twin.delta(start_us, end_us)
 
     def twin_description(self) -> dict | None:
-        return {"hidden_calibration": self.hidden.as_dict(), "scene": asdict(self.scene)}
+        """Everything the twin hides (docs/twin.md), to score an identification against."""
+        return {"hidden_calibration": self.hidden.as_dict(), "scene": asdict(self.scene),
+                "coils": self.coil_spec.describe(self.robot), "motion": self.twin.describe(),
+                "markers": {"fractions": np.asarray(self.fitter.fractions).tolist(),
+                            "sigma_mm": self.scene.marker_sigma_mm,
+                            "offsets_mm": self.marker_offsets_mm.tolist(),
+                            "offsets_frame": "(along the body's tangent, along its normal "
+                                             "pointing up), at the nominal place"}}
 
     def now_ns(self) -> int:
         return self.epoch_ns + self._now_us * 1000
@@ -268,8 +325,9 @@ class SimulatedRig:
                               as_float=True, body=False)
             self._empty = _quantise(_noisy(empty, self.style.noise, rng))
         curve = body_curve(self.fitter, a_l, a_r, foot_mm)  # once, for the region and drawing
+        pts = displaced_markers(pts, curve - [foot_mm, 0.0], self.marker_offsets_mm)
         x0, y0, x1, y1 = body_region(self.fitter, self.cam, self.style, a_l, a_r, foot_mm,
-                                     curve_mm=curve)
+                                     curve_mm=np.vstack([curve, pts + [foot_mm, 0.0]]))
         part, _ = render(self.fitter, self.cam, self.style, a_l, a_r, foot_mm, leds, t_s,
                          as_float=True, body_points_mm=pts, region=(x0, y0, x1, y1),
                          curve_mm=curve)
@@ -279,6 +337,44 @@ class SimulatedRig:
 
     def close(self) -> None:
         self.board.close()
+
+
+def _board_url(url: str, coils: CoilSpec) -> str:
+    """The simulated board's URL on the virtual clock, with the scene's coil options (the
+    coils are set on one of the two URLs, not both)."""
+    if "clock=virtual" not in url:
+        url += ("&" if "?" in url else "?") + "clock=virtual"
+    given = coils.options()
+    if given:
+        on_board = set(urllib.parse.parse_qs(urllib.parse.urlsplit(url).query)) & set(
+            CoilSpec.keys())
+        if on_board:
+            raise UsageError(f"the coils are set on both URLs (scene: {sorted(given)}, "
+                             f"board: {sorted(on_board)}): give them on one")
+        url += "&" + urllib.parse.urlencode(given)
+    return url
+
+
+def marker_offsets(n: int, sigma_mm: float, seed: int) -> np.ndarray:
+    """n fixed marker placement errors (n, 2) mm, (tangential, normal), Gaussian of sigma_mm
+    clipped at 3 sigma, from the seed's own stream (the image noise's is apart)."""
+    rng = np.random.default_rng([seed, 0x6D61726B])  # "mark"
+    return np.clip(rng.standard_normal((n, 2)) * sigma_mm, -3 * sigma_mm, 3 * sigma_mm)
+
+
+def displaced_markers(pts_mm: np.ndarray, curve_mm: np.ndarray, offsets_mm: np.ndarray
+                      ) -> np.ndarray:
+    """Marker positions (n, 2) moved by their offsets (tangential, normal) in the frame of
+    the body's centre line (curve_mm, (m, 2), in the markers' frame) at the curve point
+    nearest each."""
+    if not np.any(offsets_mm):
+        return pts_mm
+    d2 = ((pts_mm[:, None, :] - curve_mm[None, :, :]) ** 2).sum(axis=2)
+    j = np.clip(np.argmin(d2, axis=1), 1, curve_mm.shape[0] - 2)
+    tan = curve_mm[j + 1] - curve_mm[j - 1]
+    tan /= np.linalg.norm(tan, axis=1, keepdims=True)
+    nrm = np.column_stack([-tan[:, 1], tan[:, 0]])
+    return pts_mm + offsets_mm[:, :1] * tan + offsets_mm[:, 1:] * nrm
 
 
 def _noisy(img: np.ndarray, sigma: float, rng: np.random.Generator) -> np.ndarray:
