@@ -58,7 +58,11 @@ def _run(tmp_path, cycles=2, scene="scene://?fps=15", port="sim://", extra=()):
 
 @pytest.fixture(scope="module")
 def simulated(tmp_path_factory):
-    return _run(tmp_path_factory.mktemp("run"), cycles=2)
+    # the markers where the fit assumes them (marker_sigma_mm=0): the twin's default glues
+    # them up to ~0.6 mm off (docs/twin.md), a bias the fit's stated sigma of A cannot and
+    # should not cover; the pipeline's accuracy against its own sigma is tested without it
+    return _run(tmp_path_factory.mktemp("run"), cycles=2,
+                scene="scene://?fps=15&marker_sigma_mm=0")
 
 
 def test_simulated_run_measures_what_the_hidden_twin_did(simulated):

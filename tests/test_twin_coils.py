@@ -140,13 +140,13 @@ def test_the_default_coils_differ_from_the_calibration_as_stated():
     spec = CoilSpec()
     peaks, _ = _cycles(spec.coils(), GaitCommand(), 2)
     lag = respond(RobotParams(), duty_table(GaitCommand(), 800) / 1000.0, 1e-3).max(axis=0)
-    np.testing.assert_allclose(peaks[0], [0.654, 0.630], atol=1e-3)
-    np.testing.assert_allclose(peaks[1], [0.659, 0.635], atol=1e-3)
+    np.testing.assert_allclose(peaks[0], [0.653, 0.629], atol=1e-3)
+    np.testing.assert_allclose(peaks[1], [0.658, 0.634], atol=1e-3)
     assert np.all(np.abs(peaks - lag) > 0.01) and np.all(np.abs(peaks - lag) < 0.05)
     g = spec.gains()
     assert 0.02 < abs(g[0] - g[1]) / max(g) < 0.06
     d = spec.describe()
-    assert d["dead_zone_duty"] == pytest.approx(0.2995, abs=1e-4)
+    assert d["dead_zone_duty"] == pytest.approx(0.300, abs=1e-4)
     assert d["time_constant_s"] == pytest.approx(2.4)
     assert d["time_constant_s"] not in (RobotParams().sma_tau_heat_s, RobotParams().sma_tau_cool_s)
 
@@ -186,7 +186,7 @@ def test_the_simulated_board_runs_the_coils_its_url_names():
     the same gait through both on the virtual clock."""
     thermal = _history("sim://?clock=virtual", 6000)
     lag = _history("sim://?clock=virtual&coil=lag", 6000)
-    hot = _history("sim://?clock=virtual&supply_v=4.2&gain_left=0.5", 6000)
+    hot = _history("sim://?clock=virtual&supply_v=9&gain_left=0.5", 6000)
     assert thermal[:, 1].max() > 0.5 and lag[:, 1].max() > 0.5
     assert np.max(np.abs(thermal[:, 1] - lag[:, 1])) > 0.1
     # lag: A rises from the first millisecond of the ramp; thermal: not before A_s

@@ -85,8 +85,8 @@ class ThermalCoil:
     last reversal (t_rev_k, lam_rev, heating)."""
 
     gain: float = 0.68
-    supply_v: float = 3.7
-    resistance_ohm: float = 4.1
+    supply_v: float = 8.0
+    resistance_ohm: float = 19.2
     heat_capacity_j_per_k: float = 0.06
     cooling_w_per_k: float = 0.025
     ambient_k: float = 295.0
@@ -162,17 +162,17 @@ class CoilSpec:
     """Both coils of a simulated board, from URL options (`coil`, `gain_left`, `gain_right`,
     the thermal coil's fields, the lag's time constants). The defaults describe a thermal wire
     that differs from the calibration's lag: gains 0.680 and 0.655 (left, right: 4% apart);
-    under the default 750 permille gait peak A 0.654 and 0.630 in the first cycle from cold,
-    0.659 and 0.635 once warm (the lag's: 0.674 both); a dead zone below 299 permille; a 2.4 s
-    thermal time constant; heating window 335-370 K, cooling 345-315 K (about 22 K of
+    under the default 750 permille gait peak A 0.653 and 0.629 in the first cycle from cold,
+    0.658 and 0.634 once warm (the lag's: 0.674 both); the paper's 8 V supply (Sec. V) into
+    19.2 ohm, 3.3 W at full duty, a dead zone below 300 permille; a 2.4 s thermal time constant; heating window 335-370 K, cooling 345-315 K (about 22 K of
     hysteresis between the windows' midpoints).
     For `lag` every value left unset is the robot calibration's (model/sma.SmaModel.of)."""
 
     coil: str = "thermal"
     gain_left: float | None = None
     gain_right: float | None = None
-    supply_v: float = 3.7
-    resistance_ohm: float = 4.1
+    supply_v: float = 8.0
+    resistance_ohm: float = 19.2
     heat_capacity_j_per_k: float = 0.06
     cooling_w_per_k: float = 0.025
     ambient_k: float = 295.0
