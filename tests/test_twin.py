@@ -243,3 +243,13 @@ def test_coil_gains_beyond_the_robots_range_are_refused(paper):
 def test_the_run_command_refuses_a_bad_twin(capsys):
     assert main(["run", "--camera", "scene://?friction=sand"]) == 2
     assert "friction must be one of" in capsys.readouterr().err
+
+
+def test_bench_twin_reports_each_twin_against_the_former(capsys):
+    """Structure only: speed is the benchmark's to print, not a test's to bound."""
+    assert main(["bench", "twin", "--quick", "--json", "--quiet"]) == 0
+    rows = json.loads(capsys.readouterr().out, parse_constant=lambda c: pytest.fail(c))["rows"]
+    assert [r["url"] for r in rows][1] == "scene://" and rows[0]["twin_cost_vs_former"] == 1.0
+    assert all(r["twin_ms_per_frame"] > 0 and r["frames"] == 120 for r in rows)
+    # the default twin walks otherwise than the former (coils and dynamics differ)
+    assert abs(rows[1]["displacement_mm"] - rows[0]["displacement_mm"]) > 0.05

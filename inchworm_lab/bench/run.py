@@ -194,7 +194,7 @@ def simulated_rows(quick: bool = False) -> list[dict]:
     st, own = dict(res.stage_s), dict(rig.stage_s)
     mjpeg = st.pop("camera") - sum(own.values())
     stages = {"render (region)": own["render"], "board (sim://, 1 kHz ticks)": own["board"],
-              "twin (quasi-static legs)": own["twin"], "MJPEG encode + decode": mjpeg,
+              "twin (dynamic model, 10 ms legs)": own["twin"], "MJPEG encode + decode": mjpeg,
               **{f"pipeline: {k}": v for k, v in st.items() if k in
                  ("detect", "fit", "model", "encode")},
               "log (session file)": st["log"], "cycles (bookkeeping, prediction)": st["cycles"]}

@@ -164,8 +164,9 @@ class CoilSpec:
     that differs from the calibration's lag: gains 0.680 and 0.655 (left, right: 4% apart);
     under the default 750 permille gait peak A 0.653 and 0.629 in the first cycle from cold,
     0.658 and 0.634 once warm (the lag's: 0.674 both); the paper's 8 V supply (Sec. V) into
-    19.2 ohm, 3.3 W at full duty, a dead zone below 300 permille; a 2.4 s thermal time constant; heating window 335-370 K, cooling 345-315 K (about 22 K of
-    hysteresis between the windows' midpoints).
+    19.2 ohm, 3.3 W at full duty, a dead zone below 300 permille; a 2.4 s thermal time
+    constant; heating window 335-370 K, cooling 345-315 K (about 22 K of hysteresis between
+    the windows' midpoints). docs/twin.md gives each value's source.
     For `lag` every value left unset is the robot calibration's (model/sma.SmaModel.of)."""
 
     coil: str = "thermal"

@@ -14,13 +14,14 @@ def register(sub) -> None:
     p = sub.add_parser("bench", help="speed against error benchmarks",
                        description="Benchmarks that print speed and error side by side. "
                                    "Run with OMP_NUM_THREADS=1 for one-core numbers.")
-    p.add_argument("target", choices=("model", "track", "run", "solver", "board"),
+    p.add_argument("target", choices=("model", "track", "run", "solver", "board", "twin"),
                    help="model: the shape and locomotion computations; track: markers and "
                         "the A(t) fit; run: the live pipeline's budget per frame; solver: "
                         "the auto solver's inertia estimate against the measured effect over "
                         "masses, gait speeds and both friction laws; board: the board link's "
                         "margin (this host's thread lateness with busy processes beside it, "
-                        "one-cycle runs over a lossy sim:// link)")
+                        "one-cycle runs over a lossy sim:// link); twin: the simulated rig's "
+                        "twin per frame against the former quasi-static one (docs/twin.md)")
     p.add_argument("--busy", type=int_in(0, 64), default=2,
                    help="board: busy processes beside the measurement (default 2)")
     p.add_argument("--quick", action="store_true", help="fewer repetitions (for CI)")
@@ -49,7 +50,7 @@ def run(args, out) -> int:
         result = margin(args.quick, args.busy)
         out.emit(result, _board_text(result))
         return 0
-    if args.target in ("track", "run") and args.robot_calibration is not None:
+    if args.target in ("track", "run", "twin") and args.robot_calibration is not None:
         raise UsageError(f"bench {args.target} renders the paper's robot; "
                          "--robot-calibration applies to bench model only")
     if args.target == "run":
@@ -58,6 +59,11 @@ def run(args, out) -> int:
         sim = simulated_rows(args.quick)
         out.emit({"stages": stages, "realtime": live, "simulated": sim},
                  _run_text(stages, live) + "\n" + _sim_text(sim))
+        return 0
+    if args.target == "twin":
+        from ..bench.twin import twin_rows
+        rows = twin_rows(args.quick)
+        out.emit({"rows": rows}, _twin_text(rows))
         return 0
     if args.target == "track":
         from ..bench.track import decode_vs_track, track_rows
@@ -69,6 +75,18 @@ def run(args, out) -> int:
     rows = model_rows(robot(args), args.quick)
     out.emit({"rows": rows}, _model_text(rows))
     return 0
+
+
+def _twin_text(rows: list[dict]) -> str:
+    lines = [f"the simulated rig's twin, default gait at 30 fps ({rows[0]['seconds']:g} s, "
+             f"{rows[0]['frames']} frames; ms per frame):",
+             f"  {'twin':42s} {'twin':>6} {'board':>6}  {'vs former':>9}  {'moved, mm':>9}"]
+    for r in rows:
+        ratio = r["twin_cost_vs_former"]
+        lines.append(f"  {r['twin']:42s} {r['twin_ms_per_frame']:6.2f} "
+                     f"{r['board_ms_per_frame']:6.2f}  {ratio if ratio is not None else 0:8.2f}x"
+                     f"  {r['displacement_mm']:9.4f}")
+    return "\n".join(lines)
 
 
 def _board_text(result: dict) -> str:
