@@ -49,7 +49,10 @@ RAN = [A, A, B, B, A]
 def controlled(tmp_path_factory):
     path = tmp_path_factory.mktemp("control") / "session.mcap"
     robot = RobotParams()
-    rig = SimulatedRig(robot, SceneOptions.parse("scene://?fps=15"))
+    # the model's lag coils (coil=lag): these gaits' 1 s pulses from cold barely warm the
+    # default thermal coils past their transformation start (docs/twin.md: a real wire needs
+    # longer or hotter pulses), and the controller's bookkeeping wants cycles that move
+    rig = SimulatedRig(robot, SceneOptions.parse("scene://?fps=15&coil=lag"))
     ctl = Alternating()
     try:
         res = run_experiment(rig, robot, RunConfig(A, 5, controller=ctl), [SessionWriter(path)],
