@@ -60,9 +60,11 @@ def _run(tmp_path, cycles=2, scene="scene://?fps=15", port="sim://", extra=()):
 def simulated(tmp_path_factory):
     # the markers where the fit assumes them (marker_sigma_mm=0): the twin's default glues
     # them up to ~0.6 mm off (docs/twin.md), a bias the fit's stated sigma of A cannot and
-    # should not cover; the pipeline's accuracy against its own sigma is tested without it
+    # should not cover; the pipeline's accuracy against its own sigma is tested without it.
+    # And the model's lag coils (coil=lag): SHORT's 1 s pulses do not warm the default
+    # thermal coils past their transformation start, and the robot would stand still
     return _run(tmp_path_factory.mktemp("run"), cycles=2,
-                scene="scene://?fps=15&marker_sigma_mm=0")
+                scene="scene://?fps=15&marker_sigma_mm=0&coil=lag")
 
 
 def test_simulated_run_measures_what_the_hidden_twin_did(simulated):
@@ -70,6 +72,7 @@ def test_simulated_run_measures_what_the_hidden_twin_did(simulated):
     assert res.exit_status == "ok" and res.coils_off_confirmed and res.simulated
     assert [c.cycle for c in res.cycles] == [1, 2] and all(c.complete for c in res.cycles)
     for c in res.cycles:
+        assert c.twin_mm > 0.5, c  # the twin walks: there is something to measure
         assert abs(c.measured_mm - c.twin_mm) < 0.2, c
         # the model does not know the twin's friction: prediction and truth genuinely differ
         assert abs(c.predicted_open_loop_mm - c.twin_mm) > 0.01, c

@@ -36,8 +36,10 @@ def register(sub) -> None:
     p.add_argument("--camera", default=None, metavar="SRC",
                    help="a camera index (0), device path, stream URL or video file, or "
                         "scene://?fps=30&size=640x480&noise=2 (the simulated camera; the "
-                        "default). scene:// takes f_gnd_mm, c_min_mm, mu_low_scale, "
-                        "mu_high_scale: the hidden twin's contact and friction")
+                        "default). scene:// also sets the hidden twin (docs/twin.md): "
+                        "f_gnd_mm, c_min_mm, mu_low_scale, mu_high_scale, friction (viscous, "
+                        "coulomb), motion (dynamic, quasi-static), mass_scale, drift, "
+                        "marker_sigma_mm and the coils (coil=thermal|lag, gain_left, ...)")
     p.add_argument("--camera-calibration", type=Path, default=None, metavar="TOML",
                    help="the camera's calibration with a plane mapping (required with a "
                         "real camera; the simulated one brings its own)")
