@@ -130,6 +130,10 @@ def test_the_session_file_holds_the_whole_run(simulated):
     assert RobotParams.from_toml_text(meta["robot_calibration_toml"]) == RobotParams()
     assert json.loads(meta["gait_json"])["period_ms"] == 3200 and meta["rig"] == "simulated"
     assert "twin_calibration_toml" in meta and meta["software"].startswith("inchworm-lab")
+    # the twin's whole hidden description, to score an identification against (docs/twin.md)
+    twin = json.loads(meta["twin_json"])
+    assert twin["coils"]["coil"] == "lag" and twin["motion"]["motion"] == "dynamic"
+    assert twin["hidden_calibration"] == json.loads(json.dumps(res.twin["hidden_calibration"]))
     # log times are capture times, in order, on the session's (epoch) clock
     t = np.array([f.t_ns for f in s.frames])
     assert np.all(np.diff(t) > 0) and t[0] > 1.5e18
