@@ -93,6 +93,14 @@ def test_a_reversal_inside_a_window_is_a_minor_loop_through_the_reversal_point()
     assert 0 < a_low < a_rev
     c.step(0.9, 1e-3)
     assert abs(c.a - a_low) < 1e-3
+    # the reheating branch is the heating curve rescaled through the reversal point (below
+    # A_s): half way through the heating window it is half way from there to full, not the
+    # major curve's 0.5 (which a branch without memory would follow)
+    lam_r = a_low / c.gain
+    while c.t_k < 0.5 * (c.a_s_k + c.a_f_k):
+        c.step(0.9, 1e-4)
+    assert c.lam == pytest.approx(lam_r + 0.5 * (1 - lam_r), abs=2e-3)
+    assert abs(c.lam - 0.5) > 0.05
 
 
 @settings(max_examples=40, deadline=None)
@@ -228,3 +236,33 @@ def test_coil_spec_options_round_trip():
     assert CoilSpec().options() == {}
     with pytest.raises(CoilOptionError):
         CoilSpec(m_s_k=380.0)
+
+
+def _window(t, lo, hi):
+    return 0.5 * (1 - np.cos(np.pi * np.clip((t - lo) / (hi - lo), 0.0, 1.0)))
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.tuples(st.floats(0.0, 1.0), st.integers(1, 3000)), min_size=1, max_size=12),
+       st.floats(0.3, 1.0), st.floats(5.0, 40.0), st.floats(0.01, 0.2))
+def test_any_duty_sequence_stays_inside_the_major_loop(segments, gain, hysteresis_k,
+                                                        heat_capacity):
+    """Whatever the duty does, every state lies inside the major loop, F_h(T) <= lam <=
+    F_c(T) (the heating curve below, the cooling curve above), lam never falls while T rises
+    nor rises while T falls, and A is continuous: each branch, rescaled through its reversal
+    point, is at most as steep as the major curves, pi / (2 window) per K."""
+    c = ThermalCoil(gain=gain, heat_capacity_j_per_k=heat_capacity,
+                    m_s_k=370.0 - hysteresis_k, m_f_k=335.0 - hysteresis_k)
+    slope = np.pi / 2 / min(c.a_f_k - c.a_s_k, c.m_s_k - c.m_f_k)
+    for u, ms in segments:
+        for _ in range(ms):
+            t0, lam0 = c.t_k, c.lam
+            c.step(u, 1e-3)
+            assert _window(c.t_k, c.a_s_k, c.a_f_k) - 1e-12 <= c.lam <= \
+                _window(c.t_k, c.m_f_k, c.m_s_k) + 1e-12
+            if c.t_k > t0:
+                assert c.lam >= lam0
+            elif c.t_k < t0:
+                assert c.lam <= lam0
+            assert abs(c.lam - lam0) <= slope * abs(c.t_k - t0) * (1 + 1e-9) + 1e-12
+            assert c.a == gain * c.lam
