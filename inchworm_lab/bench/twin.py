@@ -26,7 +26,8 @@ def twin_rows(quick: bool = False) -> list[dict]:
     n = int(seconds * fps)
     rows: list[dict] = []
     for name, url in URLS:
-        rig = SimulatedRig(RobotParams(), SceneOptions.parse(url))
+        # its own board name: a simulated rig in the same process keeps sim:// to itself
+        rig = SimulatedRig(RobotParams(), SceneOptions.parse(url), "sim://bench-twin")
         try:
             rig.board.set_gait(gait)
             rig.board.start(1)
