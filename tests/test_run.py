@@ -58,7 +58,13 @@ def _run(tmp_path, cycles=2, scene="scene://?fps=15", port="sim://", extra=()):
 
 @pytest.fixture(scope="module")
 def simulated(tmp_path_factory):
-    return _run(tmp_path_factory.mktemp("run"), cycles=2)
+    # the markers where the fit assumes them (marker_sigma_mm=0): the twin's default glues
+    # them up to ~0.6 mm off (docs/twin.md), a bias the fit's stated sigma of A cannot and
+    # should not cover; the pipeline's accuracy against its own sigma is tested without it.
+    # And the model's lag coils (coil=lag): SHORT's 1 s pulses do not warm the default
+    # thermal coils past their transformation start, and the robot would stand still
+    return _run(tmp_path_factory.mktemp("run"), cycles=2,
+                scene="scene://?fps=15&marker_sigma_mm=0&coil=lag")
 
 
 def test_simulated_run_measures_what_the_hidden_twin_did(simulated):
@@ -66,6 +72,7 @@ def test_simulated_run_measures_what_the_hidden_twin_did(simulated):
     assert res.exit_status == "ok" and res.coils_off_confirmed and res.simulated
     assert [c.cycle for c in res.cycles] == [1, 2] and all(c.complete for c in res.cycles)
     for c in res.cycles:
+        assert c.twin_mm > 0.5, c  # the twin walks: there is something to measure
         assert abs(c.measured_mm - c.twin_mm) < 0.2, c
         # the model does not know the twin's friction: prediction and truth genuinely differ
         assert abs(c.predicted_open_loop_mm - c.twin_mm) > 0.01, c
@@ -123,6 +130,10 @@ def test_the_session_file_holds_the_whole_run(simulated):
     assert RobotParams.from_toml_text(meta["robot_calibration_toml"]) == RobotParams()
     assert json.loads(meta["gait_json"])["period_ms"] == 3200 and meta["rig"] == "simulated"
     assert "twin_calibration_toml" in meta and meta["software"].startswith("inchworm-lab")
+    # the twin's whole hidden description, to score an identification against (docs/twin.md)
+    twin = json.loads(meta["twin_json"])
+    assert twin["coils"]["coil"] == "lag" and twin["motion"]["motion"] == "dynamic"
+    assert twin["hidden_calibration"] == json.loads(json.dumps(res.twin["hidden_calibration"]))
     # log times are capture times, in order, on the session's (epoch) clock
     t = np.array([f.t_ns for f in s.frames])
     assert np.all(np.diff(t) > 0) and t[0] > 1.5e18

@@ -14,15 +14,19 @@ def register(sub) -> None:
     p = sub.add_parser("bench", help="speed against error benchmarks",
                        description="Benchmarks that print speed and error side by side. "
                                    "Run with OMP_NUM_THREADS=1 for one-core numbers.")
-    p.add_argument("target", choices=("model", "track", "run", "solver", "board", "sweep"),
+    p.add_argument("target", choices=("model", "track", "run", "solver", "board", "twin",
+                                      "sweep", "closed-loop"),
                    help="model: the shape and locomotion computations; track: markers and "
                         "the A(t) fit; run: the live pipeline's budget per frame; solver: "
                         "the auto solver's inertia estimate against the measured effect over "
                         "masses, gait speeds and both friction laws; board: the board link's "
                         "margin (this host's thread lateness with busy processes beside it, "
-                        "one-cycle runs over a lossy sim:// link); sweep: a sweep's throughput "
-                        "on a Dask LocalCluster against serial, the per-task overhead and the "
-                        "break-even task size")
+                        "one-cycle runs over a lossy sim:// link); twin: the simulated rig's "
+                        "twin per frame against the former quasi-static one (docs/twin.md); "
+                        "sweep: a sweep's throughput on a Dask LocalCluster against serial, "
+                        "the per-task overhead and the break-even task size; closed-loop: "
+                        "the closed loop against open loop on 12 hidden settings of the "
+                        "simulated board's thermal coils (docs/closed-loop.md)")
     p.add_argument("--busy", type=int_in(0, 64), default=2,
                    help="board: busy processes beside the measurement (default 2)")
     p.add_argument("--cases", type=int_in(10, 1_000_000), default=10_000,
@@ -62,7 +66,13 @@ def run(args, out) -> int:
                              out.progress)
         out.emit(result, _sweep_text(result))
         return 0 if result["identical"] else 1
-    if args.target in ("track", "run") and args.robot_calibration is not None:
+    if args.target == "closed-loop":
+        from ..bench.closed_loop import closed_loop_rows
+        from ._common import robot
+        rows = closed_loop_rows(robot(args), args.quick, out.progress)
+        out.emit({"rows": rows}, _closed_loop_text(rows))
+        return 0
+    if args.target in ("track", "run", "twin") and args.robot_calibration is not None:
         raise UsageError(f"bench {args.target} renders the paper's robot; "
                          "--robot-calibration applies to bench model only")
     if args.target == "run":
@@ -71,6 +81,11 @@ def run(args, out) -> int:
         sim = simulated_rows(args.quick)
         out.emit({"stages": stages, "realtime": live, "simulated": sim},
                  _run_text(stages, live) + "\n" + _sim_text(sim))
+        return 0
+    if args.target == "twin":
+        from ..bench.twin import twin_rows
+        rows = twin_rows(args.quick)
+        out.emit({"rows": rows}, _twin_text(rows))
         return 0
     if args.target == "track":
         from ..bench.track import decode_vs_track, track_rows
@@ -96,6 +111,33 @@ def _sweep_text(r: dict) -> str:
         f"  tables identical: {'yes' if r['identical'] else 'NO'}",
         f"  per-task overhead {1000 * r['overhead_per_task_s']:.2f} ms (a no-op task map); "
         f"break-even task size {1000 * r['break_even_task_s']:.2f} ms"])
+
+
+def _twin_text(rows: list[dict]) -> str:
+    lines = [f"the simulated rig's twin, default gait at 30 fps ({rows[0]['seconds']:g} s, "
+             f"{rows[0]['frames']} frames; ms per frame):",
+             f"  {'twin':42s} {'twin':>6} {'board':>6}  {'vs former':>9}  {'moved, mm':>9}"]
+    for r in rows:
+        ratio = r["twin_cost_vs_former"]
+        lines.append(f"  {r['twin']:42s} {r['twin_ms_per_frame']:6.2f} "
+                     f"{r['board_ms_per_frame']:6.2f}  {ratio if ratio is not None else 0:8.2f}x"
+                     f"  {r['displacement_mm']:9.4f}")
+    return "\n".join(lines)
+
+
+def _closed_loop_text(rows: list[dict]) -> str:
+    lines = ["the closed loop on the simulated board's thermal coils (power and thermal time "
+             "constant scaled per side; camera noise 0.004; the default target):",
+             f"  {'side':>5} {'power':>5} {'tau':>4} {'peak err c3':>11} {'RMS open c5':>11} "
+             f"{'RMS closed c5':>13} {'open/closed':>11}  note"]
+    for r in rows:
+        note = "" if r["reachable"] else "out of reach under the duty cap"
+        if r["frozen"]:
+            note = (note + "; " if note else "") + "frozen"
+        lines.append(f"  {r['side']:>5} {r['power']:5.2f} {r['tau']:4.1f} "
+                     f"{100 * r['peak_error_cycle3']:10.1f}% {r['rms_open_cycle5']:11.4f} "
+                     f"{r['rms_closed_cycle5']:13.4f} {r['ratio']:11.2f}  {note}")
+    return "\n".join(lines)
 
 
 def _board_text(result: dict) -> str:
