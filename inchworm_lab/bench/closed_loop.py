@@ -10,8 +10,11 @@ capacity; x0.5 to x2). The coils run the board's duty millisecond by millisecond
 is modelled by sampling A at 30 fps with Gaussian noise of the fit's typical sigma (0.004);
 the controller's gait after cycle k runs from cycle k + 2, as on the board. For each side:
 the peak's relative error at cycle 3 (the first cycle the controller changed), the RMS error
-of A(t) against the target at cycle 5 in open and in closed loop, their ratio, and whether
-the coil can reach the target at all under the duty cap.
+of A(t) against the target at cycle 5 in open and in closed loop, their ratio (and at cycle 8,
+after a controller that froze has had its best command back), and whether
+the coil can reach the target at all under the duty cap. The target is the default one
+(ilc.ShapeTarget.default), starting LEAD_S after each side's command (the wire's dead time:
+without the lead the side that starts at the cycle's start could not be driven earlier).
 
 This is the controller's own loop without the camera's images (a closed-loop run on the
 simulated rig, `run --closed-loop`, films the same coils: tests/test_ilc.py runs one), so a
@@ -34,6 +37,9 @@ from ..progress import SILENT, Progress
 
 FPS = 30.0
 NOISE = 0.004
+#: the target starts this long after each side's command: the thermal wire starts to move
+#: about 2.3 s after a 2 s ramp from cold begins (it must warm to its transformation)
+LEAD_S = 2.5
 #: (power scale, time-constant scale) per side, left then right
 GRID = [((p1, t1), (p2, t2)) for (p1, p2) in ((0.6, 1.4), (1.4, 0.6), (1.0, 1.0))
         for (t1, t2) in ((1.0, 1.0), (0.5, 2.0), (2.0, 0.5), (0.5, 0.5))]
@@ -107,7 +113,7 @@ def closed_loop_rows(robot: RobotParams | None = None, quick: bool = False,
                      progress: Progress = SILENT) -> list[dict]:
     robot = robot or RobotParams()
     gait = GaitCommand()
-    target = ShapeTarget.default(robot, gait)
+    target = ShapeTarget.default(robot, gait, lead_s=LEAD_S)
     grid = GRID[:3] if quick else GRID
     task = progress.task("closed loop", len(grid), "settings")
     rows = []
@@ -116,7 +122,7 @@ def closed_loop_rows(robot: RobotParams | None = None, quick: bool = False,
             res = {}
             for closed in (False, True):
                 plant = CoilPlant(thermal_coils((p1, p2), (t1, t2)))
-                res[closed], ctl = loop(plant, robot, gait, target, 5, closed)
+                res[closed], ctl = loop(plant, robot, gait, target, 8, closed)
             reach = [_reach(c, plant.cap) for c in thermal_coils((p1, p2), (t1, t2))]
             for side, (p, t) in enumerate(((p1, t1), (p2, t2))):
                 rows.append({
@@ -126,6 +132,8 @@ def closed_loop_rows(robot: RobotParams | None = None, quick: bool = False,
                     "rms_open_cycle5": float(res[False][4][1][side]),
                     "rms_closed_cycle5": float(res[True][4][1][side]),
                     "ratio": float(res[False][4][1][side] / res[True][4][1][side]),
+                    "rms_closed_cycle8": float(res[True][7][1][side]),
+                    "ratio_cycle8": float(res[False][7][1][side] / res[True][7][1][side]),
                     "frozen": any(s.frozen for s in ctl.steps)})
             task.advance()
     finally:

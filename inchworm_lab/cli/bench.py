@@ -127,16 +127,18 @@ def _twin_text(rows: list[dict]) -> str:
 
 def _closed_loop_text(rows: list[dict]) -> str:
     lines = ["the closed loop on the simulated board's thermal coils (power and thermal time "
-             "constant scaled per side; camera noise 0.004; the default target):",
+             "constant scaled per side; camera noise 0.004; the default target 2.5 s after "
+             "each side's command; open/closed: RMS error ratio at cycle 5, and at 8):",
              f"  {'side':>5} {'power':>5} {'tau':>4} {'peak err c3':>11} {'RMS open c5':>11} "
-             f"{'RMS closed c5':>13} {'open/closed':>11}  note"]
+             f"{'RMS closed c5':>13} {'open/closed':>11} {'c8':>6}  note"]
     for r in rows:
         note = "" if r["reachable"] else "out of reach under the duty cap"
         if r["frozen"]:
             note = (note + "; " if note else "") + "frozen"
         lines.append(f"  {r['side']:>5} {r['power']:5.2f} {r['tau']:4.1f} "
                      f"{100 * r['peak_error_cycle3']:10.1f}% {r['rms_open_cycle5']:11.4f} "
-                     f"{r['rms_closed_cycle5']:13.4f} {r['ratio']:11.2f}  {note}")
+                     f"{r['rms_closed_cycle5']:13.4f} {r['ratio']:11.2f} "
+                     f"{r['ratio_cycle8']:6.2f}  {note}")
     return "\n".join(lines)
 
 

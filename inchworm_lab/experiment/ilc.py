@@ -14,10 +14,11 @@ that cools faster than the target).
 The learning law, per side:
 
 1. **The model, corrected by the trial.** The controller's model of a coil is the first-order
-   lag of `model/sma.py`. Its gain, saturation duty (which takes a coil's electrical power
-   gain: a hotter coil saturates at a lower duty) and both time constants are refitted to the
-   trial (weighted least squares on the frames' A with their sigma, from the A measured at the
-   trial's start).
+   lag of `model/sma.py` behind a dead time. Its gain, saturation duty (which takes a coil's
+   electrical power gain: a hotter coil saturates at a lower duty), both time constants and
+   the dead time (a wire that must warm to its transformation before it moves) are refitted
+   to the trial (weighted least squares on the frames' A with their sigma, from the A
+   measured at the trial's start).
 2. **The best command**: the (duty, start, ramp, on time, fall) whose predicted A(t) is closest
    to the target over the cycle and whose peak is the target's (bounded least squares, the
    peak weighted as the whole cycle). The prediction is the ILC form: the trial's measured A
@@ -43,7 +44,7 @@ nominal: the law converges for coils up to 2 / gamma times as sensitive (x2 at g
 which covers -40..+40 %); with the refit r is the corrected model's residual error, near 1
 wherever the lag describes the coil. Outside the condition the error does not improve: the
 controller **freezes** (the best command so far, kept for the rest of the run) when a side's
-RMS error is worse than its best by more than 25 % (and by more than the noise) in two trials.
+RMS error is worse than its best by more than 10 % (and by more than the noise) in two trials.
 It keeps the last command, without learning, for one trial at a time, when the board reports
 a fault, when fewer than `min_frames` frames were fitted, or when the refit fails.
 
@@ -81,6 +82,8 @@ DT_S = 0.01
 GRID_S = 0.05
 HEAT_WINDOW_S = 20.0
 HEAT_MARGIN = 0.9
+#: the largest change of a command in one trial: duty (permille), start, ramp, hold, fall (ms)
+TRUST = np.array([120.0, 600.0, 600.0, 600.0, 600.0])
 #: the predicted RMS improvement in A below which a converged side keeps its command
 DEADBAND = 0.002
 #: the command's change that costs as much as 0.0003 RMS error in A (duty, then the times)
@@ -98,13 +101,16 @@ class ShapeTarget:
 
     @classmethod
     def default(cls, robot: RobotParams, gait: GaitCommand, duty_cap_permille: int = 800,
-                amplitude: float | None = None) -> ShapeTarget:
+                amplitude: float | None = None, lead_s: float = 0.0) -> ShapeTarget:
         """The paper's idealised trapezoid in A with the gait's timing: each side rises to
         the amplitude over its ramp, holds until its on time ends and falls as the coil
         cools freely (the fastest fall a coil can make: the nominal cooling time constant).
         The amplitude is the paper's a-bar (the robot's a_max) where the nominal coil can
         reach it under the duty cap, else 90 % of what it reaches (the margin a coil a little
-        colder than the nominal needs)."""
+        colder than the nominal needs). `lead_s` starts each side's target that much after
+        the side's command starts: room for a coil with a dead time (a wire that must warm to
+        its transformation before it moves) to be driven earlier, which the side that starts
+        at the cycle's start cannot otherwise be."""
         reach = float(min(SmaModel.of(robot, side).steady(duty_cap_permille / 1000.0)
                           for side in (0, 1)))
         amp = amplitude if amplitude is not None else min(robot.a_max_cm, 0.9 * reach)
@@ -118,10 +124,12 @@ class ShapeTarget:
                 up = np.clip(u / rise, 0.0, 1.0) * amp
                 down = amp * np.exp(-np.maximum(u - on, 0.0) / robot.sma_tau_cool_s)
                 return np.where(u < 0, 0.0, np.where(u < on, up, down))
-            u = t - s.start_ms / 1000.0
+            u = t - s.start_ms / 1000.0 - lead_s
             # this cycle's trapezoid, or the previous cycle's fall still cooling
             a[:, side] = np.maximum(shape(u), shape(u + period))
         why = f"the idealised trapezoid in A to {amp:.3f}, free cooling after each on time"
+        if lead_s:
+            why += f", {lead_s:g} s after each side's command starts"
         if amp < robot.a_max_cm and amplitude is None:
             why += (f" (the paper's a-bar {robot.a_max_cm:g} is beyond the nominal coil under "
                     f"the {duty_cap_permille} permille cap: it reaches {reach:.3f})")
@@ -171,20 +179,25 @@ class ShapeTarget:
 @dataclass
 class Coil:
     """The controller's model of one coil: the lag of model/sma.py with its own gain and
-    time constants (refitted to each trial)."""
+    time constants, behind a dead time (a wire that must warm to its transformation before it
+    moves), all refitted to each trial."""
 
     gain: float
     d_sat: float
     tau_heat_s: float
     tau_cool_s: float
+    delay_s: float = 0.0
 
     @classmethod
     def of(cls, robot: RobotParams, side: int) -> Coil:
         m = SmaModel.of(robot, side)
         return cls(m.a_sat, m.d_sat, m.tau_heat_s, m.tau_cool_s)
 
-    def response(self, duty: np.ndarray, a0: float) -> np.ndarray:
-        """A at the end of each DT_S step under the duty (0..1) held over it."""
+    def response(self, s: SideGait | tuple, period_s: float, a0: float) -> np.ndarray:
+        """A at the end of each DT_S step of a cycle under the side's trapezoid `s` (the
+        duty of the step's middle, `delay_s` earlier; before the cycle, the same gait's)."""
+        t_mid = (np.arange(int(round(period_s / DT_S))) + 0.5) * DT_S
+        duty = side_duty(s, period_s, t_mid - self.delay_s)
         return SmaModel(self.gain, self.d_sat, self.tau_heat_s, self.tau_cool_s,
                         a0).follow(duty, DT_S)
 
@@ -337,18 +350,18 @@ class ShapeILC:
         return ""
 
     def _watch(self, rms: list[float], ran: GaitCommand) -> None:
-        """Freeze when a side's error is worse than its best so far by more than 25 % (and
+        """Freeze when a side's error is worse than its best so far by more than 10 % (and
         the noise) in two trials: a converging law only improves on its best (an oscillation
         that the board's ceilings bound, or a steady climb, does not)."""
         for i, side in enumerate(self.sides):
             if not math.isfinite(rms[i]):
                 continue
             side.rms.append(rms[i])
-            if rms[i] > 1.25 * side.best_rms + self.noise_floor:
+            if rms[i] > 1.1 * side.best_rms + self.noise_floor:
                 side.grew += 1
                 if side.grew >= 2 and not self.frozen:
                     self.frozen = (f"side {i}: the error was worse than its best "
-                                   f"({side.best_rms:.4f}) by more than 25 % in two cycles "
+                                   f"({side.best_rms:.4f}) by more than 10 % in two cycles "
                                    f"(now {rms[i]:.4f}): the model is outside the "
                                    "convergence condition; the best command is kept")
         for i, side in enumerate(self.sides):
@@ -357,26 +370,26 @@ class ShapeILC:
                 side.best = ran.sides[i]       # the command that made this error
 
     def _refit(self, side: _Side, i: int, r: CycleResult, ran: SideGait) -> bool:
-        """The coil's gain and time constants from the trial (a0: the A at its start)."""
+        """The coil's gain, saturation duty, time constants and dead time from the trial
+        (from the A measured at its start)."""
         a = (r.a_left, r.a_right)[i]
         sig = np.maximum((r.sigma_left, r.sigma_right)[i], 2e-3)
-        t_end = float(r.t_s[-1])
-        steps = int(math.ceil(t_end / DT_S)) + 1
-        duty = side_duty(ran, self.target.period_s, (np.arange(steps) + 0.5) * DT_S)
+        period = self.target.period_s
+        t_model = np.arange(1, int(round(period / DT_S)) + 1) * DT_S
         a0 = float(a[0])
-        t_model = np.arange(1, steps + 1) * DT_S
         c0 = side.coil
 
         def resid(th):
             coil = Coil(*th)
-            return (np.interp(r.t_s, t_model, coil.response(duty, a0)) - a) / sig
+            return (np.interp(r.t_s, t_model, coil.response(ran, period, a0)) - a) / sig
+        x0 = [c0.gain, c0.d_sat, c0.tau_heat_s, c0.tau_cool_s, max(c0.delay_s, 0.05)]
+        lo, hi = [0.02, 0.05, 0.01, 0.02, 0.0], [3.0, 5.0, 20.0, 60.0, 3.0]
         try:
-            fit = least_squares(resid, [c0.gain, c0.d_sat, c0.tau_heat_s, c0.tau_cool_s],
-                                bounds=([0.02, 0.05, 0.01, 0.02], [3.0, 5.0, 20.0, 60.0]),
-                                x_scale=[0.1, 0.1, 0.1, 0.3], max_nfev=300)
+            fit = least_squares(resid, np.clip(x0, lo, hi), bounds=(lo, hi), method="dogbox",
+                                x_scale=[0.1, 0.1, 0.1, 0.3, 0.1], max_nfev=300)
         except ValueError:
             return False
-        if not (fit.success and np.all(np.isfinite(fit.x))):
+        if not np.all(np.isfinite(fit.x)) or fit.status <= 0:
             return False
         side.coil = Coil(*(float(v) for v in fit.x))
         return True
@@ -390,7 +403,6 @@ class ShapeILC:
         of this one, as measured)."""
         period = self.target.period_s
         steps = int(round(period / DT_S))
-        t_mid = (np.arange(steps) + 0.5) * DT_S
         t_end = np.arange(1, steps + 1) * DT_S
         want = self.target.at(t_end)[:, i]
         meas = (r.a_left, r.a_right)[i]
@@ -408,7 +420,7 @@ class ShapeILC:
             return (start, rise, rise + hold, fall, duty)
 
         def model(x):
-            return coil.response(side_duty(side(x), period, t_mid), a_end)
+            return coil.response(side(x), period, a_end)
         x_ran = np.array([ran.duty_permille, ran.start_ms, ran.rise_ms,
                           ran.on_ms - ran.rise_ms, ran.fall_ms], float)
         # what the model does not explain, smoothed over 0.3 s (the frames' noise would
@@ -430,6 +442,10 @@ class ShapeILC:
         x0[0] = min(x0[0], cap)
         lo = np.array([0.0, 0.0, 20.0, 0.0, 0.0])
         hi = np.array([cap, period_ms - 40.0, on_max - 1.0, on_max - 20.0, period_ms / 2])
+        # the trust region: the prediction (measured A plus the model's change) is trusted
+        # near the command that ran, not across a coil's dead zone or its saturation
+        lo = np.maximum(lo, x_ran - TRUST)
+        hi = np.maximum(np.minimum(hi, x_ran + TRUST), lo)
         # two starts: the command that ran, and the same with a 1 s fall (from no fall the
         # fall's gradient is one-sided, and a coil cooling faster than the target needs one)
         fits = []
