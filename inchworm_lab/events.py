@@ -117,6 +117,9 @@ class SessionStop:
     t_ns: int
     exit_status: str                    # "ok", "interrupted", "error"
     message: str = ""
+    #: what the run found out on the way, for the end record (every value a string): which
+    #: side of the locomotion plane was up ("ground_json")
+    metadata: dict[str, str] = field(default_factory=dict)
 
 
 Event = SessionStart | Frame | Telemetry | LedEdge | Command | TwinState | CycleSummary | \

@@ -239,8 +239,10 @@ def test_without_leds_cycles_come_from_a_and_the_last_one_is_flagged(scene, caps
     out = json.loads(capsys.readouterr().out)
     # only the three cut frames are lost: in the frames after them the lit sync LEDs (not
     # given as --leds) are two blobs too many, sorted out by the shape fit
-    assert code == 0 and sum(out["unusable_frames"].values()) == 3
-    assert all("4 of 7 markers" in why for why in out["unusable_frames"])
+    assert code == 0 and sum(u["frames"] for u in out["unusable_frames"]) == 3
+    (kind,) = out["unusable_frames"]  # grouped by kind (issue 18)
+    assert kind["kind"] == "markers missing before the first complete frame"
+    assert "4 of 7 markers" in kind["example"] and kind["worst"] == 4
 
 
 def test_the_sync_leds_are_found_where_not_given(scene, capsys):

@@ -71,8 +71,10 @@ def stage_rows(quick: bool = False) -> list[dict]:
         opts = SceneOptions(fps=fps, size=size)
         frames, t_render, cam = _frames(fitter, opts, n)
         cal = cam.calibration()
+        # the scene's mapping is the right way up: no frame held back (camera/ground.py)
         pipe = FramePipeline(fitter, cal, TrackConfig(MarkerSpec(brightness=160,
-                                                                 max_area_px=8000)))
+                                                                 max_area_px=8000),
+                                                      height_axis="up"))
         t_enc, t_dec, t_det, t_fit, t_model, err = [], [], [], [], [], []
         events = []
         for i, (img, a) in enumerate(frames):
@@ -81,7 +83,7 @@ def stage_rows(quick: bool = False) -> list[dict]:
             t1 = time.perf_counter()
             dec = np.asarray(cv2.imdecode(buf, cv2.IMREAD_GRAYSCALE))
             t2 = time.perf_counter()
-            step = pipe.process(Frame(i, int(i * 1e9 / fps), dec, buf.tobytes()))
+            (step,) = pipe.process(Frame(i, int(i * 1e9 / fps), dec, buf.tobytes()))
             fit = step.row.fit
             if i >= 3:  # warm: the first frames search the whole image
                 t_enc.append(t1 - t0)

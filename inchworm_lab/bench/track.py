@@ -243,7 +243,8 @@ def decode_vs_track(quick: bool = False) -> dict:
                             rng=rng)
             writer.write(img)
         writer.release()
-        config = TrackConfig(MarkerSpec(brightness=160, max_area_px=4000))
+        # the scene's mapping is the right way up: no frame held back (camera/ground.py)
+        config = TrackConfig(MarkerSpec(brightness=160, max_area_px=4000), height_axis="up")
         # the offline track's pipeline (no encoding: the video is the record)
         warm = FramePipeline(fitter, cam.calibration(), config, encode=False)
         for i, f in enumerate(frames(path)):  # loads the compiled kernels once
@@ -258,7 +259,7 @@ def decode_vs_track(quick: bool = False) -> dict:
             decode = max(decode, count / (time.perf_counter() - t0))
             pipe = FramePipeline(fitter, cam.calibration(), config, encode=False)
             t0 = time.perf_counter()
-            ok = sum(pipe.process(f).event.fit_ok for f in frames(path))
+            ok = sum(s.event.fit_ok for f in frames(path) for s in pipe.process(f))
             track = max(track, count / (time.perf_counter() - t0))
     return {"frames": count, "decode_fps": decode, "track_fps": track, "fits_ok": int(ok),
             "ratio": track / decode}

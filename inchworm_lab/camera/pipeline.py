@@ -3,8 +3,17 @@ pose, the fitted body drawn back in pixels, the image encoded, as one `events.Fr
 
     pipe = FramePipeline(fitter, calibration, TrackConfig(spec, n_markers=7, leds_px=leds))
     for frame in source.frames():
-        step = pipe.process(frame)          # step.event: the events.Frame; step.row: the
-                                            # tracker's view (LED levels, notes, missing)
+        for step in pipe.process(frame):    # step.event: the events.Frame; step.row: the
+            ...                             # tracker's view (LED levels, notes, missing)
+    for step in pipe.flush():               # the frames still held when the source ends
+        ...
+
+Which side of the locomotion plane is up comes from the data (camera/ground.py): until the
+first clearly bent frames decide it, the pipeline holds its frames back (at most
+`TrackConfig.ground_hold_frames`, then GroundError says how to give it), and releases them
+fitted with the plane mapping as decided; `ground` records the decision. So a live run, the
+offline `track` and `replay --retrack/--refit` all orient the plane the same way, and a mapping
+mirrored top to bottom, or an image turned with its mapping, gives the same fits.
 
 Every frame loop of the project goes through this stage: the live run (`experiment`), the
 offline `track`, `replay --retrack` (`retrack`: the recorded image again) and `--refit`
@@ -24,6 +33,7 @@ from .. import events as ev
 from ..errors import InchwormError
 from ..model.shape_fit import FitResult, ShapeFitter
 from .calibration import CameraCalibration
+from .ground import GroundError, GroundFinder, GroundOrientation, given, oriented
 from .sources import Frame
 from .track import FrameResult, TrackConfig, Tracker
 
@@ -63,18 +73,31 @@ class FramePipeline:
 
     def __init__(self, fitter: ShapeFitter, calibration: CameraCalibration,
                  config: TrackConfig, encode: bool = True):
-        self.fitter, self.calibration, self.config = fitter, calibration, config
-        self.tracker = Tracker(fitter, calibration, config)
+        self.fitter, self.config = fitter, config
+        #: the calibration as given, and as oriented once the ground is known
+        self.given_calibration = calibration
+        #: which side of the plane is up: given, or from the data (None until decided)
+        self.ground: GroundOrientation | None = given(config.height_axis)
+        self.calibration = oriented(calibration, self.ground)
+        self.tracker = Tracker(fitter, self.calibration, config)
         self.encode = encode
         self.timings = Timings()
         self._guess: FitResult | None = None   # warm start of `refit`
+        self._finder = GroundFinder(config.ground_hold_frames)
+        self._held: list[Step] = []
 
     @property
     def n_markers(self) -> int:
         return self.config.n_markers
 
-    def process(self, frame: Frame, dropped_before: int = 0) -> Step:
-        """Track and fit one frame from a source."""
+    @property
+    def held(self) -> int:
+        """Frames held back while the data decides which side is up."""
+        return len(self._held)
+
+    def process(self, frame: Frame, dropped_before: int = 0) -> list[Step]:
+        """Track and fit one frame from a source: the steps now ready (none while the frame
+        is held back, then every held frame and this one)."""
         row = self.tracker.step(frame.image, frame.t_ns / 1e9)
         t0 = time.perf_counter()
         data = frame.jpeg
@@ -85,9 +108,9 @@ class FramePipeline:
         event = self._event(frame.t_ns, frame.index, w, h, data or b"", row.markers_px,
                             row.fit, dropped_before)
         self.timings = Timings(*self.tracker.timings, time.perf_counter() - t1, t1 - t0)
-        return Step(event, row)
+        return self._ready(Step(event, row))
 
-    def retrack(self, recorded: ev.Frame) -> Step:
+    def retrack(self, recorded: ev.Frame) -> list[Step]:
         """A recorded frame tracked again from its image (the recorded bytes are kept)."""
         grey = self.config.spec.brightness is not None
         img = cv2.imdecode(np.frombuffer(recorded.data, np.uint8),
@@ -95,12 +118,67 @@ class FramePipeline:
         if img is None:
             raise PipelineError(f"frame {recorded.index} does not decode")
         row = self.tracker.step(img, recorded.t_ns / 1e9)
-        return Step(self._refitted(recorded, row.markers_px, row.fit), row)
+        return self._ready(Step(self._refitted(recorded, row.markers_px, row.fit), row))
 
-    def refit(self, recorded: ev.Frame) -> ev.Frame:
-        """A recorded frame fitted again from its recorded markers."""
-        n = self.config.n_markers
+    def refit(self, recorded: ev.Frame) -> list[ev.Frame]:
+        """A recorded frame fitted again from its recorded markers: the frames now ready."""
         px = recorded.markers_px
+        fit = self._fit_px(px)
+        row = FrameResult(recorded.t_ns / 1e9, px, ~np.isfinite(px[:, 0]) if px.size else
+                          np.zeros(0, bool), fit, np.zeros(0))
+        return [s.event for s in self._ready(Step(self._refitted(recorded, px, fit), row))]
+
+    def flush(self) -> list[Step]:
+        """The frames still held when the frames end: released when what was seen decides
+        which side is up, else GroundError with the fix (nothing to measure was bent)."""
+        if self.ground is None and self._held:
+            raise GroundError(self._finder.undecided())
+        return self.release()
+
+    def release(self) -> list[Step]:
+        """The frames held back, as they are (fitted with the mapping as given, where the
+        ground is still undecided): for a run that ends before the data decided, so that
+        nothing it filmed is lost."""
+        held, self._held = self._held, []
+        return held
+
+    def ground_record(self) -> dict:
+        """Which side of the plane is up, how it was decided (for a result or a session's
+        metadata), or why it is not yet."""
+        if self.ground is None:
+            return {"decided": False, "frames_seen": self._finder.frames,
+                    "why": self._finder.undecided()}
+        return {"decided": True, **self.ground.as_dict()}
+
+    # -- the ground --------------------------------------------------------------------------
+    def _ready(self, step: Step) -> list[Step]:
+        if self.ground is not None:
+            return [step]
+        self._held.append(step)
+        px = step.event.markers_px
+        seen = px.shape[0] == self.n_markers and bool(np.all(np.isfinite(px)))
+        decision = self._finder.add(self.given_calibration.pixels_to_plane_mm(px) if seen
+                                    else None)
+        if decision is None:
+            return []
+        self.ground = decision
+        if not decision.flipped:
+            return self.release()
+        # the held frames fitted again in the plane as oriented, each from the last good fit
+        # before it, as they would have been with the mapping the right way up from the start
+        self.calibration = self.tracker.cal = oriented(self.given_calibration, decision)
+        self._guess = None
+        out = []
+        for s in self.release():
+            fit = self._fit_px(s.event.markers_px)
+            out.append(Step(self._refitted(s.event, s.event.markers_px, fit),
+                            replace(s.row, fit=fit)))
+        self.tracker.last_fit = self._guess
+        return out
+
+    def _fit_px(self, px: np.ndarray) -> FitResult:
+        """The fit of markers (K, 2) px, NaN where not seen, from the last good one."""
+        n = self.config.n_markers
         seen = np.isfinite(px[:, 0]) if px.size else np.zeros(0, bool)
         mm = np.full((n, 2), np.nan)
         if px.shape[0] == n and seen.any():
@@ -108,8 +186,9 @@ class FramePipeline:
         fit = self.fitter.fit(mm, guess=self._guess)
         if fit.ok:
             self._guess = fit
-        return self._refitted(recorded, px, fit)
+        return fit
 
+    # -- events ------------------------------------------------------------------------------
     def _curve(self, fit: FitResult) -> np.ndarray:
         if not fit.ok:
             return np.empty((0, 2))

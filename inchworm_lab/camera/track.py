@@ -1,6 +1,8 @@
 """Tracking: markers with identity frame to frame, LED states, and the A(t) fit per frame.
 
-Identity is the order along the body: a frame with all markers orders them by x; a frame
+Identity is the order along the body: a frame with all markers orders them along the
+locomotion plane's x axis (the left foot at the lower x, whichever way the image is turned:
+camera/ground.py decides which side of the plane is up); a frame
 with some missing assigns detections to each marker's last position (or its model prediction)
 by minimum-cost matching with a gate, so a marker not seen is reported missing, never invented;
 its position is then predicted from the shape fit and flagged as predicted.
@@ -9,6 +11,7 @@ its position is then predicted from the shape fit and flagged as predicted.
 from __future__ import annotations
 
 import itertools
+import re
 import time
 from dataclasses import dataclass, field
 
@@ -17,10 +20,14 @@ from scipy.optimize import linear_sum_assignment
 
 from ..model.shape_fit import FitResult, ShapeFitter
 from .calibration import CameraCalibration
+from .ground import HOLD_FRAMES
 from .markers import Detection, MarkerSpec, detect, detect_windows
 
 #: at most this many blobs beyond the markers are sorted out by the shape fit
 EXTRA_BLOBS = 3
+#: a track or run in which more than this share of the frames cannot be fitted says so: a
+#: warning, the result's `too_many_unfitted`, a non-zero exit status (`--max-unfitted`)
+MAX_UNFITTED_SHARE = 0.05
 
 
 @dataclass
@@ -33,6 +40,11 @@ class TrackConfig:
     window_margin_px: int = 6
     leds_px: tuple = ()             # ((x, y, r), ...) LED discs, left then right
     led_threshold: float = 128.0
+    #: which way the plane mapping's height axis points: "auto" (from the data, see
+    #: camera/ground.py), "up" (as it is) or "down" (flipped)
+    height_axis: str = "auto"
+    #: frames the pipeline holds back, at most, while the data decides it
+    ground_hold_frames: int = HOLD_FRAMES
 
 
 @dataclass
@@ -52,6 +64,7 @@ class Tracker:
         self.last_fit: FitResult | None = None
         self._radius_px = 0.0  # the markers' radius from their last detected areas
         self._led_boxes: list = []
+        self._px_mm: float | None = None  # the plane's mm per px, once needed
         self.timings = (0.0, 0.0)
 
     def _leds(self, frame: np.ndarray) -> np.ndarray:
@@ -80,7 +93,7 @@ class Tracker:
         if self._radius_px > 0:
             half = int(np.ceil(self._radius_px)) + self.cfg.window_margin_px
             px, found = detect_windows(frame, self.cfg.spec, self.last_px, half, blank=blank)
-            if found.all() and np.min(np.diff(px[:, 0])) > 1.0:
+            if found.all() and self._in_order(px):
                 return px, None
         lo = np.floor(self.last_px.min(axis=0)) - self.cfg.roi_margin_px
         hi = np.ceil(self.last_px.max(axis=0)) + self.cfg.roi_margin_px
@@ -101,14 +114,15 @@ class Tracker:
         elif det is None:
             raise AssertionError("_detect returns a Detection when windows fail")
         elif det.count == k:
-            # all seen: the order along x is the order along the body (a side view of the
-            # inchworm never folds back in x), valid even across an instantaneous step
-            px = det.centres_px[np.argsort(det.centres_px[:, 0])]
+            # all seen: the order along the plane's x is the order along the body (a side
+            # view of the inchworm never folds back along the ground), valid even across an
+            # instantaneous step
+            px = self._along_x(det.centres_px)
             self._radius_px = float(np.sqrt(np.max(det.areas_px) / np.pi))
         elif self.last_px is None and k < det.count <= k + EXTRA_BLOBS:
             # more blobs than markers before anything is known (lit sync LEDs not given as
             # --leds, a reflection): the k, in order along x, that the body's shape fits best
-            px, why = self._best_subset(det.centres_px[np.argsort(det.centres_px[:, 0])])
+            px, why = self._best_subset(self._along_x(det.centres_px))
             notes.append(why)
         elif self.last_px is None:
             px = np.full((k, 2), np.nan)
@@ -144,6 +158,17 @@ class Tracker:
             elif self.last_px is not None:
                 self.last_px = np.where(missing[:, None], self.last_px, px)
         return FrameResult(t_s, px, missing, fit, levels, notes)
+
+    def _along_x(self, px: np.ndarray) -> np.ndarray:
+        """Detections in order along the locomotion plane's x axis."""
+        return px[np.argsort(self.cal.pixels_to_plane_mm(px)[:, 0], kind="stable")]
+
+    def _in_order(self, px: np.ndarray) -> bool:
+        """Markers found in their windows are still in order along the plane's x, a pixel or
+        more apart (no two windows took the same blob)."""
+        if self._px_mm is None:
+            self._px_mm = self.cal.mm_per_px() or 0.0
+        return bool(np.min(np.diff(self.cal.pixels_to_plane_mm(px)[:, 0])) > self._px_mm)
 
     def _best_subset(self, blobs: np.ndarray) -> tuple[np.ndarray, str]:
         """The k of the blobs (ordered along x) whose shape fit has the smallest residual,
@@ -233,3 +258,74 @@ def cycle_table(t_s: np.ndarray, foot_x: np.ndarray, starts: list[float],
         dx = float(np.interp(e, t, x) - np.interp(s, t, x))
         out.append(Cycle(float(s), float(e), dx, bool(complete), bounded_by))
     return out
+
+
+@dataclass(frozen=True)
+class UnusedKind:
+    """Frames not used for one kind of reason: how many, the worst value where the reason has
+    one (the largest residual, the fewest markers), and the first frame's own reason."""
+
+    kind: str
+    frames: int
+    worst: float | None
+    unit: str
+    example: str
+
+    def __str__(self) -> str:
+        worst = "" if self.worst is None else (
+            f" (max {self.worst:.3g} {self.unit})" if self.unit == "mm"
+            else f" (fewest {self.worst:.0f} {self.unit})")
+        return f"{self.kind}: {self.frames} frame{'s' if self.frames != 1 else ''}{worst}"
+
+
+#: the reasons a frame is not used (the fit's, model/shape_fit.py, and the tracker's notes),
+#: as (pattern, kind, the number that is worst when largest (+1) or smallest (-1), its unit)
+_KINDS = (
+    (re.compile(r"residual RMS (\S+) mm above ([.\d]+)"),
+     "residual RMS above {1} mm", 1, "mm"),
+    (re.compile(r"only (\d+) markers seen \(need (\d+)\)"),
+     "fewer than {1} markers seen", -1, "markers"),
+    (re.compile(r"(\d+) of (\d+) markers before the first complete frame"),
+     "markers missing before the first complete frame", -1, "markers"),
+    (re.compile(r"(\d+) of (\d+) markers and no \d+ of them fit the body"),
+     "more blobs than markers and no set of them fits the body", None, ""),
+)
+_NUMBER = re.compile(r"[-+]?\d+(\.\d+)?(e[-+]?\d+)?")
+
+
+def unused_kind(reason: str) -> tuple[str, float | None, str, int]:
+    """A reason's kind, its value, the value's unit and which way it is worse."""
+    for pattern, kind, worse, unit in _KINDS:
+        m = pattern.search(reason)
+        if m:
+            try:
+                value = None if worse is None else float(m.group(1))
+            except ValueError:
+                value = None
+            return kind.format(*m.groups()), value, unit, worse or 0
+    return _NUMBER.sub("N", reason), None, "", 0
+
+
+def group_unused(reasons: list[str]) -> list[UnusedKind]:
+    """The reasons frames were not used, grouped by kind, most frames first."""
+    groups: dict[str, list] = {}
+    for why in reasons:
+        kind, value, unit, worse = unused_kind(why)
+        g = groups.setdefault(kind, [0, None, unit, worse, why])
+        g[0] += 1
+        if value is not None and not np.isnan(value):
+            g[1] = value if g[1] is None else (max(g[1], value) if worse > 0
+                                               else min(g[1], value))
+    out = [UnusedKind(k, n, v, unit, ex) for k, (n, v, unit, _, ex) in groups.items()]
+    return sorted(out, key=lambda u: -u.frames)
+
+
+def unfitted_problem(failed: int, frames: int, max_share: float,
+                     unused: list[UnusedKind]) -> str | None:
+    """The warning for a track or run in which more than `max_share` of the frames could not
+    be fitted (None when not)."""
+    if frames == 0 or failed <= max_share * frames:
+        return None
+    return (f"{failed} of {frames} frames ({100 * failed / frames:.1f}%) could not be fitted, "
+            f"more than the {100 * max_share:g}% allowed (--max-unfitted): the displacement "
+            "is not to be trusted; most often: " + (str(unused[0]) if unused else "-"))

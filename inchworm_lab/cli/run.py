@@ -19,7 +19,7 @@ from ._common import add_command, add_gait, add_output, add_robot, command_gait,
 from ._types import figure_file, int_in, output_file, refuse_existing
 from .markers import add_body_markers
 from .tables import cycle_table
-from .track import led_disc
+from .track import add_ground, led_disc
 
 
 def register(sub) -> None:
@@ -46,6 +46,7 @@ def register(sub) -> None:
                         "kept out of marker detection, and timed against the board's edges "
                         "(the camera's latency)")
     p.add_argument("--cycles", type=int_in(1, 10000), default=2, help="gait cycles (default 2)")
+    add_ground(p)
     add_command(p)
     add_gait(p, amplitude=False)
     add_body_markers(p)
@@ -94,7 +95,8 @@ def run(args, out) -> int:
             print(f"inchworm-lab run: watch the run at {view.web_url}", file=sys.stderr)
     sinks: list[Sink] = [SessionWriter(path)] + ([view] if view is not None else [])
     cfg = RunConfig(gait, args.cycles, spec, args.markers,
-                    origin="inchworm-lab " + shlex.join(sys.argv[1:]))
+                    origin="inchworm-lab " + shlex.join(sys.argv[1:]),
+                    max_unfitted_share=args.max_unfitted / 100, height_axis=args.height_axis)
     try:
         res = run_experiment(rig, params, cfg, sinks, path, out.progress)
     finally:

@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 from ..board.edges import read_rising_edges_us
 from ..camera.calibration import CameraCalibration
+from ..camera.ground import HEIGHT_AXES
 from ..camera.markers import MarkerSpec, areas_for_radius
 from ..camera.sources import open_source
+from ..camera.track import MAX_UNFITTED_SHARE
 from ..errors import UsageError
 from ..session.csvfile import write_frames_csv
 from ..session.writer import SessionWriter
@@ -16,6 +19,10 @@ from ..studies.track_video import require_plane, track_video
 from ._common import add_output, add_robot, robot
 from ._types import existing_file, float_in, int_in, output_file, refuse_existing
 from .markers import add_body_markers, add_subpixel
+
+#: the exit status of a track that finished but could not fit more than --max-unfitted of
+#: its frames (2 is a bad input, 1 a bug)
+EXIT_UNFITTED = 3
 
 
 def led_disc(text: str) -> tuple[float, float, float]:
@@ -34,11 +41,27 @@ def camera_calibration_file(text: str) -> Path:
     return Path(text)
 
 
+def add_ground(p) -> None:
+    """--height-axis and --max-unfitted, as track and run take them."""
+    p.add_argument("--height-axis", choices=HEIGHT_AXES, default="auto",
+                   help="which way the camera calibration's plane mapping points away from "
+                        "the ground: auto (default: from the first clearly bent frames, the "
+                        "body bending away from the ground), up (its y axis as it is) or "
+                        "down (flipped)")
+    p.add_argument("--max-unfitted", type=float_in(0.0, 100.0), default=100 * MAX_UNFITTED_SHARE,
+                   metavar="PERCENT",
+                   help="more than this share of the frames not fitted is an error: a warning, "
+                        "`too_many_unfitted` in the JSON, a non-zero exit status (default "
+                        f"{100 * MAX_UNFITTED_SHARE:g}; 100 to go on regardless)")
+
+
 def register(sub) -> None:
     p = sub.add_parser("track", help="track markers and fit A(t) over a video",
                        description="Track the body markers through a video or image folder, "
                                    "fit the shape A(t) and the pose per frame, and report the "
-                                   "left-foot displacement per LED-marked gait cycle.")
+                                   "left-foot displacement per LED-marked gait cycle. Exit "
+                                   "status 3: tracked, but more than --max-unfitted of the "
+                                   "frames could not be fitted.")
     p.add_argument("video", help="video file, image folder or camera index")
     p.add_argument("--camera-calibration", type=camera_calibration_file, default=None,
                    metavar="TOML",
@@ -64,6 +87,7 @@ def register(sub) -> None:
                         "and fits a live run records), for `replay` and Foxglove")
     p.add_argument("--overwrite", action="store_true",
                    help="replace the session file --session names when it exists")
+    add_ground(p)
     p.add_argument("--board-edges", type=existing_file, default=None, metavar="JSON",
                    help="the board's LED edges (`board run-gait --edges`, or a JSON list of "
                         "the left LED's rising edges in board µs) to map video time to "
@@ -92,7 +116,7 @@ def run(args, out) -> int:
     with open_source(args.video, fps=args.fps, grey=spec.brightness is not None) as src:
         r = track_video(src, params, cal, spec, args.markers,
                         None if args.leds is None else tuple(args.leds), edges,
-                        out.progress, sinks)
+                        out.progress, sinks, args.height_axis, args.max_unfitted / 100)
     if args.csv:
         write_frames_csv(r.frame_events, args.csv)
     text = (f"{r.frames} frames at {r.fps_processed:.1f} fps, {r.markers_missing} "
@@ -111,7 +135,10 @@ def run(args, out) -> int:
         text += "\n" + "; ".join(f"partial cycle from {c.start_s:.2f} s: {c.displacement_mm:.3f} "
                                  f"mm over {c.end_s - c.start_s:.2f} s" for c in partial)
     if r.unusable_frames:
-        text += "\nframes not used: " + "; ".join(f"{n} x {why}"
-                                                for why, n in r.unusable_frames.items())
+        text += "\nframes not used: " + "; ".join(str(u) for u in r.unusable_frames)
+    if r.ground.get("decided"):
+        text += f"\nground: {r.ground['summary']}"
     out.emit(r, text)
-    return 0
+    for w in r.warnings:
+        print(f"inchworm-lab track: warning: {w}", file=sys.stderr)
+    return EXIT_UNFITTED if r.too_many_unfitted else 0

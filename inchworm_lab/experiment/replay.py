@@ -17,6 +17,7 @@ import numpy as np
 
 from .. import events as ev
 from ..camera.calibration import CameraCalibration
+from ..camera.ground import GroundError
 from ..camera.markers import MarkerSpec
 from ..camera.pipeline import FramePipeline, PipelineError
 from ..camera.track import TrackConfig
@@ -93,20 +94,37 @@ def _refit_frames(session: Session, robot: RobotParams, spec: MarkerSpec | None,
         spec = MarkerSpec(**json.loads(meta["marker_spec_json"])) if "marker_spec_json" in \
             meta else MarkerSpec(brightness=160, max_area_px=4000)
     leds = tuple(tuple(v) for v in json.loads(meta.get("leds_px_json", "[]")))
-    pipe = FramePipeline(fitter, cal, TrackConfig(spec, n_markers=n, leds_px=leds))
-    out = []
+    pipe = FramePipeline(fitter, cal, TrackConfig(spec, n_markers=n, leds_px=leds,
+                                                  height_axis=_height_axis(session)))
+    out: list[ev.Frame] = []
     task = progress.task("re-tracking" if retrack else "re-fitting", len(session.frames),
                          "frames")
     try:
         for f in session.frames:
             try:
-                out.append(pipe.retrack(f).event if retrack else pipe.refit(f))
+                out.extend([s.event for s in pipe.retrack(f)] if retrack else pipe.refit(f))
             except PipelineError as exc:
                 raise ReplayError(f"{session.path}: {exc}") from None
             task.advance()
+        out.extend(s.event for s in pipe.flush())
+    except GroundError as exc:
+        raise ReplayError(f"{session.path}: {exc}") from None
     finally:
         task.close()
     return out
+
+
+def _height_axis(session: Session) -> str:
+    """The plane's height axis as the run was told it (--height-axis), else "auto": found
+    again from the data, as the run found it (camera/ground.py)."""
+    text = session.metadata.get("session_end", {}).get("ground_json")
+    try:
+        ground = json.loads(text) if text else {}
+    except json.JSONDecodeError:
+        ground = {}
+    if isinstance(ground, dict) and ground.get("source") == "given":
+        return str(ground.get("height_axis", "auto"))
+    return "auto"
 
 
 def _cycles(session: Session, robot: RobotParams, frames: list[ev.Frame]

@@ -21,7 +21,7 @@ import platform
 import queue
 import socket
 import time
-from collections import Counter
+from collections import Counter, deque
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from datetime import UTC, datetime
@@ -35,7 +35,14 @@ from ..board.driver import BoardError
 from ..board.protocol import describe_faults
 from ..camera.markers import MarkerSpec
 from ..camera.pipeline import FramePipeline
-from ..camera.track import TrackConfig, led_edges
+from ..camera.track import (
+    MAX_UNFITTED_SHARE,
+    TrackConfig,
+    UnusedKind,
+    group_unused,
+    led_edges,
+    unfitted_problem,
+)
 from ..clocks import SyncError, match_edges
 from ..errors import InchwormError
 from ..jsonable import jsonable
@@ -74,6 +81,10 @@ class RunConfig:
     origin: str = ""
     #: after each cycle, may change the gait of a later one (default: never)
     controller: Controller = field(default_factory=OpenLoop)
+    #: more than this share of the frames not fitted makes the run an error (1.0: go on)
+    max_unfitted_share: float = MAX_UNFITTED_SHARE
+    #: which way the plane mapping's height axis points: "auto" (from the data), "up", "down"
+    height_axis: str = "auto"
 
 
 @dataclass(frozen=True)
@@ -104,6 +115,10 @@ class RunResult:
     #: simulated rig: drawing the frame, moving the board and the twin), the pipeline's
     #: detect, fit, model and encode, the sinks (log) and the cycles' bookkeeping
     stage_s: dict[str, float] = field(default_factory=dict)
+    #: why frames could not be fitted, grouped by kind, most frames first
+    unusable_frames: list[UnusedKind] = field(default_factory=list)
+    #: which side of the locomotion plane was up and how that was decided (camera/ground.py)
+    ground: dict = field(default_factory=dict)
 
     @property
     def ok(self) -> bool:
@@ -147,6 +162,8 @@ def run_experiment(rig: Rig, robot: RobotParams, cfg: RunConfig, sinks: Sequence
 def _plan_problem(rig: Rig, cfg: RunConfig) -> str | None:
     if not 1 <= cfg.cycles <= 10000:
         return f"cycles must be 1..10000, got {cfg.cycles}"
+    if not 0.0 <= cfg.max_unfitted_share <= 1.0:
+        return f"the share of frames allowed unfitted must be 0..1, got {cfg.max_unfitted_share}"
     fps = rig.camera.fps
     per_cycle = (fps or 0.0) * cfg.gait.period_ms / 1000.0
     if fps is not None and per_cycle < MIN_FRAMES_PER_CYCLE:
@@ -172,7 +189,8 @@ class _Engine:
         fitter = ShapeFitter(sur, marker_fractions(robot, cfg.n_markers))
         fitter.prepare(progress)
         self.pipe = FramePipeline(fitter, rig.calibration, TrackConfig(
-            cfg.spec, n_markers=cfg.n_markers, leds_px=tuple(rig.leds_px)))
+            cfg.spec, n_markers=cfg.n_markers, leds_px=tuple(rig.leds_px),
+            height_axis=cfg.height_axis))
         self.cycles = CycleBook(loc, OpenLoopPrediction(loc, cfg.gait, cfg.cycles,
                                                         cfg.duty_cap_permille),
                                 self.board.clock.host_ns_or_none, rig.twin_displacement_mm)
@@ -185,6 +203,9 @@ class _Engine:
         self.led_seen: list[tuple[int, float]] = []  # (t_ns, the leading LED's level)
         self.board_rising: list[int] = []            # the leading LED's rising edges, board µs
         self.notes: Counter[str] = Counter()
+        self.truth: deque[list[ev.Event]] = deque()  # the rig's events of frames held back
+        self.unfitted: list[str] = []                # why each frame was not fitted
+        self.unused: list[UnusedKind] = []
         self.last_fit_ns = self.started_ns = 0
         self.gait_changes = 0
         self.stage_s = dict.fromkeys(("camera", "detect", "fit", "model", "encode", "log",
@@ -207,7 +228,7 @@ class _Engine:
         rig, cfg = self.rig, self.cfg
         start_ns = rig.now_ns()
         status, message, confirmed = "ok", "", False
-        task = self.progress.task("run", None, "frames")
+        task = self.task = self.progress.task("run", None, "frames")
         try:
             self.emit(ev.SessionStart(start_ns, _metadata(rig, self.robot, cfg, start_ns)))
             self.command("SET_GAIT", lambda: self.board.set_gait(cfg.gait), **asdict(cfg.gait))
@@ -229,6 +250,7 @@ class _Engine:
             if len(self.cycles.done) < cfg.cycles:
                 raise RunError(f"the camera stopped after {self.counts['frames']} frames, "
                                f"before the gait's {cfg.cycles} cycles ended")
+            self.check_fits()
         except KeyboardInterrupt:
             status, message = "interrupted", "interrupted (Ctrl-C)"
         except (InchwormError, OSError) as exc:
@@ -247,32 +269,49 @@ class _Engine:
                          _twin_report(rig.twin_description(), self.twin_err),
                          _video_clock(self.led_seen, [self.cycles.to_host_ns(b)
                                                       for b in self.board_rising]),
-                         self.cfg.controller.name, self.gait_changes, dict(self.stage_s))
+                         self.cfg.controller.name, self.gait_changes, dict(self.stage_s),
+                         self.unused or group_unused(self.unfitted), self.pipe.ground_record())
 
     def on_frame(self, frame, task) -> int:
         """One frame: tracked and fitted, its events and the board's emitted, cycles summed
-        up and handed to the controller; returns the frame's time."""
+        up and handed to the controller (for each frame the pipeline releases: none while it
+        holds frames back to find which side of the plane is up); returns the frame's time."""
         failure = self.board.failure
         if failure is not None:
             raise failure
         counts = self.counts
         dropped = getattr(self.rig.camera, "dropped", 0) - counts["dropped"]
         counts["dropped"] += dropped
-        step = self.pipe.process(frame, dropped)
-        row, fit, e = step.row, step.row.fit, step.event
+        steps = self.pipe.process(frame, dropped)
         for stage in ("detect", "fit", "model", "encode"):
             self.stage_s[stage] += getattr(self.pipe.timings, stage)
+        self.truth.append(self.rig.truth_events())  # the rig's events of this frame
+        for step in steps:
+            self.on_step(step, task)
+        if not steps:
+            self.drain_board()
+        since = frame.t_ns - self.started_ns
+        first_rise_ms = max(s.start_ms + s.rise_ms for s in self.cfg.gait.sides)
+        if self.cycles.first_us is None and since > 2e9 + first_rise_ms * 1e6:
+            raise RunError("no LED edge from the board 2 s after START: is the gait "
+                           "running? (check the board's faults with `board status`)")
+        return frame.t_ns
+
+    def on_step(self, step, task) -> None:
+        """One frame the pipeline released, with the rig's events of its time."""
+        row, fit, e = step.row, step.row.fit, step.event
+        counts = self.counts
         t0 = time.perf_counter()
         self.emit(e)
         t0 = self._timed("log", t0)
         self.cycles.frame(e)
         if len(row.led_level) > self.lead:
-            self.led_seen.append((frame.t_ns, float(row.led_level[self.lead])))
+            self.led_seen.append((e.t_ns, float(row.led_level[self.lead])))
         counts["frames"] += 1
         counts["failed"] += not fit.ok
         counts["missing"] += int(row.missing.sum())
         self.drain_board()
-        for t in self.rig.truth_events():
+        for t in self.truth.popleft() if self.truth else ():
             self.emit(t)
             if isinstance(t, ev.TwinState) and fit.ok:
                 self.twin_err.append((fit.a_left - t.a_left, fit.a_right - t.a_right,
@@ -282,21 +321,29 @@ class _Engine:
             self.emit(s)
             self.on_cycle(s)
         self._timed("cycles", t0)
-        since = frame.t_ns - self.started_ns
-        first_rise_ms = max(s.start_ms + s.rise_ms for s in self.cfg.gait.sides)
-        if self.cycles.first_us is None and since > 2e9 + first_rise_ms * 1e6:
-            raise RunError("no LED edge from the board 2 s after START: is the gait "
-                           "running? (check the board's faults with `board status`)")
         if fit.ok:
-            self.last_fit_ns = frame.t_ns
+            self.last_fit_ns = e.t_ns
         else:
+            self.unfitted.append(row.notes[0] if row.notes else fit.reason)
             self.notes.update(row.notes or [fit.reason])
-            if frame.t_ns - self.last_fit_ns > STALL_S * 1e9:
+            if e.t_ns - self.last_fit_ns > STALL_S * 1e9:
                 raise RunError(f"no frame could be fitted for {STALL_S:g} s; most often: "
                                f"{self.notes.most_common(1)[0][0]} (check --markers, --color "
                                "and --max-area, and that the robot is in view)")
         _describe(task, self.cycles, self.cfg, fit, row, counts, self.wall0, self.board)
-        return frame.t_ns
+
+    def check_fits(self) -> None:
+        """The frames the pipeline still holds (the run ended before the data decided which
+        side is up: GroundError), then more than `max_unfitted_share` of the frames not
+        fitted ends the run as an error (RunError), unless the user allowed it."""
+        for step in self.pipe.flush():
+            self.on_step(step, self.task)
+        c = self.counts
+        self.unused = group_unused(self.unfitted)
+        problem = unfitted_problem(c["failed"], c["frames"], self.cfg.max_unfitted_share,
+                                   self.unused)
+        if problem:
+            raise RunError(problem)
 
     def drain_board(self) -> None:
         """The driver's telemetry and LED edges (events already) to the sinks and cycles; a
@@ -360,12 +407,17 @@ class _Engine:
                     problems.append(str(exc))
 
         try:
+            for step in self.pipe.release():  # ended while the ground was undecided: the
+                tell_each(step.event)         # frames held back are kept, fitted as given
+                self.counts["frames"] += 1
+                self.counts["failed"] += not step.event.fit_ok
             partial = self.cycles.partial() if status != "ok" else None
             if partial is not None:
                 tell_each(partial)
             if confirmed:
                 tell_each(ev.Command(self.rig.now_ns(), "STOP", {"confirmed": True}))
-            tell_each(ev.SessionStop(self.rig.now_ns(), status, message))
+            tell_each(ev.SessionStop(self.rig.now_ns(), status, message, {
+                "ground_json": json.dumps(jsonable(self.pipe.ground_record()))}))
         finally:
             for sink in self.sinks:
                 try:

@@ -125,9 +125,11 @@ def read_session(path: str | Path) -> Session:
                     out.append(ev.SessionStart(int(rec.metadata.get("start_ns", 0)),
                                                dict(rec.metadata)))
                 elif rec.name == "session_end":
+                    rest = {k: v for k, v in rec.metadata.items()
+                            if k not in ("stop_ns", "exit_status", "message")}
                     out.append(ev.SessionStop(int(rec.metadata.get("stop_ns", 0)),
                                               rec.metadata.get("exit_status", ""),
-                                              rec.metadata.get("message", "")))
+                                              rec.metadata.get("message", ""), rest))
             elif isinstance(rec, Message):
                 topic = channels.get(rec.channel_id)
                 cls = DECODERS.get(topic or "")

@@ -196,7 +196,8 @@ class SessionWriter:
         elif isinstance(e, ev.SessionStop):
             self._end = e
             self._mcap.add_metadata("session_end", {
-                "exit_status": e.exit_status, "message": e.message, "stop_ns": str(e.t_ns)})
+                **e.metadata, "exit_status": e.exit_status, "message": e.message,
+                "stop_ns": str(e.t_ns)})
 
     def _frame(self, e: ev.Frame) -> None:
         t = e.t_ns

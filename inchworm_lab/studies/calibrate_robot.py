@@ -27,6 +27,7 @@ import numpy as np
 from scipy.optimize import brentq, least_squares
 
 from ..camera.calibration import CameraCalibration
+from ..camera.ground import chord_bulge
 from ..camera.markers import MarkerSpec, detect
 from ..errors import InchwormError
 from ..jsonable import no_json
@@ -121,14 +122,12 @@ def _ground_frame(points: list[np.ndarray], relaxed: np.ndarray | None):
         ex /= np.linalg.norm(ex)
         c = np.mean([p.mean(axis=0) for p in points], axis=0)
     ez = np.array([-ex[1], ex[0]])
-    # up: the side the actuated bodies bulge to, from the line through their end markers
+    # up: the side the actuated bodies bulge to, off the chord through their end markers
+    # (camera/ground.py, which `track` and `run` orient their plane with)
     bulge = 0.0
     for p in points:
         q = (p - c) @ np.column_stack([ex, ez])
-        q = q[np.argsort(q[:, 0])]
-        a, b = q[0], q[-1]
-        line = a[1] + (b[1] - a[1]) * (q[:, 0] - a[0]) / (b[0] - a[0])
-        bulge += float(np.sum(q[:, 1] - line))
+        bulge += chord_bulge(q[np.argsort(q[:, 0])]).bulge_mm
     if bulge < 0:
         ez = -ez
     return c, ex, ez

@@ -20,12 +20,16 @@ from ..camera.pipeline import FramePipeline
 from ..camera.sources import FrameSource, SourceError
 from ..camera.sync import LED_SEARCH_FRAMES, find_led_discs, frame_timing
 from ..camera.track import (
+    MAX_UNFITTED_SHARE,
     Cycle,
     FrameResult,
     TrackConfig,
+    UnusedKind,
     cycle_starts_from_a,
     cycle_table,
+    group_unused,
     led_edges,
+    unfitted_problem,
 )
 from ..clocks import TimeMap, match_edges
 from ..errors import InchwormError
@@ -38,7 +42,6 @@ from ..store import load_surrogate, note_if_compiling
 
 class TrackError(InchwormError):
     """A video in which the markers could not be tracked at all."""
-
 
 
 @dataclass(frozen=True)
@@ -60,11 +63,20 @@ class TrackResult:
     #: every cycle the video bounds (LED edges, else where the left side's A rises), the
     #: last one flagged incomplete when the video ends short of a period
     cycles: list[Cycle]
-    #: why frames could not be used, with how many (a fit's reason or a tracking note)
-    unusable_frames: dict[str, int]
+    #: why frames could not be used, grouped by kind (a fit's reason or a tracking note),
+    #: most frames first
+    unusable_frames: list[UnusedKind]
     #: the sync LED discs used: how they were known ("given", "found" or "none"), the discs
     #: (x, y, r) px, left then right, and the search's finding
     leds: dict
+    #: which side of the locomotion plane is up and how that was decided (camera/ground.py)
+    ground: dict
+    #: the share of the frames not fitted, the most allowed, and whether it is exceeded
+    unfitted_share: float
+    max_unfitted_share: float
+    too_many_unfitted: bool
+    #: what the numbers above do not say by themselves (too many frames not fitted)
+    warnings: list[str]
     rows: list[FrameResult] = no_json()
     #: the frames as the pipeline made them (`session.csvfile.write_frames_csv`)
     frame_events: list[ev.Frame] = no_json()
@@ -87,7 +99,9 @@ def require_plane(cal: CameraCalibration, where: str) -> CameraCalibration:
 def track_video(source: FrameSource, params: RobotParams, camera: CameraCalibration,
                 spec: MarkerSpec, n_markers: int = 7, leds_px: tuple | None = None,
                 board_rising_edges_us: list[int] | None = None,
-                progress: Progress = SILENT, sinks: Sequence[ev.Sink] = ()) -> TrackResult:
+                progress: Progress = SILENT, sinks: Sequence[ev.Sink] = (),
+                height_axis: str = "auto", max_unfitted_share: float = MAX_UNFITTED_SHARE
+                ) -> TrackResult:
     """Track every frame of `source`; `leds_px` are the sync LED discs (x, y, r) px, left
     then right: () for none, None to find them (camera.sync.find_led_discs over the first
     LED_SEARCH_FRAMES frames of a file or folder, whose `frames()` restarts; not on a live
@@ -105,7 +119,8 @@ def track_video(source: FrameSource, params: RobotParams, camera: CameraCalibrat
                          marker_fractions(params, n_markers))
     fitter.prepare(progress)
     pipe = FramePipeline(fitter, camera, TrackConfig(spec, n_markers=n_markers,
-                                                     leds_px=tuple(leds_px)),
+                                                     leds_px=tuple(leds_px),
+                                                     height_axis=height_axis),
                          encode=bool(sinks))
     rows: list[FrameResult] = []
     events: list[ev.Frame] = []
@@ -114,26 +129,36 @@ def track_video(source: FrameSource, params: RobotParams, camera: CameraCalibrat
     t0 = time.perf_counter()
     task = progress.task("tracking", source.frame_count, "frames")
     status, message = "ok", ""
+
+    def take(steps) -> None:
+        for step in steps:
+            _emit(sinks, step.event)
+            rows.append(step.row)
+            events.append(step.event)
+
+    seen = 0
     try:
         _emit(sinks, ev.SessionStart(time.time_ns(), _metadata(source, params, camera, spec,
                                                                n_markers, leds_px)))
         for frame in source.frames():
             img = frame.image
             if prev is not None and np.array_equal(img, prev):
-                duplicated.append(len(rows))
+                duplicated.append(seen)
             prev = img
-            step = pipe.process(frame)
-            _emit(sinks, step.event)
-            rows.append(step.row)
-            events.append(step.event)
+            seen += 1
+            take(pipe.process(frame))
             task.advance()
+        take(pipe.flush())
     except BaseException as exc:
         status, message = "error", " ".join(str(exc).split())
+        take(pipe.release())  # what was held back still goes to the session file
         raise
     finally:
         task.close()
         try:
-            _emit(sinks, ev.SessionStop(time.time_ns(), status, message))
+            ground = json.dumps(jsonable(pipe.ground_record()))
+            _emit(sinks, ev.SessionStop(time.time_ns(), status, message,
+                                        {"ground_json": ground}))
         finally:
             for s in sinks:
                 s.close()
@@ -141,11 +166,11 @@ def track_video(source: FrameSource, params: RobotParams, camera: CameraCalibrat
     if not rows:
         raise SourceError(f"{source.name}: no frames")
     if not any(r.fit.ok for r in rows):
-        notes = Counter(n for r in rows for n in r.notes) or Counter(
-            r.fit.reason for r in rows)
+        notes = Counter(n for r in rows for n in r.notes)
+        why = notes.most_common(1)[0][0] if notes else str(group_unused(
+            [r.fit.reason for r in rows])[0])
         raise TrackError(f"{source.name}: no frame could be fitted ({len(rows)} frames); most "
-                         f"often: {notes.most_common(1)[0][0]} (check --markers, --color and "
-                         "the marker sizes)")
+                         f"often: {why} (check --markers, --color and the marker sizes)")
     t = np.array([r.t_s for r in rows])
     foot = np.array([r.fit.pose[0] if r.fit.ok else np.nan for r in rows])
     edges = led_edges(t, np.array([r.led_level[0] for r in rows]), 128.0) if leds_px else []
@@ -155,22 +180,24 @@ def track_video(source: FrameSource, params: RobotParams, camera: CameraCalibrat
     else:  # no LED edges: where the left side's fitted A rises
         a_left = np.array([r.fit.a_left if r.fit.ok else np.nan for r in rows])
         cycles = cycle_table(t, foot, cycle_starts_from_a(t, a_left), "A(t)")
-    unusable = Counter((r.notes[0] if r.notes else r.fit.reason) for r in rows
-                       if not r.fit.ok)
+    unusable = group_unused([(r.notes[0] if r.notes else r.fit.reason) for r in rows
+                             if not r.fit.ok])
+    failed = int(sum(not r.fit.ok for r in rows))
+    problem = unfitted_problem(failed, len(rows), max_unfitted_share, unusable)
     timing = frame_timing(t)
     sync = None
     if board_rising_edges_us is not None:
         sync = match_edges(rising, np.asarray(board_rising_edges_us, float) / 1e6)
     return TrackResult(
-        len(rows), len(rows) / elapsed, int(sum(r.missing.sum() for r in rows)),
-        int(sum(not r.fit.ok for r in rows)),
+        len(rows), len(rows) / elapsed, int(sum(r.missing.sum() for r in rows)), failed,
         [c.displacement_mm for c in cycles if c.complete],
         _summary(np.array([r.fit.a_left for r in rows])),
         _summary(np.array([r.fit.a_right for r in rows])), rising,
         {"first": float(foot[0]), "last": float(foot[-1])}, timing.dropped,
         sorted(set(duplicated) | set(timing.duplicated)), sync,
-        [spec.min_area_px, spec.max_area_px], cycles, dict(unusable.most_common()), leds, rows,
-        events)
+        [spec.min_area_px, spec.max_area_px], cycles, unusable, leds,
+        pipe.ground_record(), failed / len(rows), max_unfitted_share,
+        problem is not None, [problem] if problem else [], rows, events)
 
 
 def _emit(sinks: Sequence[ev.Sink], e: ev.Event) -> None:
