@@ -381,3 +381,65 @@ def test_reasons_are_grouped_by_kind():
     assert groups[2].worst == 0 and "fewest 0 markers" in str(groups[2])
     assert unused_kind("residual RMS nan mm above 1.0")[0] == "residual RMS above 1.0 mm"
     assert sum(g.frames for g in groups) == len(reasons)
+
+
+# -- a live run ------------------------------------------------------------------------------
+def _simulated_run(tmp_path, flip: bool, **cfg):
+    """Two short cycles on the simulated rig, its plane mapping flipped where asked (as a
+    checkerboard read top-down gives it)."""
+    from inchworm_lab.camera.ground import GroundOrientation
+    from inchworm_lab.experiment.rig import SceneOptions, SimulatedRig
+    from inchworm_lab.experiment.run import RunConfig, run_experiment
+    from inchworm_lab.model.command import GaitCommand
+    from inchworm_lab.session.writer import SessionWriter
+
+    gait = GaitCommand.symmetric(rise_ms=500, on_ms=1000, fall_ms=0, phase_ms=500,
+                                 period_ms=3200, duty_permille=750)
+    rig = SimulatedRig(RobotParams(), SceneOptions.parse("scene://?fps=15"), "sim://")
+    if flip:
+        rig.calibration = oriented(rig.calibration, GroundOrientation(True, "given"))
+    path = tmp_path / "session.mcap"
+    try:
+        res = run_experiment(rig, RobotParams(), RunConfig(gait, 2, **cfg),
+                             [SessionWriter(path)], path)
+    finally:
+        rig.close()
+    return res, path
+
+
+def test_a_run_finds_the_ground_from_the_data(tmp_path):
+    """A run whose plane mapping points into the ground finds it, flips it, and measures the
+    hidden twin as a run the right way up does (test_run.py's bound); the session's end record
+    says what was decided, and replay --refit decides the same from the recorded markers."""
+    from inchworm_lab.experiment.replay import replay
+    from inchworm_lab.session.reader import read_session
+
+    res, path = _simulated_run(tmp_path, flip=True)
+    assert res.exit_status == "ok", res.message
+    assert res.ground["decided"] and res.ground["flipped"] and res.ground["source"] == "data"
+    assert res.fits_failed == 0 and not res.too_many_unfitted
+    assert [c.complete for c in res.cycles] == [True, True]
+    for c in res.cycles:
+        assert abs(c.measured_mm - c.twin_mm) < 0.2, c
+    s = read_session(path)
+    assert len(s.frames) == res.frames  # the frames held back went to the file too
+    recorded = json.loads(s.metadata["session_end"]["ground_json"])
+    assert recorded["flipped"] is True and recorded["bent_frames"] >= DECIDE_FRAMES
+    again = replay(path, refit=True)
+    assert again.fits_failed == 0
+    assert [c.measured_mm for c in again.cycles] == pytest.approx(
+        [c.measured_mm for c in res.cycles], abs=1e-6)
+
+
+def test_a_run_with_the_mapping_taken_as_given_is_an_error(tmp_path):
+    """The old behaviour (the flipped mapping taken as it is): most frames fail, and the run's
+    status says so (not "ok") with the reasons grouped; allowed with max_unfitted_share 1."""
+    res, path = _simulated_run(tmp_path, flip=True, height_axis="up")
+    assert res.exit_status == "error" and "could not be fitted" in res.message, res.message
+    assert res.too_many_unfitted and res.fits_failed > 0.05 * res.frames
+    assert res.unusable_frames[0].kind == "residual RMS above 1.0 mm"
+    assert sum(u.frames for u in res.unusable_frames) == res.fits_failed
+    (tmp_path / "allowed").mkdir()
+    res, _ = _simulated_run(tmp_path / "allowed", flip=True, height_axis="up",
+                            max_unfitted_share=1.0)
+    assert not res.too_many_unfitted and "could not be fitted" not in res.message

@@ -30,6 +30,12 @@ def cycle_table(res) -> str:
     lines.append(f"{res.frames} frames ({res.frames_dropped} dropped, {res.fits_failed} fits "
                  f"failed) over {res.session_s:.1f} s in {res.wall_s:.1f} s; exit status "
                  f"{res.exit_status}" + (f": {res.message}" if res.message else ""))
+    unused = getattr(res, "unusable_frames", None)
+    if unused:
+        lines.append("frames not used: " + "; ".join(str(u) for u in unused))
+    ground = getattr(res, "ground", None)
+    if ground and ground.get("decided"):
+        lines.append(f"ground: {ground['summary']}")
     video = getattr(res, "video_to_board", None)
     if video:
         lines.append(f"camera against board (sync LED, {video['matched_edges']} edges): "

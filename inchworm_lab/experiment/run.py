@@ -119,6 +119,9 @@ class RunResult:
     unusable_frames: list[UnusedKind] = field(default_factory=list)
     #: which side of the locomotion plane was up and how that was decided (camera/ground.py)
     ground: dict = field(default_factory=dict)
+    #: more than RunConfig.max_unfitted_share of the frames were not fitted (the run's status
+    #: is then "error", unless the share allowed is 1)
+    too_many_unfitted: bool = False
 
     @property
     def ok(self) -> bool:
@@ -204,6 +207,7 @@ class _Engine:
         self.board_rising: list[int] = []            # the leading LED's rising edges, board µs
         self.notes: Counter[str] = Counter()
         self.truth: deque[list[ev.Event]] = deque()  # the rig's events of frames held back
+        self.pending: deque = deque()                # frames released, not yet handled
         self.unfitted: list[str] = []                # why each frame was not fitted
         self.unused: list[UnusedKind] = []
         self.last_fit_ns = self.started_ns = 0
@@ -270,7 +274,8 @@ class _Engine:
                          _video_clock(self.led_seen, [self.cycles.to_host_ns(b)
                                                       for b in self.board_rising]),
                          self.cfg.controller.name, self.gait_changes, dict(self.stage_s),
-                         self.unused or group_unused(self.unfitted), self.pipe.ground_record())
+                         self.unused or group_unused(self.unfitted), self.pipe.ground_record(),
+                         _too_many(c, self.cfg.max_unfitted_share))
 
     def on_frame(self, frame, task) -> int:
         """One frame: tracked and fitted, its events and the board's emitted, cycles summed
@@ -286,8 +291,9 @@ class _Engine:
         for stage in ("detect", "fit", "model", "encode"):
             self.stage_s[stage] += getattr(self.pipe.timings, stage)
         self.truth.append(self.rig.truth_events())  # the rig's events of this frame
-        for step in steps:
-            self.on_step(step, task)
+        self.pending.extend(steps)
+        while self.pending:
+            self.on_step(self.pending.popleft(), task)
         if not steps:
             self.drain_board()
         since = frame.t_ns - self.started_ns
@@ -336,12 +342,13 @@ class _Engine:
         """The frames the pipeline still holds (the run ended before the data decided which
         side is up: GroundError), then more than `max_unfitted_share` of the frames not
         fitted ends the run as an error (RunError), unless the user allowed it."""
-        for step in self.pipe.flush():
-            self.on_step(step, self.task)
+        self.pending.extend(self.pipe.flush())
+        while self.pending:
+            self.on_step(self.pending.popleft(), self.task)
         c = self.counts
         self.unused = group_unused(self.unfitted)
         problem = unfitted_problem(c["failed"], c["frames"], self.cfg.max_unfitted_share,
-                                   self.unused)
+                                   self.unused)  # the same test as _too_many
         if problem:
             raise RunError(problem)
 
@@ -407,8 +414,10 @@ class _Engine:
                     problems.append(str(exc))
 
         try:
-            for step in self.pipe.release():  # ended while the ground was undecided: the
-                tell_each(step.event)         # frames held back are kept, fitted as given
+            # frames released but not yet handled, and those held back while the ground was
+            # undecided (fitted with the mapping as given): kept in the session all the same
+            for step in [*self.pending, *self.pipe.release()]:
+                tell_each(step.event)
                 self.counts["frames"] += 1
                 self.counts["failed"] += not step.event.fit_ok
             partial = self.cycles.partial() if status != "ok" else None
@@ -429,6 +438,10 @@ class _Engine:
                 status = "error"
                 message = (message + "; " if message else "") + p
         return status, message, confirmed
+
+
+def _too_many(counts: dict[str, int], max_share: float) -> bool:
+    return counts["frames"] > 0 and counts["failed"] > max_share * counts["frames"]
 
 
 def _coils_off(board) -> tuple[bool, str]:
