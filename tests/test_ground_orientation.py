@@ -443,3 +443,34 @@ def test_a_run_with_the_mapping_taken_as_given_is_an_error(tmp_path):
     res, _ = _simulated_run(tmp_path / "allowed", flip=True, height_axis="up",
                             max_unfitted_share=1.0)
     assert not res.too_many_unfitted and "could not be fitted" not in res.message
+
+
+@pytest.mark.parametrize("argv,why", [
+    (["track", "{video}", "--height-axis", "sideways"], "invalid choice"),
+    (["track", "{video}", "--max-unfitted", "150"], "--max-unfitted"),
+    (["run", "--max-unfitted", "-1"], "--max-unfitted"),
+    (["run", "--height-axis", "left"], "invalid choice"),
+])
+def test_bad_ground_options_are_one_line_errors(argv, why, tmp_path, capsys):
+    video = tmp_path / "v.avi"
+    video.write_bytes(b"")
+    capsys.readouterr()
+    code = main([a.format(video=video) for a in argv])
+    err = capsys.readouterr().err
+    assert code == 2 and why in err
+
+
+@given(st.lists(st.floats(1.0001, 1e3), min_size=1, max_size=40),
+       st.integers(0, 2), st.integers(0, 5))
+def test_grouping_keeps_every_frame_and_the_worst(residuals, missing, few):
+    reasons = ([f"residual RMS {v:.3g} mm above 1.0" for v in residuals]
+               + ["only 1 markers seen (need 3)"] * missing
+               + [f"{k} of 7 markers before the first complete frame" for k in range(few)])
+    groups = {g.kind: g for g in group_unused(reasons)}
+    assert sum(g.frames for g in groups.values()) == len(reasons)
+    rms = groups["residual RMS above 1.0 mm"]
+    assert rms.frames == len(residuals)
+    assert rms.worst == max(float(f"{v:.3g}") for v in residuals)
+    if few:
+        assert groups["markers missing before the first complete frame"].worst == 0
+    assert len(groups) == 1 + (missing > 0) + (few > 0)
