@@ -124,23 +124,24 @@ def write_gait_video(path, rotate: bool = False) -> dict:
     return truth
 
 
-def plane_mapping(flip_height: bool = False, rotate: bool = False) -> np.ndarray:
+def plane_mapping(flip_height: bool = False, rotate: bool = False, flip_x: bool = False
+                  ) -> np.ndarray:
     """Pixels -> plane mm of the video: x along the ground, the height axis up (or, flipped,
     into the ground); for the turned image, the same plane through the turned pixels."""
     s, (ox, oy) = PX_PER_MM, ORIGIN_PX
     h = np.array([[1 / s, 0.0, -ox / s], [0.0, -1 / s, oy / s], [0.0, 0.0, 1.0]])
-    if flip_height:
-        h = np.diag([1.0, -1.0, 1.0]) @ h
+    h = np.diag([-1.0 if flip_x else 1.0, -1.0 if flip_height else 1.0, 1.0]) @ h
     if rotate:  # a turned pixel (x', y') came from (y', H - 1 - x')
         h = h @ np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, H - 1.0], [0.0, 0.0, 1.0]])
     return h
 
 
-def write_calibration(path, flip_height: bool = False, rotate: bool = False) -> None:
+def write_calibration(path, flip_height: bool = False, rotate: bool = False,
+                      flip_x: bool = False) -> None:
     w, h = (H, W) if rotate else (W, H)
     k = np.array([[800.0, 0.0, w / 2], [0.0, 800.0, h / 2], [0.0, 0.0, 1.0]])
     CameraCalibration((w, h), k, np.zeros(5), 0.0, {}, [], {}, (9, 6), 10.0,
-                      plane_mapping(flip_height, rotate), "drawn").to_toml(path)
+                      plane_mapping(flip_height, rotate, flip_x), "drawn").to_toml(path)
 
 
 def leds_arg(rotate: bool) -> list[str]:
@@ -152,9 +153,9 @@ def leds_arg(rotate: bool) -> list[str]:
     return out
 
 
-def track(capsys, tmp_path, video, name, *extra, flip=False, rotate=False):
+def track(capsys, tmp_path, video, name, *extra, flip=False, rotate=False, flip_x=False):
     cal = tmp_path / f"{name}.toml"
-    write_calibration(cal, flip, rotate)
+    write_calibration(cal, flip, rotate, flip_x)
     csv = tmp_path / f"{name}.csv"
     capsys.readouterr()
     code = main(["track", str(video), "--camera-calibration", str(cal), "--leds",
@@ -268,6 +269,22 @@ def test_the_data_decides_a_given_height_axis_down_too(videos, tmp_path, capsys,
     assert res["ground"]["source"] == "given" and res["ground"]["flipped"] is True
     assert res["displacement_per_cycle_mm"] == pytest.approx(
         out["up"][1]["displacement_per_cycle_mm"], abs=1e-9)
+
+
+def test_the_mapping_x_axis_names_the_feet(videos, tmp_path, capsys, tracked):
+    """What the data does not decide: the mapping's x sign. Its x axis run the other way, the
+    left foot is the end at its lower x (the drawn right foot), and the robot is measured as
+    its mirror image: the sides' A swapped, the displacement along that x (negative)."""
+    upright, _, _, _ = videos
+    out, _ = tracked
+    _, ref, ref_rows, _ = out["up"]
+    code, res, rows, err = track(capsys, tmp_path, upright, "x-mirrored", flip_x=True)
+    assert code == 0, err
+    assert res["fits_failed"] == 0 and res["ground"]["flipped"] is False
+    assert np.max(np.abs(rows["a_left"] - ref_rows["a_right"])) < A_TOL_CM
+    assert np.max(np.abs(rows["a_right"] - ref_rows["a_left"])) < A_TOL_CM
+    assert np.max(np.abs(np.add(res["displacement_per_cycle_mm"],
+                                ref["displacement_per_cycle_mm"]))) < DISPLACEMENT_TOL_MM
 
 
 def test_a_body_that_never_bends_is_refused_with_the_fix(tmp_path, capsys):
