@@ -84,7 +84,7 @@ def _rotate_px(px: np.ndarray) -> np.ndarray:
     return np.column_stack([H - 1 - px[:, 1], px[:, 0]])
 
 
-def write_gait_video(path, rotate: bool = False) -> dict:
+def write_gait_video(path, rotate: bool = False, marker_bgr=(235, 235, 235)) -> dict:
     """The gait video (MJPG .avi), drawn with OpenCV primitives only; returns its truth."""
     robot = RobotParams()
     sur = load_surrogate(robot)
@@ -110,7 +110,7 @@ def write_gait_video(path, rotate: bool = False) -> dict:
         for x, y in _to_px(markers):
             cv2.circle(img, (int(round(x * 16)), int(round(y * 16))),
                        int(round(robot.marker_diameter_mm / 2 * PX_PER_MM * 16)),
-                       (235, 235, 235), -1, cv2.LINE_AA, shift=sh)
+                       marker_bgr, -1, cv2.LINE_AA, shift=sh)
         for (x, y, r), lit in zip(LEDS, (truth["led_left"][i], truth["led_right"][i]),
                                   strict=True):
             cv2.circle(img, (int(x), int(y)), int(r), (250, 250, 250) if lit else (40, 40, 40),
@@ -269,6 +269,21 @@ def test_the_data_decides_a_given_height_axis_down_too(videos, tmp_path, capsys,
     assert res["ground"]["source"] == "given" and res["ground"]["flipped"] is True
     assert res["displacement_per_cycle_mm"] == pytest.approx(
         out["up"][1]["displacement_per_cycle_mm"], abs=1e-9)
+
+
+def test_a_colour_video_of_green_markers_too(tmp_path, capsys):
+    """The issue's case: a colour gait video, its markers green (read in colour, --color
+    green), the mapping's height axis down: found, and the same as the right way up."""
+    video = tmp_path / "green.avi"
+    truth = write_gait_video(video, marker_bgr=(40, 200, 40))
+    _, up, _, _ = track(capsys, tmp_path, video, "green-up", "--color", "green")
+    code, down, _, err = track(capsys, tmp_path, video, "green-down", "--color", "green",
+                               flip=True)
+    assert code == 0, err
+    assert up["fits_failed"] == down["fits_failed"] == 0 and down["ground"]["flipped"]
+    assert down["displacement_per_cycle_mm"] == up["displacement_per_cycle_mm"]
+    assert up["displacement_per_cycle_mm"] == pytest.approx(
+        truth["displacement_per_cycle_mm"], abs=0.05)
 
 
 def test_the_mapping_x_axis_names_the_feet(videos, tmp_path, capsys, tracked):
