@@ -129,8 +129,8 @@ class FramePipeline:
         return [s.event for s in self._ready(Step(self._refitted(recorded, px, fit), row))]
 
     def flush(self) -> list[Step]:
-        """The frames still held when the frames end: released when what was seen decides
-        which side is up, else GroundError with the fix (nothing to measure was bent)."""
+        """At the end of the frames: none is held once the data has decided which side is up;
+        frames still held (the body never clearly bent) are GroundError, with the fix."""
         if self.ground is None and self._held:
             raise GroundError(self._finder.undecided())
         return self.release()

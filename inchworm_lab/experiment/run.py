@@ -34,7 +34,7 @@ from .. import events as ev
 from ..board.driver import BoardError
 from ..board.protocol import describe_faults
 from ..camera.markers import MarkerSpec
-from ..camera.pipeline import FramePipeline
+from ..camera.pipeline import FramePipeline, Step
 from ..camera.track import (
     MAX_UNFITTED_SHARE,
     TrackConfig,
@@ -207,7 +207,7 @@ class _Engine:
         self.board_rising: list[int] = []            # the leading LED's rising edges, board µs
         self.notes: Counter[str] = Counter()
         self.truth: deque[list[ev.Event]] = deque()  # the rig's events of frames held back
-        self.pending: deque = deque()                # frames released, not yet handled
+        self.pending: deque[Step] = deque()          # frames released, not yet handled
         self.unfitted: list[str] = []                # why each frame was not fitted
         self.unused: list[UnusedKind] = []
         self.last_fit_ns = self.started_ns = 0
@@ -275,7 +275,8 @@ class _Engine:
                                                       for b in self.board_rising]),
                          self.cfg.controller.name, self.gait_changes, dict(self.stage_s),
                          self.unused or group_unused(self.unfitted), self.pipe.ground_record(),
-                         _too_many(c, self.cfg.max_unfitted_share))
+                         unfitted_problem(c["failed"], c["frames"], cfg.max_unfitted_share,
+                                          []) is not None)
 
     def on_frame(self, frame, task) -> int:
         """One frame: tracked and fitted, its events and the board's emitted, cycles summed
@@ -348,7 +349,7 @@ class _Engine:
         c = self.counts
         self.unused = group_unused(self.unfitted)
         problem = unfitted_problem(c["failed"], c["frames"], self.cfg.max_unfitted_share,
-                                   self.unused)  # the same test as _too_many
+                                   self.unused)
         if problem:
             raise RunError(problem)
 
@@ -420,6 +421,9 @@ class _Engine:
                 tell_each(step.event)
                 self.counts["frames"] += 1
                 self.counts["failed"] += not step.event.fit_ok
+            for truth in self.truth:  # the rig's events of those frames
+                for t in truth:
+                    tell_each(t)
             partial = self.cycles.partial() if status != "ok" else None
             if partial is not None:
                 tell_each(partial)
@@ -438,10 +442,6 @@ class _Engine:
                 status = "error"
                 message = (message + "; " if message else "") + p
         return status, message, confirmed
-
-
-def _too_many(counts: dict[str, int], max_share: float) -> bool:
-    return counts["frames"] > 0 and counts["failed"] > max_share * counts["frames"]
 
 
 def _coils_off(board) -> tuple[bool, str]:
