@@ -427,7 +427,9 @@ def _simulated_run(tmp_path, flip: bool, **cfg):
 
     gait = GaitCommand.symmetric(rise_ms=500, on_ms=1000, fall_ms=0, phase_ms=500,
                                  period_ms=3200, duty_permille=750)
-    rig = SimulatedRig(RobotParams(), SceneOptions.parse("scene://?fps=15"), "sim://")
+    # the lag coils: this short gait barely warms the default thermal ones (docs/twin.md)
+    rig = SimulatedRig(RobotParams(), SceneOptions.parse("scene://?fps=15&coil=lag"),
+                       "sim://")
     if flip:
         rig.calibration = oriented(rig.calibration, GroundOrientation(True, "given"))
     path = tmp_path / "session.mcap"

@@ -388,9 +388,12 @@ def test_a_session_whose_board_held_the_coils_off(tmp_path):
     commanded gait alone, which the board did not run, would not."""
     from inchworm_lab.studies.identify.sessions import _command_duty
     path = tmp_path / "hold.mcap"
+    # the board's coils the lag, its markers where the fit assumes them (the twin's default
+    # glues them up to ~0.6 mm off, which biases the fitted A by a few percent)
     assert main(["run", "--cycles", "3", "--period", "2.5", "--rise-time", "0.3",
                  "--actuation-time", "1.2", "--phase-shift", "0.4", "--camera",
-                 "scene://?fps=12", "--out", str(path), "--quiet"]) == 0
+                 "scene://?fps=12&coil=lag&marker_sigma_mm=0", "--out", str(path),
+                 "--quiet"]) == 0
     d = read_identification(path)
     assert "differ from the commanded gait" in d.duty_source and "LED edges" in d.duty_source
     r = identify_data([d], starts=1)

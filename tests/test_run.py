@@ -45,7 +45,12 @@ class Collect:
         self.closed = True
 
 
-def _run(tmp_path, cycles=2, scene="scene://?fps=15", port="sim://", extra=()):
+#: SHORT's 1 s pulses barely warm the default thermal coils (docs/twin.md): these runs film
+#: the model's lag coils, so that the robot bends (the ground is found) and walks
+LAG_SCENE = "scene://?fps=15&coil=lag"
+
+
+def _run(tmp_path, cycles=2, scene=LAG_SCENE, port="sim://", extra=()):
     rig = SimulatedRig(RobotParams(), SceneOptions.parse(scene), port)
     path = tmp_path / "session.mcap"
     sinks = [SessionWriter(path), *extra]
@@ -252,7 +257,7 @@ def test_a_board_reset_during_a_run_ends_it(tmp_path):
 
 
 def test_camera_loss_ends_the_run_with_the_coils_off(tmp_path):
-    res, path = _run(tmp_path, cycles=3, scene="scene://?fps=15&lose_at_s=2.5")
+    res, path = _run(tmp_path, cycles=3, scene=LAG_SCENE + "&lose_at_s=2.5")
     assert res.exit_status == "error" and "camera loss" in res.message
     assert res.coils_off_confirmed
     s = read_session(path)

@@ -445,7 +445,7 @@ class ShapeILC:
         # the trust region: the prediction (measured A plus the model's change) is trusted
         # near the command that ran, not across a coil's dead zone or its saturation
         lo = np.maximum(lo, x_ran - TRUST)
-        hi = np.maximum(np.minimum(hi, x_ran + TRUST), lo)
+        hi = np.maximum(np.minimum(hi, x_ran + TRUST), lo + 1e-6)  # (an empty box: fixed)
         # two starts: the command that ran, and the same with a 1 s fall (from no fall the
         # fall's gradient is one-sided, and a coil cooling faster than the target needs one)
         fits = []
