@@ -164,3 +164,17 @@ def board_url(request):
     if request.param == "fil":
         return request.getfixturevalue("fil_port")
     return request.param
+
+
+#: the longest tests (each minutes on a 2-core machine), started first so that with
+#: `pytest -n N` they overlap the rest instead of running alone at the end
+LONGEST = ("test_the_stated_uncertainties_cover_the_errors", "test_simulate_ends_in_a_result",
+           "test_bench_runs_and_reports_errors_beside_times", "test_a_side_not_actuated")
+
+
+def pytest_collection_modifyitems(config, items):
+    """Slow-marked and the LONGEST tests first (a stable sort: the rest keep their order)."""
+    def first(item) -> int:
+        return 0 if (item.get_closest_marker("slow") is not None
+                     or item.name.startswith(LONGEST)) else 1
+    items.sort(key=first)

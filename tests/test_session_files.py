@@ -149,7 +149,8 @@ def test_a_disk_that_fills_during_a_run_ends_it_cleanly(tmp_path, monkeypatch):
     gait = GaitCommand.symmetric(rise_ms=500, on_ms=1000, fall_ms=0, phase_ms=500,
                                  period_ms=3200)
     robot = RobotParams()
-    rig = SimulatedRig(robot, SceneOptions.parse("scene://?fps=15"))
+    # the lag coils: this short gait barely warms the default thermal ones (docs/twin.md)
+    rig = SimulatedRig(robot, SceneOptions.parse("scene://?fps=15&coil=lag"))
     writer = SessionWriter(path, flush_s=0.05)
     try:
         res = run_experiment(rig, robot, RunConfig(gait, 20), [writer], path)

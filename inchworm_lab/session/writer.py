@@ -102,16 +102,29 @@ class SessionWriter:
 
     # -- the sink ------------------------------------------------------------------------------
     def handle(self, event: ev.Event) -> None:
-        """Queue an event (blocks when the writer is behind: the file never drops data)."""
-        if self._failure is not None:
-            raise SessionFileError(f"{self.path}: writing failed: {self._failure}")
-        self._queue.put(event)
+        """Queue an event (blocks when the writer is behind: the file never drops data; raises
+        once the writer has stopped, as on a full disk, instead of waiting on a queue nobody
+        drains)."""
+        while True:
+            if self._failure is not None:
+                raise SessionFileError(f"{self.path}: writing failed: {self._failure}")
+            if not self._thread.is_alive():
+                raise SessionFileError(f"{self.path}: the session writer has stopped")
+            try:
+                self._queue.put(event, timeout=0.1)
+                return
+            except queue.Full:
+                continue
 
     def close(self) -> None:
         """Write what is queued, the index and the footer; idempotent."""
-        if self._thread.is_alive():
-            self._queue.put(_STOP)
-            self._thread.join()
+        while self._thread.is_alive():
+            try:
+                self._queue.put(_STOP, timeout=0.1)
+                break
+            except queue.Full:
+                continue
+        self._thread.join()
         try:
             if not self._fh.closed:
                 self._mcap.finish()
