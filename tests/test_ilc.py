@@ -16,6 +16,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from inchworm_lab import events as ev
+from inchworm_lab.bench.closed_loop import CoilPlant, loop
 from inchworm_lab.board.protocol import AckError, check_next_gait
 from inchworm_lab.errors import UsageError
 from inchworm_lab.experiment.control import CycleResult
@@ -26,28 +27,24 @@ from inchworm_lab.model.sma import SmaModel
 
 ROBOT = RobotParams()
 GAIT = GaitCommand()
-FPS = 30.0
 
 
-class Plant:
-    """Each side: power gain g (duty d heats as g d would nominally), time constants scaled
-    by s, and optionally the strain scaled by k (A = k x the nominal coil's)."""
+class PoweredLag:
+    """The nominal lag with the duty's heating scaled by g (a coil of other resistance: the
+    steady state at duty d is the nominal one at g d), its time constants by s and,
+    optionally, its strain by k."""
 
-    def __init__(self, hidden, noise=0.004, seed=0):
-        self.coils = []
-        for side, (g, s, *k) in enumerate(hidden):
-            m = SmaModel.of(ROBOT, side)
-            self.coils.append((g, SmaModel(m.a_sat * (k[0] if k else 1.0), m.d_sat,
-                                           m.tau_heat_s * s, m.tau_cool_s * s)))
-        self.noise, self.rng = noise, np.random.default_rng(seed)
+    def __init__(self, side, g, s, k=1.0):
+        m = SmaModel.of(ROBOT, side)
+        self.g = g
+        self.lag = SmaModel(m.a_sat * k, m.d_sat, m.tau_heat_s * s, m.tau_cool_s * s)
 
-    def cycle(self, gait: GaitCommand):
-        duty = duty_table(gait, 800) / 1000.0
-        a = np.column_stack([c.follow(np.minimum(duty[:, i] * g, 1.0), 1e-3)
-                             for i, (g, c) in enumerate(self.coils)])
-        t = np.arange(0.0, gait.period_ms / 1000.0, 1.0 / FPS)
-        true = a[np.clip(np.round(t * 1000).astype(int), 0, len(a) - 1)]
-        return t, true, true + self.rng.normal(0.0, self.noise, true.shape)
+    def follow(self, duty, dt_s):
+        return self.lag.follow(np.minimum(np.asarray(duty) * self.g, 1.0), dt_s)
+
+
+def Plant(hidden, noise=0.004, seed=0):
+    return CoilPlant([PoweredLag(side, *h) for side, h in enumerate(hidden)], noise, seed)
 
 
 def trial(k, gait, t, a, noise, faults=0, cycles=99):
@@ -58,23 +55,9 @@ def trial(k, gait, t, a, noise, faults=0, cycles=99):
 
 def run_loop(hidden, cycles, closed=True, noise=0.004, seed=0, amplitude=None, **kw):
     """(per cycle: true peak error per side, RMS of target - true A per side, the gait that
-    ran), and the controller."""
-    plant = Plant(hidden, noise, seed)
-    target = ShapeTarget.default(ROBOT, GAIT, amplitude=amplitude)
-    ctl = ShapeILC(ROBOT, GAIT, target, **kw)
-    gaits = [GAIT] * cycles
-    out = []
-    for k in range(1, cycles + 1):
-        g = gaits[k - 1]
-        t, true, seen = plant.cycle(g)
-        want = target.at(t)
-        peak = np.abs(true.max(axis=0) - target.a.max(axis=0)) / target.a.max(axis=0)
-        out.append((peak, np.sqrt(np.mean((want - true) ** 2, axis=0)), g))
-        if closed and k <= cycles - 2:
-            new = ctl.on_cycle(trial(k, g, t, seen, noise))
-            if new is not None:
-                gaits[k + 1:] = [new] * (cycles - k - 1)
-    return out, ctl
+    ran), and the controller: bench/closed_loop.py's loop on these coils."""
+    return loop(Plant(hidden, noise, seed), ROBOT, GAIT,
+                ShapeTarget.default(ROBOT, GAIT, amplitude=amplitude), cycles, closed, **kw)
 
 
 def test_the_default_target_is_the_idealised_trapezoid_the_coil_can_reach():

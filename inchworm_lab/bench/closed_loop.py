@@ -46,8 +46,8 @@ GRID = [((p1, t1), (p2, t2)) for (p1, p2) in ((0.6, 1.4), (1.4, 0.6), (1.0, 1.0)
 
 
 class CoilPlant:
-    """Two coils (anything with `step(duty, dt_s) -> A`) driven as the board drives them and
-    sampled as the camera samples them."""
+    """Two coils (anything with `step(duty, dt_s) -> A`, or `follow(duties, dt_s) -> A's`)
+    driven as the board drives them, a duty per ms, and sampled as the camera samples them."""
 
     def __init__(self, coils, noise: float = NOISE, seed: int = 0, cap: int = 800):
         self.coils, self.noise, self.cap = coils, noise, cap
@@ -58,8 +58,10 @@ class CoilPlant:
         duty = duty_table(gait, self.cap) / 1000.0
         a = np.empty_like(duty)
         for i, coil in enumerate(self.coils):
-            col = duty[:, i].tolist()
-            for ms, d in enumerate(col):
+            if hasattr(coil, "follow"):
+                a[:, i] = coil.follow(duty[:, i], 1e-3)
+                continue
+            for ms, d in enumerate(duty[:, i].tolist()):
                 a[ms, i] = coil.step(d, 1e-3)
         t = np.arange(0.0, gait.period_ms / 1000.0, 1.0 / FPS)
         true = a[np.clip(np.round(t * 1000).astype(int), 0, len(a) - 1)]
