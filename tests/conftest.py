@@ -2,7 +2,13 @@ import os
 import sys
 from pathlib import Path
 
-import numpy as np
+# one BLAS/OpenMP thread per test process: with `pytest -n N` the N workers already fill the
+# cores, and oversubscribed threads starve the real-time tests' heartbeat threads and the
+# firmware-in-the-loop process (set before numpy is imported)
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
 import pytest
 from hypothesis import settings
 from hypothesis.configuration import set_hypothesis_home_dir
@@ -162,8 +168,18 @@ def pytest_generate_tests(metafunc):
 @pytest.fixture
 def board_url(request):
     if request.param == "fil":
-        return request.getfixturevalue("fil_port")
+        return _fil_clean(request.getfixturevalue("fil_port"))
     return request.param
+
+
+def _fil_clean(port: str) -> str:
+    """The shared firmware-in-the-loop board as a fresh test should find it: no fault latched
+    by an earlier test (a test that wants a latched fault makes its own), idle."""
+    from inchworm_lab.board.driver import Board
+    with Board.open(port) as b:
+        b.stop()
+        b.clear_faults(acknowledge_reset=True)
+    return port
 
 
 #: the longest tests (each minutes on a 2-core machine), started first so that with

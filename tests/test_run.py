@@ -274,7 +274,7 @@ def test_ctrl_c_ends_the_run_with_the_coils_off(tmp_path):
 
 def test_run_command_json_and_bad_rigs(tmp_path, capsys, monkeypatch):
     monkeypatch.setenv("INCHWORM_LAB_HOME", str(tmp_path))
-    code = main(["run", "--cycles", "1", "--camera", "scene://?fps=10", "--period", "3.2",
+    code = main(["run", "--cycles", "1", "--camera", "scene://?fps=10&coil=lag", "--period", "3.2",
                  "--rise-time", "0.5", "--actuation-time", "1", "--phase-shift", "0.5",
                  "--json", "--quiet"])
     d = json.loads(capsys.readouterr().out, parse_constant=lambda c: pytest.fail(c))
