@@ -61,7 +61,7 @@ class DaskMap:
                 # its shutdown chatter (closed comms, workers killed after 4 s on a loaded
                 # host) is not the user's business; errors of the tasks still come back
                 self._cluster = dist.LocalCluster(n_workers=workers, threads_per_worker=1,
-                                                  processes=True, dashboard_address=None,
+                                                  processes=True, dashboard_address=":0",
                                                   silence_logs=logging.CRITICAL)
                 self.client = dist.Client(self._cluster)
         except OSError as e:  # no scheduler there, or it did not answer in time
