@@ -273,7 +273,15 @@ class ThreadedSource:
         except BaseException as exc:  # noqa: BLE001 - handed to the consumer
             self._error = exc
         finally:
-            self._queue.put(None)
+            while True:  # the end mark, never blocking on a consumer that has gone
+                try:
+                    self._queue.put_nowait(None)
+                    break
+                except queue.Full:
+                    try:
+                        self._queue.get_nowait()
+                    except queue.Empty:
+                        pass
 
     def frames(self) -> Iterator[Frame]:
         if not self._thread.is_alive():
@@ -287,7 +295,14 @@ class ThreadedSource:
             yield f
 
     def close(self) -> None:
+        """Stop the capture thread, then release the source: releasing a capture while its
+        thread is inside a read frees what the read is using (OpenCV aborted the process
+        so). A thread still reading after 5 s keeps its source (leaked, not crashed)."""
         self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout=5.0)
+            if self._thread.is_alive():
+                return
         self.source.close()
 
 
