@@ -172,15 +172,16 @@ class CoilSpec:
     coil: str = "thermal"
     gain_left: float | None = None
     gain_right: float | None = None
-    supply_v: float = 8.0
-    resistance_ohm: float = 19.2
-    heat_capacity_j_per_k: float = 0.06
-    cooling_w_per_k: float = 0.025
-    ambient_k: float = 295.0
-    a_s_k: float = 335.0
-    a_f_k: float = 370.0
-    m_s_k: float = 345.0
-    m_f_k: float = 315.0
+    # the thermal wire's values: ThermalCoil's defaults, stated once there
+    supply_v: float = ThermalCoil.supply_v
+    resistance_ohm: float = ThermalCoil.resistance_ohm
+    heat_capacity_j_per_k: float = ThermalCoil.heat_capacity_j_per_k
+    cooling_w_per_k: float = ThermalCoil.cooling_w_per_k
+    ambient_k: float = ThermalCoil.ambient_k
+    a_s_k: float = ThermalCoil.a_s_k
+    a_f_k: float = ThermalCoil.a_f_k
+    m_s_k: float = ThermalCoil.m_s_k
+    m_f_k: float = ThermalCoil.m_f_k
     tau_heat_s: float | None = None
     tau_cool_s: float | None = None
     duty_saturation: float | None = None
