@@ -327,6 +327,15 @@ class ShapeSurrogate:
         return Chart(bounds, n, done)
 
     # -- evaluation ------------------------------------------------------------------------
+    def feasible(self, a_left, a_right) -> np.ndarray:
+        """Whether each A (finite, >= 0) lies in the surrogate's domain, the feasible shapes."""
+        al, ar = np.broadcast_arrays(np.asarray(a_left, float), np.asarray(a_right, float))
+        ok = np.isfinite(al) & np.isfinite(ar) & (al >= 0) & (ar >= 0)
+        out = np.zeros(al.shape, bool)
+        sq, u, _ = self._coords(al[ok], ar[ok])
+        out[ok] = sq | (u <= 1.0 + 1e-12)
+        return out
+
     def _coords(self, al, ar):
         """Chart membership and chart coordinates of actuation points."""
         in_square = (al <= self.c_square) & (ar <= self.c_square)

@@ -100,6 +100,17 @@ class FrictionLaw(Protocol):
         """Foot displacement over each leg with inertia neglected (cm), and its error."""
         ...
 
+    def quasi_static_ratio(self, loc: Locomotion, a_left: np.ndarray, a_right: np.ndarray
+                           ) -> tuple[np.ndarray, np.ndarray]:
+        """At each shape: the quasi-static ratio K (the foot moves xi = -K dDelta-lambda/dt,
+        so the local connection is -K grad Delta-lambda) and an integer that changes exactly
+        where K stops being smooth (model/geometry.py)."""
+        ...
+
+    def leg_switches(self, loc: Locomotion, legs: list[Leg]) -> list[np.ndarray]:
+        """Leg fractions (sorted, in (0, 1)) where K stops being smooth along each leg."""
+        ...
+
     def dynamics(self, loc: Locomotion, gait: Gait, rtol: float, mass_g: float,
                  cheb_nodes: int, samples_per_piece: int) -> Dynamics:
         """The dynamic model's plan for one pass of `gait`."""

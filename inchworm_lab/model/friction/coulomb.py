@@ -42,6 +42,8 @@ COULOMB_FLOOR_CM = 1e-4
 COULOMB_RTOL_MIN = 1e-10
 #: standard gravity, cm/s^2 (the Coulomb law's normal load is the weight)
 G_CM_S2 = 980.665
+#: the holding class's place in quasi_static_ratio's signature (above the friction's bits)
+HOLDS_BIT = 1 << 20
 
 
 def coulomb_consts(params: RobotParams, shape: ShapeModel) -> np.ndarray:
@@ -126,6 +128,20 @@ class Coulomb:
         return [np.array(sorted(v)) for v in out]
 
     # -- quasi-static ---------------------------------------------------------------------
+    def quasi_static_ratio(self, loc: Locomotion, a_left: np.ndarray, a_right: np.ndarray
+                           ) -> tuple[np.ndarray, np.ndarray]:
+        """K_C, smooth between changes of which point holds and of the friction signature
+        (a foot's mu branch; HOLDS_BIT up: the class)."""
+        dlam, _, _, fr = loc.fields(a_left, a_right)
+        com = loc.surrogate.com_x(a_left, a_right)
+        co = coulomb(loc.params, loc.shape, a_left, a_right, dlam, com)
+        return co.ratio, fr.signature + HOLDS_BIT * co.holds
+
+    def leg_switches(self, loc: Locomotion, legs: list[Leg]) -> list[np.ndarray]:
+        """The class changes and the friction switches (a foot's mu branch)."""
+        return [np.union1d(a, b) for a, b in zip(self.switches(loc, legs),
+                                                   loc.switch_points_many(legs), strict=True)]
+
     def quasi_static_legs(self, loc: Locomotion, legs: list[Leg]
                           ) -> list[tuple[float, float]]:
         """-int K_C dDelta-lambda along each leg: K_C is 0 while the left foot holds (no
@@ -137,9 +153,7 @@ class Coulomb:
         moving = [leg for leg in legs if leg.moves]
         if not moving:
             return [(0.0, 0.0) for _ in legs]
-        cuts = [np.union1d(a, b) for a, b in zip(self.switches(loc, moving),
-                                                   loc.switch_points_many(moving),
-                                                   strict=True)]
+        cuts = self.leg_switches(loc, moving)
         pieces = [(i, a, b) for i, c in enumerate(cuts)
                   for a, b in zip(np.r_[0.0, c], np.r_[c, 1.0], strict=True) if b > a]
         owner = np.array([i for i, _, _ in pieces])

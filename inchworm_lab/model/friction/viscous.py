@@ -51,6 +51,15 @@ class Viscous:
         res = iter(loc.legs_integral([leg for leg in legs if leg.moves], integrand, False))
         return [next(res) if leg.moves else (0.0, 0.0) for leg in legs]
 
+    def quasi_static_ratio(self, loc: Locomotion, a_left: np.ndarray, a_right: np.ndarray
+                           ) -> tuple[np.ndarray, np.ndarray]:
+        """K = k / c, smooth between changes of the friction signature."""
+        fr = loc.fields(a_left, a_right)[3]
+        return fr.coupling_g_per_s / fr.damping_g_per_s, fr.signature
+
+    def leg_switches(self, loc: Locomotion, legs: list[Leg]) -> list[np.ndarray]:
+        return loc.switch_points_many(legs)
+
     # -- the quasi-static model's inertia error ------------------------------------------
     def inertia_estimate(self, loc: Locomotion, gait: Gait) -> float:
         """First-order estimate of |dynamic - quasi-static| per cycle (cm).
