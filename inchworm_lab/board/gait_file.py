@@ -72,3 +72,13 @@ def read_gait(path: str | Path) -> GaitCommand:
                 f"on_ms, start_ms + on_ms + fall_ms <= period_ms ({period}) and duty_permille "
                 "<= 1000")
     return gait
+
+
+def gait_toml_text(g: GaitCommand, comment: str = "") -> str:
+    """The gait file read_gait reads back (the comment's lines prefixed with #)."""
+    lines = [f"# {c}" for c in comment.splitlines()] if comment else []
+    lines += ["[gait]", f"period_ms = {g.period_ms}"]
+    for name, s in zip(("left", "right"), g.sides, strict=True):
+        lines.append(f"[gait.{name}]")
+        lines += [f"{k} = {getattr(s, k)}" for k in SIDE_FIELDS]
+    return "\n".join(lines) + "\n"

@@ -18,8 +18,10 @@ from . import (
     board,
     calibrate,
     calibrate_camera,
+    geometry,
     identify,
     markers,
+    optimize_gait,
     replay,
     run,
     session,
@@ -31,8 +33,8 @@ from . import (
 )
 from ._common import Output, Parser
 
-COMMANDS = (run, replay, session, shape, simulate, sweep, identify, board, calibrate,
-            calibrate_camera, markers, synth, track, bench)
+COMMANDS = (run, replay, session, shape, simulate, geometry, optimize_gait, sweep, identify,
+            board, calibrate, calibrate_camera, markers, synth, track, bench)
 
 
 def build_parser() -> Parser:

@@ -59,6 +59,7 @@ and why) is a `ControlStep`, in the session file (/control) and the run's table.
 
 from __future__ import annotations
 
+import json
 import math
 import tomllib
 from dataclasses import asdict, dataclass, field, replace
@@ -147,11 +148,12 @@ class ShapeTarget:
 
     def to_toml_text(self) -> str:
         d = self.as_dict()
+        # JSON's strings and arrays of numbers are TOML's (a description may hold quotes)
         return ("# a closed-loop target: A per side over one cycle (inchworm-lab run "
                 "--closed-loop --target)\n[target]\n"
-                f"period_ms = {d['period_ms']}\ndescription = {d['description']!r}\n"
-                f"t_ms = {d['t_ms']}\na_left = {d['a_left']}\na_right = {d['a_right']}\n"
-                ).replace("'", '"')
+                f"period_ms = {d['period_ms']}\ndescription = {json.dumps(d['description'])}\n"
+                f"t_ms = {json.dumps(d['t_ms'])}\na_left = {json.dumps(d['a_left'])}\n"
+                f"a_right = {json.dumps(d['a_right'])}\n")
 
     @classmethod
     def from_toml(cls, path: str | Path) -> ShapeTarget:

@@ -198,11 +198,11 @@ class Geometry:
             x = np.concatenate([al + (o if axis == 0 else 0.0) for o in offs])
             y = np.concatenate([ar + (o if axis == 1 else 0.0) for o in offs])
             ok = self._feasible(x, y)
-            kv = np.full(x.size, np.nan)
+            flat_k = np.full(x.size, np.nan)
             sv = np.full(x.size, -1, dtype=np.int64)
             if np.any(ok):
-                kv[ok], sv[ok] = self.ratio(x[ok], y[ok])
-            kv = kv.reshape(len(offs), n)
+                flat_k[ok], sv[ok] = self.ratio(x[ok], y[ok])
+            kv = flat_k.reshape(len(offs), n)
             same = sv.reshape(len(offs), n) == sig0[None, :]
             central = _C4[1] @ kv[:4] / h
             back = -(_F4[1][0] * k0 + _F4[1][1:] @ kv[4:8]) / h
@@ -362,8 +362,8 @@ class _Chords:
                         rows_s.append(a + (b - a) * smoothstep(tau))
                         rows_w.append(wind * (b - a) * wt)
                         rows_f.append(fine)
-        inner = np.zeros(w.size)
-        inner_err = np.zeros(w.size)
+        inner: np.ndarray = np.zeros(w.size)
+        inner_err: np.ndarray = np.zeros(w.size)
         if rows_k:
             ku, sv = np.concatenate(rows_k), np.concatenate(rows_s)
             wv, fv = np.concatenate(rows_w), np.concatenate(rows_f)
@@ -390,11 +390,11 @@ class _Chords:
             eps = JUMP_SIDE * (sb - sa)
             kk, ss = geo.ratio(*self.a_of([sj - eps, sj + eps], [w[k], w[k]]))
             dk = float(kk[0] - kk[1])                      # left minus right
-            ends = [self._near(sj, float(w[k]) + sign * DU, sb - sa) for sign in (1, -1)]
-            if any(e is None for e in ends):
+            near = [self._near(sj, float(w[k]) + sign * DU, sb - sa) for sign in (1, -1)]
+            if near[0] is None or near[1] is None:
                 jump_err[k] += abs(dk) * 1.0   # a tangency: counted in the error, not the sum
                 continue
-            a_p = self.a_of([ends[0], ends[1]], [w[k] + DU, w[k] - DU])
+            a_p = self.a_of([near[0], near[1]], [w[k] + DU, w[k] - DU])
             dl = geo.loc.surrogate.delta_lambda(*a_p)
             rate = float(dl[0] - dl[1]) / (2 * DU)
             jump[k] += wind * dk * rate

@@ -164,3 +164,63 @@ def _plot_frames(plt, frames, path: str | Path, title: str) -> Path:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return Path(path)
+
+
+def plot_geometry(result, path: str | Path) -> Path:
+    """The shape-space picture (studies/geometry.py): the constraint curvature as colour
+    (symmetric log scale), the connection's direction as arrows, the friction switching
+    boundaries as black lines, and each gait's path and loop with its displacement."""
+    from matplotlib.colors import SymLogNorm
+    plt = _pyplot()
+    f = result.field
+    al, ar = f.a_left, f.a_right
+    fig, ax = plt.subplots(figsize=(7.5, 6.5))
+    kap = np.ma.masked_invalid(f.curvature.T)
+    lim = float(np.nanmax(np.abs(f.curvature))) if np.any(np.isfinite(f.curvature)) else 1.0
+    mesh = ax.pcolormesh(al, ar, kap, shading="nearest", cmap="RdBu_r",
+                         norm=SymLogNorm(linthresh=max(lim * 1e-3, 1e-12), vmin=-lim,
+                                         vmax=lim))
+    fig.colorbar(mesh, ax=ax, label="constraint curvature (cm per unit A²)")
+    step = max(1, al.size // 20)
+    om = f.omega[::step, ::step]
+    norm = np.hypot(om[..., 0], om[..., 1])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ux, uy = om[..., 0] / norm, om[..., 1] / norm
+    ax.quiver(al[::step], ar[::step], ux.T, uy.T, color="0.3", width=0.003, scale=30)
+    sig = f.signature.astype(float)
+    sig[sig < 0] = np.nan
+    # a boundary wherever neighbouring grid points' friction signatures differ
+    edge_x = np.diff(f.signature, axis=0) != 0
+    edge_y = np.diff(f.signature, axis=1) != 0
+    inside = f.signature >= 0
+    xs, ys = [], []
+    for i, j in zip(*np.nonzero(edge_x & inside[1:] & inside[:-1]), strict=True):
+        x = 0.5 * (al[i] + al[i + 1])
+        xs += [x, x, np.nan]
+        ys += [ar[j] - 0.5 * (ar[1] - ar[0]), ar[j] + 0.5 * (ar[1] - ar[0]), np.nan]
+    for i, j in zip(*np.nonzero(edge_y & inside[:, 1:] & inside[:, :-1]), strict=True):
+        y = 0.5 * (ar[j] + ar[j + 1])
+        ys += [y, y, np.nan]
+        xs += [al[i] - 0.5 * (al[1] - al[0]), al[i] + 0.5 * (al[1] - al[0]), np.nan]
+    ax.plot(xs, ys, color="k", lw=0.8, label="friction switches")
+    colours = iter(["tab:green", "tab:orange", "tab:purple", "tab:brown", "tab:pink"])
+    for g in result.gaits:
+        ax.plot(g.a_left, g.a_right, lw=2, color=next(colours),
+                label=f"{g.name}: {g.displacement_mm:.3f} mm/cycle")
+    for lp in result.loops:
+        v = np.array(lp.vertices + lp.vertices[:1])
+        ax.plot(v[:, 0], v[:, 1], "--", lw=1.5, color=next(colours),
+                label=f"{lp.name}: {lp.mm['line_cm']:.3f} mm (area {lp.mm['area_cm']:.3f} "
+                      f"+ jumps {lp.mm['jump_cm']:.3f})")
+    ax.set_xlabel("$A_L$")
+    ax.set_ylabel("$A_R$")
+    ax.set_xlim(al[0], al[-1])
+    ax.set_ylim(ar[0], ar[-1])
+    ax.set_aspect("equal")
+    ax.set_title(f"shape-space geometry ({result.law} friction): arrows = connection "
+                 "direction", fontsize=10)
+    ax.legend(loc="upper right", fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+    return Path(path)
