@@ -5,8 +5,9 @@ model, under the board's limits.
 The search: scipy's differential evolution over ten continuous values (command_of: the
 period; per side the pulse, fall, rise as shares of what the limits leave, and the duty; the
 right side's start, so either side may lead), each candidate rounded to the whole ms and
-permille the board takes, then a compass search from its best. The shares keep every pulse within `max_on_ms`, a rest of
-`min_cool_ms` and the period by construction; a candidate over the heat budget is penalised
+permille the board takes, then a compass search from its best. The shares keep every
+pulse within `max_on_ms`, a rest of `min_cool_ms` and the period by construction; a
+candidate over the heat budget is penalised
 by how far it is out, without running the model; the others are run through the SMA
 response (model/command.py; the knots every KNOT_MS) and the quasi-static model over
 `cycles` cycles from cold, and scored by the last cycle (the coils' heat carried from
