@@ -13,6 +13,7 @@ from inchworm_lab.board.gait_file import gait_toml_text, read_gait
 from inchworm_lab.board.protocol import AckError, GaitCommand, check_next_gait
 from inchworm_lab.board.sim import Limits
 from inchworm_lab.cli import main
+from inchworm_lab.errors import UsageError
 from inchworm_lab.experiment.ilc import ShapeTarget
 from inchworm_lab.studies.optimize_gait import (
     FALL_SHARE,
@@ -22,6 +23,7 @@ from inchworm_lab.studies.optimize_gait import (
     command_of,
     optimize_gait,
     refusal,
+    robust_robots,
     values_of,
 )
 
@@ -101,3 +103,23 @@ def test_the_geometry_command_prints_and_plots(tmp_path, capsys):
     assert fig.stat().st_size > 10_000
     assert main(["geometry", "--loop", "0.1,0.3;0.2"]) == 2
     assert "three or more" in capsys.readouterr().err
+
+
+def test_a_robust_design_scores_by_the_mean_or_the_least_over_its_robots(paper):
+    robots = robust_robots(paper, {"f_gnd_cm": (0.03, 0.08), "c_min_cm": (0.15, 0.25)}, 3,
+                           seed=2)
+    assert len(robots) == 3 and len({r.f_gnd_cm for r in robots}) == 3
+    assert all(0.03 <= r.f_gnd_cm <= 0.08 and 0.15 <= r.c_min_cm <= 0.25 for r in robots)
+    assert all(r.alpha == paper.alpha for r in robots)          # the rest is kept
+    x = np.array(values_of(GaitCommand(), Limits()))
+    each = [Objective(r, Limits())(x) for r in robots]
+    assert Objective(paper, Limits(), robots=robots)(x) == pytest.approx(np.mean(each))
+    assert Objective(paper, Limits(), robots=robots, combine="worst")(x) == max(each)
+    assert len(set(each)) == 3                                   # the robots differ
+
+
+def test_robust_ranges_and_options_are_checked(paper):
+    with pytest.raises(UsageError, match="LO < HI"):
+        robust_robots(paper, {"f_gnd_cm": (0.1, 0.05)}, 4)
+    with pytest.raises(UsageError, match="combine"):
+        optimize_gait(paper, combine="median")

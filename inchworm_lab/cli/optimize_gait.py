@@ -8,8 +8,9 @@ import numpy as np
 
 from ..board.gait_file import gait_toml_text
 from ..board.sim import Limits
+from ..errors import UsageError
 from ..jsonable import jsonable
-from ..studies.optimize_gait import OBJECTIVES, optimize_gait
+from ..studies.optimize_gait import COMBINE, OBJECTIVES, optimize_gait
 from ._common import add_output, add_robot, add_task_map, robot, task_map_of
 from ._types import int_in, output_file, refuse_existing
 
@@ -45,6 +46,14 @@ def register(sub) -> None:
                    metavar="MS", help="the board's longest pulse (default 6000 ms)")
     p.add_argument("--heat", type=int_in(1, 600), default=Limits().heat_permille,
                    metavar="PERMILLE", help="the board's heat budget, mean duty (default 500)")
+    g = p.add_argument_group("a robust design (scored over uncertain robot parameters)")
+    g.add_argument("--robust", action="append", default=[], metavar="FIELD=LO:HI",
+                   help="a calibration field whose value is uncertain within [LO, HI], e.g. "
+                        "f_gnd_cm=0.02:0.1 (repeatable)")
+    g.add_argument("--robust-samples", type=int_in(2, 1000), default=8, metavar="N",
+                   help="robots drawn in the ranges (Latin hypercube; default 8)")
+    g.add_argument("--robust-combine", choices=COMBINE, default="expected",
+                   help="score by the robots' mean displacement (default) or their least")
     p.add_argument("--out", type=output_file, default=None, metavar="TOML",
                    help="write the best gait as a gait file")
     p.add_argument("--target", type=output_file, default=None, metavar="TOML",
@@ -62,10 +71,14 @@ def run(args, out) -> int:
     params = robot(args)
     limits = Limits(duty_cap_permille=args.duty_cap, max_on_ms=args.max_on,
                     heat_permille=args.heat)
+    robust = dict(_range(t) for t in args.robust)
+    if len(robust) != len(args.robust):
+        raise UsageError("a --robust field is given twice")
     with task_map_of(args) as tasks:
         d = optimize_gait(params, args.objective, limits, args.generations, args.population,
                           args.seed, tasks, args.workers or 1, out.progress,
-                          args.local_rounds)
+                          args.local_rounds, robust, args.robust_samples,
+                          args.robust_combine)
     data = jsonable(d)
     g = d.gait()
     if args.out:
@@ -90,6 +103,17 @@ def run(args, out) -> int:
     return 0
 
 
+def _range(text: str) -> tuple[str, tuple[float, float]]:
+    name, sep, rng = text.partition("=")
+    lo, sep2, hi = rng.partition(":")
+    try:
+        if not (sep and sep2 and name):
+            raise ValueError
+        return name, (float(lo), float(hi))
+    except ValueError:
+        raise UsageError(f"--robust {text!r}: write FIELD=LO:HI with numbers") from None
+
+
 def _side(s: dict) -> str:
     return (f"start {s['start_ms']} ms, ramp {s['rise_ms']} ms, on {s['on_ms']} ms, fall "
             f"{s['fall_ms']} ms, duty {s['duty_permille']} permille")
@@ -104,6 +128,9 @@ def _text(d, data) -> str:
              f"(peak A {b.peak_a[0]:.3f} / {b.peak_a[1]:.3f}; model error ±"
              f"{b.estimated_error_mm:.1e} mm)",
              f"the paper's gait: {p.per_cycle_mm:.4f} mm/cycle, {p.per_minute_mm:.3f} mm/min",
+             *([f"over the robust design's robots: best {b.expected_mm:.4f} mm/cycle "
+                f"expected, {b.worst_mm:.4f} worst; the paper's {p.expected_mm:.4f} / "
+                f"{p.worst_mm:.4f}"] if b.expected_mm is not None else []),
              f"gain over the paper's gait: {d.gain:.3f}x in the objective",
              f"search: {d.evaluations} model runs, {d.generations} generations, "
              f"{d.seconds:.0f} s"]

@@ -17,8 +17,9 @@ as `sweep` does. The winner and the paper's gait are then re-run through `simula
 same path as `inchworm-lab simulate` (knots every 20 ms, the model's error bound), and those
 are the figures reported.
 
-NOT DONE: the robust design over the contact parameters' uncertainty (expected and worst case
-over stated ranges or an identified posterior) that issue 22 also asks for.
+A robust design scores every candidate over robots drawn (Latin hypercube) in stated ranges
+of uncertain parameters (the contact's f_GND and c_min, say) by their mean or their least
+displacement. NOT DONE: drawing them from an identified posterior instead of ranges.
 """
 
 from __future__ import annotations
@@ -44,6 +45,7 @@ from .taskmap import SerialMap, TaskMap
 #: the A(t) knot spacing of the search (the reported figures use simulate's 20 ms)
 KNOT_MS = 50
 OBJECTIVES = ("cycle", "minute")
+COMBINE = ("expected", "worst")
 #: the search box's period (ms) and a fall's largest share of its pulse
 PERIOD_MS = (4000, 20000)
 FALL_SHARE = (0.0, 0.6)
@@ -60,6 +62,9 @@ class GaitScore:
     per_minute_mm: float
     estimated_error_mm: float
     peak_a: tuple[float, float]
+    #: over a robust design's robots: the mean and the least per cycle (mm), else None
+    expected_mm: float | None = None
+    worst_mm: float | None = None
 
 
 @dataclass
@@ -77,12 +82,18 @@ class GaitDesign:
     #: the best score after each generation (mm per cycle or per minute)
     history: list[float] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
+    #: a robust design's combination of its robots ("expected" or "worst")
+    combine: str = "expected"
 
     @property
     def gain(self) -> float:
-        """best / paper in the objective."""
-        key = "per_cycle_mm" if self.objective == "cycle" else "per_minute_mm"
-        return getattr(self.best, key) / getattr(self.paper, key)
+        """best / paper in the objective (a robust design's: its combined figure per cycle,
+        over the period per minute)."""
+        def value(s: GaitScore) -> float:
+            combined = s.expected_mm if self.combine == "expected" else s.worst_mm
+            per = s.per_cycle_mm if combined is None else combined
+            return per if self.objective == "cycle" else per * 60000 / s.command["period_ms"]
+        return value(self.best) / value(self.paper)
 
     def gait(self) -> GaitCommand:
         return GaitCommand.from_dict(self.best.command)
@@ -145,12 +156,16 @@ def refusal(g: GaitCommand, limits: Limits) -> float:
 @dataclass(frozen=True)
 class Objective:
     """The score of one candidate (a picklable callable: the task the map runs). Lower is
-    better: minus the displacement in the objective's unit."""
+    better: minus the displacement in the objective's unit; over several robots (a robust
+    design) their mean ("expected") or their least ("worst")."""
 
     robot: RobotParams
     limits: Limits
     objective: str = "cycle"
     cycles: int = 2
+    #: the robots a robust design scores against (empty: `robot` alone)
+    robots: tuple[RobotParams, ...] = ()
+    combine: str = "expected"
 
     def __call__(self, x) -> float:
         g = command_of(np.asarray(x), self.limits)
@@ -158,16 +173,18 @@ class Objective:
         if out > 0 or not g.valid():
             return PENALTY + out
         try:
-            per_cycle = self.displacement_mm(g)
+            per = [self.displacement_mm(g, r) for r in (self.robots or (self.robot,))]
         except InchwormError:                    # a shape outside the feasible domain
             return PENALTY
+        per_cycle = float(np.mean(per)) if self.combine == "expected" else float(min(per))
         return -(per_cycle if self.objective == "cycle" else per_cycle * 60000 / g.period_ms)
 
-    def displacement_mm(self, g: GaitCommand) -> float:
+    def displacement_mm(self, g: GaitCommand, robot: RobotParams | None = None) -> float:
         """The last cycle's quasi-static displacement (mm) from cold."""
-        ca = commanded_actuation(g, self.cycles, self.robot, self.limits.duty_cap_permille,
+        robot = robot or self.robot
+        ca = commanded_actuation(g, self.cycles, robot, self.limits.duty_cap_permille,
                                  knot_ms=KNOT_MS)
-        loc = _locomotion(self.robot)
+        loc = _locomotion(robot)
         legs = ca.gait.legs()
         start = (self.cycles - 1) * g.period_ms / 1000.0
         last = [leg for leg in legs if leg.t0_s >= start - 1e-9]
@@ -180,49 +197,86 @@ _LOC: dict[RobotParams, Locomotion] = {}
 def _locomotion(robot: RobotParams) -> Locomotion:
     """One Locomotion per robot and process (a Dask worker keeps its own)."""
     if robot not in _LOC:
-        _LOC.clear()
+        if len(_LOC) > 64:
+            _LOC.clear()
         _LOC[robot] = Locomotion(robot, load_surrogate(robot))
     return _LOC[robot]
 
 
+def robust_robots(robot: RobotParams, ranges: dict[str, tuple[float, float]], samples: int,
+                  seed: int = 0) -> tuple[RobotParams, ...]:
+    """`samples` robots with the `ranges`' fields drawn by Latin hypercube (the rest of
+    `robot` kept): the uncertainty a robust design is scored over."""
+    from scipy.stats import qmc
+    if not ranges:
+        return ()
+    names = sorted(ranges)
+    lo = np.array([ranges[k][0] for k in names], float)
+    hi = np.array([ranges[k][1] for k in names], float)
+    if samples < 2 or not np.all(hi > lo):
+        raise UsageError("a robust design needs at least 2 samples and LO < HI on each range")
+    u = qmc.LatinHypercube(d=len(names), seed=seed).random(samples)
+    out = []
+    for row in lo + u * (hi - lo):
+        try:
+            out.append(robot.replace(**{k: float(v) for k, v in zip(names, row, strict=True)}))
+        except InchwormError as e:
+            raise UsageError(f"a robust range gives an invalid robot: {e}") from None
+    return tuple(out)
+
+
 @dataclass(frozen=True)
 class _Prepare:
-    robot: RobotParams
+    robots: tuple[RobotParams, ...]
 
     def __call__(self) -> None:
-        _locomotion(self.robot)
+        for r in self.robots:
+            _locomotion(r)
 
 
 class _MapWorkers:
     """differential_evolution's `workers`: a map-like callable over the task map."""
 
-    def __init__(self, tasks: TaskMap, robot: RobotParams):
-        self.tasks, self.robot, self.calls = tasks, robot, 0
+    def __init__(self, tasks: TaskMap, robots: tuple[RobotParams, ...]):
+        self.tasks, self.robots, self.calls = tasks, robots, 0
 
     def __call__(self, fn, xs):
         self.calls += 1
         return self.tasks.map(fn, [np.asarray(x) for x in xs],
-                              prepare=_Prepare(self.robot) if self.calls == 1 else None)
+                              prepare=_Prepare(self.robots) if self.calls == 1 else None)
 
 
-def score(robot: RobotParams, g: GaitCommand, limits: Limits, cycles: int = 2) -> GaitScore:
-    """A gait's figures by `simulate` (the last of `cycles` cycles from cold)."""
-    r = simulate(robot, g, cycles=cycles, solver="quasi-static",
-                 duty_cap_permille=limits.duty_cap_permille)
-    per = float(r.displacement_per_cycle_mm[-1])
-    peak = (float(max(r.actuation["a_left"])), float(max(r.actuation["a_right"])))
-    return GaitScore(asdict(g), per, per * 60000 / g.period_ms, float(r.estimated_error_mm),
-                     peak)
+def score(robot: RobotParams, g: GaitCommand, limits: Limits, cycles: int = 2,
+          robots: tuple[RobotParams, ...] = ()) -> GaitScore:
+    """A gait's figures by `simulate` (the last of `cycles` cycles from cold), and over a
+    robust design's robots their mean and least."""
+    def last(r: RobotParams):
+        return simulate(r, g, cycles=cycles, solver="quasi-static",
+                        duty_cap_permille=limits.duty_cap_permille)
+
+    res = last(robot)
+    per = float(res.displacement_per_cycle_mm[-1])
+    peak = (float(max(res.actuation["a_left"])), float(max(res.actuation["a_right"])))
+    expected = worst = None
+    if robots:
+        each = [float(last(r).displacement_per_cycle_mm[-1]) for r in robots]
+        expected, worst = float(np.mean(each)), float(min(each))
+    return GaitScore(asdict(g), per, per * 60000 / g.period_ms, float(res.estimated_error_mm),
+                     peak, expected, worst)
 
 
 def optimize_gait(robot: RobotParams, objective: str = "cycle", limits: Limits | None = None,
                   generations: int = 30, population: int = 8, seed: int = 0,
                   tasks: TaskMap | None = None, workers: int = 1,
-                  progress: Progress = SILENT, local_rounds: int = 6) -> GaitDesign:
+                  progress: Progress = SILENT, local_rounds: int = 6,
+                  robust: dict[str, tuple[float, float]] | None = None, robust_samples: int = 8,
+                  combine: str = "expected") -> GaitDesign:
     """The gait that moves `robot` furthest per cycle (objective "cycle") or per minute
     ("minute") under the board's `limits` (the board's defaults unless given), starting the
     search from the paper's gait, then `local_rounds` of a compass search from the best
-    (module docstring)."""
+    (module docstring). With `robust` ({field: (lo, hi)}, e.g. the contact parameters' stated
+    ranges) every candidate is scored over `robust_samples` robots drawn in those ranges, by
+    their mean displacement (combine "expected") or their least ("worst")."""
     if objective not in OBJECTIVES:
         raise UsageError(f"objective must be one of {OBJECTIVES}, got {objective!r}")
     if generations < 1 or population < 2:
@@ -233,10 +287,13 @@ def optimize_gait(robot: RobotParams, objective: str = "cycle", limits: Limits |
     paper_gait = GaitCommand()
     side = [(0.02, 1.0), FALL_SHARE, (0.02, 1.0), (0.0, limits.duty_cap_permille)]
     bounds = [PERIOD_MS, *side, *side, (0.0, 1.0)]
-    fn = Objective(robot, limits, objective)
+    if combine not in COMBINE:
+        raise UsageError(f"combine must be one of {COMBINE}, got {combine!r}")
+    robots = robust_robots(robot, robust or {}, robust_samples, seed)
+    fn = Objective(robot, limits, objective, robots=robots, combine=combine)
     t0 = time.perf_counter()
     tasks = tasks or SerialMap()
-    mapper = _MapWorkers(tasks, robot)
+    mapper = _MapWorkers(tasks, robots or (robot,))
     history: list[float] = []
     task = progress.task("optimize-gait", generations, "generations")
     unit = "mm/cycle" if objective == "cycle" else "mm/min"
@@ -262,13 +319,18 @@ def optimize_gait(robot: RobotParams, objective: str = "cycle", limits: Limits |
     if fx >= PENALTY:
         raise UsageError("no candidate gait the board would run moved the robot: widen the "
                          "limits or give more generations")
-    scored_best = score(robot, best, limits)
-    scored_paper = score(robot, paper_gait, limits)
-    if fn.objective == "cycle" and scored_best.per_cycle_mm < scored_paper.per_cycle_mm:
+    scored_best = score(robot, best, limits, robots=robots)
+    scored_paper = score(robot, paper_gait, limits, robots=robots)
+    if robots:
+        notes.append(f"robust design: each candidate scored by the {combine} displacement "
+                     f"over {len(robots)} robots with " + ", ".join(
+                         f"{k} in [{lo:g}, {hi:g}]"
+                         for k, (lo, hi) in sorted((robust or {}).items())))
+    elif fn.objective == "cycle" and scored_best.per_cycle_mm < scored_paper.per_cycle_mm:
         notes.append("the search did not beat the paper's gait: more --generations")
     return GaitDesign(objective, scored_best, scored_paper, asdict(limits),
                       int(res.nfev) + n_local, len(history) - 1, time.perf_counter() - t0,
-                      workers, history, notes)
+                      workers, history, notes, combine)
 
 
 def _compass(fn, x, fx: float, bounds, mapper, rounds: int):
