@@ -10,7 +10,7 @@ from ..jsonable import jsonable
 from ..studies.geometry import geometry, paper_loop
 from ..view.plots import plot_geometry
 from ._common import add_output, add_robot, robot
-from ._types import existing_file, figure_file, int_in
+from ._types import existing_file, figure_file, float_in, int_in
 
 
 def register(sub) -> None:
@@ -32,6 +32,9 @@ def register(sub) -> None:
                         "integrated (repeatable; the board's default gait is always drawn)")
     p.add_argument("--grid", type=int_in(11, 301), default=61,
                    help="grid points per axis of the field (default 61)")
+    p.add_argument("--a-max", type=float_in(0.01, 10.0), default=None, metavar="A",
+                   help="the field's extent in A (default: 1.25 x what the loops and gaits "
+                        "reach, within the feasible domain)")
     p.add_argument("--plot", type=figure_file, default=None, metavar="PNG",
                    help="the figure: curvature, connection arrows, switches, gaits and loops")
     add_robot(p)
@@ -59,7 +62,7 @@ def run(args, out) -> int:
     gaits += [(p.stem, read_gait(p)) for p in args.gait]
     if args.plot is not None and args.plot.exists() and not args.plot.is_file():
         raise UsageError(f"{args.plot} is not a file")
-    r = geometry(params, loops, gaits, args.grid, progress=out.progress)
+    r = geometry(params, loops, gaits, args.grid, a_max=args.a_max, progress=out.progress)
     data = jsonable({"law": r.law, "regions": r.regions,
                      "loops": [{"name": lp.name, "vertices": lp.vertices, **lp.mm,
                                 "jumps_mm": {k: v * 10 for k, v in lp.integrals.jumps.items()},

@@ -64,14 +64,15 @@ def paper_loop(robot: RobotParams) -> list[tuple[float, float]]:
 
 def geometry(robot: RobotParams, loops: Sequence[tuple[str, Sequence[tuple[float, float]]]]
              = (), gaits: Sequence[tuple[str, GaitCommand]] = (), grid: int = 61,
-             duty_cap_permille: int = 1000, progress: Progress = SILENT) -> GeometryResult:
-    """The field on a grid x grid mesh, each loop's integrals and each gait's path."""
+             duty_cap_permille: int = 1000, a_max: float | None = None,
+             progress: Progress = SILENT) -> GeometryResult:
+    """The field on a grid x grid mesh from A = 0 to `a_max` (default: 1.25 x the largest A
+    the loops and gaits reach, within the feasible domain), each loop's integrals and each
+    gait's path."""
     loc = Locomotion(robot, load_surrogate(robot, progress=progress))
     geo = Geometry(loc)
     task = progress.task("geometry", 1 + len(loops) + len(gaits), "parts")
     try:
-        f = geo.field(grid)
-        task.advance()
         reports = []
         for name, vertices in loops:
             reports.append(LoopReport(name, [(float(v[0]), float(v[1])) for v in vertices],
@@ -87,6 +88,16 @@ def geometry(robot: RobotParams, loops: Sequence[tuple[str, Sequence[tuple[float
             paths.append(GaitPath(name, asdict(g), ca.gait.a_left[keep], ca.gait.a_right[keep],
                                   float(dx)))
             task.advance()
+        if a_max is None:
+            reach = [max(max(v) for v in lp.vertices) for lp in reports]
+            reach += [max(float(p.a_left.max()), float(p.a_right.max())) for p in paths]
+            a_max = 1.25 * max(reach) if reach else None
+        if a_max is not None:
+            domain = float(np.min(loc.shape.boundary_scale(np.array([1.0, 0.0]),
+                                                           np.array([0.0, 1.0]))))
+            a_max = min(a_max, domain)
+        f = geo.field(grid, a_max)
+        task.advance()
     finally:
         task.close()
     inside = f.signature >= 0
