@@ -1,8 +1,9 @@
 """The project's clock maps: one clock against another.
 
 * `ClockSync`: the board's µs against the host's ns, fitted live from the telemetry's arrival
-  stamps (the driver keeps one; a replay refits one from the recorded telemetry). Every
-  board time in a session goes to the session clock through it.
+  stamps, as the line under every stamp nearest them (the driver keeps one; a replay refits
+  one from the recorded telemetry). Every board time in a session goes to the session clock
+  through it.
 * `match_edges` -> `TimeMap`: a camera's video time against the board's time from the same
   LED's edges seen in the frames and reported by the board (fitted by least squares over
   matched edge pairs; the pairing tries each board edge as the partner of the first video
@@ -30,8 +31,9 @@ class ClockError(InchwormError, RuntimeError):
 
 
 class ClockSync:
-    """Board µs against host ns: least-squares offset and drift over the recent samples. The
-    lower envelope is used (each sample's host stamp is late by the transport delay).
+    """Board µs against host ns: offset and drift over the recent samples, the line under
+    them all nearest them (`lower_line`: each sample's host stamp is late by the transport
+    delay, never early).
 
     Thread-safe (the reader thread adds while others fit). A board time that goes backwards
     without wrapping is a board reset: the model starts again from the samples after it."""
@@ -86,9 +88,8 @@ class ClockSync:
         h = np.array([s[1] - h0 for s in samples], dtype=float)
         if np.ptp(b) == 0:
             raise ClockError("the board clock has not advanced between telemetry samples")
-        slope, intercept = np.polyfit(b, h, 1)
-        intercept += float(np.min(h - (slope * b + intercept)))  # the least-delayed sample
-        model = (h0, b0, float(intercept), float(slope))
+        slope, intercept = lower_line(b, h)
+        model = (h0, b0, intercept, slope)
         with self._lock:
             if self._version == version:
                 self._fitted = (version, resets, model)
@@ -109,6 +110,35 @@ class ClockSync:
             return self.to_host_ns(board_us)
         except ClockError:
             return None
+
+
+def lower_line(b: np.ndarray, h: np.ndarray) -> tuple[float, float]:
+    """(slope, intercept) of the line under every sample (b, h) that is nearest them in all:
+    the edge of their lower convex hull over the samples' mean b. A host stamp is late by the
+    transport and the reader's delay, never early, so the line under all samples with the
+    least total delay is the map; unlike a least-squares fit moved down to the least-delayed
+    sample, its slope is not tilted by delays that change over the window (a loaded host's
+    bursts: a 3.2 s cycle came out 3.17-3.22 s long on the firmware-in-the-loop board).
+    Exact where the samples at the window's two ends came without delay."""
+    order = np.lexsort((h, b))
+    b, h = b[order], h[order]
+    keep = np.ones(b.size, bool)
+    keep[1:] = b[1:] != b[:-1]  # of equal board times, the earliest host stamp
+    b, h = b[keep], h[keep]
+    hull: list[int] = []
+    for i in range(b.size):  # Andrew's monotone chain, lower half
+        while len(hull) >= 2:
+            j, k = hull[-2], hull[-1]
+            if (b[k] - b[j]) * (h[i] - h[j]) - (h[k] - h[j]) * (b[i] - b[j]) <= 0:
+                hull.pop()
+            else:
+                break
+        hull.append(i)
+    hb = b[hull]
+    e = int(np.clip(np.searchsorted(hb, float(np.mean(b)), side="right") - 1, 0, len(hull) - 2))
+    j, k = hull[e], hull[e + 1]
+    slope = float((h[k] - h[j]) / (b[k] - b[j]))
+    return slope, float(h[j] - slope * b[j])
 
 
 class SyncError(InchwormError, ValueError):

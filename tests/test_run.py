@@ -272,6 +272,39 @@ def test_ctrl_c_ends_the_run_with_the_coils_off(tmp_path):
     assert read_session(path).exit_status == "interrupted"
 
 
+def _busy_processes(n: int = 2) -> list[subprocess.Popen]:
+    """Processes that keep a core each busy: the loaded machine of issue 18's determinism."""
+    return [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(n)]
+
+
+def test_the_simulated_rig_gives_the_same_table_under_load():
+    """Issue 18: the simulated rig is deterministic whatever the load. Ten runs, with two busy
+    processes beside them, give one table bit for bit (and cycle 1 measured in each: the
+    camera runs before START, so frames lie before the first cycle's start)."""
+    busy = _busy_processes()
+    tables = []
+    try:
+        for _ in range(10):
+            rig = SimulatedRig(RobotParams(), SceneOptions.parse("scene://?fps=10&coil=lag"),
+                               "sim://")
+            try:
+                res = run_experiment(rig, RobotParams(), RunConfig(SHORT, 1), [])
+            finally:
+                rig.close()
+            assert res.exit_status == "ok", res.message
+            tables.append((res.frames, res.warm_up["frames"], [
+                (c.cycle, c.start_ns - rig.epoch_ns, c.end_ns - rig.epoch_ns, c.measured_mm,
+                 c.predicted_open_loop_mm, c.predicted_measured_a_mm, c.twin_mm, c.complete)
+                for c in res.cycles]))
+    finally:
+        for p in busy:
+            p.kill()
+            p.wait()
+    assert all(t == tables[0] for t in tables), tables
+    (cycle,) = tables[0][2]
+    assert cycle[-1] and np.isfinite(cycle[3]) and abs(cycle[3] - cycle[6]) < 0.2, cycle
+
+
 def test_run_command_json_and_bad_rigs(tmp_path, capsys, monkeypatch):
     monkeypatch.setenv("INCHWORM_LAB_HOME", str(tmp_path))
     code = main(["run", "--cycles", "1", "--camera", "scene://?fps=10&coil=lag", "--period", "3.2",
@@ -318,6 +351,10 @@ def test_a_video_stands_in_for_a_camera_in_real_time(simulated, tmp_path, reques
     wall = time.monotonic() - t0
     assert res.exit_status == "ok", res.message
     assert res.coils_off_confirmed and not res.simulated
+    # issue 18: START went out before the first frame was read, so no frame lay before cycle
+    # 1's start and it was never measured; the camera now runs first
+    assert [c.cycle for c in res.cycles] == [1] and np.isfinite(res.cycles[0].measured_mm)
+    assert res.warm_up["frames"] >= 5 and res.warm_up["max_lag_ms"] <= 2 * 1000 / 15
     assert wall >= 3.2  # real time: the gait's cycle, not as fast as the frames decode
     assert res.frames + res.frames_dropped >= 3.2 * 15 * 0.9
     s = read_session(out)

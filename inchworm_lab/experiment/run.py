@@ -61,6 +61,13 @@ from .rig import Rig
 STALL_S = 5.0
 #: a camera that films fewer frames than this per gait cycle cannot measure the cycle
 MIN_FRAMES_PER_CYCLE = 10
+#: before START, the camera runs until this many frames in a row were each handled within
+#: KEEP_UP_FRAMES frame intervals of their capture, none dropped (the pipeline keeps up)
+STEADY_FRAMES = 5
+KEEP_UP_FRAMES = 2.0
+#: ... for at most this long (session time); a pipeline that cannot keep up by then ends the
+#: run before START
+WARM_UP_MAX_S = 10.0
 
 
 class RunError(InchwormError):
@@ -126,6 +133,9 @@ class RunResult:
     #: more than RunConfig.max_unfitted_share of the frames were not fitted (the run's status
     #: is then "error", unless the share allowed is 1)
     too_many_unfitted: bool = False
+    #: the camera's run before START: frames handled, seconds, and the largest lag (capture
+    #: to handled, ms) of the frames that showed the pipeline keeping up
+    warm_up: dict = field(default_factory=dict)
 
     @property
     def ok(self) -> bool:
@@ -215,6 +225,7 @@ class _Engine:
         self.unfitted: list[str] = []                # why each frame was not fitted
         self.unused: list[UnusedKind] = []
         self.last_fit_ns = self.started_ns = 0
+        self.warm_up: dict = {}
         self.gait_changes = 0
         self.control_steps: list[ev.ControlStep] = []
         self.stage_s = dict.fromkeys(("camera", "detect", "fit", "model", "encode", "log",
@@ -241,10 +252,14 @@ class _Engine:
         try:
             self.emit(ev.SessionStart(start_ns, _metadata(rig, self.robot, cfg, start_ns)))
             self.command("SET_GAIT", lambda: self.board.set_gait(cfg.gait), **asdict(cfg.gait))
+            # the camera runs first: START only once frames flow and the pipeline keeps up,
+            # so that frames lie before the first cycle's start (else it cannot be measured)
+            frames = iter(rig.camera.frames())
+            self.last_fit_ns = rig.now_ns()
+            self.warm_up = self.warm_up_camera(frames, task)
             self.command("START", lambda: self.board.start(cfg.cycles), cycles=cfg.cycles)
             self.started_ns = self.last_fit_ns = rig.now_ns()
             end_ns: int | None = None
-            frames = iter(rig.camera.frames())
             while True:
                 t0 = time.perf_counter()
                 frame = next(frames, None)
@@ -282,7 +297,43 @@ class _Engine:
                          list(self.control_steps),
                          self.unused or group_unused(self.unfitted), self.pipe.ground_record(),
                          unfitted_problem(c["failed"], c["frames"], cfg.max_unfitted_share,
-                                          []) is not None)
+                                          []) is not None, dict(self.warm_up))
+
+    def warm_up_camera(self, frames, task) -> dict:
+        """Frames before START, through the pipeline and to the sinks as any other, until
+        STEADY_FRAMES in a row were each handled within KEEP_UP_FRAMES frame intervals of
+        their capture with none dropped; RunError when that does not happen within
+        WARM_UP_MAX_S or the camera stops. On a simulated rig's virtual clock a frame is
+        handled at its own time: the warm-up is STEADY_FRAMES frames, whatever the load."""
+        limit_ns = KEEP_UP_FRAMES * self.frame_ns
+        first_ns: int | None = None
+        steady: list[int] = []
+        n = 0
+        while True:
+            t0 = time.perf_counter()
+            frame = next(frames, None)
+            self._timed("camera", t0)
+            if frame is None:
+                raise RunError(f"the camera stopped after {n} frames, before the gait started")
+            dropped = self.counts["dropped"]
+            self.on_frame(frame, task)
+            n += 1
+            lag_ns = self.rig.now_ns() - frame.t_ns
+            first_ns = frame.t_ns if first_ns is None else first_ns
+            if lag_ns <= limit_ns and self.counts["dropped"] == dropped:
+                steady.append(lag_ns)
+            else:
+                steady.clear()
+            if len(steady) >= STEADY_FRAMES:
+                return {"frames": n, "s": (frame.t_ns - first_ns) / 1e9,
+                        "max_lag_ms": max(steady) / 1e6}
+            if frame.t_ns - first_ns > WARM_UP_MAX_S * 1e9:
+                fps = 1e9 / self.frame_ns
+                raise RunError(
+                    f"the pipeline does not keep up with the camera's {fps:g} fps: after "
+                    f"{WARM_UP_MAX_S:g} s the last frame was handled {lag_ns / 1e6:.0f} ms "
+                    f"after its capture ({self.counts['dropped']} frames dropped); the gait "
+                    "was not started (lower the camera's frame rate or size, or free the CPU)")
 
     def on_frame(self, frame, task) -> int:
         """One frame: tracked and fitted, its events and the board's emitted, cycles summed
@@ -305,7 +356,8 @@ class _Engine:
             self.drain_board()
         since = frame.t_ns - self.started_ns
         first_rise_ms = max(s.start_ms + s.rise_ms for s in self.cfg.gait.sides)
-        if self.cycles.first_us is None and since > 2e9 + first_rise_ms * 1e6:
+        if self.started_ns and self.cycles.first_us is None and \
+                since > 2e9 + first_rise_ms * 1e6:
             raise RunError("no LED edge from the board 2 s after START: is the gait "
                            "running? (check the board's faults with `board status`)")
         return frame.t_ns
@@ -440,7 +492,8 @@ class _Engine:
             if confirmed:
                 tell_each(ev.Command(self.rig.now_ns(), "STOP", {"confirmed": True}))
             tell_each(ev.SessionStop(self.rig.now_ns(), status, message, {
-                "ground_json": json.dumps(jsonable(self.pipe.ground_record()))}))
+                "ground_json": json.dumps(jsonable(self.pipe.ground_record())),
+                "warm_up_json": json.dumps(jsonable(self.warm_up))}))
         finally:
             for sink in self.sinks:
                 try:
