@@ -56,6 +56,7 @@ def work(tmp_path_factory):
         "session": ["session", "check", str(SAMPLE), "--json"],
         "identify": ["identify", str(SAMPLE), "--out", str(root / "identified.toml"),
                      "--overwrite", "--starts", "1", "--json", "--quiet"],
+        "doctor": ["doctor", "--seconds", "0.5", "--no-blink", "--json", "--quiet"],
     }
     return {"root": root, "a_file": a_file, "base": base}
 

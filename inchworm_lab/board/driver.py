@@ -46,7 +46,8 @@ from .protocol import (
     reset_cause_name,
 )
 
-__all__ = ["Board", "BoardError", "GaitCommand", "GaitRun", "register_sim"]
+__all__ = ["Board", "BoardError", "GaitCommand", "GaitRun", "IncompatibleBoardError",
+           "register_sim"]
 
 #: the most cycles one START may ask for (docs/protocol.md)
 MAX_CYCLES = 10000
@@ -68,6 +69,11 @@ def register_sim() -> None:
 
 class BoardError(InchwormError, RuntimeError):
     """Something went wrong talking to the board; the message names the port."""
+
+
+class IncompatibleBoardError(BoardError):
+    """A board that answered but speaks another protocol or lacks a capability this host
+    needs (the fix is to flash this version's firmware)."""
 
 
 class Board:
@@ -366,14 +372,16 @@ class Board:
                              f"{expected.name}: not an inchworm board, or incompatible firmware")
         if reply.type == Msg.HELLO_ACK and reply.payload and \
                 reply.payload[0] != PROTOCOL_VERSION:  # its layout may differ: say which
-            raise BoardError(f"{self.url}: the board speaks protocol {reply.payload[0]}, this "
-                             f"host {PROTOCOL_VERSION}: flash firmware/inchworm of this version")
+            raise IncompatibleBoardError(
+                f"{self.url}: the board speaks protocol {reply.payload[0]}, this host "
+                f"{PROTOCOL_VERSION}: flash firmware/inchworm of this version")
         try:
             fields = reply.fields()
         except struct.error:
-            raise BoardError(f"{self.url}: a {expected.name} of {len(reply.payload)} bytes does "
-                             f"not fit protocol {PROTOCOL_VERSION}: incompatible firmware "
-                             "(flash firmware/inchworm)") from None
+            raise IncompatibleBoardError(
+                f"{self.url}: a {expected.name} of {len(reply.payload)} bytes does not fit "
+                f"protocol {PROTOCOL_VERSION}: incompatible firmware (flash firmware/inchworm)"
+            ) from None
         if reply.type == Msg.ACK:
             acked, err = fields
             if acked != msg:
@@ -398,9 +406,8 @@ class Board:
             try:
                 reply = self.command(Msg.HELLO, timeout_s=min(0.3, self.timeout_s))
             except BoardError as exc:
-                if self._failure is not None or "echoed" in str(exc) or \
-                        "answered with" in str(exc) or "does not fit" in str(exc) or \
-                        "speaks protocol" in str(exc):
+                if self._failure is not None or isinstance(exc, IncompatibleBoardError) or \
+                        "echoed" in str(exc) or "answered with" in str(exc):
                     raise
                 last = exc
         if reply is None:
@@ -408,15 +415,17 @@ class Board:
                              f"(is this an inchworm board? {last})")
         proto = reply.payload[0] if reply.payload else None
         if proto != PROTOCOL_VERSION:
-            raise BoardError(f"{self.url}: the board speaks protocol {proto}, this host "
-                             f"{PROTOCOL_VERSION}: flash firmware/inchworm of this version")
+            raise IncompatibleBoardError(f"{self.url}: the board speaks protocol {proto}, this "
+                                         f"host {PROTOCOL_VERSION}: flash firmware/inchworm of "
+                                         "this version")
         _, major, minor, board_id, caps, ceil_duty, ceil_on, floor_cool, heat_win, \
             ceil_heat, build = reply.fields()
         missing = [c.name.lower() for c in Capability if (REQUIRED_CAPABILITIES & c)
                    and not (caps & c)]
         if missing:
-            raise BoardError(f"{self.url}: firmware {major}.{minor} lacks "
-                             f"{', '.join(missing)}: flash firmware/inchworm of this version")
+            raise IncompatibleBoardError(f"{self.url}: firmware {major}.{minor} lacks "
+                                         f"{', '.join(missing)}: flash firmware/inchworm of "
+                                         "this version")
         host_build = firmware_source_hash()
         if build and host_build is not None and build != host_build:
             log.warning("%s: the board's firmware build %08x is not this checkout's %08x "

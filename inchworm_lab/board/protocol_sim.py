@@ -16,6 +16,8 @@ monotonic clock, times `speed`; the board is advanced in 1 ms ticks whenever the
   `lost_frames` counts them by message type, for checking what the host counted
 * protocol, caps, build: what HELLO_ACK claims (an incompatible board, or one flashed from
   other sources, for the handshake's checks)
+* fault=NAME[,NAME...]: faults latched when the port opens (estop, heat_left, watchdog, ...:
+  docs/protocol.md's fault flags), as an earlier session would have left them
 * clock=virtual: board time does not follow the host clock but moves only when the simulated
   rig calls `advance_to_us` (a run faster than real time; the rig feeds the watchdog)
 * coil=thermal|lag and the coils' parameters (gain_left, gain_right, supply_v, ...; see
@@ -37,8 +39,8 @@ from typing import Any
 from serial.serialutil import PortNotOpenError, SerialBase, SerialException
 
 from .coils import CoilOptionError, CoilSpec
-from .protocol import ResetCause, decode_frame
-from .sim import SimBoardCore
+from .protocol import Fault, ResetCause, decode_frame
+from .sim import FAULTED, SimBoardCore
 
 #: simulated boards open with exclusive=True, by name (sim://NAME?...; "" for sim://)
 _OPEN: set[str] = set()
@@ -62,6 +64,18 @@ class _Device:
 
 #: host-clock boards by name (a virtual-clock board belongs to its simulated rig alone)
 _DEVICES: dict[str, _Device] = {}
+
+
+def _fault_flags(url: str, text: str) -> int:
+    """fault=estop,heat_left -> the fault flags they name."""
+    flags = 0
+    for name in filter(None, (n.strip().lower() for n in text.split(","))):
+        try:
+            flags |= int(Fault[name.upper()])
+        except KeyError:
+            raise SerialException(f"{url}: unknown fault {name!r}; known: "
+                                  f"{', '.join(f.name.lower() for f in Fault)}") from None
+    return flags
 
 
 class Serial(SerialBase):
@@ -108,6 +122,10 @@ class Serial(SerialBase):
             self.board.capabilities = opts["caps"]
         if opts["build"] is not None:
             self.board.build_hash = opts["build"]
+        if opts["fault"]:  # latched before this session, the outputs off
+            self.board.all_off(self.board.last_tick_us)
+            self.board.faults |= opts["fault"]
+            self.board.state = FAULTED
         self.lost_frames: dict[int, int] = {}
         self.actuation_history = self.dev.actuation_history
         self._virtual_us = 0
@@ -136,7 +154,7 @@ class Serial(SerialBase):
         opts: dict[str, Any] = {
             "seed": 0, "latency_ms": 0.0, "drop": 0.0, "garbage": 0.0, "lose": 0.0,
             "reset_at_s": None, "unplug_at_s": None, "speed": 1.0, "clock": "host",
-            "protocol": None, "caps": None, "build": None}
+            "protocol": None, "caps": None, "build": None, "fault": 0}
         coil_keys = CoilSpec.keys()
         coil_opts: dict[str, str] = {}
         for key, values in urllib.parse.parse_qs(parts.query, strict_parsing=False).items():
@@ -146,6 +164,9 @@ class Serial(SerialBase):
             if key not in opts:
                 raise SerialException(f"{url}: unknown option {key!r}; known: "
                                       f"{sorted([*opts, *coil_keys])}")
+            if key == "fault":
+                opts[key] = _fault_flags(url, values[-1])
+                continue
             if key == "clock":
                 if values[-1] not in ("host", "virtual"):
                     raise SerialException(f"{url}: clock must be host or virtual")

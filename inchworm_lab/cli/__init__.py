@@ -18,6 +18,7 @@ from . import (
     board,
     calibrate,
     calibrate_camera,
+    doctor,
     identify,
     markers,
     replay,
@@ -31,7 +32,7 @@ from . import (
 )
 from ._common import Output, Parser
 
-COMMANDS = (run, replay, session, shape, simulate, sweep, identify, board, calibrate,
+COMMANDS = (doctor, run, replay, session, shape, simulate, sweep, identify, board, calibrate,
             calibrate_camera, markers, synth, track, bench)
 
 

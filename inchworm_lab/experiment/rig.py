@@ -116,7 +116,11 @@ class SceneOptions:
     marker glued at a fixed, seeded offset from its nominal place, tangential and normal, of
     this standard deviation; the camera's fit assumes the nominal places), and the coils
     (coil = thermal | lag and their parameters, board/coils.py; passed on to the simulated
-    board, where they may be given on the sim:// URL instead)."""
+    board, where they may be given on the sim:// URL instead).
+
+    Faults of the rig itself, for `doctor` and the tests: lose_at_s (the camera stops), leds
+    = dark | lit (the sync LEDs never or always lit), x_start_mm (a robot placed out of
+    view)."""
 
     fps: float = 30.0
     size: str = "640x480"
@@ -131,6 +135,9 @@ class SceneOptions:
     mu_high_scale: float = DEFAULT_HIDDEN["mu_high_scale"]
     #: the camera stops delivering at this time (s; 0: never), as an unplugged webcam
     lose_at_s: float = 0.0
+    #: the sync LEDs as the camera sees them: normal (lit with their coils), dark (never lit:
+    #: unplugged, or a dead LED) or lit (always: wired to the supply)
+    leds: str = "normal"
     friction: str = "viscous"
     motion: str = "dynamic"
     mass_scale: float = 1.0
@@ -177,6 +184,8 @@ class SceneOptions:
         if opts.friction not in FRICTION_LAWS:
             raise UsageError(f"{url}: friction must be one of {FRICTION_LAWS}, got "
                              f"{opts.friction!r}")
+        if opts.leds not in LED_STATES:
+            raise UsageError(f"{url}: leds must be one of {LED_STATES}, got {opts.leds!r}")
         if opts.motion not in MOTIONS:
             raise UsageError(f"{url}: motion must be one of {MOTIONS}, got {opts.motion!r}")
         if not (1e-6 <= opts.mass_scale <= 100 and 0 <= opts.drift <= 0.5
@@ -199,6 +208,9 @@ class SceneOptions:
         w, h = self.dimensions()
         return SceneCamera(w, h, 900.0 * w / 640.0, origin_px=(w * 0.1, h * 0.69))
 
+
+#: how the simulated camera's sync LEDs behave (SceneOptions.leds)
+LED_STATES = ("normal", "dark", "lit")
 
 #: the simulated host's heartbeat period, board µs (the board times out after 200 ms)
 HEARTBEAT_US = 50_000
@@ -314,7 +326,8 @@ class SimulatedRig:
         """The frame: the region that holds the body, its markers and the LEDs drawn anew
         with fresh sensor noise, over the empty scene drawn once (its noise frozen: nothing
         is measured there; the scene's style has no exposure drift)."""
-        leds = tuple(bool(v) for v in self.port.board.led)
+        leds = tuple(bool(v) if self.scene.leds == "normal" else self.scene.leds == "lit"
+                     for v in self.port.board.led)
         # the markers from their certified surrogate (within 2e-4 mm of the reference
         # positions, 1000x below the pixel), the reference's quadrature costing 3 ms a frame
         v = self.fitter.markers.evaluate(a_l, a_r) * 10.0
