@@ -3,6 +3,7 @@ and each fault a lab meets, injected through the rig's URLs, is caught by its ow
 its fix (issue 18)."""
 
 import json
+import time
 
 import cv2
 import pytest
@@ -24,8 +25,12 @@ def _doctor(**kw):
     return doctor(RobotParams(), seconds=kw.pop("seconds", 1.0), **kw)
 
 
-def _clean(port):
-    """The shared FIL board with no fault latched by an earlier test, idle."""
+def _clean(port, cool=False):
+    """The shared FIL board with no fault latched by an earlier test, idle; with `cool`, once
+    the coils' cool-down after doctor's blink (the board's 2 s minimum) has passed, so that a
+    test after this one finds them free to turn on (as the fixture waits out the cold boot)."""
+    if cool:
+        time.sleep(2.1)
     with Board.open(port) as b:
         b.stop()
         b.clear_faults(acknowledge_reset=True)
@@ -150,7 +155,11 @@ def test_the_firmware_in_the_loop_board_and_a_video(fil_port, video, tmp_path):
     r = _doctor(port=_clean(fil_port), camera=str(path), leds_px=leds,
                 calibration=_calibration(tmp_path, "1280x720"))
     st = _statuses(r)
-    assert st["board"] == st["firmware"] == st["limits"] == st["faults"] == OK, r.checks
+    assert st["board"] == st["firmware"] == st["faults"] == OK, r.checks
+    # the shared board may have taken hotter limits from a driver test since it booted: the
+    # board says so in STATUS, and doctor passes it on as a warning
+    limits = r.by_name("limits")
+    assert limits.status == OK or (limits.status == WARN and "hotter" in limits.summary), limits
     assert st["heartbeat"] in (OK, WARN)  # a loaded host's round trips may come near 50 ms
     assert st["camera"] in (OK, WARN) and r.by_name("camera").data["size"] == [640, 480]
     assert st["markers"] == OK
@@ -159,6 +168,7 @@ def test_the_firmware_in_the_loop_board_and_a_video(fil_port, video, tmp_path):
     led = r.by_name("sync LEDs")
     assert led.status == "fail" and "4 edges" in led.summary and "did not light" in led.summary
     assert r.exit_code == 1
+    _clean(fil_port, cool=True)
 
 
 def test_a_latched_fault_on_the_firmware_in_the_loop_board(fil_port, video, tmp_path):

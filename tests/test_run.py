@@ -256,6 +256,15 @@ def test_a_board_reset_during_a_run_ends_it(tmp_path):
         s.metadata["session_end"]["message"]
 
 
+def test_a_fault_latched_before_the_run_stops_it_before_the_camera_runs(tmp_path):
+    """The camera now runs before START; a board with a latched fault (it would refuse START)
+    is said first, by name, not read as a fault "during cycle 1"."""
+    res, path = _run(tmp_path, cycles=1, port="sim://?fault=estop")
+    assert res.exit_status == "error" and "latched faults: estop" in res.message, res.message
+    assert res.frames == 0 and res.coils_off_confirmed
+    assert read_session(path).exit_status == "error"
+
+
 def test_camera_loss_ends_the_run_with_the_coils_off(tmp_path):
     res, path = _run(tmp_path, cycles=3, scene=LAG_SCENE + "&lose_at_s=2.5")
     assert res.exit_status == "error" and "camera loss" in res.message

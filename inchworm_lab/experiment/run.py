@@ -251,6 +251,11 @@ class _Engine:
         task = self.task = self.progress.task("run", None, "frames")
         try:
             self.emit(ev.SessionStart(start_ns, _metadata(rig, self.robot, cfg, start_ns)))
+            latched = self.board.status()["faults"]
+            if latched:  # the board would refuse START: said before the camera runs
+                raise RunError(f"the board has latched faults: {', '.join(latched)}; the gait "
+                               "cannot start (`inchworm-lab board status` shows them, `board "
+                               "clear-faults` clears them once understood)")
             self.command("SET_GAIT", lambda: self.board.set_gait(cfg.gait), **asdict(cfg.gait))
             # the camera runs first: START only once frames flow and the pipeline keeps up,
             # so that frames lie before the first cycle's start (else it cannot be measured)
@@ -423,9 +428,11 @@ class _Engine:
             self.emit(item)
             if isinstance(item, ev.Telemetry) and item.faults:
                 names = ", ".join(describe_faults(item.faults)) or f"flags {item.faults:#x}"
-                raise RunError(f"the board reported a fault during cycle {item.cycle + 1}: "
-                               f"{names} (its coils are off; `inchworm-lab board status` "
-                               "shows it, `board clear-faults` clears it once understood)")
+                when = (f"during cycle {item.cycle + 1}" if self.started_ns else
+                        "before the gait started")
+                raise RunError(f"the board reported a fault {when}: {names} (its coils are "
+                               "off; `inchworm-lab board status` shows it, `board "
+                               "clear-faults` clears it once understood)")
             if isinstance(item, ev.LedEdge):
                 self.cycles.edge(item.board_us, item.led, item.level)
                 if item.led == self.lead and item.level == 1:
