@@ -321,6 +321,17 @@ def test_run_command_json_and_bad_rigs(tmp_path, capsys, monkeypatch):
                  "--json", "--quiet"])
     d = json.loads(capsys.readouterr().out, parse_constant=lambda c: pytest.fail(c))
     assert code == 0 and d["exit_status"] == "ok" and len(d["cycles"]) == 1
+    # the camera's run before START, in the JSON and in the table's text
+    assert d["warm_up"]["frames"] == 5 and d["warm_up"]["max_lag_ms"] == 0.0
+    from inchworm_lab.cli.tables import cycle_table
+    from inchworm_lab.experiment.run import RunResult
+    res = RunResult(**{k: d[k] for k in ("exit_status", "message", "simulated", "frames",
+                                         "frames_dropped", "fits_failed", "session_s",
+                                         "wall_s", "body_length_mm", "warm_up")},
+                    session=None, cycles=[], predicted_open_loop_mm=[], markers_missing=0,
+                    coils_off_confirmed=True)
+    text = cycle_table(res)
+    assert "camera before START: 5 frames over 0.40 s, the pipeline keeping up" in text
     assert Path(d["session"]).parent == tmp_path / "sessions"
     assert main(["run", "--camera", "0"]) == 2
     assert "needs --camera-calibration" in capsys.readouterr().err

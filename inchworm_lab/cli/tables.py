@@ -37,6 +37,10 @@ def cycle_table(res) -> str:
     ground = getattr(res, "ground", None)
     if ground and ground.get("decided"):
         lines.append(f"ground: {ground['summary']}")
+    warm = getattr(res, "warm_up", None)
+    if warm:
+        lines.append(f"camera before START: {warm['frames']} frames over {warm['s']:.2f} s, "
+                     f"the pipeline keeping up (largest lag {warm['max_lag_ms']:.0f} ms)")
     video = getattr(res, "video_to_board", None)
     if video:
         lines.append(f"camera against board (sync LED, {video['matched_edges']} edges): "
