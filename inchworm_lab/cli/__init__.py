@@ -18,6 +18,7 @@ from . import (
     board,
     calibrate,
     calibrate_camera,
+    doctor,
     geometry,
     identify,
     markers,
@@ -33,8 +34,8 @@ from . import (
 )
 from ._common import Output, Parser
 
-COMMANDS = (run, replay, session, shape, simulate, geometry, optimize_gait, sweep, identify,
-            board, calibrate, calibrate_camera, markers, synth, track, bench)
+COMMANDS = (doctor, run, replay, session, shape, simulate, geometry, optimize_gait, sweep,
+            identify, board, calibrate, calibrate_camera, markers, synth, track, bench)
 
 
 def build_parser() -> Parser:
