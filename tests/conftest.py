@@ -185,7 +185,8 @@ def _fil_clean(port: str) -> str:
 #: the longest tests (each minutes on a 2-core machine), started first so that with
 #: `pytest -n N` they overlap the rest instead of running alone at the end
 LONGEST = ("test_the_stated_uncertainties_cover_the_errors", "test_simulate_ends_in_a_result",
-           "test_bench_runs_and_reports_errors_beside_times", "test_a_side_not_actuated")
+           "test_bench_runs_and_reports_errors_beside_times", "test_a_side_not_actuated",
+           "test_the_twin_moves_further")
 
 
 def pytest_collection_modifyitems(config, items):

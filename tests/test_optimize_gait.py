@@ -3,6 +3,7 @@ the paper's gait in the model, and its files are what run, the board and the clo
 read."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -123,3 +124,29 @@ def test_robust_ranges_and_options_are_checked(paper):
         robust_robots(paper, {"f_gnd_cm": (0.1, 0.05)}, 4)
     with pytest.raises(UsageError, match="combine"):
         optimize_gait(paper, combine="median")
+
+
+def test_the_twin_moves_further_under_the_gait_designed_for_its_identified_coils(
+        tmp_path, capsys, monkeypatch):
+    """calibration/twin-best-gait.toml is optimize-gait's answer for the robot `identify`
+    found in two twin sessions (calibration/twin-identified-robot.toml, README "Gait design"):
+    on the twin (its thermal coils and its own contact, which the design never saw) it moves
+    the robot further per cycle than the paper's gait, open loop and closed loop."""
+    monkeypatch.setenv("INCHWORM_LAB_HOME", str(tmp_path))
+    root = Path(__file__).resolve().parents[1] / "calibration"
+
+    def measured(cycles, *extra):
+        assert main(["run", "--cycles", str(cycles), "--camera", "scene://?fps=10", "--json",
+                     "--quiet", *extra]) == 0
+        d = json.loads(capsys.readouterr().out)
+        assert d["exit_status"] == "ok", d["message"]
+        return [c["measured_mm"] for c in d["cycles"]], d
+
+    paper, _ = measured(1)
+    # cycles 1-2 run the designed gait as it is (the closed loop's first correction takes
+    # effect in cycle 3), cycles 3-4 the closed loop's corrections of it
+    best, d = measured(4, "--gait", str(root / "twin-best-gait.toml"), "--closed-loop",
+                       "--target", str(root / "twin-best-target.toml"))
+    assert min(best) > 1.3 * paper[0], (best, paper)
+    sent = [c["command"] for c in d["control"]]
+    assert any(c != sent[0] for c in sent)          # the loop did change the gait
