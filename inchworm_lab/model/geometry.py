@@ -20,8 +20,8 @@ omega is [K] grad Delta-lambda, and
 
     oint omega . dA = iint_smooth kappa dA + sum_Gamma int_Gamma [K] dDelta-lambda
 
-where [K] = K on the side of larger v minus K on the other (v the coordinate across the curve
-in the triangle maps below). The line and area integrals of the curvature agree only where no
+where [K] = K before the curve minus K after it along the integration chords below (winding
+numbers counted). The line and area integrals of the curvature agree only where no
 switching curve crosses the loop; the jump term is the difference, and it is where the paper
 robot's displacement comes from (its curvature vanishes wherever both feet are clamped on
 mu_low: K = 1/2 there).
@@ -30,19 +30,22 @@ Numerics, and their error bounds (tested, tests/test_geometry.py):
 * the line integral is the locomotion solver's own (Locomotion.qs_legs: Gauss-Legendre on every
   smooth piece between switches located to 1e-12 of a leg);
 * kappa by fourth-order central differences of K with step h (3e-4 by default), one-sided
-  (fourth order) on an axis whose central stencil would reach across a switch, NaN where both
-  sides do (a point within 2h of two switches); truncation O(h^4 K^(5)) and round-off
-  ~ 1e-13 / h (K's contact roots are refined to 1e-13 cm): about 1e-10 relative at 3e-4;
-* the area integral: the polygon fanned into triangles from its first vertex, each mapped from
-  the unit square, A(u, v) = O + u (P_i - O + v (P_i+1 - P_i)); along each chord (u fixed) the
-  switches are located as the solver locates them and kappa integrated piece by piece
-  (Gauss-Legendre in a smoothstep variable, as the solver's legs); in u, pieces split where a
-  chord's number of switches changes (located by bisection), Gauss-Legendre on each. The error
-  estimate is the embedded half rule's difference in both directions plus the curvature's
-  (h against 2h);
-* the jump term: at every u node, [K] at each switch (K 1e-9 of the chord on either side) times
-  the rate of Delta-lambda along the switching curve (the switch located again at u +- DU and
-  differenced: O(DU^2) plus 1e-12 / DU).
+  (fourth order) on an axis whose central stencil would reach across a switch, the step
+  divided by 4 (twice) where neither fits, NaN where none does; truncation O(h^4 K^(5)) and
+  round-off ~ 1e-13 / h (K's contact roots are refined to 1e-13 cm): about 1e-10 relative;
+* the area integral: the polygon cut by chords along a direction d (coordinates A = s d + w n,
+  default d = (1, -1), transversal to the switches, which run along the axes); along each
+  chord the intervals inside the polygon with their winding numbers, the switches located on
+  them as the solver locates them and kappa integrated piece by piece (Gauss-Legendre in a
+  smoothstep variable, as the solver's legs); across the chords, pieces split at the
+  vertices and wherever a chord's number of switches changes (bisected to 1e-12),
+  Gauss-Legendre on each. The error estimate is the embedded half rule's difference in both
+  directions plus the curvature's (h against 2h), plus the largest curvature of a chord times
+  the weight of any node no stencil fits;
+* the jump term: at every w node, [K] at each switch (K 1e-9 of the chord before and after it)
+  times the rate of Delta-lambda along the switching curve (the switch located again at
+  w +- DW and differenced: O(DW^2) plus 1e-12 / DW); a switching curve tangent to a chord
+  there is left out of the sum and put in the error.
 """
 
 from __future__ import annotations
@@ -57,12 +60,12 @@ from .quadrature import embedded_gauss_legendre, smoothstep
 
 #: the finite-difference step of the curvature, in units of A
 CURVATURE_STEP = 3e-4
-#: Gauss-Legendre nodes per smooth piece of a chord and of the u direction
+#: Gauss-Legendre nodes per smooth piece of a chord and across the chords
 AREA_NODES = 16
 #: chords scanned between two vertices for changes of a chord's number of switches
-U_SCAN = 17
+W_SCAN = 17
 #: the step in w of the switching curve's derivative
-DU = 1e-6
+DW = 1e-6
 #: either side of a switch at which K is read for its jump (fraction of the chord)
 JUMP_SIDE = 1e-9
 
@@ -326,7 +329,7 @@ class _Chords:
         ws = np.unique(self.sw[:, 1])
         out = list(ws)
         for a, b in zip(ws[:-1], ws[1:], strict=True):
-            grid = np.linspace(a, b, U_SCAN)
+            grid = np.linspace(a, b, W_SCAN)
             inner = grid[1:-1]
             cnt = [self.count(x) for x in inner]
             for k in range(len(inner) - 1):
@@ -390,22 +393,22 @@ class _Chords:
             eps = JUMP_SIDE * (sb - sa)
             kk, ss = geo.ratio(*self.a_of([sj - eps, sj + eps], [w[k], w[k]]))
             dk = float(kk[0] - kk[1])                      # left minus right
-            near = [self._near(sj, float(w[k]) + sign * DU, sb - sa) for sign in (1, -1)]
+            near = [self._near(sj, float(w[k]) + sign * DW, sb - sa) for sign in (1, -1)]
             if near[0] is None or near[1] is None:
                 jump_err[k] += abs(dk) * 1.0   # a tangency: counted in the error, not the sum
                 continue
-            a_p = self.a_of([near[0], near[1]], [w[k] + DU, w[k] - DU])
+            a_p = self.a_of([near[0], near[1]], [w[k] + DW, w[k] - DW])
             dl = geo.loc.surrogate.delta_lambda(*a_p)
-            rate = float(dl[0] - dl[1]) / (2 * DU)
+            rate = float(dl[0] - dl[1]) / (2 * DW)
             jump[k] += wind * dk * rate
-            jump_err[k] += abs(dk) * (1e-12 * (sb - sa) / DU + DU) * max(1.0, abs(rate))
+            jump_err[k] += abs(dk) * (1e-12 * (sb - sa) / DW + DW) * max(1.0, abs(rate))
             name = signature_change(int(ss[0]), int(ss[1]))
             by.setdefault(name, np.zeros(w.size))[k] += wind * dk * rate
         return inner, inner_err, jump, jump_err, by
 
     def _near(self, s: float, w: float, span: float) -> float | None:
         """The switch nearest s within 1e-3 of the chord's span on the chord at w (the same
-        curve's: two curves closer than the curve moves in DU would be confused)."""
+        curve's: two curves closer than the curve moves in DW would be confused)."""
         half = 1e-3 * span
         a0, a1 = self.a_of([s - half, s + half], [w, w])
         leg = Leg(0.0, 1.0, (float(a0[0]), float(a1[0])), (float(a0[1]), float(a1[1])))
