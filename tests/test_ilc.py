@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from inchworm_lab import events as ev
@@ -200,6 +200,40 @@ def test_no_command_passes_a_board_ceiling_or_the_heat_budget(cap, max_on, heat,
             assert check_next_gait(g, cap, max_on, heat) == AckError.OK
             assert all(heat_ok(s, g.period_ms, heat) for s in g.sides)
             assert all(s.duty_permille <= cap for s in g.sides)
+
+
+@settings(max_examples=6, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(cap=st.integers(200, 800), max_on=st.integers(1500, 6000),
+       heat=st.integers(60, 500), scale=st.floats(0.0, 1.5), seed=st.integers(0, 2**16))
+def test_the_board_itself_accepts_every_command(board_url, cap, max_on, heat, scale, seed):
+    """The same property against the board: the simulated one and the firmware-in-the-loop
+    build of the C++ core. Under random limits every gait the controller sends is accepted
+    by the board's own SET_NEXT_GAIT check (an AckError would raise)."""
+    from inchworm_lab.board.driver import Board
+    lim = Limits(cap, max_on, heat)
+    ctl = ShapeILC(ROBOT, GAIT, ShapeTarget.default(ROBOT, GAIT, cap), lim)
+    rng = np.random.default_rng(seed)
+    t = np.arange(0.0, 12.0, 1 / 15)
+    from inchworm_lab.board.driver import BoardError
+    with Board.open(board_url) as b:
+        b.set_limits(duty_cap_permille=cap, max_on_ms=max_on, heat_permille=heat)
+        try:
+            for k in range(1, 4):
+                a = np.clip(scale * np.abs(np.sin(t[:, None] * rng.uniform(0.2, 2, 2)))
+                            + rng.normal(0, 0.01, (t.size, 2)), 0, None)
+                g = ctl.on_cycle(trial(k, ctl.command, t, a, 0.01))
+                if g is not None:
+                    b.set_next_gait(g)            # raises on the board's refusal
+            b.set_next_gait(ctl.command)          # the command it keeps, too
+            # and the board does refuse what breaks these limits
+            hot = GaitCommand.symmetric(rise_ms=100, on_ms=min(max_on, 6000),
+                                        period_ms=12000, duty_permille=cap)
+            if check_next_gait(hot, cap, max_on, heat) != AckError.OK:
+                with pytest.raises(BoardError, match="too_hot|too_long"):
+                    b.set_next_gait(hot)
+        finally:
+            b.set_limits()                        # the defaults back for the next test
 
 
 def test_a_closed_loop_run_on_the_simulated_rig_is_recorded_and_replayed(tmp_path):
