@@ -49,7 +49,7 @@ class LoopReport:
 @dataclass
 class GeometryResult:
     law: str
-    field: Field = field(repr=False)
+    mesh: Field = field(repr=False)   # the connection and curvature on the grid
     loops: list[LoopReport]
     gaits: list[GaitPath]
     #: the friction regions: signature -> (share of the feasible grid, K's range there)

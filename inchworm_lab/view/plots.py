@@ -172,7 +172,7 @@ def plot_geometry(result, path: str | Path) -> Path:
     boundaries as black lines, and each gait's path and loop with its displacement."""
     from matplotlib.colors import SymLogNorm
     plt = _pyplot()
-    f = result.field
+    f = result.mesh
     al, ar = f.a_left, f.a_right
     fig, ax = plt.subplots(figsize=(7.5, 6.5))
     kap = np.ma.masked_invalid(f.curvature.T)
