@@ -5,8 +5,10 @@ from __future__ import annotations
 
 import argparse
 
+from ..board.gait_file import read_gait
 from ..errors import UsageError
 from ..jsonable import jsonable
+from ..model.command import GaitCommand
 from ..studies.geometry import geometry, paper_loop
 from ..view.plots import plot_geometry
 from ._common import add_output, add_robot, robot
@@ -53,8 +55,6 @@ def _loop(text: str) -> list[tuple[float, float]]:
 
 
 def run(args, out) -> int:
-    from ..board.gait_file import read_gait
-    from ..model.command import GaitCommand
     params = robot(args)
     loops = [("paper (idealised)", paper_loop(params))]
     loops += [(f"loop {i + 1}", _loop(t)) for i, t in enumerate(args.loop)]

@@ -24,7 +24,6 @@ displacement. NOT DONE: drawing them from an identified posterior instead of ran
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import asdict, dataclass, field
 
@@ -354,7 +353,3 @@ def _compass(fn, x, fx: float, bounds, mapper, rounds: int):
             step = step / 2
     return x, fx, n
 
-
-def gait_valid_for(limits: Limits, g: GaitCommand) -> bool:
-    """Whether the board runs `g` under `limits` (tests, and the CLI's check of a result)."""
-    return g.valid() and refusal(g, limits) == 0.0 and not math.isnan(g.period_ms)
