@@ -53,6 +53,11 @@ class DaskMap:
         if workers is not None and workers < 1:
             raise UsageError(f"workers={workers}: at least 1")
         dist = _distributed()
+        # the scheduler of a LocalCluster runs in this process: its INFO lines (a worker
+        # registered, keys cancelled after each map) would reach a CLI logging at INFO
+        quiet = logging.getLogger("distributed")
+        if quiet.getEffectiveLevel() < logging.WARNING:
+            quiet.setLevel(logging.WARNING)
         self._cluster = None
         try:
             if scheduler is not None:
