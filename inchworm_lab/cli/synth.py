@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from ..board.edges import read_edges
 from ..camera.scene import MARKER_BGR, SceneStyle
+from ..errors import UsageError
+from ..experiment.rig_stills import film_stills
 from ..model.locomotion import Locomotion
 from ..model.shape_fit import ShapeFitter
 from ..store import load_surrogate
@@ -41,6 +43,11 @@ def register(sub) -> None:
     p.add_argument("--stills", action="store_true",
                    help="render left.png, both.png, right.png and relaxed.png (each SMA fully "
                         "on at the robot's gains, both on, relaxed) for `inchworm-lab calibrate`")
+    p.add_argument("--scene", default=None, metavar="URL",
+                   help="with --stills: film them on the simulated rig this scene:// URL "
+                        "describes (each still's gait run on the simulated board, the frame "
+                        "at 5 s), e.g. 'scene://?physics=rod' for the Cosserat rod "
+                        "(docs/rod.md), instead of drawing the model's shape")
     p.add_argument("--overwrite", action="store_true",
                    help="replace the scene an earlier synth wrote into this folder")
     add_robot(p)
@@ -53,6 +60,18 @@ def run(args, out) -> int:
     style = SceneStyle(noise=args.noise, blur_px=args.blur, tether_x_mm=args.tether_x,
                        marker_color=args.marker_color)
     sur = load_surrogate(params, progress=out.progress)
+    if args.scene is not None and not args.stills:
+        raise UsageError("--scene films the calibration stills: give --stills with it")
+    if args.stills and args.scene is not None:
+        f = film_stills(args.out, params, args.scene, overwrite=args.overwrite,
+                        progress=out.progress)
+        out.emit(f, f"stills filmed into {f.out}: " + ", ".join(p.name for p in
+                                                                f.images.values())
+                 + f" (camera.toml, truth.json beside them); calibrate with\n  inchworm-lab "
+                   f"calibrate {f.images['left']} {f.images['both']} {f.images['right']} "
+                   f"--relaxed {f.images['relaxed']} --camera-calibration "
+                   f"{f.camera_calibration}")
+        return 0
     if args.stills:
         s = synthesize_stills(args.out, ShapeFitter(sur), style=style, seed=args.seed,
                               overwrite=args.overwrite)

@@ -6,7 +6,9 @@
   places, and as a twin physics (the dynamic model, hidden contact and friction drifting
   along the track: experiment/twin.py) moves it. The clock is virtual: each frame advances
   the board to the frame's time, so a run goes faster than real time and is reproducible.
-  docs/twin.md states the twin whole.
+  docs/twin.md states the twin whole. With `scene://?physics=rod` the body filmed is a
+  Cosserat rod instead (PyElastica, experiment/rod.py, docs/rod.md), slower than real time
+  on the same virtual clock.
 * `RealRig`: a serial port (or any pyserial URL) and a camera (device index or path, stream
   URL, or a video file played at its own frame rate), on the host's clock, the camera read by
   a capture thread whose queue drops the oldest frame (counted) when processing falls behind.
@@ -39,6 +41,7 @@ from ..model.params import FRICTION_LAWS, RobotParams
 from ..model.shape_fit import ShapeFitter
 from ..progress import SILENT, Progress
 from ..store import load_surrogate, note_if_compiling
+from .rod import Rod, RodParams
 from .twin import DEFAULT_HIDDEN, MOTIONS, FrictionDrift, Twin, hidden_params
 
 
@@ -118,6 +121,10 @@ class SceneOptions:
     (coil = thermal | lag and their parameters, board/coils.py; passed on to the simulated
     board, where they may be given on the sim:// URL instead).
 
+    physics = rod films a Cosserat rod instead of the twin (experiment/rod.py, docs/rod.md;
+    rod_elements, rod_dt_us its discretisation); the twin's motion and friction options are
+    then refused, the camera's, the coils' and the markers' apply alike.
+
     Faults of the rig itself, for `doctor` and the tests: lose_at_s (the camera stops), leds
     = dark | lit (the sync LEDs never or always lit), x_start_mm (a robot placed out of
     view)."""
@@ -143,6 +150,11 @@ class SceneOptions:
     mass_scale: float = 1.0
     drift: float = 0.05
     marker_sigma_mm: float = 0.2
+    #: what moves the filmed body: "twin" (the shape model's body, moved by twin.Twin) or
+    #: "rod" (a Cosserat rod in PyElastica, experiment/rod.py, docs/rod.md: the `rod` extra)
+    physics: str = "twin"
+    rod_elements: int = RodParams.elements
+    rod_dt_us: float = RodParams.dt_us
     #: the simulated board's coils (their URL options are this record's fields)
     coils: CoilSpec = field(default_factory=CoilSpec)
 
@@ -155,6 +167,7 @@ class SceneOptions:
         coil_keys = CoilSpec.keys()
         kw: dict = {}
         coil: dict[str, str] = {}
+        given: set[str] = set()
         for key, values in urllib.parse.parse_qs(parts.query).items():
             v = values[-1]
             if key in coil_keys:
@@ -163,6 +176,7 @@ class SceneOptions:
             if key not in known:
                 raise UsageError(f"{url}: unknown option {key!r}; known: "
                                  f"{sorted([*known, *coil_keys])}")
+            given.add(key)
             try:
                 kw[key] = v if known[key] in ("str", str) else int(v) \
                     if known[key] in ("int", int) else float(v)
@@ -188,6 +202,17 @@ class SceneOptions:
             raise UsageError(f"{url}: leds must be one of {LED_STATES}, got {opts.leds!r}")
         if opts.motion not in MOTIONS:
             raise UsageError(f"{url}: motion must be one of {MOTIONS}, got {opts.motion!r}")
+        if opts.physics not in PHYSICS:
+            raise UsageError(f"{url}: physics must be one of {PHYSICS}, got {opts.physics!r}")
+        if opts.physics == "rod":
+            moot = sorted(given & set(TWIN_ONLY))
+            if moot:
+                raise UsageError(f"{url}: {', '.join(moot)} describe the twin's motion and "
+                                 "friction; the rod has its own (docs/rod.md)")
+            if not (6 <= opts.rod_elements <= 400 and 10 <= opts.rod_dt_us <= 2000):
+                raise UsageError(f"{url}: rod_elements in [6, 400], rod_dt_us in [10, 2000]")
+        elif given & {"rod_elements", "rod_dt_us"}:
+            raise UsageError(f"{url}: rod_elements and rod_dt_us need physics=rod")
         if not (1e-6 <= opts.mass_scale <= 100 and 0 <= opts.drift <= 0.5
                 and 0 <= opts.marker_sigma_mm <= 2):
             raise UsageError(f"{url}: mass_scale in [1e-6, 100], drift in [0, 0.5] (a "
@@ -211,6 +236,11 @@ class SceneOptions:
 
 #: how the simulated camera's sync LEDs behave (SceneOptions.leds)
 LED_STATES = ("normal", "dark", "lit")
+#: what moves the simulated camera's body (SceneOptions.physics)
+PHYSICS = ("twin", "rod")
+#: the scene options that describe the twin's motion and friction (not the rod's)
+TWIN_ONLY = ("f_gnd_mm", "c_min_mm", "mu_low_scale", "mu_high_scale", "friction", "motion",
+             "mass_scale", "drift")
 
 #: the simulated host's heartbeat period, board µs (the board times out after 200 ms)
 HEARTBEAT_US = 50_000
@@ -245,13 +275,24 @@ class SimulatedRig:
         sc = self.scene
         self.hidden = hidden_params(robot, sc.f_gnd_mm, sc.c_min_mm, sc.mu_low_scale,
                                     sc.mu_high_scale, sc.friction)
-        self.twin = Twin(self.hidden, sc.x_start_mm, sur, motion=sc.motion,
-                         mass_scale=sc.mass_scale, drift=FrictionDrift.seeded(sc.drift, sc.seed))
         self.cam = self.scene.camera()
         self.style = SceneStyle(noise=self.scene.noise, ss=self.scene.ss)
         self.calibration = self.cam.calibration()
         self.fitter = ShapeFitter(sur)
         self.fitter.prepare(progress)  # the scene renders its markers from their surrogate
+        self.twin: Twin | Rod
+        if sc.physics == "rod":  # the rod hides no calibration values: it is its own body
+            self.hidden = robot
+            progress.note("building the rod (PyElastica; its kernels compile on first use)")
+            # the rod is one fixed body, the paper robot's (calibration/paper-robot.toml): L
+            # and rho0 do not change with the calibration the camera's model is given
+            self.twin = Rod(RodParams.of(RobotParams(), elements=sc.rod_elements,
+                                         dt_us=sc.rod_dt_us),
+                            gains, self.fitter.fractions, sc.x_start_mm)
+        else:
+            self.twin = Twin(self.hidden, sc.x_start_mm, sur, motion=sc.motion,
+                             mass_scale=sc.mass_scale,
+                             drift=FrictionDrift.seeded(sc.drift, sc.seed))
         scale = self.cam.focal_px / self.cam.distance_mm
         self.leds_px = tuple((*self.cam.project(np.array([xz]))[0].tolist(),
                               self.style.led_radius_mm * scale + 1.0)
@@ -265,8 +306,19 @@ class SimulatedRig:
                                      self.scene.quality, self.scene.lose_at_s)
         self._truth: tuple[int, float, float, float] | None = None  # (t_ns, A_L, A_R, foot)
         self._empty: np.ndarray | None = None   # the scene without the body, noisy, uint8
+        self._leds_shown = True
         #: seconds spent moving the board and the twin and drawing the frames, over the run
         self.stage_s = {"board": 0.0, "twin": 0.0, "render": 0.0}
+
+    def frame_at(self, t_us: int, leds: bool = True) -> tuple[np.ndarray, int]:
+        """The simulated camera's frame at board time t_us (the board and the body advanced
+        to it), and its session time (ns): what the camera delivers then; without `leds`,
+        the sync LEDs dark (a still for `calibrate`, which has no LEDs to mask)."""
+        self._leds_shown = leds
+        try:
+            return self._frame_at(t_us)
+        finally:
+            self._leds_shown = True
 
     def _frame_at(self, t_us: int) -> tuple[np.ndarray, int]:
         a_l, a_r, foot = self.step_to(t_us)
@@ -326,18 +378,22 @@ class SimulatedRig:
         """The frame: the region that holds the body, its markers and the LEDs drawn anew
         with fresh sensor noise, over the empty scene drawn once (its noise frozen: nothing
         is measured there; the scene's style has no exposure drift)."""
-        leds = tuple(bool(v) if self.scene.leds == "normal" else self.scene.leds == "lit"
-                     for v in self.port.board.led)
+        leds = tuple(bool(v) and self._leds_shown if self.scene.leds == "normal"
+                     else self.scene.leds == "lit" for v in self.port.board.led)
         # the markers from their certified surrogate (within 2e-4 mm of the reference
         # positions, 1000x below the pixel), the reference's quadrature costing 3 ms a frame
-        v = self.fitter.markers.evaluate(a_l, a_r) * 10.0
-        k = v.size // 2
-        pts = np.column_stack([v[:k], v[k:]])
+        if isinstance(self.twin, Rod):  # the rod's own centre line and material points
+            curve = self.twin.curve_mm()
+            pts = self.twin.markers_mm() - [foot_mm, 0.0]
+        else:
+            v = self.fitter.markers.evaluate(a_l, a_r) * 10.0
+            k = v.size // 2
+            pts = np.column_stack([v[:k], v[k:]])
+            curve = body_curve(self.fitter, a_l, a_r, foot_mm)  # for the region and drawing
         if self._empty is None:
             empty, _ = render(self.fitter, self.cam, self.style, 0.0, 0.0, foot_mm,
                               as_float=True, body=False)
             self._empty = _quantise(_noisy(empty, self.style.noise, rng))
-        curve = body_curve(self.fitter, a_l, a_r, foot_mm)  # once, for the region and drawing
         pts = displaced_markers(pts, curve - [foot_mm, 0.0], self.marker_offsets_mm)
         x0, y0, x1, y1 = body_region(self.fitter, self.cam, self.style, a_l, a_r, foot_mm,
                                      curve_mm=np.vstack([curve, pts + [foot_mm, 0.0]]))
