@@ -196,7 +196,8 @@ def test_lag_data_are_identified_as_the_lag():
     assert a.lag.chi2_red == pytest.approx(1.0, abs=0.25) and a.thermal.chi2_red > 10
     assert r.params.sma_model == "lag" and r.params.sma_tau_cool_s == pytest.approx(1.4, rel=2e-3)
     assert a.fit.heldout_rms < 1.2 * CAMERA_SIGMA < a.base_heldout_rms
-    assert r.contact.status == NOT_IDENTIFIED and "not yet identified" in r.report()
+    assert r.contact.status == NOT_IDENTIFIED and "no session holds the body's pose" in \
+        r.report()
 
 
 def test_thermal_data_are_identified_as_thermal():
@@ -309,7 +310,7 @@ def test_identify_the_sample_session():
     """The recorded simulated session (one cycle: its last third held out): the identified
     lag predicts the held-out A(t) no worse than the calibration it was recorded with, whose
     lag the simulated board runs."""
-    r = identify([SAMPLE], starts=4)
+    r = identify([SAMPLE], starts=4, contact=False)
     a = r.actuator
     print(f"sample: held-out RMS of A {a.base_heldout_rms:.3e} (recorded calibration) -> "
           f"{a.lag.heldout_rms:.3e} (identified lag); chosen {a.chosen}")
@@ -325,15 +326,16 @@ def test_identify_the_sample_session():
 def test_cli_identify(tmp_path, capsys):
     out, fig = tmp_path / "robot.toml", tmp_path / "identify.png"
     assert main(["identify", str(SAMPLE), "--out", str(out), "--plot", str(fig), "--starts",
-                 "2", "--quiet"]) == 0
+                 "2", "--contact-starts", "1", "--profile-points", "3", "--quiet"]) == 0
     text = capsys.readouterr().out
-    assert "chosen:" in text and "contact and friction: not yet identified" in text
+    assert "chosen:" in text and "contact and friction: the measured foot" in text
+    assert "held-out displacement error per cycle" in text
     p = read_robot(out)
     head = out.read_text().split("[robot]")[0]
     assert "sample-simulated.mcap" in head and "±" in head and p.sma_model in ("lag", "thermal")
     assert fig.stat().st_size > 10_000
     before = out.read_bytes()
-    assert main(["identify", str(SAMPLE), "--out", str(out), "--quiet"]) == 2
+    assert main(["identify", str(SAMPLE), "--out", str(out), "--quiet", "--actuator-only"]) == 2
     assert "exists: give --overwrite" in capsys.readouterr().err and out.read_bytes() == before
     junk = tmp_path / "junk.mcap"
     junk.write_text("not a session")
@@ -341,7 +343,7 @@ def test_cli_identify(tmp_path, capsys):
     assert "not a session file" in capsys.readouterr().err
     assert not (tmp_path / "x.toml").exists()
     assert main(["identify", str(SAMPLE), "--out", str(tmp_path / "j.toml"), "--json",
-                 "--starts", "1"]) == 0
+                 "--starts", "1", "--actuator-only"]) == 0
     import json
     data = json.loads(capsys.readouterr().out)
     assert data["identify"]["actuator"]["chosen"] in ("lag", "thermal")

@@ -1,5 +1,5 @@
-"""`inchworm-lab identify`: a robot calibration learned from recorded sessions (the actuator;
-contact and friction not yet)."""
+"""`inchworm-lab identify`: a robot calibration learned from recorded sessions (the actuator,
+contact and friction)."""
 
 from __future__ import annotations
 
@@ -11,7 +11,8 @@ from ._types import existing_file, figure_file, int_in, output_file, refuse_exis
 
 def register(sub) -> None:
     p = sub.add_parser(
-        "identify", help="learn the robot's SMA response from recorded sessions",
+        "identify",
+        help="learn the robot's SMA response, contact and friction from recorded sessions",
         description="Fit the SMA coils' response to what the camera measured in recorded "
                     "sessions: for each side, the commanded duty (the board's telemetry, "
                     "else the gait) against the fitted A(t) with its σ. Two models are "
@@ -23,8 +24,12 @@ def register(sub) -> None:
                     "value with its 1-σ, the condition number and what the data cannot "
                     "determine. Writes the base calibration with the identified actuator "
                     "(sma_model and its parameters; values, σ and the sessions in the file's "
-                    "comments). Contact and friction are not identified yet: the base's "
-                    "values are kept. The base calibration is --robot-calibration, else the "
+                    "comments). Contact and friction: the model, driven by the measured A(t), "
+                    "against the measured foot over time: f_GND, c_min, the μ ratio, the "
+                    "absolute μ where inertia shows, and the friction law (viscous or "
+                    "Coulomb; dynamic or quasi-static), compared on the held-out cycles and "
+                    "by BIC, with σ, c_min's χ² profile and what the data cannot determine "
+                    "named. The base calibration is --robot-calibration, else the "
                     "one the first session was recorded with. Record three or more cycles "
                     "per session; see docs/identification.md.",
         epilog="example: inchworm-lab identify run1.mcap run2.mcap --out robot.toml "
@@ -37,9 +42,17 @@ def register(sub) -> None:
                    help="replace --out (and --plot) if they exist")
     p.add_argument("--plot", type=figure_file, default=None, metavar="PNG",
                    help="measured A(t) against each model on the held-out cycles, and the "
-                        "residuals")
+                        "residuals; the measured foot over time against the base's and the "
+                        "identified model, and c_min's profile")
     p.add_argument("--starts", type=int_in(1, 256), default=8, metavar="N",
                    help="least-squares starts of the thermal model per side (default 8)")
+    p.add_argument("--contact-starts", type=int_in(1, 64), default=3, metavar="N",
+                   help="least-squares starts of the viscous contact fit (default 3; the "
+                        "Coulomb law's from the viscous fit, and the base's with 3 or more)")
+    p.add_argument("--profile-points", type=int_in(0, 64), default=7, metavar="N",
+                   help="points of c_min's χ² profile (default 7; 0: σ from the Jacobian)")
+    p.add_argument("--actuator-only", action="store_true",
+                   help="identify the actuator only; keep the base's contact and friction")
     p.add_argument("--seed", type=int_in(0, 2**31 - 1), default=0,
                    help="seed of the starts (default 0)")
     p.add_argument("--robot-calibration", metavar="TOML", type=existing_file, default=None,
@@ -56,7 +69,8 @@ def run(args, out) -> int:
     refuse_existing(args.plot, args.overwrite, "--plot")
     base = robot(args) if args.robot_calibration is not None else None
     result = identify(args.sessions, base, progress=out.progress, starts=args.starts,
-                      seed=args.seed)
+                      seed=args.seed, contact_starts=args.contact_starts,
+                      profile_points=args.profile_points, contact=not args.actuator_only)
     path = write_robot(result.params, args.out, comment=result.calibration_comment())
     data: dict[str, object] = {"identify": result, "output": str(path)}
     text = result.report() + f"\n\nwritten to {path} (use it with --robot-calibration)"

@@ -203,7 +203,9 @@ class _ViscousPiece:
                  ) -> tuple[np.ndarray, np.ndarray, tuple[float, float]]:
         ts, ys = self._integrate((x_com, omega))
         leg = self.leg
-        a_l, a_r = leg.at((ts - leg.t0_s) / (leg.t1_s - leg.t0_s))
+        # the fraction clipped: rounding can put the last time a hair past the leg's end,
+        # which on a leg falling to A = 0 extrapolated to a negative (infeasible) A
+        a_l, a_r = leg.at(np.clip((ts - leg.t0_s) / (leg.t1_s - leg.t0_s), 0.0, 1.0))
         com = self.loc.surrogate.com_x(a_l, a_r)
         x_end, omega_end = ys[-1]
         return off + ts[1:], ys[1:, 0] - com[1:], (x_end, omega_end)

@@ -11,16 +11,19 @@ Three parts, one module each:
 * actuator.py: the SMA response, the first-order lag and the thermal model with hysteresis,
   fitted, compared on held-out cycles and by an information criterion, the better chosen,
   with σ, the condition number and what the data cannot determine;
-* contact.py: contact and friction: NOT BUILT YET (the result and the report say "not yet
-  identified" and the calibration keeps the base calibration's values).
+* contact.py: contact and friction from the measured A(t) and the foot over time: f_GND,
+  c_min, the μ ratio, the absolute μ where the dynamics make it observable and the friction
+  law (viscous dynamic, viscous quasi-static, Coulomb dynamic, compared on the held-out
+  cycles and by BIC), with σ, c_min's profile and what the data cannot determine.
 
-The result holds the base calibration with the identified actuator (`params`), the report
-(`report()`), the calibration file's head comment (values, σ and the source sessions) and the
-figure (`plot_identification`).
+The result holds the base calibration with the identified actuator, contact and friction
+(`params`), the report (`report()`), the calibration file's head comment (values, σ and the
+source sessions) and the figure (`plot_identification`).
 """
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -31,7 +34,14 @@ from ...model.params import RobotParams
 from ...progress import SILENT, Progress
 from ..taskmap import SerialMap, TaskMap
 from .actuator import LAG, THERMAL, ActuatorResult, Estimate, ModelFit, identify_actuator
-from .contact import ContactResult, identify_contact
+from .contact import (
+    CONTACT_FIELDS,
+    NOT_IDENTIFIED,
+    ContactFit,
+    ContactResult,
+    DisplacementScore,
+    identify_contact,
+)
 from .sessions import IdentifyError, SessionData, read_sessions
 
 __all__ = ["IdentifyError", "IdentifyResult", "SessionSummary", "identify", "identify_data",
@@ -56,7 +66,8 @@ class IdentifyResult:
     #: where the base calibration (everything not identified) came from
     base_source: str
     wall_s: float
-    #: the base calibration with the identified actuator: the calibration to write
+    #: the base calibration with the identified actuator, contact and friction: the
+    #: calibration to write
     params: RobotParams
     base: RobotParams = no_json()
     data: list[SessionData] = no_json(default_factory=list)
@@ -122,12 +133,62 @@ class IdentifyResult:
         out.append(f"  held-out RMS of A, before (base) -> after ({a.chosen}): "
                    f"{a.base_heldout_rms:.2e} -> {a.fit.heldout_rms:.2e}")
         out.append("")
-        c = self.contact
-        out.append(f"contact and friction: {c.status}: {c.reason}")
-        if c.kept:
-            out.append("  kept: " + ", ".join(f"{k} = {v}" for k, v in c.kept.items()))
+        out += self._contact_report()
         out += [f"note: {n}" for n in self.notes]
         return "\n".join(out)
+
+    def _contact_report(self) -> list[str]:
+        c = self.contact
+        if not c.identified:
+            out = [f"contact and friction: {c.status}: {c.reason}"]
+            if c.kept:
+                out.append("  kept: " + ", ".join(f"{k} = {v}" for k, v in c.kept.items()))
+            return out
+        out = ["contact and friction: the measured foot over time against the model driven "
+               "by the measured A(t)",
+               f"  {'model':<26}{'k':>3}{'χ²/frame':>10}{'BIC':>12}   held-out: χ²/frame  "
+               "RMS mm   |Δ| per cycle mm"]
+        rows: list[tuple[str, ContactFit | None, DisplacementScore]] = [
+            (f"base ({self.params_base_law()}, {m})", None, sc)
+            for m, sc in c.base_scores.items()]
+        rows += [(f.label, f, f.score) for f in c.fits]
+        for name, fit, sc in rows:
+            k = f"{fit.k:>3}" if fit else "  -"
+            bic = f"{fit.bic:>12.1f}" if fit else f"{'':>12}"
+            out.append(f"  {name:<26}{k}{sc.train_chi2:>10.3g}{bic}   {sc.heldout_chi2:>15.3g}"
+                       f"  {sc.heldout_rms_mm:>7.3g}   {sc.heldout_cycle_mm:.3g}")
+        out.append(f"  law: {c.chosen_law}: {c.law_reason}")
+        out.append(f"  motion: {c.chosen_motion}: {c.motion_reason}")
+        for f in c.fits:
+            out.append(f"  {f.label} ({f.starts} least-squares starts, {f.at_best} at the best, "
+                       f"{f.nfev} model runs; condition number {f.condition:.3g}; reduced χ² "
+                       f"{f.chi2_red:.3g}; residuals' serial correlation {f.correlation:.2f}; "
+                       f"σ scaled by √{f.inflation:.3g}):")
+            out.append("    " + ", ".join(e.text() for e in f.estimates))
+            out += [f"    {n}" for n in f.notes]
+        p = c.profile
+        if p is not None:
+            def iv(v):
+                return ", ".join("open" if not math.isfinite(x) else f"{x:.3g}" for x in v)
+            out.append(f"  c_min profile ({len(p.values)} points, the others re-fitted at "
+                       f"each): best {p.best:.3g} mm, 1-σ [{iv(p.one_sigma)}] mm, 2-σ "
+                       f"[{iv(p.two_sigma)}] mm")
+        out.append("  not identifiable from these data: " +
+                   ("; ".join(c.not_identifiable) if c.not_identifiable else "none"))
+        out += [f"  note: {n}" for n in c.notes]
+        fit = c.fit
+        out.append("  held-out displacement error per cycle (model − measured, mm), before "
+                   "(base) -> after (identified):")
+        for m, sc in c.base_scores.items():
+            out.append(f"    base, {m}: " + ", ".join(f"{e:+.3f}" for e in sc.cycle_errors_mm))
+        out.append(f"    identified ({fit.label}): " +
+                   ", ".join(f"{e:+.3f}" for e in fit.score.cycle_errors_mm))
+        out.append(f"  mean |error| per held-out cycle: {c.before_cycle_mm:.3g} mm (base, its "
+                   f"better motion model) -> {fit.score.heldout_cycle_mm:.3g} mm (identified)")
+        return out
+
+    def params_base_law(self) -> str:
+        return self.base.friction_law
 
     def calibration_comment(self) -> str:
         """The calibration file's head: what was identified, from what, with σ."""
@@ -150,23 +211,43 @@ class IdentifyResult:
         lines.append(f"the other model ({other.model}, not used): held-out RMS "
                      f"{other.heldout_rms:.2e}")
         lines += [f"  {e.side}: {e.text()}" for e in other.estimates if e.status != "fixed"]
-        lines.append(f"contact and friction: {self.contact.status} (the base's values)")
+        c = self.contact
+        if not c.identified:
+            lines.append(f"contact and friction: {c.status} (the base's values): {c.reason}")
+            return "\n".join(lines)
+        cfit = c.fit
+        lines.append(f"contact and friction: friction_law = {c.chosen_law!r} ({c.law_reason}); "
+                     f"motion {c.chosen_motion} ({c.motion_reason})")
+        lines.append(f"held-out displacement error per cycle: {cfit.score.heldout_cycle_mm:.3g}"
+                     f" mm identified, {c.before_cycle_mm:.3g} mm the base calibration")
+        lines.append("identified values (1-sigma; 'fixed' = kept from the base):")
+        lines += [f"  {e.text()}" for e in cfit.estimates]
+        if c.profile is not None:
+            p = c.profile
+            lines.append(f"  c_min profile: 1-sigma {list(p.one_sigma)} mm, 2-sigma "
+                         f"{list(p.two_sigma)} mm (nan: open)")
+        lines += [f"not identifiable: {t}" for t in c.not_identifiable]
         return "\n".join(lines)
 
 
 def identify(paths: Sequence[str | Path], base: RobotParams | None = None,
              task_map: TaskMap | None = None, progress: Progress = SILENT, starts: int = 8,
-             seed: int = 0) -> IdentifyResult:
-    """The robot's actuator identified from session files (contact and friction: not yet),
-    on top of `base` (default: the first session's recorded calibration, else the paper's
-    robot). `starts`: least-squares starts of the thermal model per side."""
+             seed: int = 0, contact_starts: int = 3, profile_points: int = 7,
+             contact: bool = True) -> IdentifyResult:
+    """The robot's actuator, contact and friction identified from session files, on top of
+    `base` (default: the first session's recorded calibration, else the paper's robot).
+    `starts`: least-squares starts of the thermal model per side; `contact_starts`: of the
+    viscous contact fit; `profile_points`: c_min's profile grid; `contact=False`: the
+    actuator only (the base's contact and friction kept)."""
     wall0 = time.monotonic()
-    return identify_data(read_sessions(paths), base, task_map, progress, starts, seed, wall0)
+    return identify_data(read_sessions(paths), base, task_map, progress, starts, seed, wall0,
+                         contact_starts, profile_points, contact)
 
 
 def identify_data(data: Sequence[SessionData], base: RobotParams | None = None,
                   task_map: TaskMap | None = None, progress: Progress = SILENT,
-                  starts: int = 8, seed: int = 0, wall0: float | None = None
+                  starts: int = 8, seed: int = 0, wall0: float | None = None,
+                  contact_starts: int = 3, profile_points: int = 7, contact: bool = True
                   ) -> IdentifyResult:
     """`identify` on sessions already read (or made: a synthetic session for a test)."""
     wall0 = time.monotonic() if wall0 is None else wall0
@@ -187,12 +268,22 @@ def identify_data(data: Sequence[SessionData], base: RobotParams | None = None,
     if len(recorded) > 1:
         notes.append("the sessions were recorded with different robot calibrations; the base "
                      f"is {source}")
-    actuator = identify_actuator(data, base, task_map or SerialMap(), progress, starts, seed)
-    contact = identify_contact(data, actuator.fit.params)
+    tm = task_map or SerialMap()
+    actuator = identify_actuator(data, base, tm, progress, starts, seed)
+    if contact:
+        contact_result = identify_contact(data, actuator.fit.params, tm, progress,
+                                          contact_starts, seed, profile_points)
+    else:
+        contact_result = ContactResult(NOT_IDENTIFIED, "not asked for (the actuator only): "
+                                       "the base calibration's values are kept",
+                                       {f: getattr(actuator.fit.params, f)
+                                        for f in CONTACT_FIELDS})
+    params = contact_result.params if contact_result.params is not None else \
+        actuator.fit.params
     summaries = [SessionSummary(d.path.name, int(d.t_s.size), d.span_s[1] - d.span_s[0],
                                 d.complete_cycles, d.duty_source, list(d.notes)) for d in data]
-    return IdentifyResult(summaries, actuator, contact, source, time.monotonic() - wall0,
-                          actuator.fit.params, base, data, notes)
+    return IdentifyResult(summaries, actuator, contact_result, source,
+                          time.monotonic() - wall0, params, base, data, notes)
 
 
 def plot_identification(result: IdentifyResult, path: str | Path) -> Path:
@@ -200,4 +291,5 @@ def plot_identification(result: IdentifyResult, path: str | Path) -> Path:
     return plot(result, path)
 
 
-__all__ += ["ActuatorResult", "ContactResult", "Estimate", "LAG", "ModelFit", "THERMAL"]
+__all__ += ["ActuatorResult", "ContactFit", "ContactResult", "Estimate", "LAG", "ModelFit",
+            "THERMAL"]

@@ -1,6 +1,8 @@
 """The identification's figure: on the held-out frames of each side, the measured A(t) beside
 the base calibration's model, the identified lag and the identified thermal model, and each
-model's residual against the fit's ±σ band."""
+model's residual against the fit's ±σ band; and, where contact and friction were identified,
+the measured foot over time against the base calibration's and the identified model (driven
+by the measured A(t)), with c_min's χ² profile."""
 
 from __future__ import annotations
 
@@ -29,8 +31,12 @@ def plot_identification(result, path: str | Path) -> Path:
     held_t0 = s.t_s[np.flatnonzero(_held(result, s))[0]] if _held(result, s).any() else \
         s.t_s[0]
     keep = s.t_s >= held_t0
-    fig, axes = plt.subplots(2, 2, sharex=True, figsize=(11, 6),
-                             gridspec_kw={"height_ratios": [2, 1]})
+    contact = result.contact.identified
+    rows = 3 if contact else 2
+    fig, axes = plt.subplots(rows, 2, figsize=(11, 9 if contact else 6),
+                             gridspec_kw={"height_ratios": [2, 1, 2][:rows]})
+    axes[1, 0].sharex(axes[0, 0])
+    axes[1, 1].sharex(axes[0, 1])
     curves = {name: _curve(p, s) for name, p in models.items()}
     for side, label in ((0, "left"), (1, "right")):
         top, bottom = axes[0, side], axes[1, side]
@@ -54,8 +60,15 @@ def plot_identification(result, path: str | Path) -> Path:
             if t0 >= held_t0:
                 top.axvline(t0, color="k", lw=0.5, alpha=0.3)
     axes[0, 0].legend(loc="upper right", fontsize=8)
-    fig.suptitle(f"SMA response: {a.chosen} chosen; held-out RMS of A "
-                 f"{a.base_heldout_rms:.2e} (base) → {a.fit.heldout_rms:.2e}", fontsize=10)
+    title = (f"SMA response: {a.chosen} chosen; held-out RMS of A {a.base_heldout_rms:.2e} "
+             f"(base) → {a.fit.heldout_rms:.2e}")
+    if contact:
+        _contact_panels(result, axes[2, 0], axes[2, 1])
+        c = result.contact
+        title += (f"\ncontact: {c.chosen_law}, {c.chosen_motion}; held-out displacement error "
+                  f"{c.before_cycle_mm:.3g} (base) → {c.fit.score.heldout_cycle_mm:.3g} mm "
+                  "per cycle")
+    fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     out = Path(path)
     fig.savefig(out, dpi=110)
@@ -67,3 +80,39 @@ def _held(result, s: SessionData) -> np.ndarray:
     from .actuator import holdout
     held, _ = holdout(result.data)
     return held[[d.path for d in result.data].index(s.path)]
+
+
+def _contact_panels(result, ax_x, ax_p) -> None:
+    """The measured foot against the base's and the identified model over the first
+    session's time (training and held-out), and c_min's profile."""
+    c = result.contact
+    s = c.series[0]
+    ax_x.errorbar(s.t_s, s.x_mm - s.x_mm[0], yerr=s.sigma_mm, fmt=".", ms=2, color="k",
+                  lw=0.5, label="measured (±σ)", zorder=3)
+    for motion, curves in c.base_curves.items():
+        if curves:
+            ax_x.plot(s.t_s, curves[0] - s.x_mm[0], lw=1.0, ls="--" if motion == "dynamic"
+                      else ":", color="tab:gray", label=f"base, {motion}")
+    fit = c.fit
+    if fit.curves:
+        ax_x.plot(s.t_s, fit.curves[0] - s.x_mm[0], lw=1.6, color="tab:green",
+                  label=f"identified ({fit.label})")
+    if s.held.any():
+        ax_x.axvspan(float(s.t_s[s.held][0]), float(s.t_s[-1]), color="tab:orange",
+                     alpha=0.08, lw=0, label="held out")
+    ax_x.set_title(f"left foot over time: {s.name}")
+    ax_x.set_xlabel("board time from the first cycle's start (s)")
+    ax_x.set_ylabel("displacement (mm)")
+    ax_x.legend(loc="upper left", fontsize=7)
+    p = c.profile
+    if p is None:
+        ax_p.set_axis_off()
+        return
+    ax_p.plot(p.values, p.delta_chi2, "o-", color="tab:green", ms=4)
+    for level, ls in ((1.0, "--"), (4.0, ":")):
+        ax_p.axhline(level, color="k", lw=0.7, ls=ls, label=f"Δχ² = {level:g}")
+    ax_p.axvline(p.best, color="tab:green", lw=0.7, alpha=0.5)
+    ax_p.set_xlabel("c_min (mm)")
+    ax_p.set_ylabel("Δχ² (scaled), others re-fitted")
+    ax_p.set_title("c_min profile")
+    ax_p.legend(fontsize=7)

@@ -1,6 +1,7 @@
-"""Sessions as identification data: per fitted frame the measured A of both sides with its σ,
-and per board millisecond the duty each coil was driven with, on one clock (the board's, in
-seconds from the first cycle's start), with the cycles' bounds.
+"""Sessions as identification data: per fitted frame the measured A of both sides with its σ
+and the body's pose (the left foot's x with its σ, the rotation), and per board millisecond
+the duty each coil was driven with, on one clock (the board's, in seconds from the first
+cycle's start), with the cycles' bounds.
 
 * The clock: the board's µs against the session's ns, refitted from the recorded telemetry
   (clocks.ClockSync, as a replay does; from the LED edges when no telemetry was recorded);
@@ -69,6 +70,14 @@ class SessionData:
     robot: RobotParams | None = no_json(default=None)
     gaits: list[GaitCommand] = no_json(default_factory=list)
     notes: tuple[str, ...] = ()
+    #: per fitted frame the body's pose from the shape fit: the left foot's x in the
+    #: locomotion plane (mm) and its 1-σ (NaN where the fit gave none), and the body's
+    #: rotation in the image plane (rad); empty where the session holds none (the right foot
+    #: and the centre of mass are the left foot plus the shape's S(A) and CoM_x(A):
+    #: `right_foot_x_mm`)
+    foot_x_mm: np.ndarray = field(default_factory=lambda: np.empty(0), repr=False)
+    sigma_foot_x_mm: np.ndarray = field(default_factory=lambda: np.empty(0), repr=False)
+    theta_rad: np.ndarray = field(default_factory=lambda: np.empty(0), repr=False)
 
     dt_s = 1e-3
 
@@ -83,6 +92,16 @@ class SessionData:
         out = np.zeros((k.size, 2))
         out[ok] = self.duty[k[ok]]
         return out
+
+    @property
+    def has_pose(self) -> bool:
+        """Whether the frames carry the body's pose (the foot over time)."""
+        return self.foot_x_mm.size == self.t_s.size and bool(np.isfinite(self.foot_x_mm).all())
+
+    def right_foot_x_mm(self, sigma_min_cm: float, delta_lambda_cm: np.ndarray) -> np.ndarray:
+        """The right foot per frame: the left foot plus the feet's distance S = σ_min + Δλ(A)
+        (mm) of the fitted shape."""
+        return self.foot_x_mm + 10.0 * (sigma_min_cm + np.asarray(delta_lambda_cm, float))
 
     def describe(self) -> str:
         return (f"{self.path.name}: {self.t_s.size} fitted frames over "
@@ -208,6 +227,9 @@ def read_identification(path: str | Path) -> SessionData:
     t_s = t_s[order]
     a = np.array([(f.a_left, f.a_right) for f in ok])[order]
     sig = np.array([(f.sigma_a_left, f.sigma_a_right) for f in ok])[order]
+    foot = np.array([f.foot_x_mm for f in ok], float)[order]
+    sigma_foot = np.array([f.sigma_foot_x_mm for f in ok], float)[order]
+    theta = np.array([f.theta_rad for f in ok], float)[order]
     bounds = np.cumsum([0.0] + [g.period_ms / 1000.0 for g in gaits])
     lead_ms = int(round(LEAD_S * 1000)) + max(0, int(math.ceil(-t_s[0] * 1000)))
     n_ms = lead_ms + int(math.ceil(max(t_s[-1], bounds[-1]) * 1000)) + 2
@@ -244,7 +266,7 @@ def read_identification(path: str | Path) -> SessionData:
     if not session.whole:
         notes.append(f"the file is not whole: {session.describe()}")
     return SessionData(p, t_s, a, sig, duty / 1000.0, -lead_ms / 1000.0, bounds, complete,
-                       source, robot, list(gaits), tuple(notes))
+                       source, robot, list(gaits), tuple(notes), foot, sigma_foot, theta)
 
 
 def read_sessions(paths: Sequence[str | Path]) -> list[SessionData]:

@@ -1,0 +1,224 @@
+"""`identify`, the contact and friction half (studies/identify/contact.py): on sessions of the
+simulated rig's twin (experiment/twin.py: the dynamic model under hidden contact and friction
+values, the law of its choice, friction drift) the hidden values are recovered within their
+stated 2σ, the law is chosen right, what the data cannot determine is named, and the held-out
+cycles' displacement is predicted far closer than by the default calibration.
+
+Most sessions here are the twin's physics filmed by an ideal camera (`twin_session`: the
+twin driven by the coils' A(t) every 10 ms as the simulated rig drives it, the frames' A and
+foot with Gaussian noise at the camera's σ), which costs a second where a rendered and
+tracked session costs a minute; one end-to-end test records through the `scene://` camera
+(slow-marked) and the benchmark-size coverage study is slow-marked too."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from inchworm_lab.experiment.twin import FrictionDrift, Twin, hidden_params
+from inchworm_lab.model.command import GaitCommand, duty_table
+from inchworm_lab.model.params import RobotParams
+from inchworm_lab.model.sma import response
+from inchworm_lab.studies.identify import identify_data
+from inchworm_lab.studies.identify.actuator import holdout
+from inchworm_lab.studies.identify.contact import (
+    COULOMB,
+    DYNAMIC,
+    QUASI_STATIC,
+    VISCOUS,
+    FootSeries,
+    duty_corners,
+    identify_contact,
+)
+from inchworm_lab.studies.identify.sessions import SessionData
+
+#: 3.2 s cycles, each side on 1 s (tests/test_run.py's short gait), and one twice as slow:
+#: two speeds make the absolute μ observable (inertia shows differently at each)
+SHORT = GaitCommand.symmetric(rise_ms=500, on_ms=1000, fall_ms=0, phase_ms=500,
+                              period_ms=3200)
+SLOW = GaitCommand.symmetric(rise_ms=1000, on_ms=2000, fall_ms=0, phase_ms=1000,
+                             period_ms=6400)
+GAITS = [SHORT, SLOW, SHORT]
+#: the camera's σ of the foot (mm) and of A on the twin's frames without marker errors
+SIGMA_X, SIGMA_A = 0.02, 1e-3
+
+
+def twin_session(hidden: RobotParams, seed: int, gaits=GAITS, fps: float = 10.0,
+                 drift: float = 0.0, mass_scale: float = 1.0,
+                 coils: RobotParams = RobotParams()) -> SessionData:
+    """A session of the twin as an ideal camera films it: the coils (the lag of `coils`)
+    under the gaits' duty every ms, the twin moved by their A(t) every 10 ms from frame to
+    frame (as the simulated rig moves it), frames at `fps` with a random phase, A and the
+    foot with Gaussian noise of SIGMA_A and SIGMA_X."""
+    rng = np.random.default_rng(seed)
+    lead = 1000
+    total = sum(g.period_ms for g in gaits)
+    duty = np.zeros((lead + total + 300, 2))
+    row = lead
+    for g in gaits:
+        duty[row:row + g.period_ms] = duty_table(g, 800) / 1000.0
+        row += g.period_ms
+    a = response(coils, duty, 1e-3).a[:duty.shape[0]]
+    grid_us = (np.arange(a.shape[0]) - lead) * 1000
+    twin = Twin(hidden, mass_scale=mass_scale, drift=FrictionDrift.seeded(drift, seed))
+    t = np.arange(-0.2, total / 1000 + 0.2, 1 / fps) + rng.uniform(0, 1 / fps)
+    t_us = np.round(t * 1e6).astype(int)
+    k0 = 0
+    for tu in t_us:
+        k1 = int(np.searchsorted(grid_us, tu, side="right"))
+        idx = list(range(k0, k1, 10))
+        if not idx or idx[-1] != k1 - 1:
+            idx.append(k1 - 1)
+        twin.advance([(int(grid_us[i]), float(a[i, 0]), float(a[i, 1])) for i in idx])
+        k0 = k1
+    foot = twin.foot_at(t_us)
+    clean = np.stack([np.interp(t * 1e6, grid_us, a[:, k]) for k in (0, 1)], axis=1)
+    bounds = np.cumsum([0.0] + [g.period_ms / 1000 for g in gaits])
+    n = t.size
+    return SessionData(Path(f"twin-{hidden.friction_law}-{seed}.mcap"), t,
+                       clean + rng.normal(0, SIGMA_A, clean.shape), np.full_like(clean, SIGMA_A),
+                       duty, -lead / 1000, bounds, len(gaits), "synthetic", None, list(gaits),
+                       (), foot + rng.normal(0, SIGMA_X, n), np.full(n, SIGMA_X), np.zeros(n))
+
+
+def truth_of(hidden: RobotParams) -> dict[str, float]:
+    """The hidden values by the estimates' names."""
+    if hidden.friction_law == VISCOUS:
+        mu, low, prefix = hidden.mu_high_g_per_cm_s, hidden.mu_low_g_per_cm_s, ""
+    else:
+        mu, low, prefix = hidden.coulomb_mu_high, hidden.coulomb_mu_low, "coulomb_"
+    return {"f_gnd": 10 * hidden.f_gnd_cm, "c_min": 10 * hidden.c_min_cm,
+            "mu_low/mu_high": low / mu, f"{prefix}mu_high": mu, f"{prefix}mu_low": low}
+
+
+def pulls(contact, hidden: RobotParams) -> dict[str, float]:
+    """(estimate − truth)/σ of every estimate the chosen fit calls determined (c_min: against
+    its profile's 2-σ interval, ±2 at its ends)."""
+    truth = truth_of(hidden)
+    out = {}
+    for e in contact.fit.estimates:
+        if e.status != "determined" or e.name not in truth:
+            continue
+        if e.name == "c_min" and contact.profile is not None:
+            lo, hi = contact.profile.two_sigma
+            v = truth["c_min"]
+            out[e.name] = (2 * (v - e.value) / (hi - e.value) if v >= e.value else
+                           2 * (e.value - v) / (lo - e.value))
+        else:
+            out[e.name] = (e.value - truth[e.name]) / e.sigma
+    return out
+
+
+# -- pieces -----------------------------------------------------------------------------------
+def test_the_drive_passes_through_every_measured_a():
+    """The model's drive is the measured A at every frame, with the duty's corners and the
+    frames' mid-points in between following the actuator's shape; the corners are where the
+    duty starts or ends a plateau."""
+    d = twin_session(hidden_params(RobotParams(), 0.4, 2.5, 0.8, 1.1), 0, gaits=[SHORT])
+    held, _ = holdout([d])
+    s = FootSeries.of(d, held[0], RobotParams())
+    at = np.searchsorted(s.drive_t, s.t_s)
+    assert np.array_equal(s.drive_t[at], s.t_s) and np.array_equal(s.drive_a[at], s.a)
+    corners = duty_corners(d)
+    # SHORT: each side ramps for 0.5 s from its start, holds to 1 s, is cut: plateau ends at
+    # 0.5 and 1.0 s (left), 1.0 and 1.5 s (right), and the zero duty's ends
+    for t in (0.5, 1.0, 1.5):
+        assert np.min(np.abs(corners - t)) < 2e-3
+    assert np.all(np.diff(s.drive_t) > 0) and s.drive_t.size > 2 * s.t_s.size - 2
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.lists(st.floats(0.0, 0.7), min_size=3, max_size=12), st.floats(0.05, 0.3))
+def test_the_drive_is_the_measurement_for_any_a(values, frame_s):
+    """Whatever the measured A (and an actuator that does not fit it), the drive equals the
+    measurement at the frames and stays ≥ 0 between them."""
+    n = len(values)
+    t = np.arange(n) * frame_s
+    a = np.stack([np.array(values), np.array(values[::-1])], axis=1)
+    duty = np.zeros((int(t[-1] * 1000) + 1500, 2))
+    duty[1000:1400] = 0.8
+    d = SessionData(Path("x.mcap"), t, a, np.full_like(a, 1e-3), duty, -1.0,
+                    np.array([0.0, t[-1]]), 1, "synthetic", None, [], (), np.zeros(n),
+                    np.full(n, 0.02), np.zeros(n))
+    s = FootSeries.of(d, t > t[-1] * 0.6, RobotParams(gain_left=0.3))
+    at = np.searchsorted(s.drive_t, s.t_s)
+    assert np.allclose(s.drive_a[at], a) and np.all(s.drive_a >= 0)
+
+
+# -- identification on the twin ---------------------------------------------------------------
+def _report(r, hidden) -> dict[str, float]:
+    c = r.contact
+    z = pulls(c, hidden)
+    print(r.report().split("contact and friction:")[1])
+    print("pulls:", {k: round(v, 2) for k, v in z.items()})
+    return z
+
+
+def test_a_viscous_twin_is_identified():
+    """The twin's default hidden contact (f_GND 0.4 mm, c_min 2.5 mm, μ 0.8 / 1.1 of the
+    calibration's) under viscous friction, at two speeds: the viscous law and the dynamic
+    model are chosen, every value it calls determined is within 2σ of the truth (c_min within
+    its profile's 2-σ interval), the absolute μ is among them, and the held-out cycles'
+    displacement is predicted at least 5x closer than by the default calibration."""
+    hidden = hidden_params(RobotParams(), 0.4, 2.5, 0.8, 1.1, VISCOUS)
+    r = identify_data([twin_session(hidden, 1)], RobotParams(), starts=1, contact_starts=2,
+                      profile_points=5)
+    c = r.contact
+    z = _report(r, hidden)
+    assert c.chosen_law == VISCOUS and c.chosen_motion == DYNAMIC
+    assert {"f_gnd", "mu_low/mu_high", "mu_high"} <= set(z)
+    assert all(abs(v) <= 2 for v in z.values())
+    after, before = c.fit.score.heldout_cycle_mm, c.before_cycle_mm
+    assert after <= max(before / 5, 0.05) and after < before
+    p = r.params
+    assert p.friction_law == VISCOUS and p.c_min_cm == pytest.approx(
+        c.fit.estimate("c_min").value / 10)
+    assert "not identifiable from these data" in r.report()
+
+
+def test_a_coulomb_twin_is_identified_as_coulomb():
+    """Hidden Coulomb-type friction: the Coulomb law is chosen (the viscous one misses the
+    held-out cycles by far more), the values it calls determined are within 2σ, and the
+    calibration written holds the law."""
+    hidden = hidden_params(RobotParams(), 0.6, 2.0, 0.9, 1.2, COULOMB)
+    r = identify_data([twin_session(hidden, 2)], RobotParams(), starts=1, contact_starts=1,
+                      profile_points=0)
+    c = r.contact
+    z = _report(r, hidden)
+    assert c.chosen_law == COULOMB
+    assert c.of(VISCOUS, DYNAMIC).score.heldout_chi2 > 5 * c.fit.score.heldout_chi2
+    assert all(abs(v) <= 2 for v in z.values())
+    assert r.params.friction_law == COULOMB
+    after, before = c.fit.score.heldout_cycle_mm, c.before_cycle_mm
+    assert after <= max(before / 5, 0.05)
+
+
+def test_a_quasi_static_twin_names_the_absolute_mu_not_identifiable():
+    """A twin of a thousandth of the mass moves quasi-statically: the quasi-static model is
+    chosen, the absolute μ is named not identifiable (and kept from the base), the ratio and
+    f_GND are still recovered."""
+    hidden = hidden_params(RobotParams(), 0.4, 2.5, 0.8, 1.1, VISCOUS)
+    r = identify_data([twin_session(hidden, 3, mass_scale=1e-3, gaits=[SHORT, SLOW, SHORT])],
+                      RobotParams(), starts=1, contact_starts=1, profile_points=0)
+    c = r.contact
+    z = _report(r, hidden)
+    assert c.chosen_law == VISCOUS and c.chosen_motion == QUASI_STATIC
+    assert any("absolute μ" in t and "not identifiable" in t for t in c.not_identifiable)
+    assert "not identifiable" in r.calibration_comment()
+    assert c.fit.estimate("mu_high").status == "fixed"
+    assert r.params.mu_high_g_per_cm_s == RobotParams().mu_high_g_per_cm_s
+    assert all(abs(v) <= 2 for v in z.values()) and "mu_low/mu_high" in z
+
+
+def test_sessions_without_the_pose_keep_the_base():
+    """Sessions whose frames carry no foot position: nothing to fit, said so, the base's
+    contact and friction kept."""
+    d = twin_session(hidden_params(RobotParams(), 0.4, 2.5, 0.8, 1.1), 0, gaits=[SHORT])
+    from dataclasses import replace
+    bare = replace(d, foot_x_mm=np.empty(0), sigma_foot_x_mm=np.empty(0))
+    c = identify_contact([bare], RobotParams())
+    assert not c.identified and "pose" in c.reason and c.kept["c_min_cm"] == 0.2
