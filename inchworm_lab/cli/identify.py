@@ -51,6 +51,9 @@ def register(sub) -> None:
                         "Coulomb law's from the viscous fit, and the base's with 3 or more)")
     p.add_argument("--profile-points", type=int_in(0, 64), default=7, metavar="N",
                    help="points of c_min's χ² profile (default 7; 0: σ from the Jacobian)")
+    p.add_argument("--friction-law", choices=("viscous", "coulomb", "both"), default="both",
+                   help="the friction laws fitted and compared (default both; one known "
+                        "beforehand saves the other's fit, the Coulomb law's being the dearer)")
     p.add_argument("--actuator-only", action="store_true",
                    help="identify the actuator only; keep the base's contact and friction")
     p.add_argument("--seed", type=int_in(0, 2**31 - 1), default=0,
@@ -70,7 +73,9 @@ def run(args, out) -> int:
     base = robot(args) if args.robot_calibration is not None else None
     result = identify(args.sessions, base, progress=out.progress, starts=args.starts,
                       seed=args.seed, contact_starts=args.contact_starts,
-                      profile_points=args.profile_points, contact=not args.actuator_only)
+                      profile_points=args.profile_points, contact=not args.actuator_only,
+                      friction_laws=("viscous", "coulomb") if args.friction_law == "both"
+                      else (args.friction_law,))
     path = write_robot(result.params, args.out, comment=result.calibration_comment())
     data: dict[str, object] = {"identify": result, "output": str(path)}
     text = result.report() + f"\n\nwritten to {path} (use it with --robot-calibration)"

@@ -233,22 +233,24 @@ class IdentifyResult:
 def identify(paths: Sequence[str | Path], base: RobotParams | None = None,
              task_map: TaskMap | None = None, progress: Progress = SILENT, starts: int = 8,
              seed: int = 0, contact_starts: int = 3, profile_points: int = 7,
-             contact: bool = True) -> IdentifyResult:
+             contact: bool = True, friction_laws: Sequence[str] = ("viscous", "coulomb")
+             ) -> IdentifyResult:
     """The robot's actuator, contact and friction identified from session files, on top of
     `base` (default: the first session's recorded calibration, else the paper's robot).
     `starts`: least-squares starts of the thermal model per side; `contact_starts`: of the
     viscous contact fit; `profile_points`: c_min's profile grid; `contact=False`: the
-    actuator only (the base's contact and friction kept)."""
+    actuator only (the base's contact and friction kept); `friction_laws`: the laws fitted
+    and compared."""
     wall0 = time.monotonic()
     return identify_data(read_sessions(paths), base, task_map, progress, starts, seed, wall0,
-                         contact_starts, profile_points, contact)
+                         contact_starts, profile_points, contact, friction_laws)
 
 
 def identify_data(data: Sequence[SessionData], base: RobotParams | None = None,
                   task_map: TaskMap | None = None, progress: Progress = SILENT,
                   starts: int = 8, seed: int = 0, wall0: float | None = None,
-                  contact_starts: int = 3, profile_points: int = 7, contact: bool = True
-                  ) -> IdentifyResult:
+                  contact_starts: int = 3, profile_points: int = 7, contact: bool = True,
+                  friction_laws: Sequence[str] = ("viscous", "coulomb")) -> IdentifyResult:
     """`identify` on sessions already read (or made: a synthetic session for a test)."""
     wall0 = time.monotonic() if wall0 is None else wall0
     data = list(data)
@@ -272,7 +274,8 @@ def identify_data(data: Sequence[SessionData], base: RobotParams | None = None,
     actuator = identify_actuator(data, base, tm, progress, starts, seed)
     if contact:
         contact_result = identify_contact(data, actuator.fit.params, tm, progress,
-                                          contact_starts, seed, profile_points)
+                                          contact_starts, seed, profile_points,
+                                          laws=friction_laws)
     else:
         contact_result = ContactResult(NOT_IDENTIFIED, "not asked for (the actuator only): "
                                        "the base calibration's values are kept",

@@ -694,13 +694,20 @@ def _base_scores(sessions_case: ContactCase, base: RobotParams
 def identify_contact(sessions: Sequence[SessionData], robot: RobotParams,
                      task_map: TaskMap | None = None, progress: Progress = SILENT,
                      starts: int = 4, seed: int = 0, profile_points: int = 7,
-                     max_nfev: int = 60) -> ContactResult:
+                     max_nfev: int = 60, laws: Sequence[str] = (VISCOUS, COULOMB)
+                     ) -> ContactResult:
     """Contact and friction from the sessions' measured A(t) and foot over time, on top of
     `robot` (the base calibration with the identified actuator). `starts`: least-squares
     starts of the viscous models (the base's values and starts - 1 Sobol points; the Coulomb
-    law from the viscous fit's contact and the base's values); `profile_points`: c_min's
-    profile grid (0: no profile, c_min's σ from the Jacobian)."""
+    law from the base's values and, with two or more, the viscous fit's contact);
+    `profile_points`: c_min's
+    profile grid (0: no profile, c_min's σ from the Jacobian); `laws`: the friction laws
+    fitted (a law known beforehand saves the other's fit)."""
     task_map = task_map or SerialMap()
+    laws = tuple(laws)
+    if not laws or any(law not in (VISCOUS, COULOMB) for law in laws):
+        raise InchwormError(f"friction laws to fit: one or both of {VISCOUS!r} and "
+                            f"{COULOMB!r}, got {laws}")
     kept = {f: getattr(robot, f) for f in CONTACT_FIELDS}
     posed = [s for s in sessions if s.has_pose]
     if not posed:
@@ -720,25 +727,34 @@ def identify_contact(sessions: Sequence[SessionData], robot: RobotParams,
     base_scores, base_curves = _base_scores(
         ContactCase(robot.friction_law, DYNAMIC, robot, series, (), (), (), (), (), 1), robot)
     n_random = max(starts - 1, 0)
-    vd, vd_case = fit_model(VISCOUS, DYNAMIC, robot, series, [phys_of(robot, VISCOUS)],
-                            n_random, seed, max_nfev, task_map, progress)
-    vq, vq_case = fit_model(VISCOUS, QUASI_STATIC, robot, series,
-                            [phys_of(robot, VISCOUS), phys_of(vd.params, VISCOUS)], n_random,
-                            seed + 1, max_nfev, task_map, progress)
-    from_viscous = dict(phys_of(vd.params, VISCOUS), mu_high=robot.coulomb_mu_high)
-    # the Coulomb law's solve is ~7x dearer: from the viscous fit's contact (and, with three
-    # or more starts, from the base's values)
-    cd, cd_case = fit_model(COULOMB, DYNAMIC, robot, series,
-                            [from_viscous] + ([phys_of(robot, COULOMB)] if starts > 2 else []),
-                            0, seed, max_nfev, task_map, progress)
-    law, law_reason = choose_law(vd, cd)
+    fits: dict[tuple[str, str], tuple[ContactFit, ContactCase]] = {}
+    if VISCOUS in laws:
+        fits[(VISCOUS, DYNAMIC)] = vd, _ = fit_model(
+            VISCOUS, DYNAMIC, robot, series, [phys_of(robot, VISCOUS)], n_random, seed,
+            max_nfev, task_map, progress)
+        fits[(VISCOUS, QUASI_STATIC)] = fit_model(
+            VISCOUS, QUASI_STATIC, robot, series,
+            [phys_of(robot, VISCOUS), phys_of(vd.params, VISCOUS)], n_random, seed + 1,
+            max_nfev, task_map, progress)
+    if COULOMB in laws:
+        # the Coulomb law's solve is ~7x dearer: from the base's values (and, with two or
+        # more starts, from the viscous fit's contact)
+        firsts = [phys_of(robot, COULOMB)]
+        if starts > 1 and VISCOUS in laws:
+            firsts.append(dict(phys_of(fits[(VISCOUS, DYNAMIC)][0].params, VISCOUS),
+                               mu_high=robot.coulomb_mu_high))
+        fits[(COULOMB, DYNAMIC)] = fit_model(COULOMB, DYNAMIC, robot, series, firsts, 0, seed,
+                                             max_nfev, task_map, progress)
+    if len(laws) == 2:
+        law, law_reason = choose_law(fits[(VISCOUS, DYNAMIC)][0], fits[(COULOMB, DYNAMIC)][0])
+    else:
+        law, law_reason = laws[0], f"the only law fitted (asked for: {laws[0]})"
     if law == VISCOUS:
-        motion, motion_reason = choose_motion(vd, vq)
+        motion, motion_reason = choose_motion(fits[(VISCOUS, DYNAMIC)][0],
+                                              fits[(VISCOUS, QUASI_STATIC)][0])
     else:
         motion, motion_reason = DYNAMIC, "the Coulomb law is fitted dynamically only (its " \
             "quasi-static limit errs by 0.06-0.5 mm per cycle at every mass, docs/model.md §11)"
-    fits = {(VISCOUS, DYNAMIC): (vd, vd_case), (VISCOUS, QUASI_STATIC): (vq, vq_case),
-            (COULOMB, DYNAMIC): (cd, cd_case)}
     chosen, case = fits[(law, motion)]
     prof = None
     if profile_points > 0:
@@ -772,7 +788,7 @@ def identify_contact(sessions: Sequence[SessionData], robot: RobotParams,
     if prof is not None and prof.note:
         notes.append(f"c_min profile: {prof.note}")
     result_fits = [fits[k][0] for k in ((VISCOUS, DYNAMIC), (VISCOUS, QUASI_STATIC),
-                                        (COULOMB, DYNAMIC))]
+                                        (COULOMB, DYNAMIC)) if k in fits]
     return ContactResult(IDENTIFIED, f"{law} friction, {motion} model", {}, result_fits, law,
                          motion, law_reason, motion_reason, base_scores, prof,
                          not_identifiable, held_text, notes, chosen.params, base_curves,
