@@ -117,9 +117,13 @@ class FootSeries:
     drive_t: np.ndarray = field(default_factory=lambda: np.empty(0))
     drive_a: np.ndarray = field(default_factory=lambda: np.empty((0, 2)))
 
+    #: the model's error from the drive's resolution (mm per frame, `with_drive_error`),
+    #: added to sigma_mm in quadrature; zeros until estimated
+    drive_error_mm: np.ndarray = field(default_factory=lambda: np.empty(0))
+
     @classmethod
-    def of(cls, s: SessionData, held: np.ndarray, actuator: RobotParams | None = None
-           ) -> FootSeries:
+    def of(cls, s: SessionData, held: np.ndarray, actuator: RobotParams | None = None,
+           density: int = 2) -> FootSeries:
         keep = np.r_[True, np.diff(s.t_s) > 0]
         t = s.t_s[keep]
         sig = np.asarray(s.sigma_foot_x_mm, float)[keep]
@@ -137,8 +141,9 @@ class FootSeries:
             if not spans:
                 spans.append((t_cut, float(t[-1])))
         a = np.clip(s.a[keep], 0.0, None)
-        dt, da = drive_knots(s, t, a, actuator)
-        return cls(s.path.name, t, a, s.foot_x_mm[keep].copy(), sig, h, tuple(spans), dt, da)
+        dt, da = drive_knots(s, t, a, actuator, density)
+        return cls(s.path.name, t, a, s.foot_x_mm[keep].copy(), sig, h, tuple(spans), dt, da,
+                   np.zeros(t.size))
 
 
 #: a duty held this long (s) is a plateau: its ends are the corners of A(t)
@@ -160,10 +165,11 @@ def duty_corners(s: SessionData) -> np.ndarray:
     return s.duty_start_s + k * s.dt_s
 
 
-def drive_knots(s: SessionData, t: np.ndarray, a: np.ndarray, actuator: RobotParams | None
-                ) -> tuple[np.ndarray, np.ndarray]:
+def drive_knots(s: SessionData, t: np.ndarray, a: np.ndarray, actuator: RobotParams | None,
+                density: int = 2) -> tuple[np.ndarray, np.ndarray]:
     """The A(t) the model is driven by: the measured A at every frame and, between frames, at
-    the duty's corners and the frames' mid-points, the actuator's response to the duty
+    the duty's corners and `density` − 1 points between frames (the mid-points at 2), the
+    actuator's response to the duty
     corrected by the measured-minus-actuator difference interpolated from the frames. Through
     the frames alone (linear between them) a 10 fps camera cuts the kinks of A(t) (the
     current cut off: A turns from rising to falling within a frame), which biases what the
@@ -175,7 +181,8 @@ def drive_knots(s: SessionData, t: np.ndarray, a: np.ndarray, actuator: RobotPar
     from ...model.sma import response
     resp = response(actuator, s.duty, s.dt_s).a
     grid = s.duty_start_s + np.arange(resp.shape[0]) * s.dt_s
-    extra = np.r_[duty_corners(s), 0.5 * (t[1:] + t[:-1])]
+    inner = [t[:-1] + f * np.diff(t) for f in np.arange(1, density) / density]
+    extra = np.concatenate([duty_corners(s), *inner])
     extra = extra[(extra > t[0]) & (extra < t[-1])]
     knots = np.union1d(t, extra)
     model_f = np.stack([np.interp(t, grid, resp[:, k]) for k in (0, 1)], axis=1)
@@ -185,6 +192,27 @@ def drive_knots(s: SessionData, t: np.ndarray, a: np.ndarray, actuator: RobotPar
     at_frame = np.isin(knots, t)
     drive[at_frame] = a  # exactly the measurement at the frames (t is sorted, unique)
     return knots, drive
+
+
+def with_drive_error(s: FootSeries, session: SessionData, held: np.ndarray,
+                     params: RobotParams, actuator: RobotParams) -> FootSeries:
+    """The series with the model's error from its drive's resolution estimated and added to
+    each frame's σ in quadrature: the dynamic viscous model at `params` on this drive against
+    the same on a drive twice as dense, the difference (its offset removed) times 4/3 (the
+    drive's error is second order in its spacing: the coarser one's is ~4/3 of the
+    difference). Where the camera measures the foot to ~1 µm (noise-free rendering, markers
+    where the fit assumes them), this error (~10 µm on a 10 fps drive) and not the camera's
+    is what the fit must not take for signal."""
+    dense = FootSeries.of(session, held, actuator, density=4)
+    try:
+        fine = predict_mm(params, DYNAMIC, dense)
+        coarse = predict_mm(params, DYNAMIC, s)
+    except (InchwormError, ValueError):
+        return s
+    d = coarse - fine
+    d = np.abs(d - np.mean(d[~s.held])) * 4.0 / 3.0
+    return FootSeries(s.name, s.t_s, s.a, s.x_mm, np.hypot(s.sigma_mm, d), s.held, s.spans,
+                      s.drive_t, s.drive_a, d)
 
 
 def predict_mm(params: RobotParams, motion: str, s: FootSeries) -> np.ndarray:
@@ -599,7 +627,9 @@ def c_min_profile(case: ContactCase, fit: ContactFit, points: int, task_map: Tas
     lower minimum where the profile found one (the fit was then not the global one)."""
     c = fit.params.c_min_cm * 10.0
     sd = fit.estimate("c_min").sigma
-    w = min(max(3.0 * sd / c if math.isfinite(sd) else 0.5, 0.15), 0.5)
+    # ±4σ of the Jacobian's estimate (at least 0.5%, at most 50%): a profile that is not
+    # the quadratic the Jacobian says shows as an interval other than ±σ, or an open one
+    w = min(max(4.0 * sd / c if math.isfinite(sd) else 0.5, 0.005), 0.5)
     grid = np.linspace(max(LOWER["c_min_mm"], c * (1 - w)), c * (1 + w), points)
     cases = [profile_case(case, fit.x, float(v)) for v in grid]
     results = task_map.map(fit_contact_start, cases, progress, "c_min profile")
@@ -715,15 +745,21 @@ def identify_contact(sessions: Sequence[SessionData], robot: RobotParams,
                              "fitted foot position): the base calibration's values are kept",
                              kept)
     held_all, held_text = holdout(sessions)
-    series = tuple(FootSeries.of(s, h, robot) for s, h in zip(sessions, held_all, strict=True)
-                   if s.has_pose)
-    notes = []
+    pairs = [(s, h) for s, h in zip(sessions, held_all, strict=True) if s.has_pose]
+    if any(h.all() or not h.any() for _, h in pairs):
+        raise InchwormError("a session's frames are all held out or none is: the contact fit "
+                            "needs both")
+    at = robot.replace(friction_law=VISCOUS)
+    series = tuple(with_drive_error(FootSeries.of(s, h, robot), s, h, at, robot)
+                   for s, h in pairs)
+    worst = max(float(np.max(s.drive_error_mm)) for s in series)
+    med_cam = float(np.median(np.concatenate([s.sigma_mm for s in series])))
+    notes = [f"the model's error from its drive's resolution (a drive twice as dense against "
+             f"this one, at the base's values) is up to {worst:.2g} mm, added to each frame's "
+             f"σ of the foot (median σ with it {med_cam:.2g} mm)"]
     if len(posed) < len(sessions):
         notes.append(f"{len(sessions) - len(posed)} session(s) without the body's pose are "
                      "left out of the contact fit")
-    if any(s.held.all() or not s.held.any() for s in series):
-        raise InchwormError("a session's frames are all held out or none is: the contact fit "
-                            "needs both")
     base_scores, base_curves = _base_scores(
         ContactCase(robot.friction_law, DYNAMIC, robot, series, (), (), (), (), (), 1), robot)
     n_random = max(starts - 1, 0)
