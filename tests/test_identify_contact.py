@@ -267,8 +267,8 @@ def test_sessions_recorded_through_the_scene_camera(tmp_path, capsys):
     recovers f_GND and μ_high within 2σ and every value within 3% of the twin's hidden
     calibration (recorded in the session), predicts the held-out cycles at least 5x closer
     than the default calibration (or within 0.05 mm per cycle), writes the calibration and
-    the figure; `replay --robot-calibration` re-predicts a session with it. (The viscous law only: the law's choice is tested on the
-    twin's sessions above.)"""
+    the figure; `replay --robot-calibration` re-predicts a session with it. (The viscous law
+    only: the law's choice is tested on the twin's sessions above.)"""
     from inchworm_lab.cli import main
     from inchworm_lab.session.reader import read_session
     from inchworm_lab.store import read_robot
