@@ -367,3 +367,14 @@ def test_recovery_coverage_over_seeds(setting):
     if setting == "quasi-static":
         assert named == reps
     assert total > 0 and hits / total >= 0.9
+
+
+def test_the_dynamic_model_runs_on_a_measured_drive_that_falls_to_zero():
+    """A measured A(t) clipped at 0 (the fit's noise below zero): the viscous dynamic model's
+    piece once evaluated A a rounding past its leg's end, an infeasible negative A (on this
+    session with the calibration's values)."""
+    from inchworm_lab.studies.identify.contact import predict_mm
+    d = twin_session(hidden_params(RobotParams(), 0.4, 2.5, 0.8, 1.1, VISCOUS), 1)
+    held, _ = holdout([d])
+    s = FootSeries.of(d, held[0], None)   # the frames alone: the drive through them
+    assert np.all(np.isfinite(predict_mm(RobotParams(), DYNAMIC, s)))
