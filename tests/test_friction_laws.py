@@ -305,3 +305,24 @@ def test_the_solvers_take_everything_law_specific_from_the_law_object(paper, sur
     assert choose_solver(loc, g, 1e-4, qs) == choose_solver(ref, g, 1e-4, qs_ref)
     assert {"quasi_static_legs", "dynamics", "inertia_estimate", "time_constant"} <= set(
         law.asked)
+
+
+# -- the dynamic pieces' Chebyshev interpolation ----------------------------------------------
+@settings(max_examples=60, deadline=None)
+@given(st.integers(2, 48), st.integers(0, 2**32 - 1),
+       st.floats(1e-6, 1e6, allow_nan=False, allow_infinity=False))
+def test_the_node_interpolation_is_chebfits_exact_interpolant(n, seed, scale):
+    """The matrix the dynamic pieces use gives chebfit's coefficients to rounding, and a
+    polynomial of degree n - 1 sampled at the nodes comes back as its own coefficients."""
+    from numpy.polynomial import chebyshev as C
+
+    from inchworm_lab.model.friction.viscous import cheb_gauss_interpolation
+    rng = np.random.default_rng(seed)
+    nodes = np.cos(np.pi * (np.arange(n) + 0.5) / n)
+    y = rng.standard_normal((n, 3)) * scale
+    m = cheb_gauss_interpolation(n)
+    fit = C.chebfit(nodes, y, n - 1)
+    np.testing.assert_allclose(m @ y, fit, rtol=0, atol=1e-13 * n * np.abs(y).max())
+    coef = rng.standard_normal(n)
+    np.testing.assert_allclose(m @ C.chebval(nodes, coef), coef, rtol=0,
+                               atol=1e-13 * n * np.abs(coef).max())

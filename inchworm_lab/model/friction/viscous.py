@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import lru_cache
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -160,10 +161,11 @@ class Viscous:
             vals = np.stack([f[:, LEG.damping], f[:, LEG.coupling] * f[:, LEG.grad_dl] / dur,
                              f[:, LEG.grad_com] / dur], axis=1)
             vals = vals.reshape(len(rows), nodes.size, 3)
+            coefs = np.einsum("kj,pjc->pkc", cheb_gauss_interpolation(cheb_nodes), vals)
             for j, (i, a_, b_) in enumerate(rows):
                 leg = timed[i]
                 t_len = leg.t1_s - leg.t0_s
-                coef = _chop(C.chebfit(nodes, vals[j], nodes.size - 1))
+                coef = _chop(coefs[j])
                 # (start, duration): a piece shorter than the start time's resolution keeps its
                 # length instead of rounding to zero as an end time would
                 plans[i].append(_ViscousPiece(loc, leg, leg.t0_s + a_ * t_len,
@@ -212,10 +214,11 @@ class _ViscousPiece:
                  ) -> tuple[np.ndarray, np.ndarray, tuple[float, float]]:
         ts, ys = self._integrate((x_com, omega))
         leg = self.leg
-        a_l, a_r = leg.at((ts - leg.t0_s) / (leg.t1_s - leg.t0_s))
+        # the body-frame CoM at the returned samples only (the first is the start's)
+        a_l, a_r = leg.at((ts[1:] - leg.t0_s) / (leg.t1_s - leg.t0_s))
         com = self.loc.surrogate.com_x(a_l, a_r)
         x_end, omega_end = ys[-1]
-        return off + ts[1:], ys[1:, 0] - com[1:], (x_end, omega_end)
+        return off + ts[1:], ys[1:, 0] - com, (x_end, omega_end)
 
     def _integrate(self, y0):
         """The piece in its own time from 0 (a piece of 1e-12 s at t = 4 s is resolved):
@@ -236,6 +239,20 @@ class _ViscousPiece:
                                 f"{t0 + dur:.6g}] s (m = {m:.3g} g): {why}; try --solver "
                                 "quasi-static or a looser --rtol")
         return t0 + t_eval, ys
+
+
+@lru_cache(maxsize=8)
+def cheb_gauss_interpolation(n: int) -> np.ndarray:
+    """The (n, n) matrix taking values at the n Chebyshev-Gauss nodes cos(pi (j + 1/2) / n)
+    to the coefficients of their degree n - 1 interpolant: the discrete orthogonality of
+    T_0..T_{n-1} on those nodes, c_k = (2 - [k = 0]) / n sum_j y_j T_k(x_j). It is the exact
+    solution `chebfit(nodes, y, n - 1)` finds by least squares (equal to it to rounding,
+    about 1e-16 of the largest value), as one matrix product for all pieces at once."""
+    nodes = np.cos(np.pi * (np.arange(n) + 0.5) / n)
+    m = C.chebvander(nodes, n - 1).T * (2.0 / n)
+    m[0] *= 0.5
+    m.setflags(write=False)
+    return m
 
 
 def _chop(coef: np.ndarray, rel: float = 1e-15) -> np.ndarray:
