@@ -289,3 +289,39 @@ def test_the_stills_gait_files_hold_the_side_they_name(side):
     for s in (g.left, g.right):
         assert s.on_ms <= 8000 and s.rise_ms < s.on_ms and s.duty_permille in (0, 800)
     assert g.period_ms - max(g.left.on_ms, g.right.on_ms) >= 1000   # the coils cool
+
+
+def test_the_fits_memo_gives_what_evaluating_afresh_gives(monkeypatch):
+    """The residual and the Jacobian through the fit's memo (a residual and then the
+    Jacobian at one point, then another point, then the first again) equal the same calls
+    with nothing remembered, to the bit; a vector changed after its call is not mistaken for
+    the one remembered; the memo stays bounded."""
+    import inchworm_lab.studies.calibrate_robot as cr
+    p = RobotParams()
+    k, roles = 7, ["left", "both", "right", "relaxed"]
+    th0 = np.r_[2.0, 2.3, p.sigma_min_cm * 10 * 0.9, p.length_cm * 10, 0.8, 0.7,
+                np.linspace(0, 1, k), np.tile([1.0, 2.0, 0.05], len(roles))]
+    rng = np.random.default_rng(3)
+    meas = {r: rng.normal(size=(k, 2)) * 30 for r in roles}
+    points = [th0, th0 + np.r_[0.01, -0.02, 0.3, 0.1, -0.05, 0.02, np.zeros(k + 12)], th0]
+
+    def calls(memo_on):
+        if not memo_on:
+            monkeypatch.setattr(cr, "_memo", lambda lay, key, make: make())
+        lay = cr._Layout(k, roles, True)
+        out = []
+        for th in points:
+            th = th.copy()
+            out.append(cr._residual(th, lay, p, th0[3], meas))
+            out.append(cr._jacobian(th, lay, p, th0[3], meas))
+            th[:6] += 0.05  # changed in place after the calls
+            out.append(cr._residual(th, lay, p, th0[3], meas))
+            assert len(lay.memo) <= cr.MEMO_SIZE
+        monkeypatch.undo()
+        return out
+
+    fresh, remembered = calls(False), calls(True)
+    for a, b in zip(fresh, remembered, strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(fresh[0], fresh[2])  # the changed vector's residual differs
+    assert np.any(fresh[1][:, 5] != 0) and np.any(fresh[1][:, 4] != fresh[1][:, 5])

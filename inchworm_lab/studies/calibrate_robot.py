@@ -19,7 +19,7 @@ trusted.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import cv2
@@ -206,6 +206,11 @@ class _Layout:
     k: int
     stills: list[str]          # roles with a pose, in order ("relaxed" last when present)
     fit_length: bool
+    #: the fit's recent shape models, feasibility radii and evaluated parameter vectors
+    #: (`_shape`, `_evaluated`): least squares evaluates the residual and then the Jacobian
+    #: at the same point, and the Jacobian's steps in the amplitudes keep the shape model
+    #: (and its radius, for the step in t); each is computed once, so the same numbers
+    memo: dict = field(default_factory=dict, repr=False, compare=False)
 
     @property
     def n_shape(self) -> int:
@@ -234,17 +239,39 @@ class _Layout:
         return alpha, beta, sm, length, t, phi, u, poses
 
 
-def _amplitudes(model: ShapeModel, t: float, phi: float) -> tuple[float, float]:
-    c, s = math.cos(phi), math.sin(phi)
-    r = float(model.boundary_scale(c, s)[0])
-    return t * r * c, t * r * s
+#: entries the fit's memo keeps (a Jacobian needs at most 8 shapes at once)
+MEMO_SIZE = 32
+
+
+def _memo(lay: _Layout, key: tuple, make):
+    """lay.memo[key], made by `make()` when absent (not kept when it raises)."""
+    memo = lay.memo
+    if key not in memo:
+        if len(memo) >= MEMO_SIZE:
+            memo.clear()
+        memo[key] = make()
+    return memo[key]
 
 
 def _shape(lay: _Layout, th: np.ndarray, base: RobotParams, length_mm: float):
     alpha, beta, sm, length, t, phi, u, poses = lay.unpack(th, length_mm)
-    model = _exact(_robot(base, alpha, beta, sm / 10.0, length / 10.0))
-    al, ar = _amplitudes(model, t, phi)
+    shape_key = ("model", float(alpha), float(beta), float(sm), float(length))
+    model = _memo(lay, shape_key, lambda: _exact(_robot(base, alpha, beta, sm / 10.0,
+                                                        length / 10.0)))
+    c, s = math.cos(phi), math.sin(phi)
+    r = _memo(lay, ("radius", *shape_key[1:], float(phi)),
+              lambda: float(model.boundary_scale(c, s)[0]))
+    al, ar = t * r * c, t * r * s
     return model, al, ar, np.clip(u, 0.0, 1.0), poses, length
+
+
+def _evaluated(lay: _Layout, th: np.ndarray, base: RobotParams, length_mm: float):
+    """`_shape` at th and the stills' bodies (mm, body frame) there, remembered by th."""
+    th = np.array(th, dtype=float)  # its own copy: the poses kept are views of it
+    def make():
+        model, al, ar, uc, poses, length = _shape(lay, th, base, length_mm)
+        return model, al, ar, uc, poses, length, _bodies_mm(model, uc, al, ar, lay.stills)
+    return _memo(lay, ("th", th.tobytes(), length_mm), make)
 
 
 ACT = {"left": (1, 0), "both": (1, 1), "right": (0, 1), "relaxed": (0, 0)}
@@ -252,8 +279,8 @@ ACT = {"left": (1, 0), "both": (1, 1), "right": (0, 1), "relaxed": (0, 0)}
 
 def _model_points(lay: _Layout, th: np.ndarray, base: RobotParams, length_mm: float
                   ) -> dict[str, np.ndarray]:
-    model, al, ar, u, poses, _ = _shape(lay, th, base, length_mm)
-    return {r: _placed(b, poses[r]) for r, b in _bodies_mm(model, u, al, ar, lay.stills).items()}
+    *_, poses, _, bodies = _evaluated(lay, th, base, length_mm)
+    return {r: _placed(b, poses[r]) for r, b in bodies.items()}
 
 
 def _jacobian(th, lay, base, length_mm, meas) -> np.ndarray:
@@ -263,8 +290,7 @@ def _jacobian(th, lay, base, length_mm, meas) -> np.ndarray:
     rows = 2 * k * len(lay.stills)
     jac = np.zeros((rows, n))
     try:
-        model, al, ar, uc, poses, length = _shape(lay, th, base, length_mm)
-        bodies = _bodies_mm(model, uc, al, ar, lay.stills)
+        model, al, ar, uc, poses, length, bodies = _evaluated(lay, th, base, length_mm)
         base_pts = {r: _placed(bodies[r], poses[r]) for r in lay.stills}
         for i in range(lay.n_shape):
             step = 1e-6 * max(1.0, abs(th[i]))
