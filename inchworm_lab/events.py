@@ -12,6 +12,7 @@ from the file and feeds the same sinks. Times are integer nanoseconds on the hos
     Command       a command the host sent the board
     TwinState     the simulated rig's truth (simulated runs only)
     CycleSummary  one gait cycle: measured displacement beside both predictions
+    LogMessage    a line the run reported (a warning, a fault, how it ended)
     SessionStop   how the run ended (exit status and message)
 """
 
@@ -62,6 +63,15 @@ class Frame:
     dropped_before: int = 0             # frames the pipeline dropped just before this one
     publish_ns: int = 0                 # wall clock when the event was made (for recovery)
     sigma_foot_x_mm: float = float("nan")   # the foot x's 1-sigma from the fit (NaN: unknown)
+    #: the same in the locomotion plane, mm (as oriented: +y away from the ground): the
+    #: markers (K, 2), NaN where not seen, and the fitted body (M, 2), empty if no fit; empty
+    #: where unknown (a frame read back from a file, where /scene holds them for viewers:
+    #: `replay --refit` computes them again)
+    markers_mm: np.ndarray = field(default_factory=lambda: np.empty((0, 2)), repr=False)
+    curve_mm: np.ndarray = field(default_factory=lambda: np.empty((0, 2)), repr=False)
+    #: the camera's pose in the plane: (x, y, z) mm and the rotation (qx, qy, qz, qw) of its
+    #: optical frame (x right, y down, z forward); () where unknown
+    camera_in_plane: tuple[float, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -138,6 +148,20 @@ class ControlStep:
     command: tuple[int, ...] = ()
 
 
+#: LogMessage levels (foxglove.Log's)
+DEBUG, INFO, WARNING, ERROR, FATAL = 1, 2, 3, 4, 5
+
+
+@dataclass(frozen=True)
+class LogMessage:
+    """A line the run reported: a library warning during the run, a fault, how it ended."""
+
+    t_ns: int
+    level: int                          # INFO, WARNING, ERROR, ... (above)
+    name: str                           # who said it (a logger's name, "run")
+    message: str
+
+
 @dataclass(frozen=True)
 class SessionStop:
     t_ns: int
@@ -149,7 +173,7 @@ class SessionStop:
 
 
 Event = SessionStart | Frame | Telemetry | LedEdge | Command | TwinState | CycleSummary | \
-    ControlStep | SessionStop
+    ControlStep | LogMessage | SessionStop
 
 
 class Sink(Protocol):

@@ -254,6 +254,16 @@ def test_a_board_reset_during_a_run_ends_it(tmp_path):
     s = read_session(path)
     assert s.complete and s.exit_status == "error" and "fault" in \
         s.metadata["session_end"]["message"]
+    # the session's log (foxglove.Log on /log) has the fault when the board sent it, the
+    # partial cycle and the end, each an error or warning
+    lines = s.of(ev.LogMessage)
+    fault = next(e for e in lines if e.name == "board")
+    assert fault.level == ev.ERROR and "reset" in fault.message
+    tel = next(t for t in s.of(ev.Telemetry) if t.faults)
+    assert fault.t_ns == tel.t_ns
+    assert any(e.level == ev.WARNING and "cycle 2 ended early" in e.message for e in lines)
+    assert lines[-1].level == ev.ERROR and lines[-1].message.startswith("run ended: error")
+    assert "reset" in lines[-1].message
 
 
 def test_a_fault_latched_before_the_run_stops_it_before_the_camera_runs(tmp_path):

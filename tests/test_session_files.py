@@ -40,8 +40,10 @@ def _valid(path: Path) -> int:
     return n
 
 
-def _damage(tmp_path: Path, chunk: int = 3) -> Path:
-    """The sample with 40 bytes overwritten in the middle of one chunk."""
+def _damage(tmp_path: Path, chunk: int = 5) -> Path:
+    """The sample with 40 bytes overwritten in the middle of one chunk (by default one of
+    frames after the chunk that declares the frames' channels: the run holds its first frames
+    back until the ground is found, so telemetry fills the first chunks)."""
     bad = tmp_path / "damaged.mcap"
     data = bytearray(SAMPLE.read_bytes())
     start, length, _, _ = _chunks(SAMPLE)[chunk]
@@ -55,7 +57,7 @@ def test_a_damaged_chunk_is_found_and_named(tmp_path, capsys):
     bad = _damage(tmp_path)
     whole, s = read_session(SAMPLE), read_session(bad)
     assert whole.whole and not whole.damaged
-    assert s.complete and not s.whole and len(s.damaged) == 1 and "chunk 4" in s.damaged[0]
+    assert s.complete and not s.whole and len(s.damaged) == 1 and "chunk 6" in s.damaged[0]
     assert 0 < len(s.frames) < len(whole.frames)  # only that chunk's frames are lost
     lost = {f.index for f in whole.frames} - {f.index for f in s.frames}
     assert lost and max(lost) - min(lost) + 1 == len(lost)  # one run of frames: the chunk's

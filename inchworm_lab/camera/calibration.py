@@ -94,6 +94,26 @@ class CameraCalibration:
         px, _ = cv2.projectPoints(obj, np.zeros(3), np.zeros(3), k, d)
         return px.reshape(-1, 2)
 
+    def camera_in_plane(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """The camera's pose in the locomotion plane's frame (x, y in the plane, z = x cross
+        y), from the plane mapping and the intrinsics (the homography's decomposition):
+        (R, c) with R (3, 3) the camera's optical axes (x right, y down, z forward) as columns
+        in plane coordinates and c (3,) its centre, mm; None without a plane mapping. A plane
+        point p maps to the camera's frame as R.T @ (p - c), which the camera matrix and the
+        distortion then project to the pixels `plane_mm_to_pixels` gives."""
+        if self.plane_homography is None:
+            return None
+        b = np.linalg.inv(self.camera_matrix) @ np.linalg.inv(self.plane_homography)
+        scale = 2.0 / (np.linalg.norm(b[:, 0]) + np.linalg.norm(b[:, 1]))
+        if b[2, 2] * scale < 0:  # the plane lies in front of the camera (z > 0)
+            scale = -scale
+        r1, r2, t = b[:, 0] * scale, b[:, 1] * scale, b[:, 2] * scale
+        u, _, vt = np.linalg.svd(np.column_stack([r1, r2, np.cross(r1, r2)]))
+        rot = u @ vt  # the nearest rotation: plane -> camera
+        if np.linalg.det(rot) < 0:
+            rot = u @ np.diag([1.0, 1.0, -1.0]) @ vt
+        return rot.T, -rot.T @ t
+
     # -- TOML -----------------------------------------------------------------------------
     def to_toml(self, path: str | Path) -> None:
         d = self.as_dict()

@@ -28,6 +28,7 @@ from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from .. import events as ev
 from ..errors import InchwormError
@@ -85,6 +86,8 @@ class FramePipeline:
         self._guess: FitResult | None = None   # warm start of `refit`
         self._finder = GroundFinder(config.ground_hold_frames)
         self._held: list[Step] = []
+        self._camera_of: CameraCalibration | None = None
+        self._camera_pose: tuple[float, ...] = ()
 
     @property
     def n_markers(self) -> int:
@@ -189,19 +192,36 @@ class FramePipeline:
         return fit
 
     # -- events ------------------------------------------------------------------------------
-    def _curve(self, fit: FitResult) -> np.ndarray:
-        if not fit.ok:
-            return np.empty((0, 2))
-        return self.calibration.plane_mm_to_pixels(self.fitter.curve_mm(fit))
+    def _camera(self) -> tuple[float, ...]:
+        """The camera's pose in the plane as oriented ((x, y, z) mm, (qx, qy, qz, qw))."""
+        cal = self.calibration
+        if self._camera_of is not cal:
+            pose = cal.camera_in_plane()
+            self._camera_pose = () if pose is None else (
+                *map(float, pose[1]), *map(float, Rotation.from_matrix(pose[0]).as_quat()))
+            self._camera_of = cal
+        return self._camera_pose
+
+    def _markers_mm(self, px: np.ndarray) -> np.ndarray:
+        mm = np.full(px.shape, np.nan)
+        seen = np.isfinite(px[:, 0]) if px.size else np.zeros(0, bool)
+        if seen.any():
+            mm[seen] = self.calibration.pixels_to_plane_mm(px[seen])
+        return mm.reshape(-1, 2)
 
     def _fit_fields(self, markers_px: np.ndarray, fit: FitResult) -> dict:
         sa = fit.sigma_a if fit.ok else (float("nan"), float("nan"))
         sx = float(np.sqrt(fit.covariance[2, 2])) if fit.ok else float("nan")
-        return {"markers_px": markers_px, "curve_px": self._curve(fit), "fit_ok": fit.ok,
+        curve_mm = self.fitter.curve_mm(fit) if fit.ok else np.empty((0, 2))
+        curve_px = self.calibration.plane_mm_to_pixels(curve_mm) if fit.ok else \
+            np.empty((0, 2))
+        return {"markers_px": markers_px, "curve_px": curve_px, "fit_ok": fit.ok,
                 "a_left": fit.a_left, "a_right": fit.a_right, "sigma_a_left": sa[0],
                 "sigma_a_right": sa[1], "foot_x_mm": fit.pose[0], "foot_y_mm": fit.pose[1],
                 "theta_rad": fit.pose[2], "residual_rms_mm": fit.residual_rms_mm,
-                "markers_seen": fit.n_markers, "sigma_foot_x_mm": sx}
+                "markers_seen": fit.n_markers, "sigma_foot_x_mm": sx,
+                "markers_mm": self._markers_mm(markers_px), "curve_mm": curve_mm,
+                "camera_in_plane": self._camera()}
 
     def _event(self, t_ns: int, index: int, width: int, height: int, data: bytes,
                markers_px: np.ndarray, fit: FitResult, dropped_before: int) -> ev.Frame:

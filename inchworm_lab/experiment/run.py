@@ -17,6 +17,7 @@ and the exit status, and closes every sink (the session file is finalised).
 from __future__ import annotations
 
 import json
+import logging
 import platform
 import queue
 import socket
@@ -72,6 +73,26 @@ WARM_UP_MAX_S = 10.0
 
 class RunError(InchwormError):
     """An experiment that could not go on (the message says why)."""
+
+
+class _LogLines(logging.Handler):
+    """The project's warnings during a run, as LogMessage events into the engine's inbox
+    (any thread may log; the engine hands them to the sinks with the board's events)."""
+
+    LEVELS = ((logging.CRITICAL, ev.FATAL), (logging.ERROR, ev.ERROR),
+              (logging.WARNING, ev.WARNING), (logging.INFO, ev.INFO))
+
+    def __init__(self, inbox: queue.SimpleQueue, now_ns):
+        super().__init__(logging.WARNING)
+        self.inbox, self.now_ns = inbox, now_ns
+
+    def emit(self, record: logging.LogRecord) -> None:
+        try:
+            level = next((v for lv, v in self.LEVELS if record.levelno >= lv), ev.DEBUG)
+            self.inbox.put(ev.LogMessage(self.now_ns(), level, record.name,
+                                         record.getMessage()))
+        except Exception:  # noqa: BLE001 - logging never breaks the run
+            self.handleError(record)
 
 
 @dataclass(frozen=True)
@@ -213,6 +234,7 @@ class _Engine:
                                 self.board.clock.host_ns_or_none, rig.twin_displacement_mm)
         self.inbox: queue.SimpleQueue = queue.SimpleQueue()
         self.board.listeners.append(self.inbox.put)
+        self.log_lines = _LogLines(self.inbox, rig.now_ns)
         self.counts = {"frames": 0, "dropped": 0, "failed": 0, "missing": 0}
         self.frame_ns = int(1e9 / (rig.camera.fps or 30.0))
         self.twin_err: list[tuple[float, float, float, float]] = []
@@ -249,6 +271,8 @@ class _Engine:
         start_ns = rig.now_ns()
         status, message, confirmed = "ok", "", False
         task = self.task = self.progress.task("run", None, "frames")
+        project_log = logging.getLogger("inchworm_lab")
+        project_log.addHandler(self.log_lines)
         try:
             self.emit(ev.SessionStart(start_ns, _metadata(rig, self.robot, cfg, start_ns)))
             latched = self.board.status()["faults"]
@@ -289,7 +313,10 @@ class _Engine:
             raise
         finally:
             task.close()
-            status, message, confirmed = self.finish(status, message)
+            try:
+                status, message, confirmed = self.finish(status, message)
+            finally:
+                project_log.removeHandler(self.log_lines)
         c = self.counts
         return RunResult(status, message, session, rig.simulated, list(self.cycles.done),
                          self.cycles.prediction.per_cycle(), c["frames"], c["dropped"],
@@ -430,6 +457,9 @@ class _Engine:
                 names = ", ".join(describe_faults(item.faults)) or f"flags {item.faults:#x}"
                 when = (f"during cycle {item.cycle + 1}" if self.started_ns else
                         "before the gait started")
+                self.emit(ev.LogMessage(item.t_ns, ev.ERROR, "board",
+                                        f"fault {when}: {names} (telemetry faults="
+                                        f"{item.faults:#x}, phase {item.phase_ms} ms)"))
                 raise RunError(f"the board reported a fault {when}: {names} (its coils are "
                                "off; `inchworm-lab board status` shows it, `board "
                                "clear-faults` clears it once understood)")
@@ -498,6 +528,15 @@ class _Engine:
                 tell_each(partial)
             if confirmed:
                 tell_each(ev.Command(self.rig.now_ns(), "STOP", {"confirmed": True}))
+            while True:  # warnings logged since the last frame
+                try:
+                    item = self.inbox.get_nowait()
+                except queue.Empty:
+                    break
+                if isinstance(item, ev.LogMessage):
+                    tell_each(item)
+            for line in self.end_lines(status, message, partial):
+                tell_each(line)
             tell_each(ev.SessionStop(self.rig.now_ns(), status, message, {
                 "ground_json": json.dumps(jsonable(self.pipe.ground_record())),
                 "warm_up_json": json.dumps(jsonable(self.warm_up))}))
@@ -512,6 +551,28 @@ class _Engine:
                 status = "error"
                 message = (message + "; " if message else "") + p
         return status, message, confirmed
+
+
+    def end_lines(self, status: str, message: str, partial: ev.CycleSummary | None
+                  ) -> list[ev.LogMessage]:
+        """How the run ended, as the log lines of the session (foxglove.Log's /log): the
+        frames not fitted, by kind, where there were any, the partial cycle, and the exit
+        status with its message (an error's says the fault that ended the run)."""
+        t = self.rig.now_ns()
+        lines = []
+        for kind in self.unused or group_unused(self.unfitted):
+            lines.append(ev.LogMessage(t, ev.WARNING, "run",
+                                       f"frames not fitted: {kind}"))
+        if partial is not None:
+            lines.append(ev.LogMessage(t, ev.WARNING, "run",
+                                       f"cycle {partial.cycle} ended early: measured "
+                                       f"{partial.measured_mm:.3f} mm up to the last fit"))
+        level = {"ok": ev.INFO, "interrupted": ev.WARNING}.get(status, ev.ERROR)
+        lines.append(ev.LogMessage(t, level, "run", f"run ended: {status}"
+                                   + (f": {message}" if message else "")
+                                   + f" ({len(self.cycles.done)} cycles, "
+                                   f"{self.counts['frames']} frames)"))
+        return lines
 
 
 def _coils_off(board) -> tuple[bool, str]:

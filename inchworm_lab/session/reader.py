@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
+from foxglove_schemas_protobuf.Log_pb2 import Log
 from mcap.exceptions import McapError
 from mcap.records import Channel, Chunk, Footer, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader, breakup_chunk
@@ -34,7 +35,10 @@ DECODERS = {
     "/twin": schemas.TwinStateMsg,
     "/cycle": schemas.CycleSummaryMsg,
     "/control": schemas.ControlStepMsg,
+    "/log": Log,
 }
+# /scene, /tf and /camera/calibration are for viewers (session/scene3d.py): derived from the
+# frames' fits and the session's calibration, they make no events
 
 
 @dataclass
@@ -192,6 +196,8 @@ def _event(topic: str, msg, rec: Message, pending: dict) -> ev.Event | None:
         return ev.CycleSummary(t, msg.cycle, msg.start_ns, msg.end_ns, msg.measured_mm,
                                msg.predicted_open_loop_mm, msg.predicted_measured_a_mm,
                                msg.twin_mm, msg.complete)
+    if topic == "/log":
+        return ev.LogMessage(t, int(msg.level), msg.name, msg.message)
     if topic == "/control":
         return ev.ControlStep(t, msg.cycle, msg.controller, msg.frozen, msg.reason,
                               msg.gain_left, msg.gain_right, msg.rms_error_left,

@@ -12,6 +12,12 @@ Channels (protobuf; Foxglove well-known schemas where one fits):
     /twin                inchworm.TwinState         the simulated rig's truth
     /cycle               inchworm.CycleSummary      measured displacement beside the predictions
     /control             inchworm.ControlStep       a closed-loop controller's state per cycle
+    /scene               foxglove.SceneUpdate       ground, fitted body and markers in 3D (m)
+    /tf                  foxglove.FrameTransforms   world -> plane -> body, plane -> camera
+    /camera/calibration  foxglove.CameraCalibration the camera's intrinsics (images' frame)
+    /log                 foxglove.Log               warnings, faults, how the run ended
+
+(session/scene3d.py states the 3D frames: world, plane, body, camera.)
 
 Metadata records: "session" (calibrations, gait, versions, host, start time) at the start,
 "session_end" (exit status, message) at the end. Log times are the events' capture times in
@@ -52,10 +58,11 @@ from .. import __version__
 from .. import events as ev
 from ..errors import InchwormError
 from . import schemas
+from .scene3d import SceneState, log_message
 
 log = logging.getLogger(__name__)
 
-FRAME_ID = "camera"
+FRAME_ID = "camera"  # the images' frame: scene3d.CAMERA
 _STOP = object()
 #: the free space a session file keeps on its disk (the index and footer need far less)
 MIN_FREE_BYTES = 256 * 1024 * 1024
@@ -96,6 +103,7 @@ class SessionWriter:
         self._queue: queue.Queue = queue.Queue(maxsize=queue_frames)
         self._failure: BaseException | None = None
         self._end: ev.SessionStop | None = None
+        self._scene = SceneState()
         self.messages = 0
         self._thread = threading.Thread(target=self._loop, name="session-writer", daemon=True)
         self._thread.start()
@@ -185,6 +193,7 @@ class SessionWriter:
     def _write(self, e: ev.Event) -> None:  # noqa: C901 - one branch per event type
         if isinstance(e, ev.SessionStart):
             self._mcap.add_metadata("session", dict(e.metadata))
+            self._scene.start(e.metadata)
         elif isinstance(e, ev.Frame):
             self._frame(e)
         elif isinstance(e, ev.Telemetry):
@@ -212,6 +221,8 @@ class SessionWriter:
             d = asdict(e)
             d["timestamp_ns"] = d.pop("t_ns")
             self._put("/control", schemas.ControlStepMsg(**d), e.t_ns)
+        elif isinstance(e, ev.LogMessage):
+            self._put("/log", log_message(e), e.t_ns)
         elif isinstance(e, ev.SessionStop):
             self._end = e
             self._mcap.add_metadata("session_end", {
@@ -248,3 +259,9 @@ class SessionWriter:
             residual_rms_mm=e.residual_rms_mm, markers_seen=e.markers_seen,
             dropped_before=e.dropped_before, publish_ns=e.publish_ns, width=e.width,
             height=e.height, sigma_foot_x_mm=e.sigma_foot_x_mm), t, e.publish_ns)
+        # the 3D channels after /fit, which ends a frame for the reader (it reads these not)
+        self._put("/tf", self._scene.transforms(e), t, e.publish_ns)
+        self._put("/scene", self._scene.scene(e), t, e.publish_ns)
+        calibration = self._scene.calibration(e)
+        if calibration is not None:
+            self._put("/camera/calibration", calibration, t, e.publish_ns)
