@@ -57,6 +57,7 @@ def work(tmp_path_factory):
         "identify": ["identify", str(SAMPLE), "--out", str(root / "identified.toml"),
                      "--overwrite", "--starts", "1", "--json", "--quiet"],
         "doctor": ["doctor", "--seconds", "0.5", "--no-blink", "--json", "--quiet"],
+        "prepare": ["prepare", "--json", "--quiet"],
     }
     return {"root": root, "a_file": a_file, "base": base}
 

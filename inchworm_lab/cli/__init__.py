@@ -23,6 +23,7 @@ from . import (
     identify,
     markers,
     optimize_gait,
+    prepare,
     replay,
     run,
     session,
@@ -34,7 +35,7 @@ from . import (
 )
 from ._common import Output, Parser
 
-COMMANDS = (doctor, run, replay, session, shape, simulate, geometry, optimize_gait, sweep,
+COMMANDS = (prepare, doctor, run, replay, session, shape, simulate, geometry, optimize_gait, sweep,
             identify, board, calibrate, calibrate_camera, markers, synth, track, bench)
 
 
