@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from mcap.reader import make_reader
 
 from inchworm_lab.cli import build_parser, main
 
@@ -224,7 +225,12 @@ def test_the_inputs_the_sessions_issue_lists(work, capsys, argv, needle):
     copy = work["root"] / "existing.mcap"
     copy.write_bytes(SAMPLE.read_bytes())
     cut = work["root"] / "cut.mcap"
-    cut.write_bytes(SAMPLE.read_bytes()[:5000])
+    # the file cut after its first chunk (the session's start and the board's first
+    # messages; the run holds its first frames back until the ground is found)
+    with open(SAMPLE, "rb") as fh:
+        first = min(make_reader(fh).get_summary().chunk_indexes,
+                    key=lambda c: c.chunk_start_offset)
+    cut.write_bytes(SAMPLE.read_bytes()[:first.chunk_start_offset + first.chunk_length])
     names = {"sample": SAMPLE, "sample_copy": copy, "cut": cut,
              "scene": work["root"] / "scene"}
     code, _, err = _check(capsys, [a.format(**names) for a in argv])
