@@ -21,7 +21,7 @@ from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
 from foxglove_schemas_protobuf.ImageAnnotations_pb2 import ImageAnnotations
 from foxglove_schemas_protobuf.Log_pb2 import Log
 from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 from mcap.reader import make_reader
 from mcap.writer import Writer
@@ -302,6 +302,7 @@ def test_the_layout_opens_the_sample_session():
 
 
 # -- the geometry's parts ----------------------------------------------------------------------
+@settings(deadline=None)  # a loaded machine: no per-example time limit
 @given(st.floats(-0.6, 0.6), st.floats(-0.6, 0.6), st.floats(-np.pi, np.pi),
        st.floats(-80, 80), st.floats(-80, 80), st.floats(150, 600), st.floats(300, 2000),
        st.floats(-1e3, 1e3).filter(lambda s: abs(s) > 1e-3), st.booleans())
@@ -330,6 +331,7 @@ def test_the_camera_pose_is_recovered_from_the_plane_mapping(rx, ry, rz, tx, ty,
         max(1.0, np.abs(px).max())
 
 
+@settings(deadline=None)
 @given(st.floats(-500, 500), st.floats(-500, 500), st.floats(-0.5, 0.5))
 def test_world_to_plane_puts_the_pose_at_the_origin_on_the_ground(x, y, theta):
     t, q = scene3d.world_to_plane(x, y, theta)

@@ -93,7 +93,8 @@ def test_the_sample_session_on_the_boards_clock():
     duty misplaced by 10 ms would cost χ² per frame > 10)."""
     d = read_identification(SAMPLE)
     assert d.complete_cycles == 1 and np.allclose(d.cycle_bounds_s, [0.0, 12.0])
-    assert d.t_s.size == 128 and np.all(np.diff(d.t_s) > 0)
+    # 0.4 s of frames before START (the camera runs first), then 12.8 s at 10 fps
+    assert d.t_s.size == 132 and d.t_s[0] == pytest.approx(-0.4) and np.all(np.diff(d.t_s) > 0)
     assert "telemetry" in d.duty_source and "all agree" in d.duty_source
     # the trapezoid: the left side ramps from the cycle's start, the right 2 s later
     assert np.allclose(d.duty_at(np.array([-0.5, 1.0, 3.0, 4.5]))[:, 0],
