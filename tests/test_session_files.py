@@ -94,12 +94,14 @@ def test_a_file_killed_at_a_random_moment_is_repaired(tmp_path, seed):
     assert not r.complete_before and not r.ended
     s = read_session(out)
     assert s.whole and s.exit_status.startswith("unknown (repaired")
-    written = [c for c in chunks if c[0] + c[1] <= cut_at]
     whole = read_session(SAMPLE).frames
-    before = [f.index for f in whole if written and f.t_ns <= written[-1][3]]
+    cut = next(c for c in chunks if c[0] + c[1] > cut_at)
+    # the frames before the first message of the chunk the cut fell in are all in chunks
+    # written whole (frames are written in time order; other messages' times may overlap a
+    # chunk boundary by a frame interval, so the last whole chunk's end time does not bound)
+    before = [f.index for f in whole if f.t_ns < cut[2]]
     assert [f.index for f in s.frames][:len(before)] == before  # nothing written is lost
     # what the cut lost, the chunk it fell in, was made (wall clock) within a second
-    cut = next(c for c in chunks if c[0] + c[1] > cut_at)
     made = [f.publish_ns for f in whole if cut[2] <= f.t_ns <= cut[3]]
     assert made and (max(made) - min(made)) / 1e9 < 1.0
     assert _valid(out) == r.messages
