@@ -40,8 +40,10 @@ def _valid(path: Path) -> int:
     return n
 
 
-def _damage(tmp_path: Path, chunk: int = 3) -> Path:
-    """The sample with 40 bytes overwritten in the middle of one chunk."""
+def _damage(tmp_path: Path, chunk: int = 5) -> Path:
+    """The sample with 40 bytes overwritten in the middle of one chunk (by default one of
+    frames after the chunk that declares the frames' channels: the run holds its first frames
+    back until the ground is found, so telemetry fills the first chunks)."""
     bad = tmp_path / "damaged.mcap"
     data = bytearray(SAMPLE.read_bytes())
     start, length, _, _ = _chunks(SAMPLE)[chunk]
@@ -55,7 +57,7 @@ def test_a_damaged_chunk_is_found_and_named(tmp_path, capsys):
     bad = _damage(tmp_path)
     whole, s = read_session(SAMPLE), read_session(bad)
     assert whole.whole and not whole.damaged
-    assert s.complete and not s.whole and len(s.damaged) == 1 and "chunk 4" in s.damaged[0]
+    assert s.complete and not s.whole and len(s.damaged) == 1 and "chunk 6" in s.damaged[0]
     assert 0 < len(s.frames) < len(whole.frames)  # only that chunk's frames are lost
     lost = {f.index for f in whole.frames} - {f.index for f in s.frames}
     assert lost and max(lost) - min(lost) + 1 == len(lost)  # one run of frames: the chunk's
@@ -92,12 +94,14 @@ def test_a_file_killed_at_a_random_moment_is_repaired(tmp_path, seed):
     assert not r.complete_before and not r.ended
     s = read_session(out)
     assert s.whole and s.exit_status.startswith("unknown (repaired")
-    written = [c for c in chunks if c[0] + c[1] <= cut_at]
     whole = read_session(SAMPLE).frames
-    before = [f.index for f in whole if written and f.t_ns <= written[-1][3]]
+    cut = next(c for c in chunks if c[0] + c[1] > cut_at)
+    # the frames before the first message of the chunk the cut fell in are all in chunks
+    # written whole (frames are written in time order; other messages' times may overlap a
+    # chunk boundary by a frame interval, so the last whole chunk's end time does not bound)
+    before = [f.index for f in whole if f.t_ns < cut[2]]
     assert [f.index for f in s.frames][:len(before)] == before  # nothing written is lost
     # what the cut lost, the chunk it fell in, was made (wall clock) within a second
-    cut = next(c for c in chunks if c[0] + c[1] > cut_at)
     made = [f.publish_ns for f in whole if cut[2] <= f.t_ns <= cut[3]]
     assert made and (max(made) - min(made)) / 1e9 < 1.0
     assert _valid(out) == r.messages
