@@ -222,7 +222,8 @@ def test_identify_on_one_rod_session_predicts_the_other_as_its_measured_a_does()
     """identify fits the actuator from the rod's forward session; on the reversed session
     the prediction from the command then follows the prediction from the measured A(t):
     what is left between them and the measured displacement is the shape and contact, which
-    identify does not fit (docs/rod.md §4)."""
+    identify does not fit (docs/rod.md §4); with the contact fitted too the command's
+    prediction comes within 5 %."""
     from inchworm_lab.experiment.rod_report import rod_report
     from inchworm_lab.studies.identify import identify
 
@@ -236,7 +237,10 @@ def test_identify_on_one_rod_session_predicts_the_other_as_its_measured_a_does()
         # before: the calibration's lag; after: the identified thermal coils
         assert abs(after.predicted_command_mm - after.predicted_measured_a_mm) < \
             abs(before.predicted_command_mm - before.predicted_measured_a_mm)
-        assert abs(after.error_command) > 0.2   # the shape's misfit stays
+        # identify now fits the contact too (a Coulomb law, f_GND and c_min of the rod's
+        # forward session): from the command the held-out reverse session is predicted
+        # within 5 % (measured +2.7 / -2.6 / -3.0 %), where the actuator alone left -30 %
+        assert abs(after.error_command) < 0.05
 
 
 def test_stills_filmed_on_the_simulated_rig_calibrate_the_twin(tmp_path, capsys):
