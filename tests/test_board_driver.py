@@ -452,6 +452,31 @@ def test_fil_answers_next_gaits_as_predicted_and_holds_its_ceilings(fil_port):
     assert all(t.faults & 0x60 == 0 for t in tel)  # no heat fault: the budget held
 
 
+def test_a_stalled_firmware_in_the_loop_process_is_not_a_heartbeat_fault(fil_process):
+    """The firmware-in-the-loop process stopped for 0.5 s mid-gait (as a loaded test machine
+    starves it; a XIAO's processor never stalls) while the host keeps sending heartbeats:
+    the board must not latch a heartbeat fault the host never caused, and the gait goes on
+    to its end. (Before the harness read waiting bytes at the time of waking, the catch-up
+    ticks saw the heartbeats 0.5 s late and latched HEARTBEAT: 2 of 106 loaded FIL runs.)"""
+    import signal
+    proc, port = fil_process
+    with Board.open(port) as b:
+        b.stop()
+        b.clear_faults(acknowledge_reset=True)
+        b.set_gait(GaitCommand.symmetric(rise_ms=100, on_ms=300, phase_ms=100, period_ms=1500,
+                                         duty_permille=300))
+        b.start(2)
+        time.sleep(0.3)
+        os.kill(proc.pid, signal.SIGSTOP)
+        try:
+            time.sleep(0.5)
+        finally:
+            os.kill(proc.pid, signal.SIGCONT)
+        st = b.wait_idle(6.0)
+    assert "heartbeat" not in st["faults"], st
+    assert st["state"] == "idle" and st["cycle"] == 2, st
+
+
 @pytest.mark.parametrize("query, match", [
     ("drop=2", "drop=2 must be a probability"), ("garbage=-0.1", "garbage=-0.1 must be"),
     ("lose=nan", "lose=nan must be"), ("latency_ms=-1", "latency_ms=-1 must be"),

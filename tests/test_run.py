@@ -391,6 +391,42 @@ def test_a_video_stands_in_for_a_camera_in_real_time(simulated, tmp_path, reques
     assert s.complete and len(s.frames) == res.frames and s.metadata["session"]["rig"] == "real"
 
 
+@pytest.mark.slow
+def test_cycle_1_is_measured_on_every_loaded_firmware_in_the_loop_run(simulated, tmp_path,
+                                                                       request):
+    """Issue 18's study: FIL_LOADED_RUNS (an environment variable; the issue's study is 20)
+    runs of `run --camera VIDEO --port FIL-PTY` with two busy processes beside them, each
+    ending ok with cycle 1 measured. Opt-in (about 10 s a run): the single run above is the
+    suite's; `FIL_LOADED_RUNS=20 pytest tests/test_run.py -k loaded -s`."""
+    if "FIL_LOADED_RUNS" not in os.environ:
+        pytest.skip("the loaded study runs when FIL_LOADED_RUNS is set (e.g. 20)")
+    runs = int(os.environ["FIL_LOADED_RUNS"])
+    board = request.getfixturevalue("fil_port")
+    _, path = simulated
+    video = _video_of(path, tmp_path / "v.avi", 15.0)
+    cal = SceneOptions().camera().calibration()
+    busy = _busy_processes()
+    outcomes = []
+    try:
+        for k in range(runs):
+            rig = RealRig(board, str(video), cal)
+            try:
+                res = run_experiment(rig, RobotParams(), RunConfig(SHORT, 1), [])
+            finally:
+                rig.close()
+            ok = (res.exit_status == "ok" and [c.cycle for c in res.cycles] == [1]
+                  and np.isfinite(res.cycles[0].measured_mm))
+            outcomes.append(ok)
+            print(f"run {k + 1}: {res.exit_status} {res.message or ''} cycle 1 "
+                  f"{res.cycles[0].measured_mm if res.cycles else '-'}", flush=True)
+    finally:
+        for p in busy:
+            p.kill()
+            p.wait()
+    print(f"cycle 1 measured on {sum(outcomes)} of {runs} loaded runs", flush=True)
+    assert all(outcomes)
+
+
 def test_bench_run_reports_every_stage_and_the_real_time_path(capsys):
     """Structure and accuracy only: speed is the benchmark's to report, not a test's."""
     assert main(["bench", "run", "--quick", "--json", "--quiet"]) == 0

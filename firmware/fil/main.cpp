@@ -22,6 +22,12 @@ uint32_t now_us() {
   return uint32_t(uint64_t(ts.tv_sec) * 1000000u + uint64_t(ts.tv_nsec) / 1000u);
 }
 
+//: a gap between loop turns over which the process, not the board, was stalled (the XIAO's
+//: loop turn is under a millisecond): a tenth of the default 200 ms heartbeat limit, so a
+//: shorter stall keeps the exact 1 kHz catch-up (LED edges and cycle bounds at their own
+//: millisecond) and a longer one cannot fake a heartbeat fault
+constexpr uint32_t kStallUs = 20000u;
+
 struct PtyHal : iw::Hal {
   void set_duty(int, uint16_t) override {}
   void set_led(int, bool) override {}
@@ -37,6 +43,16 @@ struct PtyHal : iw::Hal {
     }
   }
 };
+// every byte waiting on the pty, stamped with one board time
+void drain(iw::BoardCore& board, uint32_t t) {
+  uint8_t buf[256];
+  for (;;) {
+    ssize_t n = read(g_fd, buf, sizeof(buf));
+    if (n <= 0) return;
+    for (ssize_t i = 0; i < n; ++i) board.on_byte(buf[i], t);
+    if (n < ssize_t(sizeof(buf))) return;
+  }
+}
 }  // namespace
 
 int main() {
@@ -68,10 +84,21 @@ int main() {
       char c;
       if (read(0, &c, 1) <= 0) return 0;  // parent gone: exit
     }
-    uint8_t buf[256];
-    ssize_t n = read(g_fd, buf, sizeof(buf));
-    for (ssize_t i = 0; i < n; ++i) board.on_byte(buf[i], last);  // board time of the last tick
     uint32_t now = now_us();
+    if (now - last > kStallUs) {
+      // This process was not scheduled for longer than the XIAO's loop ever takes (a loaded
+      // test machine, not the board): the bytes that waited meanwhile reached a real board
+      // as they arrived, so they are read at the time of waking, before the board's clock
+      // moves on, and the board is then ticked once across the gap (its gait, heat and
+      // cycle bounds are functions of time, so one tick integrates the gap exactly). Without
+      // this, the catch-up ticks saw the host's heartbeats late and latched a heartbeat
+      // fault the host never caused.
+      drain(board, now);
+      board.tick(now);
+      last = now;
+      continue;
+    }
+    drain(board, last);  // board time of the last tick
     while (now - last >= 1000u) {  // 1 kHz ticks on the monotonic clock, catching up if late
       last += 1000u;
       board.tick(last);
