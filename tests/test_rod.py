@@ -20,6 +20,7 @@ from inchworm_lab.model.params import RobotParams
 from inchworm_lab.session.reader import read_session
 
 RECORDINGS = Path(__file__).resolve().parents[1] / "recordings"
+CALIBRATION = Path(__file__).resolve().parents[1] / "calibration"
 ROD_SESSIONS = {"forward": RECORDINGS / "rod-forward.mcap",
                 "reverse": RECORDINGS / "rod-reverse.mcap"}
 needs_elastica = pytest.mark.skipif(not rodmod.available(),
@@ -263,6 +264,54 @@ def test_stills_filmed_on_the_simulated_rig_calibrate_the_twin(tmp_path, capsys)
     assert text.startswith("PASSED")
     assert main(["synth", str(tmp_path / "x"), "--scene", "scene://?physics=rod"]) == 2
     assert "give --stills" in capsys.readouterr().err
+
+
+@needs_elastica
+def test_the_rods_stills_calibrate_only_with_their_misfit_stated(tmp_path, capsys):
+    """The rod's four stills, filmed as a bench films them: `calibrate` refuses them at its
+    default limit (the rod is not one beta shape: 1.2 mm RMS), and with `--max-rms-um`
+    raised it passes, says it passed above the default, puts the residual into the TOML and
+    returns the rod's shape (calibration/rod-robot.toml, docs/rod.md §3)."""
+    from inchworm_lab.experiment.rig_stills import film_stills
+    from inchworm_lab.store import read_robot
+
+    f = film_stills(tmp_path / "s", RobotParams(), "scene://?physics=rod&marker_sigma_mm=0")
+    d = f.out
+    args = ["calibrate", str(d / "left.png"), str(d / "both.png"), str(d / "right.png"),
+            "--length-mm", "89", "--camera-calibration", str(f.camera_calibration),
+            "--out", str(tmp_path / "robot.toml"), "--quiet"]
+    assert main(args) == 1
+    text = capsys.readouterr().out
+    assert text.startswith("FAILED") and "do not fit one beta-shaped body" in text
+    assert not (tmp_path / "robot.toml").exists()
+    assert main([*args, "--max-rms-um", "200"]) == 2        # below the default: refused
+    capsys.readouterr()
+    assert main([*args, "--max-rms-um", "1500"]) == 0
+    text = capsys.readouterr().out
+    assert text.startswith("PASSED") and "accepted above the default limit" in text
+    toml = (tmp_path / "robot.toml").read_text()
+    assert "accepted above the default limit" in toml and "residual RMS" in toml
+    got, kept = read_robot(tmp_path / "robot.toml"), read_robot(CALIBRATION / "rod-robot.toml")
+    for name in ("alpha", "beta", "sigma_min_cm", "gain_left", "gain_right"):
+        assert getattr(got, name) == pytest.approx(getattr(kept, name), rel=2e-3), name
+
+
+def test_the_rods_own_calibration_predicts_its_sessions():
+    """The rod sessions re-fitted and re-predicted under the rod's own stills' calibration
+    (calibration/rod-robot.toml): the measured displacement is the markers', unchanged; the
+    predictions move by the shape's change (docs/rod.md §4: -5 % from the command, -27 %
+    from the measured A(t), against -3.5 % and -27 % under the paper robot's calibration)."""
+    from inchworm_lab.experiment.rod_report import rod_report
+    from inchworm_lab.store import read_robot
+
+    rep = rod_report([ROD_SESSIONS["forward"]], robot=read_robot(CALIBRATION / "rod-robot.toml"),
+                     refit=True).sessions[0]
+    assert rep.recalibrated is not None
+    for before, after in zip(rep.cycles, rep.recalibrated, strict=True):
+        assert after.measured_mm == pytest.approx(before.measured_mm, abs=0.02)
+        assert after.predicted_command_mm != pytest.approx(before.predicted_command_mm,
+                                                           abs=1e-3)
+        assert -0.08 < after.error_command < 0 and -0.35 < after.error_measured_a < -0.2
 
 
 def test_track_on_the_rod_sessions_frames_measures_what_the_run_measured(tmp_path, capsys):

@@ -34,6 +34,11 @@ def register(sub) -> None:
     add_body_markers(p)
     p.add_argument("--max-area", type=int_in(1, 10**7), default=8000,
                    help="largest marker blob, px")
+    p.add_argument("--max-rms-um", type=float_in(300.0, 50000.0), default=300.0, metavar="UM",
+                   help="the largest residual RMS a passing calibration may have (default "
+                        "300 µm). Raise it only for a body known not to be a beta shape to "
+                        "the markers' accuracy (e.g. the Cosserat rod, docs/rod.md); the pass "
+                        "then says so, and the residual goes into the TOML's comments")
     p.add_argument("--out", type=output_file, default=None, metavar="TOML",
                    help="where to write the robot calibration (default: robot.toml in the "
                         "working folder); written only when the verdict passes")
@@ -51,7 +56,7 @@ def run(args, out) -> int:
     if len({args.left, args.both, args.right}) < 3:
         raise UsageError("LEFT, BOTH and RIGHT must be three different stills")
     cal = calibrate_robot(args.left, args.both, args.right, cam, args.relaxed, args.length_mm,
-                          args.markers, spec, base)
+                          args.markers, spec, base, max_rms_mm=args.max_rms_um / 1000.0)
     data: dict[str, object] = {"calibration": cal}
     lines = [f"{'PASSED' if cal.passed else 'FAILED'}: residual RMS {cal.rms_mm * 1000:.1f} µm",
              f"  alpha {cal.alpha.value:.4f} ± {cal.alpha.sigma:.4f}, beta {cal.beta.value:.4f} ± "
@@ -67,9 +72,10 @@ def run(args, out) -> int:
     lines += [f"  fail: {r}" for r in cal.reasons] + [f"  note: {n}" for n in cal.notes]
     if cal.passed:
         path = args.out or default_output("robot.toml")
+        accepted = [n for n in cal.notes if n.startswith("accepted above")]
         write_robot(cal.params, path, comment=f"robot calibration by inchworm-lab calibrate from "
                                          f"{args.left.name}, {args.both.name}, {args.right.name}"
-                                         f" (1-sigma):\n" + "\n".join(lines[1:4])
+                                         f" (1-sigma):\n" + "\n".join(lines[:4] + accepted)
                                          + f"\n{cal.notes[-1]}")
         data["output"] = str(path)
         lines.append(f"written to {path} (use it with --robot-calibration)")

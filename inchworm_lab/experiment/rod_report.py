@@ -94,17 +94,20 @@ def _rows(cycles: list) -> list[CycleRow]:
 
 
 def rod_report(sessions: list[str | Path], reference: str | Path | None = None,
-               robot: RobotParams | None = None) -> RodReport:
+               robot: RobotParams | None = None, refit: bool = False) -> RodReport:
     """The report of the rod `sessions`; `reference`: a session of the twin on the same
     scene (marker_sigma_mm=0), for the marker σ; `robot`: a calibration to recompute the
-    predictions under as well."""
+    predictions under as well, with `refit` the frames' shape fits too (a calibration of
+    the body's shape, e.g. from the rod's own stills, changes the A(t) the markers give; an
+    identified actuator does not)."""
     out = []
     for path in sessions:
         s = read_session(path)
         twin = s.metadata.get("session", {}).get("twin_json", "")
         if '"physics": "rod"' not in twin:
             raise RodReportError(f"{path}: not a session of the rod (scene://?physics=rod)")
-        again = _rows(replay(path, robot=robot).cycles) if robot is not None else None
+        again = (_rows(replay(path, robot=robot, refit=refit).cycles) if robot is not None
+                 else None)
         out.append(SessionReport(Path(path).name, _rows(s.cycles), _residuals(s.frames),
                                  again))
     sigma = None

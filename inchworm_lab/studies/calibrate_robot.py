@@ -442,9 +442,17 @@ def fit_stills(stills: dict[str, np.ndarray], length_mm: float | None = None,
 def calibrate_robot(left: str | Path, both: str | Path, right: str | Path,
                     camera: CameraCalibration, relaxed: str | Path | None = None,
                     length_mm: float | None = None, n_markers: int = 7,
-                    spec: MarkerSpec | None = None, base: RobotParams | None = None
-                    ) -> RobotCalibration:
-    """Detect the markers in the stills, fit the robot, and judge the result."""
+                    spec: MarkerSpec | None = None, base: RobotParams | None = None,
+                    max_rms_mm: float = MAX_RMS_MM) -> RobotCalibration:
+    """Detect the markers in the stills, fit the robot, and judge the result.
+
+    `max_rms_mm` raises the residual a passing calibration may have above the default
+    `MAX_RMS_MM` (a body whose shape is known not to be a beta curve, e.g. the Cosserat rod):
+    such a pass says so in its notes, with the residual, and every other check still holds."""
+    if not MAX_RMS_MM <= max_rms_mm <= 50.0:
+        raise RobotCalibrationError(f"the residual limit {max_rms_mm * 1000:g} µm must be "
+                                    f"{MAX_RMS_MM * 1000:g}-50000 µm (the default is the "
+                                    "lowest)")
     if camera.plane_homography is None:
         raise RobotCalibrationError("the camera calibration has no locomotion-plane mapping: "
                                     "calibrate the camera with --plane-view")
@@ -492,9 +500,9 @@ def calibrate_robot(left: str | Path, both: str | Path, right: str | Path,
     (cost, sign, order, q, relaxed_q, fit), other = trials
     th, cov, lay, resid, length0, at_bound = fit
     cal = _report(th, cov, lay, resid, length0, at_bound, paths, px, order, q, relaxed_q,
-                  base, camera, (c, sign * ex, ez))
+                  base, camera, (c, sign * ex, ez), max_rms_mm)
     ratio = math.sqrt(other[0] / max(cost, 1e-300))
-    if cal.rms_mm > MAX_RMS_MM:
+    if cal.rms_mm > max_rms_mm:
         worst = max(cal.stills, key=lambda st: st.rms_mm)
         cal.reasons.append(f"largest misfit {worst.image} (RMS {worst.rms_mm:.2f} mm); check "
                            "that LEFT shows the left SMA alone fully on, BOTH both, RIGHT the "
@@ -539,7 +547,7 @@ def _check_roles(paths, q, relaxed, length_mm) -> None:
 
 
 def _report(th, cov, lay, resid, length0, at_bound, paths, px, order, q, relaxed_q, base,
-            camera, frame) -> RobotCalibration:
+            camera, frame, max_rms_mm: float = MAX_RMS_MM) -> RobotCalibration:
     alpha, beta, sm, length, t_full, _, u, poses = lay.unpack(th, length0)
     model0, al, ar, _, _, _ = _shape(lay, th, base, length0)
     sd = np.sqrt(np.clip(np.diag(cov), 0, None))
@@ -583,9 +591,14 @@ def _report(th, cov, lay, resid, length0, at_bound, paths, px, order, q, relaxed
         detail[role] = {"pose": poses[role].tolist(), "a": (al * fl, ar * fr_),
                         "px": px[role][order[role]], "image": str(paths[role])}
     rms = float(np.sqrt(np.mean(np.sum(per ** 2, axis=2))))
-    if rms > MAX_RMS_MM:
-        reasons.append(f"residual RMS {rms:.3f} mm above {MAX_RMS_MM} mm: the stills do not "
+    if rms > max_rms_mm:
+        reasons.append(f"residual RMS {rms:.3f} mm above {max_rms_mm:g} mm: the stills do not "
                        "fit one beta-shaped body (markers mis-detected, or a still moved)")
+    elif rms > MAX_RMS_MM:
+        notes.append(f"accepted above the default limit: residual RMS {rms:.3f} mm against "
+                     f"{MAX_RMS_MM} mm, allowed up to {max_rms_mm:g} mm: the body is not one "
+                     "beta shape to the markers' accuracy, and what is predicted from this "
+                     "calibration carries that misfit")
     names = (["alpha", "beta", "sigma_min"] + (["length"] if lay.fit_length else [])
              + ["the both-on actuation", "the sides' balance"])
     bound = [names[i] for i in at_bound if i < len(names)]
@@ -644,7 +657,10 @@ def plot_calibration(cal: RobotCalibration, path: str | Path) -> Path:
     np.atleast_1d(axes)[0].legend(fontsize=7, loc="lower left")
     fig.suptitle(f"alpha {cal.alpha.value:.3f}, beta {cal.beta.value:.3f}, sigma_min "
                  f"{cal.sigma_min_mm.value:.2f} mm, L {cal.length_mm.value:.2f} mm - "
-                 + ("PASSED" if cal.passed else "FAILED"), fontsize=10)
+                 + ("FAILED" if not cal.passed else
+                    f"PASSED at {cal.rms_mm * 1000:.0f} µm RMS, above the default "
+                    f"{MAX_RMS_MM * 1000:.0f} µm limit" if cal.rms_mm > MAX_RMS_MM else
+                    "PASSED"), fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
