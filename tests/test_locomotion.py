@@ -80,3 +80,29 @@ def test_a_fall_shorter_than_the_clock_resolution_is_a_step(paper, surrogate, co
     short = loc.dynamic(Trapezoid(fall_time_s=1e-9).gait(), 1)
     assert np.all(np.isfinite(short.foot_x_cm))
     assert short.displacement_per_cycle_cm[0] == pytest.approx(step, abs=1e-6)
+
+
+@pytest.mark.parametrize("amplitude, c_min_mm, expected_mm", [
+    (0.75, 0.585, 6.255),     # just below the toe's contact length at (a-bar, a-bar)
+    (0.75, 0.603, 10.0),      # 2.6 % above it: the paper's simulated 10 mm
+    (0.8843, 0.68, 11.74),    # sigma_min reached: the paper's measured 11.74 mm
+])
+def test_what_reproduces_the_papers_figures(amplitude, c_min_mm, expected_mm, tmp_path,
+                                            capsys):
+    """docs/identification.md's statement: the paper's 10 mm and 11.74 mm per cycle come out
+    of the quasi-static model only with c_min within a few percent above a foot's contact
+    length (f_GND 0.5 mm, the paper's mu), and 11.74 mm only at the amplitude that reaches
+    sigma_min; a contact 3 % shorter than the 10 mm one falls back to 6.3 mm."""
+    import json
+
+    from inchworm_lab.cli import main
+    from inchworm_lab.model.params import RobotParams
+    from inchworm_lab.store import write_robot
+
+    robot = tmp_path / "robot.toml"
+    write_robot(RobotParams().replace(f_gnd_cm=0.05, c_min_cm=c_min_mm / 10), robot)
+    assert main(["simulate", "--ideal", "--amplitude", str(amplitude), "--solver",
+                 "quasi-static", "--cycles", "2", "--robot-calibration", str(robot),
+                 "--json", "--quiet"]) == 0
+    got = json.loads(capsys.readouterr().out)["displacement_per_cycle_mm"][-1]
+    assert got == pytest.approx(expected_mm, abs=0.02)
