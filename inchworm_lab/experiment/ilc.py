@@ -72,8 +72,9 @@ from .. import events as ev
 from ..board.protocol import AckError, check_next_gait
 from ..errors import UsageError
 from ..model.command import GaitCommand, SideGait
+from ..model.kernels.sma import thermal_cosine_response, thermal_response
 from ..model.params import RobotParams
-from ..model.sma import SmaModel
+from ..model.sma import SmaModel, ThermalSma
 from .control import CycleResult
 
 #: the controller's time step: the duty is held over each (the firmware's 1 ms integer ramp
@@ -85,6 +86,10 @@ HEAT_WINDOW_S = 20.0
 HEAT_MARGIN = 0.9
 #: the largest change of a command in one trial: duty (permille), start, ramp, hold, fall (ms)
 TRUST = np.array([120.0, 600.0, 600.0, 600.0, 600.0])
+#: the thermal model's trust region, where it fits the trial to GOOD_FIT_CHI2 per frame: it
+#: describes the dead zone and the saturation that made the lag's prediction untrustworthy
+TRUST_THERMAL = np.array([400.0, 2000.0, 2000.0, 2000.0, 2000.0])
+GOOD_FIT_CHI2 = 4.0
 #: the predicted RMS improvement in A below which a converged side keeps its command
 DEADBAND = 0.002
 #: the command's change that costs as much as 0.0003 RMS error in A (duty, then the times)
@@ -204,6 +209,74 @@ class Coil:
                         a0).follow(duty, DT_S)
 
 
+#: the thermal model's fit coordinates (gain, tau, heat_start, heat window, q, rho: as
+#: studies/identify fits it, so that box bounds keep the hysteresis loop a loop) and bounds
+THERMAL_LO = np.array([0.02, 0.05, 0.0, 0.01, 0.0, 0.02])
+THERMAL_HI = np.array([1.5, 30.0, 0.95, 2.0, 1.0, 0.98])
+#: the first fit's starts besides the robot's own values (tau, heat_start, heat window, q,
+#: rho; the gain from the trial's largest A)
+THERMAL_STARTS = ((1.0, 0.2, 0.3, 0.5, 0.5), (3.0, 0.3, 0.3, 0.5, 0.3), (6.0, 0.15, 0.5, 0.5, 0.5))
+
+
+@dataclass
+class Thermal:
+    """The controller's model of one coil with hysteresis: model/sma.ThermalSma, the thermal
+    model studies/identify fits per side (theta' = (duty^power - theta) / tau_s, the
+    austenite fraction between a heating branch H(theta) and a cooling branch C(theta) below
+    it, A = gain * fraction), refitted to each trial with its power held (1: Joule heating, a
+    temperature rise proportional to the duty; one duty level cannot separate it from the
+    windows). Unlike the lag it describes a wire's dead zone (no motion below heat_start),
+    its saturation (the fraction reaches 1) and the hysteresis that holds A while the wire
+    cools to cool_start; its state (theta, fraction) carries from cycle to cycle."""
+
+    gain: float
+    tau_s: float
+    heat_start: float
+    heat_finish: float
+    cool_start: float
+    cool_finish: float
+    power: float = 1.0
+    #: the branches' law: "linear" (model/sma.ThermalSma's) or "cosine" (Liang and Rogers')
+    law: str = "linear"
+
+    @classmethod
+    def of(cls, robot: RobotParams, side: int) -> Thermal:
+        m = ThermalSma.of(robot, side)
+        return cls(m.gain, m.tau_s, m.heat_start, m.heat_finish, m.cool_start,
+                   m.cool_finish, m.power)
+
+    @classmethod
+    def at(cls, x, power: float = 1.0, law: str = "linear") -> Thermal:
+        """From fit coordinates (gain, tau, heat_start, window, q, rho)."""
+        gain, tau, hs, wh, q, rho = (float(v) for v in x)
+        hf = hs + wh
+        cf = hs * (1.0 - q)
+        return cls(gain, tau, hs, hf, cf + rho * (hf - cf), cf, power, law)
+
+    def coords(self) -> np.ndarray:
+        hs, hf, cs, cf = self.heat_start, self.heat_finish, self.cool_start, self.cool_finish
+        q = 1.0 - cf / hs if hs > 0 else 0.0
+        rho = (cs - cf) / (hf - cf)
+        return np.clip([self.gain, self.tau_s, hs, hf - hs, q, rho], THERMAL_LO, THERMAL_HI)
+
+    def run(self, duty: np.ndarray, state: tuple[float, float] = (0.0, 0.0)
+            ) -> tuple[np.ndarray, tuple[float, float]]:
+        """A after each DT_S step of `duty` (0..1, held over each) from `state` (theta,
+        fraction; (0, 0) is cold), and the state at the end."""
+        out = np.empty(duty.size + 1)
+        kernel = thermal_cosine_response if self.law == "cosine" else thermal_response
+        th, f = kernel(np.ascontiguousarray(duty, float), np.full(duty.size, DT_S),
+                                 self.gain, self.tau_s, self.power, self.heat_start,
+                                 self.heat_finish, self.cool_start, self.cool_finish,
+                                 float(state[0]), float(state[1]), out)
+        return out[1:], (float(th), float(f))
+
+
+def cycle_duty(s: SideGait | tuple, period_s: float) -> np.ndarray:
+    """The side's duty at the middle of each DT_S step of one cycle."""
+    return side_duty(s, period_s, (np.arange(int(round(period_s / DT_S))) + 0.5) * DT_S)
+
+
 def side_duty(s: SideGait | tuple, period_s: float, t_s: np.ndarray) -> np.ndarray:
     """One side's trapezoid duty (0..1) at times into the cycle, for continuous (start, rise,
     on, fall, duty) in ms and permille (as the firmware's, without its integer rounding)."""
@@ -245,6 +318,13 @@ class Limits:
 class _Side:
     coil: Coil
     best: SideGait
+    thermal: Thermal
+    #: the model the controller predicts with: "lag" or "thermal" (the one that fits the
+    #: latest trial better), and its chi^2 per frame there
+    kind: str = "lag"
+    chi2_frame: float = math.nan
+    lag_chi2: float = math.nan
+    fits: dict[str, Thermal] = field(default_factory=dict)   # the last fit of each law
     best_rms: float = math.inf
     rms: list[float] = field(default_factory=list)
     grew: int = 0
@@ -257,7 +337,8 @@ class ShapeILC:
 
     def __init__(self, robot: RobotParams, gait: GaitCommand, target: ShapeTarget,
                  limits: Limits | None = None, gamma_fine: float = 0.5, adapt: bool = True,
-                 min_frames: int = 10, gamma: float = 1.0, noise_floor: float = 0.005):
+                 min_frames: int = 10, gamma: float = 1.0, noise_floor: float = 0.005,
+                 laws: tuple[str, ...] = ("linear", "cosine")):
         if abs(target.period_s * 1000 - gait.period_ms) > 0.5:
             raise UsageError(f"the target spans {target.period_s:g} s, the gait's period is "
                              f"{gait.period_ms / 1000:g} s")
@@ -265,9 +346,13 @@ class ShapeILC:
             raise UsageError("learning gains: 0 < gamma_fine <= gamma < 2")
         self.robot, self.target, self.limits = robot, target, limits or Limits()
         self.gamma, self.gamma_fine, self.adapt = gamma, gamma_fine, adapt
+        self.laws = laws if adapt else ()
+        self.use_thermal = bool(self.laws)
         self.min_frames, self.noise_floor = min_frames, noise_floor
         self.command = gait
-        self.sides = [_Side(Coil.of(robot, i), gait.sides[i]) for i in (0, 1)]
+        self.sides = [_Side(Coil.of(robot, i), gait.sides[i], Thermal.of(robot, i))
+                      for i in (0, 1)]
+        self.ran: dict[int, GaitCommand] = {}   # the gait each summed-up cycle ran
         self.frozen = ""          # why learning stopped for good ("" while it learns)
         self.steps: list[ev.ControlStep] = []
 
@@ -275,6 +360,7 @@ class ShapeILC:
     def on_cycle(self, result: CycleResult) -> GaitCommand | None:
         k = result.summary.cycle
         ran = result.gait
+        self.ran[k] = ran
         err_rms, err_peak = self._errors(result)
         hold = self._hold_reason(result)
         sent: GaitCommand | None = None
@@ -299,7 +385,10 @@ class ShapeILC:
                         why = f"side {i}: the refit of the coil failed; command kept"
                         new_sides = list(self.command.sides)
                         break
-                best = self._best(side.coil, i, s_ran, result)
+                    if self.use_thermal:
+                        self._refit_thermal(side, i, result, k)
+                predict, trial_a, trust = self._predictor(side, i, result, k)
+                best = self._best(i, s_ran, result, predict, trial_a, trust)
                 latest = self.command.sides[i]  # sent after the trial ran: build on it
                 if best is None:                # within the deadband
                     new_sides.append(latest)
@@ -312,12 +401,12 @@ class ShapeILC:
             if (cmd != self.command and cmd.valid() and check_next_gait(
                     cmd, lim.duty_cap_permille, lim.max_on_ms, lim.heat_permille) == AckError.OK):
                 sent = self.command = cmd
-        left, right = (side.coil for side in self.sides)
+        coils = [(sd.thermal.gain, sd.thermal.tau_s, sd.thermal.tau_s) if sd.kind == "thermal"
+                 else (sd.coil.gain, sd.coil.tau_heat_s, sd.coil.tau_cool_s) for sd in self.sides]
         self.steps.append(ev.ControlStep(
             result.summary.t_ns, k, self.name, bool(self.frozen or hold), why,
             float(gains[0]), float(gains[1]), float(err_rms[0]), float(err_rms[1]),
-            float(err_peak[0]), float(err_peak[1]), left.gain, left.tau_heat_s,
-            left.tau_cool_s, right.gain, right.tau_heat_s, right.tau_cool_s,
+            float(err_peak[0]), float(err_peak[1]), *coils[0], *coils[1],
             sent.values() if sent is not None else ()))
         return sent
 
@@ -394,9 +483,91 @@ class ShapeILC:
         if not np.all(np.isfinite(fit.x)) or fit.status <= 0:
             return False
         side.coil = Coil(*(float(v) for v in fit.x))
+        side.lag_chi2, side.kind = 2.0 * float(fit.cost), "lag"
+        side.chi2_frame = side.lag_chi2 / max(a.size, 1)
         return True
 
-    def _best(self, coil: Coil, i: int, ran: SideGait, r: CycleResult) -> SideGait | None:
+    def _history(self, k: int, i: int, ran: SideGait) -> np.ndarray:
+        """Side i's duty over the two cycles before trial k (those that ran; cycle 1 starts
+        cold, nothing before it; a cycle not summed up is taken to have run the trial's
+        gait): the thermal model's state at the trial's start (a wire's heat decays within
+        two 12 s cycles to under 1 %)."""
+        period = self.target.period_s
+        parts = [cycle_duty(self.ran[j].sides[i] if j in self.ran else ran, period)
+                 for j in (k - 2, k - 1) if j >= 1]
+        return np.concatenate(parts) if parts else np.zeros(0)
+
+    def _refit_thermal(self, side: _Side, i: int, r: CycleResult, k: int) -> None:
+        """The thermal model refitted to the trial, each law of its branches (`laws`) on its
+        own (warm: from that law's last fit; the first fit from several starts); the best
+        is chosen over the lag when it fits better by the Bayesian information criterion
+        (chi^2 + k ln n; sigma known; the lag has 5 parameters, the thermal model 6)."""
+        a = (r.a_left, r.a_right)[i]
+        sig = np.maximum((r.sigma_left, r.sigma_right)[i], 2e-3)
+        period = self.target.period_s
+        s_ran = r.gait.sides[i]
+        pre = self._history(k, i, s_ran)
+        duty = np.concatenate([pre, cycle_duty(s_ran, period)])
+        t_model = np.arange(1, duty.size - pre.size + 1) * DT_S
+        power = side.thermal.power
+        n = max(a.size, 1)
+        best_chi2 = side.lag_chi2 + 5 * math.log(n)
+        for law in self.laws:
+            last = side.fits.get(law)
+
+            def resid(x, law=law):
+                out, _ = Thermal.at(x, power, law).run(duty)
+                return (np.interp(r.t_s, t_model, out[pre.size:]) - a) / sig
+            starts = [(last or replace(side.thermal, law=law)).coords()]
+            if last is None:
+                top = max(float(np.max(a)), 0.05) * 1.05
+                starts += [np.clip([top, *x], THERMAL_LO, THERMAL_HI) for x in THERMAL_STARTS]
+            fits = []
+            for x0 in starts:
+                try:
+                    fits.append(least_squares(resid, x0, bounds=(THERMAL_LO, THERMAL_HI),
+                                              x_scale=[0.1, 0.5, 0.05, 0.05, 0.1, 0.1],
+                                              max_nfev=200))
+                except ValueError:
+                    continue
+            fits = [f for f in fits if np.all(np.isfinite(f.x))]
+            if not fits:
+                continue
+            fit = min(fits, key=lambda f: f.cost)
+            side.fits[law] = model = Thermal.at(fit.x, power, law)
+            chi2 = 2.0 * float(fit.cost)
+            if chi2 + 6 * math.log(n) < best_chi2:
+                best_chi2 = chi2 + 6 * math.log(n)
+                side.thermal, side.kind, side.chi2_frame = model, "thermal", chi2 / n
+
+    def _predictor(self, side: _Side, i: int, r: CycleResult, k: int):
+        """(the model's A over cycle k + 2 under a command x, its A over trial k, the trust
+        region). The lag from the A measured at the trial's end; the thermal model from its
+        state, carried through the trial and cycle k + 1 (the latest command sent)."""
+        period = self.target.period_s
+        s_ran = r.gait.sides[i]
+        if side.kind == "thermal":
+            m = side.thermal
+            _, s0 = m.run(self._history(k, i, s_ran))
+            trial_a, s1 = m.run(cycle_duty(s_ran, period), s0)
+            _, s2 = m.run(cycle_duty(self.command.sides[i], period), s1)
+
+            def predict(x):
+                return m.run(cycle_duty(_as_side(x), period), s2)[0]
+            good = side.chi2_frame <= GOOD_FIT_CHI2
+            return predict, trial_a, (TRUST_THERMAL if good else TRUST)
+        meas = (r.a_left, r.a_right)[i]
+        a_end = float(np.median(meas[-5:]))
+        coil = side.coil
+
+        def predict_lag(x):
+            return coil.response(_as_side(x), period, a_end)
+        x_ran = np.array([s_ran.duty_permille, s_ran.start_ms, s_ran.rise_ms,
+                          s_ran.on_ms - s_ran.rise_ms, s_ran.fall_ms], float)
+        return predict_lag, predict_lag(x_ran), TRUST
+
+    def _best(self, i: int, ran: SideGait, r: CycleResult, model, trial_a: np.ndarray,
+              trust: np.ndarray) -> SideGait | None:
         """The (duty, start, ramp, on time, fall) whose A is predicted closest to the target
         (and whose peak is the target's). The prediction is the trial's measured A plus what
         the model says the change of command changes: A_meas + M(u) - M(u_ran), so what the
@@ -409,7 +580,6 @@ class ShapeILC:
         want = self.target.at(t_end)[:, i]
         meas = (r.a_left, r.a_right)[i]
         seen = np.interp(t_end, r.t_s, meas)
-        a_end = float(np.median(meas[-5:]))
         lim = self.limits
         cap = float(min(lim.duty_cap_permille, 1000))
         period_ms = float(self.command.period_ms)
@@ -417,17 +587,12 @@ class ShapeILC:
         peak_w = math.sqrt(steps)  # the peak's error weighs as much as the whole RMS
         reg = 0.0003 * math.sqrt(steps)
 
-        def side(x) -> tuple:
-            duty, start, rise, hold, fall = x
-            return (start, rise, rise + hold, fall, duty)
-
-        def model(x):
-            return coil.response(side(x), period, a_end)
+        side = _as_side
         x_ran = np.array([ran.duty_permille, ran.start_ms, ran.rise_ms,
                           ran.on_ms - ran.rise_ms, ran.fall_ms], float)
         # what the model does not explain, smoothed over 0.3 s (the frames' noise would
         # otherwise bias the predicted peak upwards; the model's errors vary more slowly)
-        base = _smooth(seen - model(x_ran), int(round(0.3 / DT_S)) | 1)
+        base = _smooth(seen - trial_a, int(round(0.3 / DT_S)) | 1)
 
         def resid(x):
             duty, start, rise, hold, fall = x
@@ -446,8 +611,8 @@ class ShapeILC:
         hi = np.array([cap, period_ms - 40.0, on_max - 1.0, on_max - 20.0, period_ms / 2])
         # the trust region: the prediction (measured A plus the model's change) is trusted
         # near the command that ran, not across a coil's dead zone or its saturation
-        lo = np.maximum(lo, x_ran - TRUST)
-        hi = np.maximum(np.minimum(hi, x_ran + TRUST), lo + 1e-6)  # (an empty box: fixed)
+        lo = np.maximum(lo, x_ran - trust)
+        hi = np.maximum(np.minimum(hi, x_ran + trust), lo + 1e-6)  # (an empty box: fixed)
         # two starts: the command that ran, and the same with a 1 s fall (from no fall the
         # fall's gradient is one-sided, and a coil cooling faster than the target needs one)
         fits = []
@@ -493,6 +658,13 @@ class ShapeILC:
             duty = int(duty * 0.97)
             s = replace(s, duty_permille=duty)
         return s
+
+
+def _as_side(x) -> tuple:
+    """Fit coordinates (duty, start, ramp, hold, fall) -> side_duty's (start, rise, on, fall,
+    duty)."""
+    duty, start, rise, hold, fall = x
+    return (start, rise, rise + hold, fall, duty)
 
 
 def _smooth(x: np.ndarray, n: int) -> np.ndarray:
