@@ -86,10 +86,19 @@ HEAT_WINDOW_S = 20.0
 HEAT_MARGIN = 0.9
 #: the largest change of a command in one trial: duty (permille), start, ramp, hold, fall (ms)
 TRUST = np.array([120.0, 600.0, 600.0, 600.0, 600.0])
-#: the thermal model's trust region, where it fits the trial to GOOD_FIT_CHI2 per frame: it
-#: describes the dead zone and the saturation that made the lag's prediction untrustworthy
-TRUST_THERMAL = np.array([400.0, 2000.0, 2000.0, 2000.0, 2000.0])
+#: the trust region where the model fits the trial to GOOD_FIT_CHI2 per frame (the frames'
+#: noise: a model that describes the coil, as the thermal one does a wire's dead zone and
+#: saturation that made the lag's prediction untrustworthy there)
+TRUST_WIDE = np.array([400.0, 2000.0, 2000.0, 2000.0, 2000.0])
 GOOD_FIT_CHI2 = 4.0
+#: the relative peak error within which a side has converged: the fine gain and the deadband
+CONVERGED = 0.02
+#: a coil whose measured peak is below this share of the target's is not driven less
+UNDER = 0.8
+#: the thermal model is refitted to this many trials in a row, the latest included
+JOINT_TRIALS = 3
+#: the prior on the thermal model's gain: the nominal's, with this relative sigma
+GAIN_PRIOR = 0.4
 #: the predicted RMS improvement in A below which a converged side keeps its command
 DEADBAND = 0.002
 #: the command's change that costs as much as 0.0003 RMS error in A (duty, then the times)
@@ -325,6 +334,7 @@ class _Side:
     chi2_frame: float = math.nan
     lag_chi2: float = math.nan
     fits: dict[str, Thermal] = field(default_factory=dict)   # the last fit of each law
+    stepped_from: SideGait | None = None   # the command of the trial the last step used
     best_rms: float = math.inf
     rms: list[float] = field(default_factory=list)
     grew: int = 0
@@ -353,6 +363,9 @@ class ShapeILC:
         self.sides = [_Side(Coil.of(robot, i), gait.sides[i], Thermal.of(robot, i))
                       for i in (0, 1)]
         self.ran: dict[int, GaitCommand] = {}   # the gait each summed-up cycle ran
+        #: the frames of each trial fitted (times, A per side, sigma per side)
+        self.trials: dict[int, tuple] = {}
+        self.nominal_gain = [Thermal.of(robot, i).gain for i in (0, 1)]
         self.frozen = ""          # why learning stopped for good ("" while it learns)
         self.steps: list[ev.ControlStep] = []
 
@@ -361,6 +374,10 @@ class ShapeILC:
         k = result.summary.cycle
         ran = result.gait
         self.ran[k] = ran
+        if not self._hold_reason(result):
+            self.trials[k] = (result.t_s, (result.a_left, result.a_right),
+                              tuple(np.maximum(v, 2e-3) for v in (result.sigma_left,
+                                                                  result.sigma_right)))
         err_rms, err_peak = self._errors(result)
         hold = self._hold_reason(result)
         sent: GaitCommand | None = None
@@ -387,14 +404,21 @@ class ShapeILC:
                         break
                     if self.use_thermal:
                         self._refit_thermal(side, i, result, k)
+                latest = self.command.sides[i]  # sent after the trial ran: build on it
+                if side.stepped_from == s_ran and latest != s_ran:
+                    # this trial ran the command the last step was learned from: it brings
+                    # no response to a new command, and its step has been taken (cycle
+                    # k + 1 runs it); wait for that cycle rather than take the step again
+                    new_sides.append(latest)
+                    continue
                 predict, trial_a, trust = self._predictor(side, i, result, k)
                 best = self._best(i, s_ran, result, predict, trial_a, trust)
-                latest = self.command.sides[i]  # sent after the trial ran: build on it
                 if best is None:                # within the deadband
                     new_sides.append(latest)
                     continue
-                g = self.gamma if err_peak[i] > 0.05 else self.gamma_fine
+                g = self.gamma if err_peak[i] > CONVERGED else self.gamma_fine
                 gains[i] = g
+                side.stepped_from = s_ran
                 new_sides.append(self._constrain(self._blend(latest, best, g)))
             cmd = GaitCommand(self.command.period_ms, *new_sides)
             lim = self.limits
@@ -498,17 +522,31 @@ class ShapeILC:
         return np.concatenate(parts) if parts else np.zeros(0)
 
     def _refit_thermal(self, side: _Side, i: int, r: CycleResult, k: int) -> None:
-        """The thermal model refitted to the trial, each law of its branches (`laws`) on its
-        own (warm: from that law's last fit; the first fit from several starts); the best
-        is chosen over the lag when it fits better by the Bayesian information criterion
-        (chi^2 + k ln n; sigma known; the lag has 5 parameters, the thermal model 6)."""
-        a = (r.a_left, r.a_right)[i]
-        sig = np.maximum((r.sigma_left, r.sigma_right)[i], 2e-3)
+        """The thermal model refitted to the last JOINT_TRIALS trials summed up in a row
+        (each a different command once the controller has changed it: together they tell
+        the heating curve and the time constant apart, which one trial at one duty barely
+        does), each law of its branches (`laws`) on its own (warm: from that law's last fit;
+        the first fit from several starts), with the nominal gain as a prior of 40 % (the
+        range issue 21 gives; it matters only where a coil barely moved); the best is chosen
+        over the lag when it fits better by the Bayesian information criterion (chi^2 + k ln
+        n; sigma known; the lag has 5 parameters, the thermal model 6)."""
         period = self.target.period_s
-        s_ran = r.gait.sides[i]
-        pre = self._history(k, i, s_ran)
-        duty = np.concatenate([pre, cycle_duty(s_ran, period)])
-        t_model = np.arange(1, duty.size - pre.size + 1) * DT_S
+        steps = int(round(period / DT_S))
+        js = [k]
+        while len(js) < JOINT_TRIALS and js[0] - 1 in self.trials:
+            js.insert(0, js[0] - 1)
+        pre = self._history(js[0], i, r.gait.sides[i])
+        duty = np.concatenate([pre] + [cycle_duty(self.ran[j].sides[i], period) for j in js])
+        t_model = np.arange(1, steps + 1) * DT_S
+        frames = [(self.trials[j][0], self.trials[j][1][i], self.trials[j][2][i]) for j in js]
+        a = frames[-1][1]
+        g_nom = self.nominal_gain[i]
+
+        def fit_resid(x, law):
+            out, _ = Thermal.at(x, power, law).run(duty)
+            res = [(np.interp(t, t_model, out[pre.size + m * steps:pre.size + (m + 1) * steps])
+                    - am) / sm for m, (t, am, sm) in enumerate(frames)]
+            return np.concatenate([*res, [(x[0] - g_nom) / (GAIN_PRIOR * g_nom)]])
         power = side.thermal.power
         n = max(a.size, 1)
         best_chi2 = side.lag_chi2 + 5 * math.log(n)
@@ -516,8 +554,7 @@ class ShapeILC:
             last = side.fits.get(law)
 
             def resid(x, law=law):
-                out, _ = Thermal.at(x, power, law).run(duty)
-                return (np.interp(r.t_s, t_model, out[pre.size:]) - a) / sig
+                return fit_resid(x, law)
             starts = [(last or replace(side.thermal, law=law)).coords()]
             if last is None:
                 top = max(float(np.max(a)), 0.05) * 1.05
@@ -535,7 +572,8 @@ class ShapeILC:
                 continue
             fit = min(fits, key=lambda f: f.cost)
             side.fits[law] = model = Thermal.at(fit.x, power, law)
-            chi2 = 2.0 * float(fit.cost)
+            # compared with the lag on the latest trial (the data the lag was fitted to)
+            chi2 = float(np.sum(fit.fun[-1 - a.size:-1] ** 2))
             if chi2 + 6 * math.log(n) < best_chi2:
                 best_chi2 = chi2 + 6 * math.log(n)
                 side.thermal, side.kind, side.chi2_frame = model, "thermal", chi2 / n
@@ -555,7 +593,7 @@ class ShapeILC:
             def predict(x):
                 return m.run(cycle_duty(_as_side(x), period), s2)[0]
             good = side.chi2_frame <= GOOD_FIT_CHI2
-            return predict, trial_a, (TRUST_THERMAL if good else TRUST)
+            return predict, trial_a, (TRUST_WIDE if good else TRUST)
         meas = (r.a_left, r.a_right)[i]
         a_end = float(np.median(meas[-5:]))
         coil = side.coil
@@ -564,7 +602,8 @@ class ShapeILC:
             return coil.response(_as_side(x), period, a_end)
         x_ran = np.array([s_ran.duty_permille, s_ran.start_ms, s_ran.rise_ms,
                           s_ran.on_ms - s_ran.rise_ms, s_ran.fall_ms], float)
-        return predict_lag, predict_lag(x_ran), TRUST
+        good = side.chi2_frame <= GOOD_FIT_CHI2 and self.adapt
+        return predict_lag, predict_lag(x_ran), (TRUST_WIDE if good else TRUST)
 
     def _best(self, i: int, ran: SideGait, r: CycleResult, model, trial_a: np.ndarray,
               trust: np.ndarray) -> SideGait | None:
@@ -612,12 +651,22 @@ class ShapeILC:
         # the trust region: the prediction (measured A plus the model's change) is trusted
         # near the command that ran, not across a coil's dead zone or its saturation
         lo = np.maximum(lo, x_ran - trust)
+        if float(np.max(_smooth(seen, 15))) < UNDER * float(want.max()):
+            # a coil far below the target has not been where the target is: the model's
+            # fit says little about it there (a wire that barely moved fits many a model),
+            # so the step may not drive it less (the coils are monotone: more duty, more A)
+            lo[0], lo[3] = max(lo[0], min(x_ran[0], cap)), max(lo[3], x_ran[3])
         hi = np.maximum(np.minimum(hi, x_ran + trust), lo + 1e-6)  # (an empty box: fixed)
-        # two starts: the command that ran, and the same with a 1 s fall (from no fall the
-        # fall's gradient is one-sided, and a coil cooling faster than the target needs one)
+        # starts: the command that ran, the same with a 1 s fall (from no fall the fall's
+        # gradient is one-sided, and a coil cooling faster than the target needs one), and
+        # the latest command sent (the one cycle k + 1 runs: where the last step went, a
+        # local optimum the others need not find again)
+        lt = self.command.sides[i]
+        x_latest = np.array([lt.duty_permille, lt.start_ms, lt.rise_ms, lt.on_ms - lt.rise_ms,
+                             lt.fall_ms], float)
         fits = []
-        for fall0 in (x0[4], 1000.0):
-            start_x = np.clip(np.array([*x0[:4], fall0]), lo, hi)
+        for start_x in (x0, np.array([*x0[:4], 1000.0]), x_latest):
+            start_x = np.clip(start_x, lo, hi)
             # dogbox: the trust-region reflective method stalls with variables on their
             # bounds (a start at 0, no fall), which is where a command usually sits
             fits.append(least_squares(resid, start_x, bounds=(lo, hi), method="dogbox",
@@ -630,6 +679,10 @@ class ShapeILC:
             return (float(np.sqrt(np.mean((a - want) ** 2))),
                     abs(float(a.max() - want.max())) / max(float(want.max()), 1e-9))
         now, then = score(x_ran), score(fit.x)
+        if then[1] > 0.02 and np.any(trust > TRUST):
+            # the wide trust region finds no command the model says reaches the peak: the
+            # model is extrapolating (or the coil cannot): take the short step instead
+            return self._best(i, ran, r, model, trial_a, TRUST)
         # the deadband: a change that the model says gains less than DEADBAND of RMS error,
         # with the peak already within 2 %, is the noise's, and is not made (None)
         if now[1] < 0.02 and then[1] < 0.02 and now[0] - then[0] < DEADBAND:
