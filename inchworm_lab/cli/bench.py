@@ -126,19 +126,30 @@ def _twin_text(rows: list[dict]) -> str:
 
 
 def _closed_loop_text(rows: list[dict]) -> str:
-    lines = ["the closed loop on the simulated board's thermal coils (power and thermal time "
-             "constant scaled per side; camera noise 0.004; the default target 2.5 s after "
-             "each side's command; open/closed: RMS error ratio at cycle 5, and at 8):",
-             f"  {'side':>5} {'power':>5} {'tau':>4} {'peak err c3':>11} {'RMS open c5':>11} "
-             f"{'RMS closed c5':>13} {'open/closed':>11} {'c8':>6}  note"]
+    lines = ["the closed loop on the simulated board's thermal coils (SMA gain, electrical "
+             "power and thermal time constant scaled per side; camera noise 0.004; the "
+             "default target shape 2.5 s after each side's command; open/closed: RMS error "
+             "ratio at cycle 5, and at 8; mm: the twin's body per cycle, cycles 5-8, against "
+             "the model's prediction for the target):",
+             f"  {'side':>5} {'gain':>4} {'power':>5} {'tau':>4} {'target':>6} "
+             f"{'peak err c3':>11} {'c5':>6} {'RMS open c5':>11} {'RMS closed c5':>13} "
+             f"{'open/closed':>11} {'c8':>6} {'max duty':>8}  note"]
     for r in rows:
-        note = "" if r["reachable"] else "out of reach under the duty cap"
+        note = "" if r["reachable"] else (
+            f"out of reach: the best peak under the board's ceilings is {r['best_peak']:.3f} "
+            f"({100 * (1 - r['best_peak'] / r['target_peak']):.0f} % short)")
         if r["frozen"]:
             note = (note + "; " if note else "") + "frozen"
-        lines.append(f"  {r['side']:>5} {r['power']:5.2f} {r['tau']:4.1f} "
-                     f"{100 * r['peak_error_cycle3']:10.1f}% {r['rms_open_cycle5']:11.4f} "
+        lines.append(f"  {r['side']:>5} {r['gain']:4.1f} {r['power']:5.2f} {r['tau']:4.1f} "
+                     f"{r['target_peak']:6.3f} {100 * r['peak_error_cycle3']:10.1f}% "
+                     f"{100 * r['peak_error_cycle5']:5.1f}% {r['rms_open_cycle5']:11.4f} "
                      f"{r['rms_closed_cycle5']:13.4f} {r['ratio']:11.2f} "
-                     f"{r['ratio_cycle8']:6.2f}  {note}")
+                     f"{r['ratio_cycle8']:6.2f} {r['max_duty']:8d}  {note}")
+        if r["side"] == "right":
+            po, pc = r["mm_open"] - r["mm_predicted"], r["mm_closed"] - r["mm_predicted"]
+            lines.append(f"        mm per cycle: model's prediction {r['mm_predicted']:.3f}, "
+                         f"open {r['mm_open']:.3f} ({po:+.3f}), closed {r['mm_closed']:.3f} "
+                         f"({pc:+.3f})")
     return "\n".join(lines)
 
 
