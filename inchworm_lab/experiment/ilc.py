@@ -13,40 +13,53 @@ that cools faster than the target).
 
 The learning law, per side:
 
-1. **The model, corrected by the trial.** The controller's model of a coil is the first-order
-   lag of `model/sma.py` behind a dead time. Its gain, saturation duty (which takes a coil's
-   electrical power gain: a hotter coil saturates at a lower duty), both time constants and
-   the dead time (a wire that must warm to its transformation before it moves) are refitted
-   to the trial (weighted least squares on the frames' A with their sigma, from the A
-   measured at the trial's start).
+1. **The model, corrected by the trial.** The controller has two models of a coil: the
+   first-order lag of `model/sma.py` behind a dead time (its gain, saturation duty, both
+   time constants and the dead time refitted to the trial, weighted least squares on the
+   frames' A with their sigma, from the A measured at the trial's start), and the thermal
+   model with hysteresis that studies/identify fits per side (`Thermal`: model/sma.ThermalSma
+   with its power held, in two laws of its branches, linear and cosine), refitted to the
+   last JOINT_TRIALS trials at once with the nominal gain as a prior of GAIN_PRIOR, its state
+   carried from cycle to cycle. The one with the lower BIC on the trial predicts. Unlike the
+   lag the thermal model has a wire's dead zone, its saturation (the fraction reaches 1) and
+   the hysteresis that holds A while the wire cools (docs/closed-loop.md has the diagnosis:
+   with the lag alone a hot coil's peak stayed 5-9 % off).
 2. **The best command**: the (duty, start, ramp, on time, fall) whose predicted A(t) is closest
    to the target over the cycle and whose peak is the target's (bounded least squares, the
    peak weighted as the whole cycle). The prediction is the ILC form: the trial's measured A
    plus what the model says a change of command changes, A_meas + M(u) - M(u_ran), so what the
-   model does not explain is carried as measured (smoothed over 0.3 s). The board's ceilings
+   model does not explain is carried as measured (smoothed over 0.3 s). The search is within
+   a trust region around the command that ran (TRUST_WIDE where the model fits the trial to
+   the noise, else TRUST), and a side far below its target is not driven less. The board's
+   ceilings
    hold: duty at most the duty cap, on time plus fall at most the on-time limit, the side's
    mean duty over any 20 s window at most 90 % of the heat budget (the duty is lowered until
    it holds), and every gait sent passes the board's own next-gait check. Constraints apply to
    the command itself, so nothing accumulates beyond them (no windup).
 3. **The step**: u_{k+2} = u_{k+1} + gamma (u*_k - u_{k+1}), from the latest command sent.
-   gamma = 1 while a side's peak error exceeds 5 %, then `gamma_fine` (0.5): with noise making
+   gamma = 1 while a side's peak error exceeds 2 %, then `gamma_fine` (0.5): with noise making
    u* noisy, the command's cycle-to-cycle spread is then sqrt(gamma / (2 - gamma)) = 0.58 of
    u*'s. A side whose peak is within 2 % and whose predicted RMS error would improve by less
    than DEADBAND (0.002) keeps its command: the model cannot tell that change from the noise,
    and without the deadband the command wanders along directions the target does not see (a
-   longer fall for a shorter on time).
+   longer fall for a shorter on time). A trial that ran the command the last step was
+   learned from brings no response to a new command: the side keeps the latest command
+   (cycle k + 1 runs it) instead of taking that step twice.
 
 Convergence (the ILC condition): locally the tracking error evolves as e_{k+2} = (I - gamma
 J_true J_model^+) e_k; along each direction the controller corrects it shrinks when the ratio
 r of the true sensitivity of A to the command to the model's satisfies 0 < gamma r < 2.
 Without step 1's refit (`adapt=False`, the nominal model), r is the coil's true gain over the
 nominal: the law converges for coils up to 2 / gamma times as sensitive (x2 at gamma = 1,
-which covers -40..+40 %); with the refit r is the corrected model's residual error, near 1
-wherever the lag describes the coil. Outside the condition the error does not improve: the
-controller **freezes** (the best command so far, kept for the rest of the run) when a side's
-RMS error is worse than its best by more than 10 % (and by more than the noise) in two trials.
-It keeps the last command, without learning, for one trial at a time, when the board reports
-a fault, when fewer than `min_frames` frames were fitted, or when the refit fails.
+which covers -40..+40 %); with the refit r is the chosen model's remaining error in that
+sensitivity, near 1 wherever it describes the coil (for the thermal model, the ratio of the
+wire's transformation slope to its branch law's at the fraction the target needs:
+docs/closed-loop.md states it for the linear law on a cosine wire, 0 to pi/2). Outside
+the condition the error does not improve: the controller **freezes** (the best command so
+far, kept for the rest of the run) when a side's RMS error is worse than its best by more
+than 10 % (and by more than the noise) in trials of two different commands. It keeps the
+last command, without learning, for one trial at a time, when the board reports a fault,
+when fewer than `min_frames` frames were fitted, or when the refit fails.
 
 What it cannot do: a coil colder than the target needs (below about 0.79 of the nominal
 power for the default target at the 800 permille cap) saturates at the cap; a coil that cools
@@ -338,6 +351,7 @@ class _Side:
     best_rms: float = math.inf
     rms: list[float] = field(default_factory=list)
     grew: int = 0
+    grew_on: SideGait | None = None      # the command of the last trial counted in `grew`
 
 
 class ShapeILC:
@@ -466,14 +480,18 @@ class ShapeILC:
 
     def _watch(self, rms: list[float], ran: GaitCommand) -> None:
         """Freeze when a side's error is worse than its best so far by more than 10 % (and
-        the noise) in two trials: a converging law only improves on its best (an oscillation
-        that the board's ceilings bound, or a steady climb, does not)."""
+        the noise) in trials of two different commands: a converging law only improves on its
+        best (an oscillation that the board's ceilings bound, or a steady climb, does not).
+        A second trial of the same command (cycle k + 1 ran what cycle k did) is the same
+        evidence again, not a second sign of divergence: one overshoot, which the next step
+        corrects, does not freeze the controller."""
         for i, side in enumerate(self.sides):
             if not math.isfinite(rms[i]):
                 continue
             side.rms.append(rms[i])
-            if rms[i] > 1.1 * side.best_rms + self.noise_floor:
+            if rms[i] > 1.1 * side.best_rms + self.noise_floor and ran.sides[i] != side.grew_on:
                 side.grew += 1
+                side.grew_on = ran.sides[i]
                 if side.grew >= 2 and not self.frozen:
                     self.frozen = (f"side {i}: the error was worse than its best "
                                    f"({side.best_rms:.4f}) by more than 10 % in two cycles "
