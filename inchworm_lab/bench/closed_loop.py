@@ -203,7 +203,8 @@ def closed_loop_rows(robot: RobotParams | None = None, quick: bool = False,
 
             def coils(gains=gains, powers=powers, taus=taus):
                 return thermal_coils(powers, taus, gain=gains)
-            res, ctl, mm = {}, None, {}
+            res, ctl = {}, None
+            mm: dict[bool, list[float]] = {}
             for closed in (False, True):
                 mm[closed] = []
                 res[closed], c = loop(CoilPlant(coils()), robot, gait, target, cycles, closed,
