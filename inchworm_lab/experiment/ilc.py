@@ -669,13 +669,11 @@ class ShapeILC:
         # the trust region: the prediction (measured A plus the model's change) is trusted
         # near the command that ran, not across a coil's dead zone or its saturation
         lo = np.maximum(lo, x_ran - trust)
-        if (float(np.max(_smooth(seen, 15))) < UNDER * float(want.max())
-                and float(np.max(base + model(x_ran))) < UNDER * float(want.max())):
-            # a coil far below the target (as measured, and as predicted for the command
-            # that ran once the cycles before have warmed it: a slow coil's first cycle
-            # from cold is lower than its later ones) has not been where the target is:
-            # the model's fit says little about it there (a wire that barely moved fits
-            # many a model), so the step may not drive it less (the coils are monotone:
+        if float(np.max(_smooth(seen, 15))) < UNDER * float(want.max()):
+            # a coil far below the target has not been where the target is: the model's
+            # fit says little about it there (a wire that barely moved fits many a model,
+            # some of which say the warm coil would overshoot: measured on a coil 2x the
+            # time constant), so the step may not drive it less (the coils are monotone:
             # more duty, more A)
             lo[0], lo[3] = max(lo[0], min(x_ran[0], cap)), max(lo[3], x_ran[3])
         hi = np.maximum(np.minimum(hi, x_ran + trust), lo + 1e-6)  # (an empty box: fixed)
