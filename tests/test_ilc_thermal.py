@@ -139,3 +139,29 @@ def test_the_thermal_model_is_exact_for_a_held_duty_whatever_the_steps(duty, hol
     assert math.isclose(s_many[0], th, rel_tol=1e-9, abs_tol=1e-12)
     assert math.isclose(a_many[-1], out[1], rel_tol=1e-9, abs_tol=1e-12)
     assert np.all(a_many >= 0.0) and np.all(a_many <= m.gain + 1e-12)
+
+
+def test_a_trial_of_the_command_already_learned_from_takes_no_second_step():
+    """Cycle 2 runs the gait cycle 1 ran (the step learned from cycle 1 takes effect in
+    cycle 3): summing up cycle 2 must not take that step again on top of the one sent (the
+    old law did, each step twice); the step after it comes from cycle 3, which ran it."""
+    from inchworm_lab import events as ev
+    from inchworm_lab.experiment.control import CycleResult
+    from inchworm_lab.experiment.ilc import ShapeILC
+
+    target = ShapeTarget.default(ROBOT, GAIT, lead_s=LEAD_S)
+    plant = CoilPlant(thermal_coils((1.0, 1.4), (1.0, 1.0)))
+    ctl = ShapeILC(ROBOT, GAIT, target)
+
+    def trial(k, gait):
+        t, _, seen = plant.cycle(gait)
+        sig = np.full(t.size, plant.noise)
+        return CycleResult(ev.CycleSummary(k, k, 0, 0, 0.0, 0.0, 0.0), gait, t, seen[:, 0],
+                           seen[:, 1], sig, sig, 0, 9)
+    sent = ctl.on_cycle(trial(1, GAIT))
+    assert sent is not None and sent != GAIT
+    assert ctl.on_cycle(trial(2, GAIT)) is None          # the same evidence: no new step
+    assert ctl.command == sent and math.isnan(ctl.steps[-1].gain_right)
+    ctl.on_cycle(trial(3, sent))                          # the response to the step: learns
+    last = ctl.steps[-1]
+    assert math.isfinite(last.gain_left) or math.isfinite(last.gain_right)
