@@ -101,10 +101,10 @@ def test_a_target_file_round_trips_and_bad_ones_are_one_line_errors(tmp_path):
     [(1.0, 1.0), (1.0, 1.0)],     # the nominal coil
 ])
 def test_the_peak_reaches_the_target_and_the_error_shrinks(hidden):
-    """Within 2 % by cycle 8: the trust region (120 permille of duty per step, and each step
-    taken twice: cycle k + 1 still ran the old command when it is summed up) makes a hot
-    coil's approach take three steps, so cycle 3 (the first the controller changes) is not
-    yet there for a coil 1.4x the nominal power (issue 21 asks for cycle 3: not met)."""
+    """Within 2 % by cycle 8 on lag coils of other gains and time constants (the thermal
+    wire's cycle-3 targets are tests/test_ilc_thermal.py's): the trust region is the short
+    one until the model fits a trial to the noise, and a trial that ran the command already
+    learned from takes no second step."""
     open_, _ = run_loop(hidden, 8, closed=False)
     closed, ctl = run_loop(hidden, 8)
     for side in (0, 1):
