@@ -113,6 +113,11 @@ class Tracker:
             pass  # found in their own windows: identity from the prediction
         elif det is None:
             raise AssertionError("_detect returns a Detection when windows fail")
+        elif det.ambiguous is not None and det.count >= k:
+            # colour markers chosen as a set (markers/choose.py) where another set scores
+            # nearly as well: not a frame to fit, whichever set the chooser leaned to
+            px = np.full((k, 2), np.nan)
+            notes.append(det.ambiguous)
         elif det.count == k:
             # all seen: the order along the plane's x is the order along the body (a side
             # view of the inchworm never folds back along the ground), valid even across an
@@ -289,6 +294,7 @@ _KINDS = (
      "markers missing before the first complete frame", -1, "markers"),
     (re.compile(r"(\d+) of (\d+) markers and no \d+ of them fit the body"),
      "more blobs than markers and no set of them fits the body", None, ""),
+    (re.compile(r"ambiguous marker set"), "ambiguous marker set", None, ""),
 )
 _NUMBER = re.compile(r"[-+]?\d+(\.\d+)?(e[-+]?\d+)?")
 

@@ -19,8 +19,10 @@ class StillMarkers:
     area_px: list[int] = field(default_factory=list)
     rejected: list[dict] = field(default_factory=list)
     error: str | None = None             # unreadable image
-    warning: str | None = None           # not the expected count
+    warning: str | None = None           # not the expected count, or an ambiguous set
     overlay: str | None = None
+    #: with a count, why the chosen set of markers is ambiguous (Detection.ambiguous)
+    ambiguous: str | None = None
 
     @property
     def ok(self) -> bool:
@@ -47,13 +49,15 @@ def markers_on_stills(images: list[str | Path], spec: MarkerSpec,
         warning = None
         if spec.count is not None and det.count != spec.count:
             warning = f"expected {spec.count} markers, found {det.count}"
+        if det.ambiguous is not None:
+            warning = det.ambiguous if warning is None else f"{warning}; {det.ambiguous}"
         overlay = None
         if out_dir is not None:
             overlay = str(out_dir / (Path(path).stem + "-markers.png"))
             cv2.imwrite(overlay, draw_overlay(image, det))
         results.append(StillMarkers(name, det.centres_px.round(3), det.count,
                                     [int(a) for a in det.areas_px], det.rejected, None,
-                                    warning, overlay))
+                                    warning, overlay, det.ambiguous))
     return results
 
 

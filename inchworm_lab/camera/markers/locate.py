@@ -8,6 +8,7 @@ from __future__ import annotations
 import math
 import sys
 import threading
+from dataclasses import replace
 from pathlib import Path
 
 import cv2
@@ -16,7 +17,7 @@ from numba import njit
 
 from ...model.kernels import cache as kernel_cache
 from .. import disc
-from . import refine
+from . import choose, refine
 from .refine import (
     _deblurred,
     _subpixel,
@@ -75,13 +76,51 @@ def detect(image: np.ndarray, spec: MarkerSpec, roi: tuple[int, int, int, int] |
         if fast is not None:
             return _deblurred(image, spec, fast, (x0, y0))
     found = _detect_contours(image, spec, x0, y0, blank)
-    if spec.count and found.count < spec.count and spec.hsv and image.ndim == 3:
-        # markers too small or dim for their colour range (cores of 3 px in a dark JPEG):
-        # the matched-filter detector on the marker's own colour
-        small = detect_small(image, spec, x0, y0, blank)
-        if small.count >= found.count:
-            found = small
+    if spec.count and spec.hsv and image.ndim == 3:
+        found = choose_set(image, spec, found, x0, y0, blank)
     return _deblurred(image, spec, found, (x0, y0))
+
+
+def choose_set(image: np.ndarray, spec: MarkerSpec, found: Detection, x0: int = 0,
+               y0: int = 0, blank: tuple = ()) -> Detection:
+    """The spec.count markers of a colour frame (a view at offset x0, y0) chosen as a set
+    (choose.py) from the colour range's blobs, and, where fewer than count of those are
+    credible (markers too small or dim for their colour range: cores of 3 px in a dark JPEG),
+    from the matched-filter detector's peaks on the marker's own colour too (each peak within
+    a radius of a blob's centre is that blob). Every candidate not chosen is listed as
+    rejected with the reason; an ambiguous set is said so in `Detection.ambiguous`."""
+    view = _blank(image, x0, y0, blank)
+    count = int(spec.count or 0)
+    c = found.centres_px - (x0, y0)
+    radii = np.sqrt(np.maximum(found.areas_px, 1.0) / np.pi)
+    cands = choose.measure(view, spec, c, radii)
+    centres, areas = list(map(tuple, found.centres_px)), list(found.areas_px)
+    if sum(k.credible for k in cands) < count:
+        # the peaks, and the blobs that hold none of them (a peak within a blob's radius of
+        # its centre is that blob, measured by the peak's centroid as detect_small does)
+        small = detect_small(image, replace(spec, count=None), x0, y0, blank)
+        if small.count:
+            near = np.linalg.norm(found.centres_px[:, None] - small.centres_px[None], axis=2)
+            alone = [i for i in range(found.count) if not np.any(near[i] <= radii[i])]
+            r0 = np.full(small.count, max(math.sqrt(spec.min_area_px / math.pi), 1.0))
+            cands = [cands[i] for i in alone] + choose.measure(
+                view, spec, small.centres_px - (x0, y0), r0)
+            centres = [centres[i] for i in alone] + list(map(tuple, small.centres_px))
+            areas = [areas[i] for i in alone] + list(small.areas_px)
+    pick = choose.choose(cands, count, choose.bandpass_noise(view, spec))
+    chosen = set(pick.chosen)
+    rejected = list(found.rejected)
+    for i, k in enumerate(cands):
+        if i in chosen:
+            continue
+        why = k.why_not() if not k.credible else "not in the chosen set"
+        rejected.append({"centre_px": [float(centres[i][0]), float(centres[i][1])],
+                         "area_px": int(areas[i]), "reason": why})
+    idx = sorted(chosen)
+    det = _ordered(np.array([centres[i] for i in idx], float).reshape(-1, 2),
+                   np.array([areas[i] for i in idx], float), rejected)
+    det.ambiguous = pick.ambiguous
+    return det
 
 
 #: the matched filter's noise threshold (in robust standard deviations of the filtered image)

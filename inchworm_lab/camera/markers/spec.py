@@ -98,6 +98,10 @@ class Detection:
     centres_px: np.ndarray            # (N, 2) sub-pixel centroids, ordered left to right
     areas_px: np.ndarray              # (N,)
     rejected: list[dict] = field(default_factory=list)
+    #: with MarkerSpec.count on a colour frame, why the set of markers is ambiguous (a
+    #: runner-up set scores nearly as well, or fewer than count candidates are credible:
+    #: choose.py); None when the set is clear or no count was asked for
+    ambiguous: str | None = None
 
     @property
     def count(self) -> int:

@@ -1,0 +1,261 @@
+"""Choosing the `count` markers of a colour frame as a set (issue 18), not as the `count`
+strongest blobs: each candidate is measured alike on the colour score (its size, contrast and
+hue, and whether it stands alone or is a piece of a larger same-coloured structure), and the
+set of `count` candidates chosen is the one most consistent among itself (robust distances of
+each member's log-radius, log-contrast and hue from the set's median, and of its log
+nearest-neighbour distance within the set: markers on a body are evenly spaced), with a
+penalty for members weaker than the count-th strongest credible candidate. A frame where a
+different set scores nearly as well, or where fewer than `count` candidates are credible, is
+*ambiguous*: the Detection says so (`Detection.ambiguous`) rather than pass the strongest.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from .spec import MarkerSpec, _colour_difference
+
+#: a credible marker is round: the second moments' axis ratio of its half-maximum region at
+#: most this (colour.LEARN_MAX_ELONGATION: discs read 1.0-1.45 on the lab's real frames, a
+#: cable's pieces 2.5 and more)
+MAX_ELONGATION = 1.8
+#: ... and not inside a patch of its colour: the median over the eight sectors of a ring at
+#: 2-2.5 radii of the (bandpassed) colour score over the surround, at most this share of the
+#: marker's contrast (colour.LEARN_MIN_ISOLATION; the median, so that a neighbouring marker in
+#: one or two sectors does not count; a structure the candidate touches or is part of is
+#: caught by its half-maximum region reaching beyond 6 radii, `Candidate.touches`)
+MAX_RING_SHARE = 0.5
+#: the robust scale of each feature among one set of markers (log radius, log contrast, hue in
+#: OpenCV units of 2 degrees, log nearest-neighbour distance): twice the largest 1.4826 MAD
+#: the lab's three real frames' reference markers show (tests/test_marker_sets.py prints them)
+SCALES = {"log_radius": 0.2, "log_contrast": 0.35, "hue": 6.0, "log_spacing": 0.25}
+#: a member's distance from the set's median counts up to this many scales (a robust,
+#: clipped quadratic: one odd feature cannot outweigh everything else)
+CLIP = 3.0
+#: a runner-up set within this much of the chosen set's cost (the sum of squared robust
+#: distances, like a chi-square: 4 is one member two scales further out) makes the frame
+#: ambiguous
+AMBIGUOUS_MARGIN = 4.0
+#: at most this many candidates (the strongest) enter the search, per marker wanted
+POOL_PER_MARKER = 4
+
+
+@dataclass(frozen=True)
+class Candidate:
+    x: float
+    y: float
+    radius_px: float
+    contrast: float        # the colour score's peak over its surround (8-bit levels)
+    hue: float             # OpenCV hue (0-179) of the region's mean colour
+    elongation: float
+    ring_share: float      # the median ring sector's score over the contrast
+    touches: bool          # its half-maximum region reaches its window's edge
+
+    @property
+    def credible(self) -> bool:
+        return (not self.touches and self.elongation <= MAX_ELONGATION
+                and self.ring_share <= MAX_RING_SHARE and self.contrast > 0)
+
+    def why_not(self) -> str:
+        if self.touches:
+            return "part of a larger structure of the colour"
+        if self.ring_share > MAX_RING_SHARE:
+            return (f"not isolated (the colour {self.ring_share:.2f} of its contrast on a "
+                    f"ring at 2-2.5 radii > {MAX_RING_SHARE})")
+        if self.elongation > MAX_ELONGATION:
+            return f"not round (axis ratio {self.elongation:.2f} > {MAX_ELONGATION})"
+        return "no contrast"
+
+
+@dataclass(frozen=True)
+class Choice:
+    chosen: list[int]          # indices into the candidates, the chosen set
+    cost: float
+    runner_up_cost: float      # inf where no other set exists
+    ambiguous: str | None
+
+
+def bandpass_noise(image: np.ndarray, spec: MarkerSpec) -> float:
+    """The robust noise sigma of the colour score through detect_small's bandpass (the median
+    of its positive part, times 1.4826, as detect_small thresholds it)."""
+    score = np.maximum(_colour_difference(image.astype(np.float32), spec), 0.0)
+    sig = max(0.5 * max(math.sqrt(spec.min_area_px / math.pi), 1.0), 0.7)
+    bp = cv2.GaussianBlur(score, (0, 0), sig) - cv2.GaussianBlur(score, (0, 0), 4 * sig + 2)
+    vals = bp[bp > 0]
+    return float(np.median(vals) * 1.4826) if vals.size else 0.0
+
+
+def measure(image: np.ndarray, spec: MarkerSpec, centres: np.ndarray,
+            radii: np.ndarray) -> list[Candidate]:
+    """Each candidate (a centre and a first radius) measured on the colour score: the region
+    connected to its peak at half the peak's height over the window's median, in a window of
+    6 first radii (at least 8 px) each side."""
+    score = np.maximum(_colour_difference(image.astype(np.float32), spec), 0.0)
+    h, w = score.shape
+    out = []
+    for (x, y), r0 in zip(np.asarray(centres, float), np.asarray(radii, float), strict=True):
+        half = int(max(8, math.ceil(6 * max(r0, 1.0))))
+        ix, iy = int(round(x)), int(round(y))
+        x0, y0 = max(ix - half, 0), max(iy - half, 0)
+        x1, y1 = min(ix + half + 1, w), min(iy + half + 1, h)
+        # the score through the bandpass of detect_small, matched to this candidate's size
+        # (a white-hot core that the score misses is filled, a glow around it removed)
+        sig = max(0.5 * r0, 0.7)
+        pad = int(math.ceil(3 * (4 * sig + 2)))
+        bx0, by0 = max(x0 - pad, 0), max(y0 - pad, 0)
+        big = score[by0:min(y1 + pad, h), bx0:min(x1 + pad, w)]
+        bp = cv2.GaussianBlur(big, (0, 0), sig) - cv2.GaussianBlur(big, (0, 0), 4 * sig + 2)
+        win = bp[y0 - by0:y1 - by0, x0 - bx0:x1 - bx0]
+        px, py = ix - x0, iy - y0
+        # the peak: the window's maximum within a radius of the centre
+        pr = max(1, int(math.ceil(r0)))
+        sub = win[max(py - pr, 0):py + pr + 1, max(px - pr, 0):px + pr + 1]
+        if sub.size == 0:
+            continue
+        k = int(np.argmax(sub))
+        qy, qx = divmod(k, sub.shape[1])
+        qy += max(py - pr, 0)
+        qx += max(px - pr, 0)
+        peak = float(win[qy, qx])
+        bg = max(float(np.median(win)), 0.0)
+        contrast = peak - bg
+        if contrast <= 0:
+            out.append(Candidate(x, y, r0, 0.0, 0.0, math.inf, 1.0, True))
+            continue
+        region = (win >= bg + 0.5 * contrast).astype(np.uint8)
+        _, labels = cv2.connectedComponents(region, connectivity=8)
+        own = labels == labels[qy, qx]
+        ys, xs = np.nonzero(own)
+        touches = bool(ys.min() == 0 or xs.min() == 0 or ys.max() == win.shape[0] - 1
+                       or xs.max() == win.shape[1] - 1)
+        area = float(len(ys))
+        r = math.sqrt(area / math.pi)
+        wts = win[ys, xs] - bg
+        mx, my = float((wts * xs).sum() / wts.sum()), float((wts * ys).sum() / wts.sum())
+        if len(ys) >= 3:
+            cov = np.cov(np.stack([xs - mx, ys - my]), aweights=wts, bias=True)
+            lo, hi = np.linalg.eigvalsh(cov)
+            # a pixel's own extent (1/12 each way) keeps a 1-2 px region from reading as a line
+            elong = math.sqrt((hi + 1 / 12) / (max(lo, 0.0) + 1 / 12))
+        else:
+            elong = 1.0
+        yy, xx = np.mgrid[0:win.shape[0], 0:win.shape[1]]
+        d = np.hypot(xx - mx, yy - my)
+        rr = max(r, 1.0)
+        ring = (d >= 2 * rr) & (d <= 2.5 * rr + 1)
+        ang = np.arctan2(yy - my, xx - mx)[ring]
+        vals = win[ring] - bg
+        sectors = np.floor((ang + math.pi) / (2 * math.pi) * 8).astype(int) % 8
+        means = [float(vals[sectors == s].mean()) for s in range(8) if np.any(sectors == s)]
+        worst = float(np.median(means)) if means else 0.0
+        colour = image[y0:y1, x0:x1][own].reshape(-1, 3).mean(axis=0)
+        hue = float(cv2.cvtColor(np.clip(colour, 0, 255).astype(np.uint8)[None, None],
+                                 cv2.COLOR_BGR2HSV)[0, 0, 0])
+        out.append(Candidate(x, y, r, contrast, hue, elong, max(worst, 0.0) / contrast,
+                             touches))
+    return out
+
+
+def _features(cands: list[Candidate]) -> np.ndarray:
+    """(M, 3): log radius, log contrast, hue (unwrapped about the candidates' circular mean
+    on OpenCV's 0-180 circle, so red's hues either side of 0 are near)."""
+    hue = np.array([c.hue for c in cands], float)
+    ang = hue * (2 * np.pi / 180)
+    mean = math.atan2(np.sin(ang).mean(), np.cos(ang).mean()) * 180 / (2 * np.pi)
+    hue = (hue - mean + 90) % 180 - 90
+    return np.column_stack([np.log([max(c.radius_px, 0.5) for c in cands]),
+                            np.log([max(c.contrast, 1e-3) for c in cands]), hue])
+
+
+_SC = np.array([SCALES["log_radius"], SCALES["log_contrast"], SCALES["hue"]])
+
+
+def _member_costs(f: np.ndarray, short: np.ndarray, centre: np.ndarray) -> np.ndarray:
+    """Each candidate's cost against a set centre: clipped squared robust distances of its
+    features, plus its (clipped, squared) shortfall below the count-th strongest credible
+    contrast in noise sigmas."""
+    z = np.minimum(((f - centre) / _SC) ** 2, CLIP ** 2).sum(axis=1)
+    return z + np.minimum(short, CLIP) ** 2
+
+
+def _set_cost(f: np.ndarray, short: np.ndarray, xy: np.ndarray, members: np.ndarray) -> float:
+    centre = np.median(f[members], axis=0)
+    cost = float(_member_costs(f[members], short[members], centre).sum())
+    if len(members) >= 3:
+        p = xy[members]
+        d = np.linalg.norm(p[:, None] - p[None], axis=2) + np.diag(np.full(len(p), np.inf))
+        nn = np.log(np.maximum(d.min(axis=1), 1e-3))
+        z = (nn - np.median(nn)) / SCALES["log_spacing"]
+        cost += float(np.minimum(z ** 2, CLIP ** 2).sum())
+    return cost
+
+
+def choose(cands: list[Candidate], count: int, noise: float) -> Choice:
+    """The set of `count` credible candidates of least cost (module docstring): searched from
+    every credible candidate as a seed and from the count strongest, each by alternating the
+    set's median and its `count` cheapest members until the set stays, then by single swaps.
+    `noise` is the robust noise sigma of the bandpassed colour score (levels): a member's
+    shortfall below the count-th strongest credible contrast counts in those sigmas."""
+    cred = [i for i, c in enumerate(cands) if c.credible]
+    if len(cred) < count:
+        return Choice(cred, math.inf, math.inf,
+                      f"ambiguous marker set: {len(cred)} credible candidates for {count} "
+                      "markers")
+    cred.sort(key=lambda i: -cands[i].contrast)
+    # one blob seen twice (two peaks of one marker, a peak and its blob) is one candidate:
+    # the stronger, where the two centres lie within the larger radius of each other
+    kept: list[int] = []
+    for i in cred:
+        a = cands[i]
+        if all(math.hypot(a.x - cands[j].x, a.y - cands[j].y)
+               > max(a.radius_px, cands[j].radius_px) for j in kept):
+            kept.append(i)
+    cred = kept[:POOL_PER_MARKER * count]
+    if len(cred) < count:
+        return Choice(cred, math.inf, math.inf,
+                      f"ambiguous marker set: {len(cred)} credible candidates for {count} "
+                      "markers")
+    sub = [cands[i] for i in cred]
+    f = _features(sub)
+    xy = np.array([(c.x, c.y) for c in sub], float)
+    contrast = np.array([c.contrast for c in sub])
+    short = np.maximum(np.sort(contrast)[::-1][count - 1] - contrast, 0.0) / max(noise, 1e-6)
+    if len(sub) == count:
+        return Choice(cred, _set_cost(f, short, xy, np.arange(count)), math.inf, None)
+    seen: dict[tuple, float] = {}
+    seeds = [np.arange(count)] + [np.array([j]) for j in range(len(sub))]
+    for seed in seeds:
+        members = seed
+        for _ in range(10):
+            centre = np.median(f[members], axis=0)
+            nxt = np.sort(np.argsort(_member_costs(f, short, centre), kind="stable")[:count])
+            if len(nxt) == len(members) and np.array_equal(nxt, members):
+                break
+            members = nxt
+        key = tuple(int(v) for v in members)
+        if key not in seen:
+            seen[key] = _set_cost(f, short, xy, members)
+    # then single swaps from the best set while they lower its cost; the runner-up is the best
+    # of every other set seen (all sets one swap from the chosen among them)
+    best = min(seen, key=seen.__getitem__)
+    while True:
+        for out_i in range(count):
+            for in_j in sorted(set(range(len(sub))) - set(best)):
+                key = tuple(sorted(best[:out_i] + (in_j,) + best[out_i + 1:]))
+                if key not in seen:
+                    seen[key] = _set_cost(f, short, xy, np.array(key))
+        nxt = min(seen, key=seen.__getitem__)
+        if nxt == best:
+            break
+        best = nxt
+    cost = seen[best]
+    runner = min((v for k, v in seen.items() if k != best), default=math.inf)
+    amb = None
+    if runner - cost < AMBIGUOUS_MARGIN:
+        amb = (f"ambiguous marker set: another set of {count} scores {runner:.1f} against "
+               f"the chosen {cost:.1f} (margin {AMBIGUOUS_MARGIN:g})")
+    return Choice([cred[i] for i in best], cost, runner, amb)

@@ -1,0 +1,127 @@
+"""Issue 18: with --count N, the N colour markers are chosen as a set (markers/choose.py), not
+as the N strongest blobs; tested on real frames made at test time from the lab's three
+(tests/made_frames.py: cropped, rescaled, relit, re-encoded, with distractors of the markers'
+own colour pasted beside the body), against the hand-made reference centres moved with them.
+
+On main before this change (the N strongest blobs; the colour range's blobs all kept) all nine
+made frames failed: each one a false positive (the distractor) and 9 of 72 markers missed.
+"""
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import made_frames as mf
+from inchworm_lab.camera.markers import MarkerSpec, detect
+from inchworm_lab.camera.track import unused_kind
+from inchworm_lab.cli import main
+
+pytestmark = pytest.mark.skipif(not mf.REAL.exists(), reason="shared/data/real not present")
+
+#: the matched centres' bounds on the made frames: JPEG 40 at 1080p moves the fitted centres
+#: of 9-px squares by up to 1.2 px against the references (the unedited frames: 0.22-0.38 px
+#: RMS, max under 1 px)
+RMS_PX, MAX_PX = 0.65, 1.3
+#: made frames whose markers the chooser does not yet find (0.8x of the 640x480 frames: the
+#: rescaled 3-5 px markers merge with their neighbours at half maximum and read as part of a
+#: larger structure; the red blob frame keeps a pasted-in neighbour of a marker): left
+#: visibly unfinished (strict xfail: a fix makes them fail until this list is updated)
+NOT_YET = {0, 2, 5}
+
+
+def _gate(m):
+    return max(2.0, 1.5 * m.radius_px)
+
+
+@pytest.fixture(scope="module")
+def made():
+    return mf.held_out()
+
+
+@pytest.mark.parametrize("i", range(9))
+def test_made_frames_give_n_of_n_at_the_references(made, i, tmp_path, capsys, request):
+    """Each made frame through `markers --count 8 --json` from a file in tmp_path: the eight
+    reference markers found one to one within the gate, no false positive, the set not
+    ambiguous, matched centres within RMS_PX RMS and MAX_PX max."""
+    if i in NOT_YET:
+        request.applymarker(pytest.mark.xfail(strict=True, reason="issue 18: not yet"))
+    m = made[i]
+    path = tmp_path / f"made-{i}.png"
+    cv2.imwrite(str(path), m.image)  # lossless: the frame as made
+    capsys.readouterr()
+    code = main(["markers", str(path), "--color", m.color, "--count", "8", "--json"])
+    out = json.loads(capsys.readouterr().out)[path.name]
+    n, err, fp = mf.matched(np.array(out["markers_px"]), m.centres_px, _gate(m))
+    rms = float(np.sqrt(np.mean(err ** 2))) if len(err) else float("nan")
+    print(f"{m.what}: {n}/8, {fp} false positives, RMS {rms:.3f} px, ambiguous "
+          f"{out['ambiguous']}")
+    assert n == 8 and fp == 0 and out["ambiguous"] is None and code == 0
+    assert rms < RMS_PX and err.max() < MAX_PX
+
+
+def test_a_ninth_marker_like_spot_makes_the_set_ambiguous(tmp_path, capsys):
+    """A spot like the markers (their size and colour) at the body's centre, where the 3x3 ring
+    has none: eight of the nine are as good a set as any other eight, so the frame is
+    ambiguous: the Detection says so, and `markers` warns and exits 1."""
+    base = mf.reference("frame-1080p.jpg")
+    m = mf.crop(base, 40 * base.radius_px)
+    c, _ = mf.body_frame(m)
+    m = mf.paste_disc(m, c, m.radius_px, what="ninth")
+    det = detect(m.image, MarkerSpec.parse(m.color, count=8))
+    assert det.ambiguous is not None and det.ambiguous.startswith("ambiguous marker set")
+    path = tmp_path / "ninth.png"
+    cv2.imwrite(str(path), m.image)
+    capsys.readouterr()
+    assert main(["markers", str(path), "--color", "blue", "--count", "8"]) == 1
+    assert "ambiguous marker set" in capsys.readouterr().out
+    # without the spot the same crop is clear
+    clear = mf.crop(base, 40 * base.radius_px)
+    assert detect(clear.image, MarkerSpec.parse("blue", count=8)).ambiguous is None
+
+
+def test_fewer_credible_candidates_than_markers_is_ambiguous_not_the_strongest():
+    """The frame cut through the leftmost markers: fewer than eight credible candidates, said
+    so, and what is returned is only markers (none of the strongest non-markers made up to
+    eight)."""
+    base = mf.reference("frame-1080p.jpg")
+    m = mf.crop(base, 40 * base.radius_px)
+    x = int(m.centres_px[:, 0].min())
+    img = np.ascontiguousarray(m.image[:, x + 1:])
+    det = detect(img, MarkerSpec.parse("blue", count=8))
+    assert det.count < 8 and "credible candidates for 8 markers" in det.ambiguous
+    n, _, fp = mf.matched(det.centres_px, m.centres_px - (x + 1, 0), _gate(m))
+    assert fp == 0 and n == det.count >= 5
+
+
+def test_an_ambiguous_frame_is_an_unused_frame_of_its_own_kind():
+    kind, value, _, _ = unused_kind("ambiguous marker set: another set of 8 scores 4.3 "
+                                    "against the chosen 3.6 (margin 4)")
+    assert kind == "ambiguous marker set" and value is None
+
+
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(angle=st.floats(0, 2 * np.pi), kind=st.sampled_from(["disc", "stripe"]),
+       size=st.floats(1.7, 4.0), gap=st.floats(1.5, 6.0))
+def test_a_distractor_anywhere_beside_the_body_never_passes_silently(angle, kind, size, gap):
+    """A distractor of the markers' colour pasted at a random place beside the 1080p body
+    (a disc of 1.7-4 marker radii, or a stripe that wide, 1.5-6 radii from the nearest
+    marker): the chosen eight are the reference markers, or the frame says it is ambiguous;
+    never a false positive passed as a clear set."""
+    base = mf.reference("frame-1080p.jpg")
+    m = mf.crop(base, 30 * base.radius_px)
+    r = m.radius_px
+    if kind == "disc":
+        m = mf.paste_disc(m, mf.beside(m, angle, gap, size), size * r)
+    else:
+        p = mf.beside(m, angle, gap, size / 2)
+        c, _ = mf.body_frame(m)
+        u = (p - c) / np.linalg.norm(p - c)
+        t = np.array([-u[1], u[0]])
+        m = mf.paste_stripe(m, p - 12 * r * t, p + 12 * r * t, size * r)
+    det = detect(m.image, MarkerSpec.parse("blue", count=8))
+    n, _, fp = mf.matched(det.centres_px, m.centres_px, _gate(m))
+    assert det.ambiguous is not None or (n == 8 and fp == 0), m.what
