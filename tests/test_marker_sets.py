@@ -4,7 +4,8 @@ as the N strongest blobs; tested on real frames made at test time from the lab's
 own colour pasted beside the body), against the hand-made reference centres moved with them.
 
 On main before this change (the N strongest blobs; the colour range's blobs all kept) all nine
-made frames failed: each one a false positive (the distractor) and 9 of 72 markers missed.
+made frames failed: each with false positives (the distractor, noise), 9 of 72 markers missed;
+after it, eight of nine pass (3 of 72 missed, on the ninth, which says it is ambiguous).
 """
 
 import json
@@ -26,11 +27,11 @@ pytestmark = pytest.mark.skipif(not mf.REAL.exists(), reason="shared/data/real n
 #: of 9-px squares by up to 1.2 px against the references (the unedited frames: 0.22-0.38 px
 #: RMS, max under 1 px)
 RMS_PX, MAX_PX = 0.65, 1.3
-#: made frames whose markers the chooser does not yet find (0.8x of the 640x480 frames: the
-#: rescaled 3-5 px markers merge with their neighbours at half maximum and read as part of a
-#: larger structure; the red blob frame keeps a pasted-in neighbour of a marker): left
-#: visibly unfinished (strict xfail: a fix makes them fail until this list is updated)
-NOT_YET = {0, 2, 5}
+#: made frames whose markers the chooser does not yet find (the red frame at 0.8x: its 3-px
+#: cores, 7 px apart, merge with their neighbours at half maximum and read as part of a larger
+#: structure), but says so (test_a_made_frame_is_right_or_says_it_is_ambiguous): left visibly
+#: unfinished (strict xfail: a fix makes it fail until this list is updated)
+NOT_YET = {2}
 
 
 def _gate(m):
@@ -58,9 +59,20 @@ def test_made_frames_give_n_of_n_at_the_references(made, i, tmp_path, capsys, re
     n, err, fp = mf.matched(np.array(out["markers_px"]), m.centres_px, _gate(m))
     rms = float(np.sqrt(np.mean(err ** 2))) if len(err) else float("nan")
     print(f"{m.what}: {n}/8, {fp} false positives, RMS {rms:.3f} px, ambiguous "
-          f"{out['ambiguous']}")
-    assert n == 8 and fp == 0 and out["ambiguous"] is None and code == 0
+          f"{out.get('ambiguous')}")
+    assert n == 8 and fp == 0
     assert rms < RMS_PX and err.max() < MAX_PX
+    assert out["ambiguous"] is None and code == 0
+
+
+@pytest.mark.parametrize("i", range(9))
+def test_a_made_frame_is_right_or_says_it_is_ambiguous(made, i):
+    """Never silently wrong: on every made frame the chosen eight are the reference markers
+    (no false positive), or the Detection says the set is ambiguous."""
+    m = made[i]
+    det = detect(m.image, MarkerSpec.parse(m.color, count=8))
+    n, _, fp = mf.matched(det.centres_px, m.centres_px, _gate(m))
+    assert (n == 8 and fp == 0 and det.count == 8) or getattr(det, "ambiguous", None), m.what
 
 
 def test_a_ninth_marker_like_spot_makes_the_set_ambiguous(tmp_path, capsys):
@@ -124,4 +136,4 @@ def test_a_distractor_anywhere_beside_the_body_never_passes_silently(angle, kind
         m = mf.paste_stripe(m, p - 12 * r * t, p + 12 * r * t, size * r)
     det = detect(m.image, MarkerSpec.parse("blue", count=8))
     n, _, fp = mf.matched(det.centres_px, m.centres_px, _gate(m))
-    assert det.ambiguous is not None or (n == 8 and fp == 0), m.what
+    assert getattr(det, "ambiguous", None) or (n == 8 and fp == 0), m.what

@@ -19,10 +19,11 @@ import numpy as np
 
 from .spec import MarkerSpec, _colour_difference
 
-#: a credible marker is round: the second moments' axis ratio of its half-maximum region at
-#: most this (colour.LEARN_MAX_ELONGATION: discs read 1.0-1.45 on the lab's real frames, a
-#: cable's pieces 2.5 and more)
-MAX_ELONGATION = 1.8
+#: a credible marker is round: the second moments' axis ratio of its half-maximum region (of
+#: the bandpassed score, with each pixel's own extent) at most this: the reference markers
+#: read 1.0-1.65 on the lab's frames and up to 1.9 rescaled 1.5x, a cable's pieces 3 and more
+#: (colour.LEARN_MAX_ELONGATION is 1.8 on the unfiltered score)
+MAX_ELONGATION = 2.2
 #: ... and not inside a patch of its colour: the median over the eight sectors of a ring at
 #: 2-2.5 radii of the (bandpassed) colour score over the surround, at most this share of the
 #: marker's contrast (colour.LEARN_MIN_ISOLATION; the median, so that a neighbouring marker in
@@ -30,9 +31,11 @@ MAX_ELONGATION = 1.8
 #: caught by its half-maximum region reaching beyond 6 radii, `Candidate.touches`)
 MAX_RING_SHARE = 0.5
 #: the robust scale of each feature among one set of markers (log radius, log contrast, hue in
-#: OpenCV units of 2 degrees, log nearest-neighbour distance): twice the largest 1.4826 MAD
-#: the lab's three real frames' reference markers show (tests/test_marker_sets.py prints them)
-SCALES = {"log_radius": 0.2, "log_contrast": 0.35, "hue": 6.0, "log_spacing": 0.25}
+#: OpenCV units of 2 degrees, log nearest-neighbour distance, the angle at a marker between its
+#: two nearest neighbours in degrees): about the largest 1.4826 MAD the lab's three real
+#: frames' reference markers show, or more (test_marker_sets prints them)
+SCALES = {"log_radius": 0.2, "log_contrast": 0.35, "hue": 6.0, "log_spacing": 0.25,
+          "turn_deg": 30.0}
 #: a member's distance from the set's median counts up to this many scales (a robust,
 #: clipped quadratic: one odd feature cannot outweigh everything else)
 CLIP = 3.0
@@ -182,16 +185,39 @@ def _member_costs(f: np.ndarray, short: np.ndarray, centre: np.ndarray) -> np.nd
     return z + np.minimum(short, CLIP) ** 2
 
 
-def _set_cost(f: np.ndarray, short: np.ndarray, xy: np.ndarray, members: np.ndarray) -> float:
+_TERMS = ("log radius", "log contrast", "hue", "contrast shortfall", "log spacing",
+          "turn angle")
+
+
+def _set_z(f: np.ndarray, short: np.ndarray, xy: np.ndarray, members: np.ndarray
+           ) -> np.ndarray:
+    """(len(members), 6) robust distances of each member, in scales, from the set's median
+    (_TERMS): its features, its contrast shortfall, and its geometry within the set: the log
+    distance to its nearest neighbour and the angle its two nearest neighbours make at it
+    (markers along a smooth curve, evenly spaced, have like spacings and like angles: about
+    180 degrees along an open body, 135 around a ring of 8; the ends of an open body pay
+    the same in every set that holds them)."""
     centre = np.median(f[members], axis=0)
-    cost = float(_member_costs(f[members], short[members], centre).sum())
+    z = np.zeros((len(members), 6))
+    z[:, :3] = (f[members] - centre) / _SC
+    z[:, 3] = short[members]
     if len(members) >= 3:
         p = xy[members]
         d = np.linalg.norm(p[:, None] - p[None], axis=2) + np.diag(np.full(len(p), np.inf))
-        nn = np.log(np.maximum(d.min(axis=1), 1e-3))
-        z = (nn - np.median(nn)) / SCALES["log_spacing"]
-        cost += float(np.minimum(z ** 2, CLIP ** 2).sum())
-    return cost
+        near = np.argsort(d, axis=1)[:, :2]
+        nn = np.log(np.maximum(d[np.arange(len(p)), near[:, 0]], 1e-3))
+        z[:, 4] = (nn - np.median(nn)) / SCALES["log_spacing"]
+        a = p[near[:, 0]] - p
+        b = p[near[:, 1]] - p
+        cosang = (a * b).sum(axis=1) / np.maximum(
+            np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1), 1e-9)
+        ang = np.degrees(np.arccos(np.clip(cosang, -1.0, 1.0)))
+        z[:, 5] = (ang - np.median(ang)) / SCALES["turn_deg"]
+    return z
+
+
+def _set_cost(f: np.ndarray, short: np.ndarray, xy: np.ndarray, members: np.ndarray) -> float:
+    return float(np.minimum(_set_z(f, short, xy, members) ** 2, CLIP ** 2).sum())
 
 
 def choose(cands: list[Candidate], count: int, noise: float) -> Choice:
@@ -207,12 +233,12 @@ def choose(cands: list[Candidate], count: int, noise: float) -> Choice:
                       "markers")
     cred.sort(key=lambda i: -cands[i].contrast)
     # one blob seen twice (two peaks of one marker, a peak and its blob) is one candidate:
-    # the stronger, where the two centres lie within the larger radius of each other
+    # the stronger, where the two discs overlap
     kept: list[int] = []
     for i in cred:
         a = cands[i]
         if all(math.hypot(a.x - cands[j].x, a.y - cands[j].y)
-               > max(a.radius_px, cands[j].radius_px) for j in kept):
+               > a.radius_px + cands[j].radius_px for j in kept):
             kept.append(i)
     cred = kept[:POOL_PER_MARKER * count]
     if len(cred) < count:
@@ -225,7 +251,9 @@ def choose(cands: list[Candidate], count: int, noise: float) -> Choice:
     contrast = np.array([c.contrast for c in sub])
     short = np.maximum(np.sort(contrast)[::-1][count - 1] - contrast, 0.0) / max(noise, 1e-6)
     if len(sub) == count:
-        return Choice(cred, _set_cost(f, short, xy, np.arange(count)), math.inf, None)
+        cost = _set_cost(f, short, xy, np.arange(count))
+        return Choice(cred, cost, math.inf,
+                      _ambiguity(f, short, xy, np.arange(count), sub, cost, math.inf, count))
     seen: dict[tuple, float] = {}
     seeds = [np.arange(count)] + [np.array([j]) for j in range(len(sub))]
     for seed in seeds:
@@ -254,8 +282,21 @@ def choose(cands: list[Candidate], count: int, noise: float) -> Choice:
         best = nxt
     cost = seen[best]
     runner = min((v for k, v in seen.items() if k != best), default=math.inf)
-    amb = None
+    return Choice([cred[i] for i in best], cost, runner,
+                  _ambiguity(f, short, xy, np.array(best), sub, cost, runner, count))
+
+
+def _ambiguity(f, short, xy, best, sub, cost, runner, count) -> str | None:
+    """Why the chosen set is ambiguous: a runner-up within AMBIGUOUS_MARGIN of it, or a member
+    CLIP scales or more from the rest in some term (the best there is holds a candidate
+    unlike the others: fewer than count markers are there to choose from)."""
     if runner - cost < AMBIGUOUS_MARGIN:
-        amb = (f"ambiguous marker set: another set of {count} scores {runner:.1f} against "
-               f"the chosen {cost:.1f} (margin {AMBIGUOUS_MARGIN:g})")
-    return Choice([cred[i] for i in best], cost, runner, amb)
+        return (f"ambiguous marker set: another set of {count} scores {runner:.1f} against "
+                f"the chosen {cost:.1f} (margin {AMBIGUOUS_MARGIN:g})")
+    z = np.abs(_set_z(f, short, xy, best))
+    i, t = np.unravel_index(int(np.argmax(z)), z.shape)
+    if z[i, t] >= CLIP:
+        c = sub[best[i]]
+        return (f"ambiguous marker set: the best set of {count} holds one at ({c.x:.1f}, "
+                f"{c.y:.1f}) {z[i, t]:.1f} robust scales from the others' {_TERMS[t]}")
+    return None

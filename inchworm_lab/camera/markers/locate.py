@@ -84,30 +84,37 @@ def detect(image: np.ndarray, spec: MarkerSpec, roi: tuple[int, int, int, int] |
 def choose_set(image: np.ndarray, spec: MarkerSpec, found: Detection, x0: int = 0,
                y0: int = 0, blank: tuple = ()) -> Detection:
     """The spec.count markers of a colour frame (a view at offset x0, y0) chosen as a set
-    (choose.py) from the colour range's blobs, and, where fewer than count of those are
-    credible (markers too small or dim for their colour range: cores of 3 px in a dark JPEG),
-    from the matched-filter detector's peaks on the marker's own colour too (each peak within
-    a radius of a blob's centre is that blob). Every candidate not chosen is listed as
-    rejected with the reason; an ambiguous set is said so in `Detection.ambiguous`."""
+    (choose.py) from the colour range's blobs, and, where those give no clear set (fewer
+    than count credible: markers too small or dim for their colour range, cores of 3 px in a
+    dark JPEG; or an ambiguous one), from the matched-filter detector's peaks on the marker's
+    own colour too. Every candidate not chosen is listed as rejected with the reason; an
+    ambiguous set is said so in `Detection.ambiguous`."""
     view = _blank(image, x0, y0, blank)
     count = int(spec.count or 0)
+    noise = choose.bandpass_noise(view, spec)
     c = found.centres_px - (x0, y0)
     radii = np.sqrt(np.maximum(found.areas_px, 1.0) / np.pi)
     cands = choose.measure(view, spec, c, radii)
     centres, areas = list(map(tuple, found.centres_px)), list(found.areas_px)
-    if sum(k.credible for k in cands) < count:
-        # the peaks, and the blobs that hold none of them (a peak within a blob's radius of
-        # its centre is that blob, measured by the peak's centroid as detect_small does)
+    pick = choose.choose(cands, count, noise)
+    if pick.ambiguous is not None:
+        # the peaks too: a peak within a blob's radius of its centre is that blob, measured
+        # by the peak's centroid as detect_small does where the blob is small (the filter is
+        # matched to min_area_px), by the blob's own centre where it holds 4 min_area_px or
+        # more (the filter splits a marker twice its radius into pieces)
         small = detect_small(image, replace(spec, count=None), x0, y0, blank)
         if small.count:
             near = np.linalg.norm(found.centres_px[:, None] - small.centres_px[None], axis=2)
-            alone = [i for i in range(found.count) if not np.any(near[i] <= radii[i])]
-            r0 = np.full(small.count, max(math.sqrt(spec.min_area_px / math.pi), 1.0))
-            cands = [cands[i] for i in alone] + choose.measure(
-                view, spec, small.centres_px - (x0, y0), r0)
-            centres = [centres[i] for i in alone] + list(map(tuple, small.centres_px))
-            areas = [areas[i] for i in alone] + list(small.areas_px)
-    pick = choose.choose(cands, count, choose.bandpass_noise(view, spec))
+            inside = near <= radii[:, None]
+            big = found.areas_px >= 4 * spec.min_area_px
+            blobs = [i for i in range(found.count) if big[i] or not inside[i].any()]
+            peaks = np.flatnonzero(~(inside & big[:, None]).any(axis=0))
+            r0 = np.full(len(peaks), max(math.sqrt(spec.min_area_px / math.pi), 1.0))
+            cands = [cands[i] for i in blobs] + choose.measure(
+                view, spec, small.centres_px[peaks] - (x0, y0), r0)
+            centres = [centres[i] for i in blobs] + list(map(tuple, small.centres_px[peaks]))
+            areas = [areas[i] for i in blobs] + list(small.areas_px[peaks])
+            pick = choose.choose(cands, count, noise)
     chosen = set(pick.chosen)
     rejected = list(found.rejected)
     for i, k in enumerate(cands):
