@@ -11,12 +11,12 @@ after it, eight of nine pass (3 of 72 missed, on the ninth, which says it is amb
 import json
 
 import cv2
+import made_frames as mf
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-import made_frames as mf
 from inchworm_lab.camera.markers import MarkerSpec, detect
 from inchworm_lab.camera.track import unused_kind
 from inchworm_lab.cli import main

@@ -1,12 +1,27 @@
 """Choosing the `count` markers of a colour frame as a set (issue 18), not as the `count`
-strongest blobs: each candidate is measured alike on the colour score (its size, contrast and
-hue, and whether it stands alone or is a piece of a larger same-coloured structure), and the
-set of `count` candidates chosen is the one most consistent among itself (robust distances of
-each member's log-radius, log-contrast and hue from the set's median, and of its log
-nearest-neighbour distance within the set: markers on a body are evenly spaced), with a
-penalty for members weaker than the count-th strongest credible candidate. A frame where a
-different set scores nearly as well, or where fewer than `count` candidates are credible, is
-*ambiguous*: the Detection says so (`Detection.ambiguous`) rather than pass the strongest.
+strongest blobs.
+
+Each candidate (the colour range's blobs; where they give no clear set, the matched filter's
+peaks too) is measured alike on the colour score through a bandpass matched to its size
+(`measure`): its radius (of the half-maximum region), contrast (peak over the window's median)
+and hue, its roundness, and whether it stands alone: a candidate whose half-maximum region
+reaches 6 radii out is part of a larger same-coloured structure (a cable, the tape, a patch
+of the body) and not credible, nor is one inside a patch of its colour or elongated.
+
+Among the credible candidates the set of `count` chosen is the one of least cost (`choose`):
+for each member, its robust distance, in fixed scales (SCALES), from the set's median in
+log radius, log contrast and hue, and in two soft terms of the body's geometry: its log
+distance to its nearest neighbour in the set (markers are evenly spaced) and the angle its
+two nearest neighbours make at it (alike along one smooth curve); plus its contrast's
+shortfall, in noise sigmas, below the count-th strongest credible candidate (so that of two
+like sets the stronger wins). Each distance is squared and clipped at CLIP scales, so that
+one odd feature cannot outweigh the rest.
+
+A set is *ambiguous* (`Choice.ambiguous`, then `Detection.ambiguous`) where fewer than
+`count` candidates are credible, where another set costs less than AMBIGUOUS_MARGIN more, or
+where the chosen set holds a member CLIP scales or more from the others in some term but the
+turn angle (the best set there is holds one unlike the rest); the detector then still returns its choice,
+and says so, instead of passing the strongest blobs as markers.
 """
 
 from __future__ import annotations
@@ -65,7 +80,7 @@ class Candidate:
 
     def why_not(self) -> str:
         if self.touches:
-            return "part of a larger structure of the colour"
+            return "part of a larger structure of the colour (or cut by the frame's edge)"
         if self.ring_share > MAX_RING_SHARE:
             return (f"not isolated (the colour {self.ring_share:.2f} of its contrast on a "
                     f"ring at 2-2.5 radii > {MAX_RING_SHARE})")
@@ -117,7 +132,8 @@ def measure(image: np.ndarray, spec: MarkerSpec, centres: np.ndarray,
         # the peak: the window's maximum within a radius of the centre
         pr = max(1, int(math.ceil(r0)))
         sub = win[max(py - pr, 0):py + pr + 1, max(px - pr, 0):px + pr + 1]
-        if sub.size == 0:
+        if sub.size == 0:  # a centre off the image: not a candidate to choose
+            out.append(Candidate(x, y, r0, 0.0, 0.0, math.inf, 1.0, True))
             continue
         k = int(np.argmax(sub))
         qy, qx = divmod(k, sub.shape[1])
@@ -254,7 +270,7 @@ def choose(cands: list[Candidate], count: int, noise: float) -> Choice:
         cost = _set_cost(f, short, xy, np.arange(count))
         return Choice(cred, cost, math.inf,
                       _ambiguity(f, short, xy, np.arange(count), sub, cost, math.inf, count))
-    seen: dict[tuple, float] = {}
+    seen: dict[tuple[int, ...], float] = {}
     seeds = [np.arange(count)] + [np.array([j]) for j in range(len(sub))]
     for seed in seeds:
         members = seed
@@ -269,17 +285,17 @@ def choose(cands: list[Candidate], count: int, noise: float) -> Choice:
             seen[key] = _set_cost(f, short, xy, members)
     # then single swaps from the best set while they lower its cost; the runner-up is the best
     # of every other set seen (all sets one swap from the chosen among them)
-    best = min(seen, key=seen.__getitem__)
+    best: tuple[int, ...] = min(seen, key=seen.__getitem__)
     while True:
         for out_i in range(count):
             for in_j in sorted(set(range(len(sub))) - set(best)):
                 key = tuple(sorted(best[:out_i] + (in_j,) + best[out_i + 1:]))
                 if key not in seen:
                     seen[key] = _set_cost(f, short, xy, np.array(key))
-        nxt = min(seen, key=seen.__getitem__)
-        if nxt == best:
+        lowest = min(seen, key=seen.__getitem__)
+        if lowest == best:
             break
-        best = nxt
+        best = lowest
     cost = seen[best]
     runner = min((v for k, v in seen.items() if k != best), default=math.inf)
     return Choice([cred[i] for i in best], cost, runner,
@@ -293,7 +309,9 @@ def _ambiguity(f, short, xy, best, sub, cost, runner, count) -> str | None:
     if runner - cost < AMBIGUOUS_MARGIN:
         return (f"ambiguous marker set: another set of {count} scores {runner:.1f} against "
                 f"the chosen {cost:.1f} (margin {AMBIGUOUS_MARGIN:g})")
-    z = np.abs(_set_z(f, short, xy, best))
+    # the turn angle is left out here: the two ends of an open body read near 0 degrees
+    # where the rest read near 180, in every set that holds them
+    z = np.abs(_set_z(f, short, xy, best))[:, :5]
     i, t = np.unravel_index(int(np.argmax(z)), z.shape)
     if z[i, t] >= CLIP:
         c = sub[best[i]]
