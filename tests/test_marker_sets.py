@@ -137,3 +137,33 @@ def test_a_distractor_anywhere_beside_the_body_never_passes_silently(angle, kind
     det = detect(m.image, MarkerSpec.parse("blue", count=8))
     n, _, fp = mf.matched(det.centres_px, m.centres_px, _gate(m))
     assert getattr(det, "ambiguous", None) or (n == 8 and fp == 0), m.what
+
+
+def test_track_takes_an_ambiguous_frame_as_unusable_with_that_reason(tmp_path, capsys):
+    """A colour scene whose first three frames hold an eighth marker-like spot (a copy of the
+    last marker, one spacing beyond it along the body): seven of the eight are as good a set
+    as another seven, so those frames are not fitted, for the reason "ambiguous marker set";
+    the rest are tracked as usual."""
+    folder = tmp_path / "red"
+    assert main(["synth", str(folder), "--cycles", "1", "--fps", "4", "--quiet", "--json",
+                 "--marker-color", "red"]) == 0
+    truth = json.loads((folder / "truth.json").read_text())
+    frames = sorted(folder.glob("frame*.png"))
+    for i in range(3):
+        img = cv2.imread(str(frames[i]))
+        pts = np.array(truth["markers_px"][i], float)
+        pts = pts[np.argsort(pts[:, 0])]
+        src, step = pts[-1], pts[-1] - pts[-2]
+        h = 6
+        sx, sy = (int(round(v)) for v in src)
+        dx, dy = (int(round(v)) for v in src + step)
+        img[dy - h:dy + h + 1, dx - h:dx + h + 1] = img[sy - h:sy + h + 1, sx - h:sx + h + 1]
+        cv2.imwrite(str(frames[i]), img)
+    leds = [f"{x:.3f},{y:.3f},{r:.3f}" for x, y, r in truth["leds_px"]]
+    capsys.readouterr()
+    main(["track", str(folder), "--fps", str(truth["fps"]), "--leds", *leds, "--color", "red",
+          "--json", "--quiet"])
+    out = json.loads(capsys.readouterr().out)
+    kinds = {u["kind"]: u["frames"] for u in out["unusable_frames"]}
+    assert kinds.get("ambiguous marker set") == 3, out["unusable_frames"]
+    assert out["fits_failed"] == 3
