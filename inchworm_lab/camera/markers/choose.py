@@ -20,8 +20,8 @@ one odd feature cannot outweigh the rest.
 A set is *ambiguous* (`Choice.ambiguous`, then `Detection.ambiguous`) where fewer than
 `count` candidates are credible, where another set costs less than AMBIGUOUS_MARGIN more, or
 where the chosen set holds a member CLIP scales or more from the others in some term but the
-turn angle (the best set there is holds one unlike the rest); the detector then still returns its choice,
-and says so, instead of passing the strongest blobs as markers.
+turn angle (the best set there is holds one unlike the rest); the detector then still
+returns its choice, and says so, instead of passing the strongest blobs as markers.
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from .spec import MarkerSpec, _colour_difference
+from .spec import MarkerSpec, colour_score
 
 #: a credible marker is round: the second moments' axis ratio of its half-maximum region (of
 #: the bandpassed score, with each pixel's own extent) at most this: the reference markers
@@ -97,11 +97,19 @@ class Choice:
     ambiguous: str | None
 
 
-def bandpass_noise(image: np.ndarray, spec: MarkerSpec) -> float:
+def bandpass_noise(image: np.ndarray, spec: MarkerSpec, centres: np.ndarray) -> float:
     """The robust noise sigma of the colour score through detect_small's bandpass (the median
-    of its positive part, times 1.4826, as detect_small thresholds it)."""
-    score = np.maximum(_colour_difference(image.astype(np.float32), spec), 0.0)
+    of its positive part, times 1.4826, as detect_small thresholds it), over the box that
+    holds the candidates' centres and 32 px more each side (the frame's own noise where the
+    markers are; a whole 1080p frame's two blurs would cost more than the choice)."""
     sig = max(0.5 * max(math.sqrt(spec.min_area_px / math.pi), 1.0), 0.7)
+    h, w = image.shape[:2]
+    c = np.asarray(centres, float).reshape(-1, 2)
+    if len(c):
+        x0, y0 = (max(int(v) - 32, 0) for v in c.min(axis=0))
+        x1, y1 = (int(v) + 33 for v in c.max(axis=0))
+        image = image[y0:min(y1, h), x0:min(x1, w)]
+    score = colour_score(image, spec)
     bp = cv2.GaussianBlur(score, (0, 0), sig) - cv2.GaussianBlur(score, (0, 0), 4 * sig + 2)
     vals = bp[bp > 0]
     return float(np.median(vals) * 1.4826) if vals.size else 0.0
@@ -109,11 +117,11 @@ def bandpass_noise(image: np.ndarray, spec: MarkerSpec) -> float:
 
 def measure(image: np.ndarray, spec: MarkerSpec, centres: np.ndarray,
             radii: np.ndarray) -> list[Candidate]:
-    """Each candidate (a centre and a first radius) measured on the colour score: the region
-    connected to its peak at half the peak's height over the window's median, in a window of
-    6 first radii (at least 8 px) each side."""
-    score = np.maximum(_colour_difference(image.astype(np.float32), spec), 0.0)
-    h, w = score.shape
+    """Each candidate (a centre and a first radius) measured on the colour score (of the BGR
+    `image`, read only around the candidates): the region connected to its peak at half the
+    peak's height over the window's median, in a window of 6 first radii (at least 8 px)
+    each side."""
+    h, w = image.shape[:2]
     out = []
     for (x, y), r0 in zip(np.asarray(centres, float), np.asarray(radii, float), strict=True):
         half = int(max(8, math.ceil(6 * max(r0, 1.0))))
@@ -125,7 +133,7 @@ def measure(image: np.ndarray, spec: MarkerSpec, centres: np.ndarray,
         sig = max(0.5 * r0, 0.7)
         pad = int(math.ceil(3 * (4 * sig + 2)))
         bx0, by0 = max(x0 - pad, 0), max(y0 - pad, 0)
-        big = score[by0:min(y1 + pad, h), bx0:min(x1 + pad, w)]
+        big = colour_score(image[by0:min(y1 + pad, h), bx0:min(x1 + pad, w)], spec)
         bp = cv2.GaussianBlur(big, (0, 0), sig) - cv2.GaussianBlur(big, (0, 0), 4 * sig + 2)
         win = bp[y0 - by0:y1 - by0, x0 - bx0:x1 - bx0]
         px, py = ix - x0, iy - y0
@@ -169,8 +177,9 @@ def measure(image: np.ndarray, spec: MarkerSpec, centres: np.ndarray,
         ang = np.arctan2(yy - my, xx - mx)[ring]
         vals = win[ring] - bg
         sectors = np.floor((ang + math.pi) / (2 * math.pi) * 8).astype(int) % 8
-        means = [float(vals[sectors == s].mean()) for s in range(8) if np.any(sectors == s)]
-        worst = float(np.median(means)) if means else 0.0
+        n_s = np.bincount(sectors, minlength=8)
+        sums = np.bincount(sectors, weights=vals, minlength=8)
+        worst = float(np.median(sums[n_s > 0] / n_s[n_s > 0])) if n_s.any() else 0.0
         colour = image[y0:y1, x0:x1][own].reshape(-1, 3).mean(axis=0)
         hue = float(cv2.cvtColor(np.clip(colour, 0, 255).astype(np.uint8)[None, None],
                                  cv2.COLOR_BGR2HSV)[0, 0, 0])
@@ -207,33 +216,41 @@ _TERMS = ("log radius", "log contrast", "hue", "contrast shortfall", "log spacin
 
 def _set_z(f: np.ndarray, short: np.ndarray, xy: np.ndarray, members: np.ndarray
            ) -> np.ndarray:
-    """(len(members), 6) robust distances of each member, in scales, from the set's median
-    (_TERMS): its features, its contrast shortfall, and its geometry within the set: the log
-    distance to its nearest neighbour and the angle its two nearest neighbours make at it
-    (markers along a smooth curve, evenly spaced, have like spacings and like angles: about
-    180 degrees along an open body, 135 around a ring of 8; the ends of an open body pay
-    the same in every set that holds them)."""
-    centre = np.median(f[members], axis=0)
-    z = np.zeros((len(members), 6))
-    z[:, :3] = (f[members] - centre) / _SC
-    z[:, 3] = short[members]
-    if len(members) >= 3:
-        p = xy[members]
-        d = np.linalg.norm(p[:, None] - p[None], axis=2) + np.diag(np.full(len(p), np.inf))
-        near = np.argsort(d, axis=1)[:, :2]
-        nn = np.log(np.maximum(d[np.arange(len(p)), near[:, 0]], 1e-3))
-        z[:, 4] = (nn - np.median(nn)) / SCALES["log_spacing"]
-        a = p[near[:, 0]] - p
-        b = p[near[:, 1]] - p
-        cosang = (a * b).sum(axis=1) / np.maximum(
-            np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1), 1e-9)
+    """(S, N, 6) robust distances of each member of each of the S sets `members` (S, N), in
+    scales, from its set's median (_TERMS): its features, its contrast shortfall, and its
+    geometry within the set: the log distance to its nearest neighbour and the angle its two
+    nearest neighbours make at it (markers along a smooth curve, evenly spaced, have like
+    spacings and like angles: about 180 degrees along an open body, 135 around a ring of 8;
+    the ends of an open body pay the same in every set that holds them)."""
+    members = np.atleast_2d(members)
+    s_, n = members.shape
+    fm = f[members]                                           # (S, N, 3)
+    z = np.zeros((s_, n, 6))
+    z[..., :3] = (fm - np.median(fm, axis=1, keepdims=True)) / _SC
+    z[..., 3] = short[members]
+    if n >= 3:
+        p = xy[members]                                       # (S, N, 2)
+        d = np.linalg.norm(p[:, :, None] - p[:, None], axis=3) + np.diag(np.full(n, np.inf))
+        near = np.argsort(d, axis=2)[..., :2]                 # (S, N, 2)
+        nn = np.log(np.maximum(np.take_along_axis(d, near[..., :1], axis=2)[..., 0], 1e-3))
+        z[..., 4] = (nn - np.median(nn, axis=1, keepdims=True)) / SCALES["log_spacing"]
+        a = np.take_along_axis(p, near[..., :1].repeat(2, axis=2), axis=1) - p
+        b = np.take_along_axis(p, near[..., 1:].repeat(2, axis=2), axis=1) - p
+        cosang = (a * b).sum(axis=2) / np.maximum(
+            np.linalg.norm(a, axis=2) * np.linalg.norm(b, axis=2), 1e-9)
         ang = np.degrees(np.arccos(np.clip(cosang, -1.0, 1.0)))
-        z[:, 5] = (ang - np.median(ang)) / SCALES["turn_deg"]
+        z[..., 5] = (ang - np.median(ang, axis=1, keepdims=True)) / SCALES["turn_deg"]
     return z
 
 
+def _set_costs(f: np.ndarray, short: np.ndarray, xy: np.ndarray, members: np.ndarray
+               ) -> np.ndarray:
+    """(S,) the cost of each set: its members' clipped squared robust distances, summed."""
+    return np.minimum(_set_z(f, short, xy, members) ** 2, CLIP ** 2).sum(axis=(1, 2))
+
+
 def _set_cost(f: np.ndarray, short: np.ndarray, xy: np.ndarray, members: np.ndarray) -> float:
-    return float(np.minimum(_set_z(f, short, xy, members) ** 2, CLIP ** 2).sum())
+    return float(_set_costs(f, short, xy, np.asarray(members)[None])[0])
 
 
 def choose(cands: list[Candidate], count: int, noise: float) -> Choice:
@@ -287,11 +304,12 @@ def choose(cands: list[Candidate], count: int, noise: float) -> Choice:
     # of every other set seen (all sets one swap from the chosen among them)
     best: tuple[int, ...] = min(seen, key=seen.__getitem__)
     while True:
-        for out_i in range(count):
-            for in_j in sorted(set(range(len(sub))) - set(best)):
-                key = tuple(sorted(best[:out_i] + (in_j,) + best[out_i + 1:]))
-                if key not in seen:
-                    seen[key] = _set_cost(f, short, xy, np.array(key))
+        swaps = {tuple(sorted(best[:out_i] + (in_j,) + best[out_i + 1:]))
+                 for out_i in range(count) for in_j in set(range(len(sub))) - set(best)}
+        new_sets = sorted(swaps - seen.keys())
+        if new_sets:
+            costs = _set_costs(f, short, xy, np.array(new_sets))
+            seen.update(zip(new_sets, map(float, costs), strict=True))
         lowest = min(seen, key=seen.__getitem__)
         if lowest == best:
             break
@@ -311,7 +329,7 @@ def _ambiguity(f, short, xy, best, sub, cost, runner, count) -> str | None:
                 f"the chosen {cost:.1f} (margin {AMBIGUOUS_MARGIN:g})")
     # the turn angle is left out here: the two ends of an open body read near 0 degrees
     # where the rest read near 180, in every set that holds them
-    z = np.abs(_set_z(f, short, xy, best))[:, :5]
+    z = np.abs(_set_z(f, short, xy, best)[0])[:, :5]
     i, t = np.unravel_index(int(np.argmax(z)), z.shape)
     if z[i, t] >= CLIP:
         c = sub[best[i]]

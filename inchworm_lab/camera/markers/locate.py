@@ -81,6 +81,10 @@ def detect(image: np.ndarray, spec: MarkerSpec, roi: tuple[int, int, int, int] |
     return _deblurred(image, spec, found, (x0, y0))
 
 
+#: the matched filter's strongest peaks, per marker wanted, that the set is chosen among
+POOL_PEAKS = 6
+
+
 def choose_set(image: np.ndarray, spec: MarkerSpec, found: Detection, x0: int = 0,
                y0: int = 0, blank: tuple = ()) -> Detection:
     """The spec.count markers of a colour frame (a view at offset x0, y0) chosen as a set
@@ -91,18 +95,17 @@ def choose_set(image: np.ndarray, spec: MarkerSpec, found: Detection, x0: int = 
     ambiguous set is said so in `Detection.ambiguous`."""
     view = _blank(image, x0, y0, blank)
     count = int(spec.count or 0)
-    noise = choose.bandpass_noise(view, spec)
     c = found.centres_px - (x0, y0)
     radii = np.sqrt(np.maximum(found.areas_px, 1.0) / np.pi)
     cands = choose.measure(view, spec, c, radii)
     centres, areas = list(map(tuple, found.centres_px)), list(found.areas_px)
-    pick = choose.choose(cands, count, noise)
+    pick = choose.choose(cands, count, choose.bandpass_noise(view, spec, c))
     if pick.ambiguous is not None:
         # the peaks too: a peak within a blob's radius of its centre is that blob, measured
         # by the peak's centroid as detect_small does where the blob is small (the filter is
         # matched to min_area_px), by the blob's own centre where it holds 4 min_area_px or
         # more (the filter splits a marker twice its radius into pieces)
-        small = detect_small(image, replace(spec, count=None), x0, y0, blank)
+        small = detect_small(image, replace(spec, count=POOL_PEAKS * count), x0, y0, blank)
         if small.count:
             near = np.linalg.norm(found.centres_px[:, None] - small.centres_px[None], axis=2)
             inside = near <= radii[:, None]
@@ -110,11 +113,12 @@ def choose_set(image: np.ndarray, spec: MarkerSpec, found: Detection, x0: int = 
             blobs = [i for i in range(found.count) if big[i] or not inside[i].any()]
             peaks = np.flatnonzero(~(inside & big[:, None]).any(axis=0))
             r0 = np.full(len(peaks), max(math.sqrt(spec.min_area_px / math.pi), 1.0))
-            cands = [cands[i] for i in blobs] + choose.measure(
-                view, spec, small.centres_px[peaks] - (x0, y0), r0)
+            sc = small.centres_px[peaks] - (x0, y0)
+            cands = [cands[i] for i in blobs] + choose.measure(view, spec, sc, r0)
             centres = [centres[i] for i in blobs] + list(map(tuple, small.centres_px[peaks]))
             areas = [areas[i] for i in blobs] + list(small.areas_px[peaks])
-            pick = choose.choose(cands, count, noise)
+            pick = choose.choose(cands, count, choose.bandpass_noise(
+                view, spec, np.array([(k.x, k.y) for k in cands]).reshape(-1, 2)))
     chosen = set(pick.chosen)
     rejected = list(found.rejected)
     for i, k in enumerate(cands):
