@@ -38,7 +38,9 @@ def register(sub) -> None:
     p.add_argument("images", nargs="+", help="image files")
     p.add_argument("--color", default="blue", help=COLOR_HELP)
     p.add_argument("--count", type=int_in(1, 1000), default=None,
-                   help="expected markers per image")
+                   help="expected markers per image: colour markers are then chosen as "
+                        "a set (alike in size, contrast and hue, isolated, evenly spaced), "
+                        "and an ambiguous set is a warning (exit 1)")
     p.add_argument("--min-area", type=int_in(1, 10**7), default=6, help="smallest blob in px")
     p.add_argument("--max-area", type=int_in(1, 10**7), default=5000, help="largest blob in px")
     add_subpixel(p)
