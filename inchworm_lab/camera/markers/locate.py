@@ -91,8 +91,9 @@ def choose_set(image: np.ndarray, spec: MarkerSpec, found: Detection, x0: int = 
     (choose.py) from the colour range's blobs, and, where those give no clear set (fewer
     than count credible: markers too small or dim for their colour range, cores of 3 px in a
     dark JPEG; or an ambiguous one), from the matched-filter detector's peaks on the marker's
-    own colour too. Every candidate not chosen is listed as rejected with the reason; an
-    ambiguous set is said so in `Detection.ambiguous`."""
+    own colour too. The candidates not chosen that the strength alone would have passed are
+    listed as rejected with the reason; an ambiguous set is said so in
+    `Detection.ambiguous`."""
     view = _blank(image, x0, y0, blank)
     count = int(spec.count or 0)
     c = found.centres_px - (x0, y0)
@@ -121,9 +122,16 @@ def choose_set(image: np.ndarray, spec: MarkerSpec, found: Detection, x0: int = 
                 view, spec, np.array([(k.x, k.y) for k in cands]).reshape(-1, 2)))
     chosen = set(pick.chosen)
     rejected = list(found.rejected)
-    for i, k in enumerate(cands):
-        if i in chosen:
-            continue
+    # the candidates that would have passed as markers by strength alone: each one not
+    # credible at least as strong as the weakest chosen, and the 3 strongest credible ones
+    # left out of the set (a long tail of noise peaks is not listed)
+    weakest = min((cands[i].contrast for i in chosen), default=0.0)
+    left = sorted((i for i in range(len(cands)) if i not in chosen),
+                  key=lambda i: -cands[i].contrast)
+    listed = [i for i in left if not cands[i].credible and cands[i].contrast >= weakest]
+    listed += [i for i in left if cands[i].credible][:3]
+    for i in sorted(listed, key=lambda i: -cands[i].contrast):
+        k = cands[i]
         why = k.why_not() if not k.credible else "not in the chosen set"
         rejected.append({"centre_px": [float(centres[i][0]), float(centres[i][1])],
                          "area_px": int(areas[i]), "reason": why})
