@@ -118,11 +118,13 @@ def test_an_ambiguous_frame_is_an_unused_frame_of_its_own_kind():
 @settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(angle=st.floats(0, 2 * np.pi), kind=st.sampled_from(["disc", "stripe"]),
        size=st.floats(1.7, 4.0), gap=st.floats(1.5, 6.0))
-def test_a_distractor_anywhere_beside_the_body_never_passes_silently(angle, kind, size, gap):
+def test_a_distractor_anywhere_beside_the_body_does_not_fool_the_chooser(angle, kind, size, gap):
     """A distractor of the markers' colour pasted at a random place beside the 1080p body
     (a disc of 1.7-4 marker radii, or a stripe that wide, 1.5-6 radii from the nearest
-    marker): the chosen eight are the reference markers, or the frame says it is ambiguous;
-    never a false positive passed as a clear set."""
+    marker): the chosen eight are the reference markers, and the set is clear where the
+    distractor is 2.5 radii or wider (a disc of 1.7 radii, 0.54 in log radius, 2.7 scales,
+    may leave a runner-up within the margin: then it says so). The N strongest kept every
+    disc."""
     base = mf.reference("frame-1080p.jpg")
     m = mf.crop(base, 30 * base.radius_px)
     r = m.radius_px
@@ -136,7 +138,8 @@ def test_a_distractor_anywhere_beside_the_body_never_passes_silently(angle, kind
         m = mf.paste_stripe(m, p - 12 * r * t, p + 12 * r * t, size * r)
     det = detect(m.image, MarkerSpec.parse("blue", count=8))
     n, _, fp = mf.matched(det.centres_px, m.centres_px, _gate(m))
-    assert getattr(det, "ambiguous", None) or (n == 8 and fp == 0), m.what
+    assert n == 8 and fp == 0 and det.count == 8, m.what
+    assert det.ambiguous is None or size < 2.5, (m.what, det.ambiguous)
 
 
 def test_track_takes_an_ambiguous_frame_as_unusable_with_that_reason(tmp_path, capsys):
