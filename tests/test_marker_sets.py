@@ -170,3 +170,22 @@ def test_track_takes_an_ambiguous_frame_as_unusable_with_that_reason(tmp_path, c
     kinds = {u["kind"]: u["frames"] for u in out["unusable_frames"]}
     assert kinds.get("ambiguous marker set") == 3, out["unusable_frames"]
     assert out["fits_failed"] == 3
+
+
+def test_doctor_warns_of_an_ambiguous_marker_set():
+    """`doctor`'s marker check on a colour frame whose set is ambiguous (the ninth spot):
+    a warning that says so, with the fix; the clear frame is OK."""
+    from inchworm_lab.experiment.doctor import OK, WARN, _Checks, _marker_check
+
+    base = mf.reference("frame-1080p.jpg")
+    clear = mf.crop(base, 40 * base.radius_px)
+    c, _ = mf.body_frame(clear)
+    spot = mf.paste_disc(clear, c, clear.radius_px, what="ninth")
+    spec = MarkerSpec.parse("blue", count=8)
+    for m, status in ((clear, OK), (spot, WARN)):
+        out = _Checks()
+        _marker_check(out, m.image, spec, 8, ())
+        check = out.items[-1]
+        assert check.status == status, check
+        assert ("ambiguous marker set" in check.summary) == (status == WARN)
+        assert check.data["found"] == 8

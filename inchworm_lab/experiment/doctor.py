@@ -460,8 +460,13 @@ def _marker_check(out: _Checks, img: np.ndarray, spec: MarkerSpec, n: int,
               "no colour shows them as markers")
     text = f"{det.count} of {n} found with the marker settings; {colour}"
     data = {"found": det.count, "expected": n, "proposed_color": proposed,
-            "centres_px": det.centres_px.tolist()}
-    if det.count < n:
+            "centres_px": det.centres_px.tolist(), "ambiguous": det.ambiguous}
+    if det.ambiguous is not None and det.count >= n:
+        out.add("markers", WARN, f"{text}; {det.ambiguous}", "keep other things of the "
+                "markers' colour (a second marker-like spot, tape, cables) out of view; "
+                "inchworm-lab markers IMAGE --count N --overlay DIR shows the set chosen "
+                "and what was left out", **data)
+    elif det.count < n:
         try_colour = f" and try --color {proposed}" if proposed else ""
         out.add("markers", FAIL, text, f"bring the whole robot into view{try_colour}; check "
                 "--markers, --color and --max-area (inchworm-lab markers IMAGE --learn "
