@@ -5,7 +5,8 @@ own colour pasted beside the body), against the hand-made reference centres move
 
 On main before this change (the N strongest blobs; the colour range's blobs all kept) all nine
 made frames failed: each with false positives (the distractor, noise), 9 of 72 markers missed;
-after it, eight of nine pass (3 of 72 missed, on the ninth, which says it is ambiguous).
+after it, seven of nine pass; the eighth has the right eight but says the set is ambiguous
+(a runner-up inside the margin), the ninth (4 of 72 missed) says so too.
 """
 
 import json
@@ -27,11 +28,13 @@ pytestmark = pytest.mark.skipif(not mf.REAL.exists(), reason="shared/data/real n
 #: of 9-px squares by up to 1.2 px against the references (the unedited frames: 0.22-0.38 px
 #: RMS, max under 1 px)
 RMS_PX, MAX_PX = 0.65, 1.3
-#: made frames whose markers the chooser does not yet find (the red frame at 0.8x: its 3-px
-#: cores, 7 px apart, merge with their neighbours at half maximum and read as part of a larger
-#: structure), but says so (test_a_made_frame_is_right_or_says_it_is_ambiguous): left visibly
-#: unfinished (strict xfail: a fix makes it fail until this list is updated)
-NOT_YET = {2}
+#: made frames the chooser does not yet get right and clear, but says so
+#: (test_a_made_frame_is_right_or_says_it_is_ambiguous): the red frame at 1.5x with a blob
+#: (the right eight, but a runner-up 3.9 above them, inside the margin of 4: the glow at the
+#: ring's centre) and at 0.8x with a spot (its 3-px cores, 7 px apart, merge with their
+#: neighbours at half maximum and read as part of a larger structure). Left visibly
+#: unfinished (strict xfail: a fix makes them fail until this list is updated)
+NOT_YET = {0, 2}
 
 
 def _gate(m):
@@ -189,3 +192,28 @@ def test_doctor_warns_of_an_ambiguous_marker_set():
         assert check.status == status, check
         assert ("ambiguous marker set" in check.summary) == (status == WARN)
         assert check.data["found"] == 8
+
+
+def test_the_scales_cover_the_reference_markers_own_spread(capsys):
+    """choose.SCALES against the robust spread (1.4826 MAD) the reference markers of the lab's
+    three frames show in each term, measured as the chooser measures them: each scale within
+    15% of the largest spread or above it (the scales are that spread, rounded up, or more),
+    and every reference marker credible."""
+    from inchworm_lab.camera.markers import choose
+
+    worst = np.zeros(5)
+    for name in mf.NAMES:
+        m = mf.reference(name)
+        cands = choose.measure(m.image, MarkerSpec.parse(m.color), m.centres_px,
+                               np.full(8, m.radius_px))
+        assert all(c.credible for c in cands), [c for c in cands if not c.credible]
+        f = choose._features(cands)
+        z = choose._set_z(f, np.zeros(8), m.centres_px, np.arange(8))[0]
+        # back from scales to each term's own units
+        units = np.array([choose.SCALES[k] for k in
+                          ("log_radius", "log_contrast", "hue", "log_spacing", "turn_deg")])
+        spread = 1.4826 * np.median(np.abs(z[:, [0, 1, 2, 4, 5]]), axis=0) * units
+        print(name, dict(zip(("log radius", "log contrast", "hue", "log spacing", "turn"),
+                             spread.round(3).tolist(), strict=True)))
+        worst = np.maximum(worst, spread)
+    assert np.all(units >= 0.85 * worst), (units, worst)

@@ -47,10 +47,11 @@ MAX_ELONGATION = 2.2
 MAX_RING_SHARE = 0.5
 #: the robust scale of each feature among one set of markers (log radius, log contrast, hue in
 #: OpenCV units of 2 degrees, log nearest-neighbour distance, the angle at a marker between its
-#: two nearest neighbours in degrees): about the largest 1.4826 MAD the lab's three real
-#: frames' reference markers show, or more (test_marker_sets prints them)
+#: two nearest neighbours in degrees): the largest 1.4826 MAD the reference markers of the
+#: lab's three real frames show, rounded (0.23, 0.35, 4.4, 0.04, 50: the 3x3 ring's corners
+#: turn by 90 degrees, its sides by none), or more (test_marker_sets measures them)
 SCALES = {"log_radius": 0.2, "log_contrast": 0.35, "hue": 6.0, "log_spacing": 0.25,
-          "turn_deg": 30.0}
+          "turn_deg": 50.0}
 #: a member's distance from the set's median counts up to this many scales (a robust,
 #: clipped quadratic: one odd feature cannot outweigh everything else)
 CLIP = 3.0
