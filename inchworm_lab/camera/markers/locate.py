@@ -8,6 +8,7 @@ from __future__ import annotations
 import math
 import sys
 import threading
+from dataclasses import replace
 from pathlib import Path
 
 import cv2
@@ -16,7 +17,7 @@ from numba import njit
 
 from ...model.kernels import cache as kernel_cache
 from .. import disc
-from . import refine
+from . import choose, refine
 from .refine import (
     _deblurred,
     _subpixel,
@@ -75,13 +76,70 @@ def detect(image: np.ndarray, spec: MarkerSpec, roi: tuple[int, int, int, int] |
         if fast is not None:
             return _deblurred(image, spec, fast, (x0, y0))
     found = _detect_contours(image, spec, x0, y0, blank)
-    if spec.count and found.count < spec.count and spec.hsv and image.ndim == 3:
-        # markers too small or dim for their colour range (cores of 3 px in a dark JPEG):
-        # the matched-filter detector on the marker's own colour
-        small = detect_small(image, spec, x0, y0, blank)
-        if small.count >= found.count:
-            found = small
+    if spec.count and spec.hsv and image.ndim == 3:
+        found = choose_set(image, spec, found, x0, y0, blank)
     return _deblurred(image, spec, found, (x0, y0))
+
+
+#: the matched filter's strongest peaks, per marker wanted, that the set is chosen among
+POOL_PEAKS = 6
+
+
+def choose_set(image: np.ndarray, spec: MarkerSpec, found: Detection, x0: int = 0,
+               y0: int = 0, blank: tuple = ()) -> Detection:
+    """The spec.count markers of a colour frame (a view at offset x0, y0) chosen as a set
+    (choose.py) from the colour range's blobs, and, where those give no clear set (fewer
+    than count credible: markers too small or dim for their colour range, cores of 3 px in a
+    dark JPEG; or an ambiguous one), from the matched-filter detector's peaks on the marker's
+    own colour too. The candidates not chosen that the strength alone would have passed are
+    listed as rejected with the reason; an ambiguous set is said so in
+    `Detection.ambiguous`."""
+    view = _blank(image, x0, y0, blank)
+    count = int(spec.count or 0)
+    c = found.centres_px - (x0, y0)
+    radii = np.sqrt(np.maximum(found.areas_px, 1.0) / np.pi)
+    cands = choose.measure(view, spec, c, radii)
+    centres, areas = list(map(tuple, found.centres_px)), list(found.areas_px)
+    pick = choose.choose(cands, count, choose.bandpass_noise(view, spec, c))
+    if pick.ambiguous is not None:
+        # the peaks too: a peak within a blob's radius of its centre is that blob, measured
+        # by the peak's centroid as detect_small does where the blob is small (the filter is
+        # matched to min_area_px), by the blob's own centre where it holds 4 min_area_px or
+        # more (the filter splits a marker twice its radius into pieces)
+        small = detect_small(image, replace(spec, count=POOL_PEAKS * count), x0, y0, blank)
+        if small.count:
+            near = np.linalg.norm(found.centres_px[:, None] - small.centres_px[None], axis=2)
+            inside = near <= radii[:, None]
+            big = found.areas_px >= 4 * spec.min_area_px
+            blobs = [i for i in range(found.count) if big[i] or not inside[i].any()]
+            peaks = np.flatnonzero(~(inside & big[:, None]).any(axis=0))
+            r0 = np.full(len(peaks), max(math.sqrt(spec.min_area_px / math.pi), 1.0))
+            sc = small.centres_px[peaks] - (x0, y0)
+            cands = [cands[i] for i in blobs] + choose.measure(view, spec, sc, r0)
+            centres = [centres[i] for i in blobs] + list(map(tuple, small.centres_px[peaks]))
+            areas = [areas[i] for i in blobs] + list(small.areas_px[peaks])
+            pick = choose.choose(cands, count, choose.bandpass_noise(
+                view, spec, np.array([(k.x, k.y) for k in cands]).reshape(-1, 2)))
+    chosen = set(pick.chosen)
+    rejected = list(found.rejected)
+    # the candidates that would have passed as markers by strength alone: each one not
+    # credible at least as strong as the weakest chosen, and the 3 strongest credible ones
+    # left out of the set (a long tail of noise peaks is not listed)
+    weakest = min((cands[i].contrast for i in chosen), default=0.0)
+    left = sorted((i for i in range(len(cands)) if i not in chosen),
+                  key=lambda i: -cands[i].contrast)
+    listed = [i for i in left if not cands[i].credible and cands[i].contrast >= weakest]
+    listed += [i for i in left if cands[i].credible][:3]
+    for i in sorted(listed, key=lambda i: -cands[i].contrast):
+        k = cands[i]
+        why = k.why_not() if not k.credible else "not in the chosen set"
+        rejected.append({"centre_px": [float(centres[i][0]), float(centres[i][1])],
+                         "area_px": int(areas[i]), "reason": why})
+    idx = sorted(chosen)
+    det = _ordered(np.array([centres[i] for i in idx], float).reshape(-1, 2),
+                   np.array([areas[i] for i in idx], float), rejected)
+    det.ambiguous = pick.ambiguous
+    return det
 
 
 #: the matched filter's noise threshold (in robust standard deviations of the filtered image)
