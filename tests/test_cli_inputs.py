@@ -55,8 +55,11 @@ def work(tmp_path_factory):
                 "--out", str(root / "run.mcap"), "--overwrite", "--json", "--quiet"],
         "replay": ["replay", str(SAMPLE), "--json", "--quiet"],
         "session": ["session", "check", str(SAMPLE), "--json"],
+        # the contact fit at its cheapest (its defaults are test_identify's test_cli_identify)
         "identify": ["identify", str(SAMPLE), "--out", str(root / "identified.toml"),
-                     "--overwrite", "--starts", "1", "--json", "--quiet"],
+                     "--overwrite", "--starts", "1", "--contact-starts", "1",
+                     "--profile-points", "0", "--friction-law", "viscous", "--json",
+                     "--quiet"],
         "doctor": ["doctor", "--seconds", "0.5", "--no-blink", "--json", "--quiet"],
         "prepare": ["prepare", "--json", "--quiet"],
     }

@@ -399,7 +399,7 @@ def test_a_session_whose_board_held_the_coils_off(tmp_path):
                  "--quiet"]) == 0
     d = read_identification(path)
     assert "differ from the commanded gait" in d.duty_source and "LED edges" in d.duty_source
-    r = identify_data([d], starts=1)
+    r = identify_data([d], starts=1, contact=False)
     lag = {e.name: e.value for e in r.actuator.lag.estimates}
     print("held coils:", r.actuator.chosen, lag)
     assert r.actuator.chosen == "lag"
@@ -407,5 +407,5 @@ def test_a_session_whose_board_held_the_coils_off(tmp_path):
     assert lag["tau_heat_s"] == pytest.approx(0.35, rel=0.01)
     assert lag["tau_cool_s"] == pytest.approx(1.2, rel=0.01)
     cmd = _command_duty(d.gaits, 800, int(round(-d.duty_start_s * 1000)), d.duty.shape[0])
-    naive = identify_data([replace(d, duty=cmd / 1000.0)], starts=1)
+    naive = identify_data([replace(d, duty=cmd / 1000.0)], starts=1, contact=False)
     assert naive.actuator.lag.chi2_red > 100 * r.actuator.lag.chi2_red

@@ -351,7 +351,7 @@ def test_recovery_coverage_over_seeds(setting):
     hidden = hidden_params(RobotParams(), *cfg["hidden"])
     coils = cfg.get("coils", RobotParams())
     hits = total = 0
-    named = 0
+    named = closer = 0
     for seed in range(reps):
         d = twin_session(hidden, 1000 + seed, drift=cfg.get("drift", 0.0),
                          mass_scale=cfg.get("mass_scale", 1.0), coils=coils)
@@ -365,13 +365,21 @@ def test_recovery_coverage_over_seeds(setting):
         z = pulls(c, hidden)
         hits += sum(abs(v) <= 2 for v in z.values())
         total += len(z)
+        # the held-out cycles' displacement (issue 20: 5x closer than the base calibration,
+        # or within 0.05 mm per cycle)
+        after, before = c.fit.score.heldout_cycle_mm, c.before_cycle_mm
+        closer += after <= max(before / 5, 0.05)
         print(f"{setting} seed {seed}: {c.fit.label}; pulls "
-              f"{ {k: round(v, 2) for k, v in z.items()} }", flush=True)
+              f"{ {k: round(v, 2) for k, v in z.items()} }; held-out displacement error "
+              f"{before:.4f} -> {after:.4f} mm per cycle ({before / max(after, 1e-12):.1f}x)",
+              flush=True)
     print(f"coverage {setting}: {hits}/{total} determined estimates within 2σ "
-          f"({hits / max(total, 1):.0%}) over {reps} seeds", flush=True)
+          f"({hits / max(total, 1):.0%}) over {reps} seeds; held-out displacement 5x closer "
+          f"or within 0.05 mm in {closer}/{reps}", flush=True)
     if setting == "quasi-static":
         assert named == reps
     assert total > 0 and hits / total >= 0.9
+    assert closer == reps
 
 
 def test_the_dynamic_model_runs_on_a_measured_drive_that_falls_to_zero():
