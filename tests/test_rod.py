@@ -228,7 +228,9 @@ def test_identify_on_one_rod_session_predicts_the_other_as_its_measured_a_does()
     from inchworm_lab.experiment.rod_report import rod_report
     from inchworm_lab.studies.identify import identify
 
-    result = identify([ROD_SESSIONS["forward"]], starts=4)
+    # the Coulomb law alone (the law identify chooses on this session with both fitted, at
+    # twice the cost: the same predictions to 0.001 mm, docs/rod.md §4)
+    result = identify([ROD_SESSIONS["forward"]], starts=4, friction_laws=("coulomb",))
     assert result.params.sma_model == "thermal"
     rep = rod_report([ROD_SESSIONS["reverse"]], robot=result.params).sessions[0]
     assert rep.recalibrated is not None
