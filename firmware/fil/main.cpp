@@ -89,10 +89,10 @@ int main() {
       // This process was not scheduled for longer than the XIAO's loop ever takes (a loaded
       // test machine, not the board): the bytes that waited meanwhile reached a real board
       // as they arrived, so they are read at the time of waking, before the board's clock
-      // moves on, and the board is then ticked once across the gap (its gait, heat and
-      // cycle bounds are functions of time, so one tick integrates the gap exactly). Without
-      // this, the catch-up ticks saw the host's heartbeats late and latched a heartbeat
-      // fault the host never caused.
+      // moves on, and the board is then ticked once across the gap (cycle bounds and the
+      // gait are functions of time; the heat budget counts the gap at the duty held, an
+      // LED edge inside it is stamped at waking). Without this, the catch-up ticks saw the
+      // host's heartbeats late and latched a heartbeat fault the host never caused.
       drain(board, now);
       board.tick(now);
       last = now;
