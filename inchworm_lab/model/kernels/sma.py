@@ -54,6 +54,27 @@ def thermal_response(duty, dt_s, gain, tau_s, power, heat_start, heat_finish, co
     frac = min(max(frac, H(theta)), C(theta)). For a monotone theta over a step that is the
     operator's exact value at the step's end (it depends on the end point only), so steps of
     any length are exact."""
+    return _thermal_play(duty, dt_s, gain, tau_s, power, heat_start, heat_finish, cool_start,
+                         cool_finish, theta0, frac0, out, False)
+
+
+@njit(cache=True)
+def thermal_cosine_response(duty, dt_s, gain, tau_s, power, heat_start, heat_finish,
+                            cool_start, cool_finish, theta0, frac0, out):
+    """`thermal_response` with the branches of the cosine law (Liang and Rogers'; C^1 at the
+    windows' ends): H(theta) = (1 - cos(pi h)) / 2 with h the linear branch's clip, C alike.
+    The play operator between them is exact over a step as there (each branch is monotone in
+    theta). Experiment/ilc.py's controller fits it beside the linear one: a wire whose
+    transformation flattens near its ends is described by it with a gain near its own."""
+    return _thermal_play(duty, dt_s, gain, tau_s, power, heat_start, heat_finish, cool_start,
+                         cool_finish, theta0, frac0, out, True)
+
+
+@njit(cache=True)
+def _thermal_play(duty, dt_s, gain, tau_s, power, heat_start, heat_finish, cool_start,
+                  cool_finish, theta0, frac0, out, cosine):
+    """The two responses' one loop: the temperature's exact step, the branches (linear, or
+    with `cosine` the cosine law's), the play operator between them."""
     wh = heat_finish - heat_start
     wc = cool_start - cool_finish
     decay = 1.0
@@ -73,38 +94,9 @@ def thermal_response(duty, dt_s, gain, tau_s, power, heat_start, heat_finish, co
         th = tgt + (th - tgt) * decay
         hb = min(max((th - heat_start) / wh, 0.0), 1.0)
         cb = min(max((th - cool_finish) / wc, 0.0), 1.0)
-        f = min(max(f, hb), cb)
-        out[i + 1] = gain * f
-    return th, f
-
-
-@njit(cache=True)
-def thermal_cosine_response(duty, dt_s, gain, tau_s, power, heat_start, heat_finish,
-                            cool_start, cool_finish, theta0, frac0, out):
-    """`thermal_response` with the branches of the cosine law (Liang and Rogers'; C^1 at the
-    windows' ends): H(theta) = (1 - cos(pi h)) / 2 with h the linear branch's clip, C alike.
-    The play operator between them is exact over a step as there (each branch is monotone in
-    theta). Experiment/ilc.py's controller fits it beside the linear one: a wire whose
-    transformation flattens near its ends is described by it with a gain near its own."""
-    wh = heat_finish - heat_start
-    wc = cool_start - cool_finish
-    decay = 1.0
-    last_dt = -1.0
-    last_u = -1.0
-    tgt = 0.0
-    th = theta0
-    f = frac0
-    out[0] = gain * f
-    for i in range(duty.size):
-        if dt_s[i] != last_dt:
-            last_dt = dt_s[i]
-            decay = math.exp(-last_dt / tau_s)
-        if duty[i] != last_u:
-            last_u = duty[i]
-            tgt = last_u ** power if last_u > 0.0 else 0.0
-        th = tgt + (th - tgt) * decay
-        hb = 0.5 * (1.0 - math.cos(math.pi * min(max((th - heat_start) / wh, 0.0), 1.0)))
-        cb = 0.5 * (1.0 - math.cos(math.pi * min(max((th - cool_finish) / wc, 0.0), 1.0)))
+        if cosine:
+            hb = 0.5 * (1.0 - math.cos(math.pi * hb))
+            cb = 0.5 * (1.0 - math.cos(math.pi * cb))
         f = min(max(f, hb), cb)
         out[i + 1] = gain * f
     return th, f
