@@ -7,7 +7,7 @@ from ..camera.markers import MarkerSpec
 from ..errors import UsageError
 from ..paths import default_output
 from ..store import write_robot
-from ..studies.calibrate_robot import calibrate_robot, plot_calibration
+from ..studies.calibrate_robot import ACCEPTED_ABOVE, calibrate_robot, plot_calibration
 from ._common import add_output, add_robot, robot
 from ._types import existing_file, figure_file, float_in, int_in, output_file
 from .markers import add_body_markers
@@ -72,7 +72,7 @@ def run(args, out) -> int:
     lines += [f"  fail: {r}" for r in cal.reasons] + [f"  note: {n}" for n in cal.notes]
     if cal.passed:
         path = args.out or default_output("robot.toml")
-        accepted = [n for n in cal.notes if n.startswith("accepted above")]
+        accepted = [n for n in cal.notes if n.startswith(ACCEPTED_ABOVE)]
         write_robot(cal.params, path, comment=f"robot calibration by inchworm-lab calibrate from "
                                          f"{args.left.name}, {args.both.name}, {args.right.name}"
                                          f" (1-sigma):\n" + "\n".join(lines[:4] + accepted)

@@ -42,6 +42,8 @@ ROLES = ("left", "both", "right")
 DETECTOR_BIAS_PX = 0.01
 #: the verdict's thresholds
 MAX_RMS_MM = 0.3
+#: how the note of a pass above MAX_RMS_MM (allowed by `max_rms_mm`) begins
+ACCEPTED_ABOVE = "accepted above the default limit"
 MIN_SIDE_SHARE = 0.02   # an actuated still's feet must be >= 2% of L closer than relaxed
 MIN_END_RATIO = 1.5     # the other end as the left foot must fit this much worse (RMS)
 TRIAL_NFEV = 20         # evaluations of the short fit that picks the left foot's end
@@ -595,7 +597,7 @@ def _report(th, cov, lay, resid, length0, at_bound, paths, px, order, q, relaxed
         reasons.append(f"residual RMS {rms:.3f} mm above {max_rms_mm:g} mm: the stills do not "
                        "fit one beta-shaped body (markers mis-detected, or a still moved)")
     elif rms > MAX_RMS_MM:
-        notes.append(f"accepted above the default limit: residual RMS {rms:.3f} mm against "
+        notes.append(f"{ACCEPTED_ABOVE}: residual RMS {rms:.3f} mm against "
                      f"{MAX_RMS_MM} mm, allowed up to {max_rms_mm:g} mm: the body is not one "
                      "beta shape to the markers' accuracy, and what is predicted from this "
                      "calibration carries that misfit")
