@@ -100,12 +100,27 @@ def model_rows(params: RobotParams, quick: bool = False) -> list[dict]:
     row("cycle", "quasi-static line integral", f"{loc.gl_nodes} Gauss nodes per piece", t,
         "cycle", abs(qs - qs_ref), "64 Gauss nodes")
     ref = loc.dynamic(gait, 2, rtol=1e-11, cheb_nodes=48).displacement_per_cycle_cm
-    for n in (1, 3):
-        t = _best(lambda n=n: loc.dynamic(gait, n, rtol=1e-8), max(2, rep // 2)) / n
-        dyn = loc.dynamic(gait, n, rtol=1e-8).displacement_per_cycle_cm
-        row("cycle", "dynamic (LSODA)", f"rtol 1e-8, {n} cycle{'s' * (n > 1)} incl. set-up",
-            t, "cycle", abs(dyn[min(n, 2) - 1] - ref[min(n, 2) - 1]),
-            "rtol 1e-11, 48 Chebyshev nodes")
+    lsoda = Locomotion(params, sur, integrator="lsoda")
+    for name, lo in (("RODAS4", loc), ("peer: scipy LSODA", lsoda)):
+        for n in (1, 3):
+            t = _best(lambda n=n, lo=lo: lo.dynamic(gait, n, rtol=1e-8), max(2, rep // 2)) / n
+            dyn = lo.dynamic(gait, n, rtol=1e-8).displacement_per_cycle_cm
+            row("cycle", f"dynamic ({name})",
+                f"rtol 1e-8, {n} cycle{'s' * (n > 1)} incl. set-up", t, "cycle",
+                abs(dyn[min(n, 2) - 1] - ref[min(n, 2) - 1]), "rtol 1e-11, 48 Chebyshev nodes")
+    # the Coulomb-type law at identify's rtol: RODAS4 on the contact state's series against
+    # LSODA on the exact force (the solver before it), on this gait and the 4/2/2/12 s one
+    cp = params.replace(friction_law="coulomb")
+    c_loc, c_peer = Locomotion(cp, sur), Locomotion(cp, sur, integrator="lsoda")
+    for label, g in (("", gait), ("the 4/2/2/12 s gait with a 2 s fall, ",
+                                  Trapezoid(4, 2, 2, 12, 0.75, 2).gait())):
+        coul_ref = c_peer.dynamic(g, 1, rtol=1e-10).displacement_per_cycle_cm[0]
+        for name, lo in (("RODAS4, contact state as series", c_loc),
+                         ("peer: scipy LSODA, every force exact", c_peer)):
+            t = _best(lambda lo=lo, g=g: lo.dynamic(g, 1, rtol=1e-5), max(2, rep // 2))
+            c_dyn = lo.dynamic(g, 1, rtol=1e-5).displacement_per_cycle_cm[0]
+            row("cycle", f"Coulomb dynamic ({name})", f"{label}rtol 1e-5, 1 cycle", t,
+                "cycle", abs(c_dyn - coul_ref), "LSODA, exact force, rtol 1e-10")
     amps = np.linspace(0.3, 1.0, 6 if quick else 20) * params.a_max_cm
     t0 = time.perf_counter()
     for a in amps:

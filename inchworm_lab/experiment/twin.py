@@ -27,8 +27,8 @@ from ..store import load_surrogate
 #: how the hidden robot differs from the calibration (each a factor or an absolute value)
 DEFAULT_HIDDEN = {"f_gnd_mm": 0.4, "c_min_mm": 2.5, "mu_low_scale": 0.8, "mu_high_scale": 1.1}
 MOTIONS = ("dynamic", "quasi-static")
-#: the dynamic twin's ODE tolerance (LSODA's rtol; its error is about rtol of the distance
-#: the CoM travels, far below the camera's 1e-3 mm)
+#: the dynamic twin's ODE tolerance (the dynamic model's rtol; its error is about rtol of the
+#: distance the CoM travels, far below the camera's 1e-3 mm)
 TWIN_RTOL = 1e-7
 #: Chebyshev nodes per smooth piece of the viscous dynamics (the model's default is 24, for
 #: legs of seconds; the twin's are 10 ms, over which c, q and g are nearly linear)

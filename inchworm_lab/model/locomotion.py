@@ -12,7 +12,8 @@ so that in free space (p = 0) the world CoM stays put. Straight-line ad* = 0, so
 
 * quasi-static (m -> 0): F = 0, xi = -K(A) grad Delta-lambda . dA/dt with K = k/c, and the
   displacement per leg is the line integral  -int K dDelta-lambda  along the gait's path.
-* dynamic: integrate X_com' = Omega, m Omega' = F with LSODA (stiff-capable), piece by piece
+* dynamic: integrate X_com' = Omega, m Omega' = F with RODAS4 (compiled, L-stable; LSODA and
+  Radau where it stops: solve_ode), piece by piece
   between gait corners and friction switches; a step (instantaneous SMA switch-off) is the
   exact impulsive limit: X_com is continuous and m dOmega = int (c grad CoM - k grad Dl) . dA.
 
@@ -49,6 +50,12 @@ __all__ = ["DynamicsError", "Locomotion", "LocomotionResult", "SolverChoice", "c
 GL_NODES = 20
 SWITCH_TOL = 1e-12
 SAMPLES_PER_LEG = 17
+#: the dynamic model's ODE solvers (Locomotion's integrator)
+INTEGRATORS = ("rodas4", "lsoda")
+#: RODAS4's tolerance as a share of the dynamic model's rtol, and its step limit per piece
+#: (beyond it LSODA takes the piece; Locomotion.solve_ode)
+RODAS_RTOL = 0.1
+RODAS_MAX_STEPS = 20000
 
 
 @dataclass
@@ -73,9 +80,16 @@ class Locomotion:
     the exact contact computation on the surrogate's Delta-lambda."""
 
     def __init__(self, params: RobotParams, surrogate: ShapeSurrogate | None = None,
-                 gl_nodes: int = GL_NODES, law: FrictionLaw | None = None):
+                 gl_nodes: int = GL_NODES, law: FrictionLaw | None = None,
+                 integrator: str = "rodas4"):
+        if integrator not in INTEGRATORS:
+            raise ValueError(f"integrator: one of {INTEGRATORS}, got {integrator!r}")
         self.params = params
         self.gl_nodes = gl_nodes
+        #: the dynamic model's ODE solver: "rodas4" (compiled; the Coulomb law's contact
+        #: state as series) or "lsoda" (scipy, every force exact: the peer benchmarks and
+        #: tests compare against)
+        self.integrator = integrator
         self.surrogate = surrogate or load_surrogate(params)
         self.shape: ShapeModel = self.surrogate.shape
         #: the friction law params.friction_law names (friction/), unless one is given
@@ -256,34 +270,35 @@ class Locomotion:
         res.warnings.extend(plan.warnings)
         return res
 
-    @staticmethod
-    def solve_ode(rhs, jac, y0: np.ndarray, t_eval: np.ndarray, args: tuple, rtol: float,
-                  atol: float, tfirst: bool) -> tuple[np.ndarray | None, str]:
-        """One smooth piece from t_eval[0] = 0 to t_eval[-1]: LSODA (scipy's odeint: it
-        switches to BDF when the problem is stiff, which it is for small m or a thin friction
-        layer) with the analytic Jacobian; where LSODA stalls (m/c of 1e-11 s against
-        seconds, an extremely short piece) Radau (implicit, L-stable), which takes those in a
-        few steps. `rhs(t, y, *args)` when tfirst, else `rhs(y, t, *args)` (odeint's order).
-        Returns (states at t_eval, or None where both failed; Radau's message)."""
+    def solve_ode(self, solve, rhs, jac, y0: np.ndarray, t_eval: np.ndarray, args: tuple,
+                  rtol: float, atol: float, rodas: bool = True
+                  ) -> tuple[np.ndarray | None, str]:
+        """One smooth piece from t_eval[0] = 0 to t_eval[-1] of y' = rhs(t, y, *args), jac =
+        d rhs / dy (compiled kernels): `solve`, the kernel's RODAS4 on rhs (compiled,
+        kernels/rosenbrock.py: its steps run without a call into Python) at RODAS_RTOL times
+        rtol; where it stops (too many
+        steps, a step below the float spacing) LSODA (scipy's odeint: BDF when the problem
+        is stiff) with the analytic Jacobian; where LSODA stalls (m/c of 1e-11 s against
+        seconds, an extremely short piece) Radau (implicit, L-stable), which takes those in
+        a few steps. Under integrator "lsoda", or rodas False (a law's choice where LSODA
+        is the faster: friction/coulomb.py), LSODA first. Returns (states at t_eval, or
+        None where all failed; Radau's message)."""
+        y0 = np.asarray(y0, dtype=float)
+        t_eval = np.asarray(t_eval, dtype=float)
+        if self.integrator == "rodas4" and rodas:
+            ys, status, _, _ = solve(y0, t_eval, args, RODAS_RTOL * rtol, RODAS_RTOL * atol,
+                                     RODAS_MAX_STEPS)
+            if status == kernels.RODAS.ok:
+                return ys, ""
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", ODEintWarning)
             ys, info = odeint(rhs, y0, t_eval, args=args, Dfun=jac, rtol=rtol, atol=atol,
-                              full_output=True, mxstep=100000, tfirst=tfirst)
+                              full_output=True, mxstep=100000, tfirst=True)
         if info["message"] == "Integration successful.":
             return ys, ""
-        if tfirst:
-            fun, dfun, fargs = rhs, jac, args
-        else:
-            def fun(t, y):
-                return rhs(y, t, *args)
-
-            def dfun(t, y):
-                return jac(y, t, *args)
-
-            fargs = None
         with np.errstate(all="ignore"):  # Radau divides by a zero error norm
-            sol = solve_ivp(fun, (0.0, t_eval[-1]), y0, method="Radau", t_eval=t_eval,
-                            jac=dfun, args=fargs, rtol=rtol, atol=atol)
+            sol = solve_ivp(rhs, (0.0, t_eval[-1]), y0, method="Radau", t_eval=t_eval,
+                            jac=jac, args=args, rtol=rtol, atol=atol)
         return (sol.y.T, "") if sol.success else (None, str(sol.message))
 
     def _surrogate_error(self, gait: Gait) -> float:

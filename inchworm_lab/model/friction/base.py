@@ -2,8 +2,8 @@
 
 `Locomotion` (locomotion.py) owns what every law shares: the shape-space fields along gait
 legs, the friction-switch search, the Gauss-Legendre quadrature on smooth pieces, the ODE
-solve of one piece (LSODA, Radau where it stalls) and the cycle loop of the dynamic model. A
-law supplies the physics on top:
+solve of one piece (RODAS4 compiled; LSODA, then Radau where it stops) and the cycle loop of
+the dynamic model. A law supplies the physics on top:
 
 * the quasi-static limit: the foot displacement over each leg with inertia neglected (the
   line integral -int K dDelta-lambda, with the law's quasi-static ratio K);
@@ -30,6 +30,13 @@ from ...errors import InchwormError
 if TYPE_CHECKING:
     from ..gait import Gait, Leg
     from ..locomotion import Locomotion
+
+
+
+def solver_name(integrator: str) -> str:
+    """How a dynamic result's note names its solver (Locomotion's integrator)."""
+    return ("RODAS4 (LSODA/Radau where it stops)" if integrator == "rodas4" else
+            "LSODA (Radau where it stalls)")
 
 
 class DynamicsError(InchwormError, RuntimeError):

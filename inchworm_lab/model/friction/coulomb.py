@@ -12,8 +12,8 @@ regularises sign(v) to tanh(v / eps) and integrates the compiled right-hand side
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
@@ -25,7 +25,7 @@ from ..kernels import COULOMB_LEG as P
 from ..params import RobotParams
 from ..quadrature import embedded_gauss_legendre, smoothstep
 from ..shape import ShapeModel
-from .base import DynamicsError, Piece, Step
+from .base import DynamicsError, Piece, Step, solver_name
 
 if TYPE_CHECKING:
     from ..gait import Gait, Leg
@@ -44,6 +44,20 @@ COULOMB_RTOL_MIN = 1e-10
 G_CM_S2 = 980.665
 #: the holding class's place in quasi_static_ratio's signature (above the friction's bits)
 HOLDS_BIT = 1 << 20
+#: a piece's state series is used where it meets the exact state at the check points within
+#: this share of rtol (CoulombDynamics.interpolate)
+SERIES_TOL = 0.1
+#: how often a span whose series does not hold is halved before it keeps the exact force
+SPLIT_DEPTH = 3
+#: the tightest rtol the series and RODAS4 are used at (identify's 1e-5), measured on one
+#: cycle against the converged motion: on the 4/2/2/12 s gait with a 2 s fall LSODA ends
+#: 24 µm off at 1e-5 (and 7.7 µm at 1e-6), 4-5x its stated error, where RODAS4 on the series
+#: is within 0.5 µm at about the same speed; on identify's 10 fps drives (short pieces) it
+#: is 2.4x faster; on `bench model`'s own gait the same speed and error. Tighter, RODAS4's
+#: steps through the stick-slip layers of seconds-long legs grow faster than LSODA's (1e-6:
+#: 5x slower; 1e-8: ~100x) and LSODA on the exact force is used, as before (docs/model.md
+#: §11)
+SERIES_RTOL = 1e-5
 
 
 def coulomb_consts(params: RobotParams, shape: ShapeModel) -> np.ndarray:
@@ -230,10 +244,11 @@ class Coulomb:
     # -- dynamic --------------------------------------------------------------------------
     def dynamics(self, loc: Locomotion, gait: Gait, rtol: float, mass_g: float,
                  cheb_nodes: int, samples_per_piece: int) -> CoulombDynamics:
-        """sign(v) regularised to tanh(v / eps): per piece of a timed leg, LSODA (Radau
-        where it stalls; the regularised law is stiff) with the compiled right-hand side and
-        Jacobian. A step (instant shape change) moves the feet around a continuous CoM with
-        no friction impulse (the force is bounded).
+        """sign(v) regularised to tanh(v / eps): per piece of a timed leg, RODAS4 (LSODA
+        and Radau where it stops; the regularised law is stiff) with the compiled right-hand
+        side and Jacobian, the contact's state as a Chebyshev series where it holds
+        (CoulombDynamics.interpolate). A step (instant shape change) moves the feet around a
+        continuous CoM with no friction impulse (the force is bounded).
         eps = rtol times the fastest foot speed of the gait (floor 1e-12 cm/s): a holding
         point creeps at most ~3 eps while its load is below 99.5% of its capacity, which is
         the regularisation's error, eps * 3 * duration, added to the estimate, with the
@@ -263,6 +278,7 @@ class Coulomb:
                 if b > a:
                     dyn.pieces.append(_CoulombPiece(dyn, leg.t0_s + a * dur, (b - a) * dur,
                                                     np.add(leg.a0, a * dur * v), v))
+        dyn.interpolate(cheb_nodes)
         return dyn
 
 
@@ -285,27 +301,134 @@ class CoulombDynamics:
                 + COULOMB_FLOOR_CM * cycles)
 
     def note(self) -> str:
+        smooth = [p for p in self.pieces if isinstance(p, _CoulombPiece)]
+        time = sum(p.dur for p in smooth)
+        series = sum(q.dur for p in smooth for q in p.parts if q.coef is not None)
         return (f"mass {self.mass_g:g} g, Coulomb friction regularised at "
-                f"{self.eps_used:.2g} cm/s, LSODA/Radau rtol {self.rtol:g}")
+                f"{self.eps_used:.2g} cm/s, "
+                f"{solver_name(self.loc.integrator if self.rtol >= SERIES_RTOL else 'lsoda')} rtol "
+                f"{self.rtol:g}; the force from Chebyshev series of the contact state over "
+                f"{series / time if time > 0 else 0.0:.1%} of the time, exact elsewhere")
 
-    def solve(self, a0, v, x_com, omega, t_eval):
+    def interpolate(self, nodes: int) -> None:
+        """Give the smooth pieces their state (kernels.CS: the contact's capacities and
+        rates, which depend on A(t) only) as Chebyshev series, so that the force costs a
+        series sum instead of a contact search. A span's series (`nodes` Chebyshev-Gauss
+        nodes in the span's time) is used where it holds (`_state_series`);
+        where it does not (a kink inside: a load share cut at 0, a contact appearing) the
+        span is halved, down to SPLIT_DEPTH halvings, and the halves tried in turn; what is
+        left keeps the exact force. Under the "lsoda" integrator every force is exact (the
+        solver before this one, kept as the peer), and below SERIES_RTOL too (LSODA on the
+        exact force is then the faster)."""
+        smooth = [p for p in self.pieces if isinstance(p, _CoulombPiece) and p.dur > 0]
+        if not smooth or nodes < 2 or self.loc.integrator != "rodas4" or \
+                self.rtol < SERIES_RTOL:
+            return
+        todo = [(j, 0.0, p.dur) for j, p in enumerate(smooth)]
+        parts: list[list[_Part]] = [[] for _ in smooth]
+        for depth in range(SPLIT_DEPTH + 1):
+            if not todo:
+                break
+            series = self._state_series(smooth, todo, nodes)
+            split = []
+            for (j, start, dur), sr in zip(todo, series, strict=True):
+                if sr is not None or depth == SPLIT_DEPTH:
+                    parts[j].append(_Part(start, dur, *(sr or (None, 0))))
+                else:
+                    split += [(j, start, 0.5 * dur), (j, start + 0.5 * dur, 0.5 * dur)]
+            todo = split
+        better = {}
+        for p, ps in zip(smooth, parts, strict=True):
+            if any(q.coef is not None for q in ps):
+                better[id(p)] = replace(p, parts=tuple(sorted(ps, key=lambda q: q.start)))
+        self.pieces = [better.get(id(p), p) for p in self.pieces]
+
+    def _state_series(self, pieces: list[_CoulombPiece], spans: list[tuple[int, float, float]],
+                      nodes: int) -> list[tuple[np.ndarray, int] | None]:
+        """Per span (piece, start, duration): the state's Chebyshev coefficients (nodes,
+        columns) and its inner segments' count, or None where the series does not hold: a
+        different number of contact segments at some node or check point (or more than
+        kernels.INNER_CAP inner ones), or at the check points (the ends and the mid-points
+        between nodes) an error above SERIES_TOL of rtol in the capacities (relative to
+        their sum) or of the regularisation width eps in the rates (a rate error shifts a
+        holding foot's creep by as much)."""
+        C = kernels.CS
+        z = np.cos(np.pi * (np.arange(nodes) + 0.5) / nodes)        # Chebyshev-Gauss
+        zc = np.r_[-1.0, 0.5 * (z[:-1] + z[1:]), 1.0]                # ends and mid-points
+        u = 0.5 * (np.r_[z, zc] + 1.0)
+        npt = u.size
+        dur = np.array([d for _, _, d in spans])
+        a0 = np.array([pieces[j].a0 + start * pieces[j].v for j, start, _ in spans], float)
+        v = np.array([pieces[j].v for j, _, _ in spans], dtype=float)
+        loc = self.loc
+        st = kernels.coulomb_states(
+            loc.kernel_surrogate, coulomb_consts(loc.params, loc.shape), a0, v,
+            np.repeat(np.arange(len(spans)), npt), (dur[:, None] * u[None, :]).ravel()
+        ).reshape(len(spans), npt, kernels.N_CS)
+        from .viscous import cheb_gauss_interpolation  # one matrix for both laws
+        coef = np.einsum("kj,pjc->pkc", cheb_gauss_interpolation(nodes), st[:, :nodes])
+        van = np.polynomial.chebyshev.chebvander(zc, nodes - 1)
+        err = np.abs(np.einsum("ik,pkc->pic", van, coef) - st[:, nodes:])
+        n_seg = st[:, :, C.n_seg]
+        n_inner = np.where(n_seg[:, 0] == 1, 1, n_seg[:, 0] - 2).astype(int)
+        same = np.all(n_seg == n_seg[:, :1], axis=1) & (n_seg[:, 0] >= 1) & \
+            (n_inner <= kernels.INNER_CAP)
+        inner = np.arange(kernels.INNER_CAP)
+        col = np.arange(kernels.N_CS)
+        rel = (col - C.inner) % 3
+        used = col[None, :] < C.inner + 3 * n_inner[:, None]
+        is_cap = np.isin(col, [C.w_left, C.w_right])[None, :] | (
+            used & (col >= C.inner)[None, :] & (rel == 0)[None, :])
+        is_frac = used & (col >= C.inner)[None, :] & (rel != 0)[None, :]
+        total = np.max(np.sum(np.abs(st) * is_cap[:, None, :], axis=2), axis=1)
+        cap_err = np.max(err * is_cap[:, None, :], axis=(1, 2))
+        q_max = np.max(np.abs(st[:, :, C.q]), axis=1)
+        rate_err = np.maximum(np.max(err[:, :, [C.q, C.com_rate]], axis=(1, 2)),
+                              np.max(err * is_frac[:, None, :], axis=(1, 2)) * q_max)
+        ok = same & (cap_err <= SERIES_TOL * self.rtol * total) & \
+            (rate_err <= SERIES_TOL * self.eps)
+        del inner
+        return [(np.ascontiguousarray(coef[i, :, :C.inner + 3 * n_inner[i]]), int(n_inner[i]))
+                if ok[i] else None for i in range(len(spans))]
+
+    def solve(self, a0, v, x_com, omega, t_eval, series=None):
         """One piece in its own time from 0 (A = a0 + v t) and its own CoM offset (a 13 ms
         piece at t = 15.66 s, or a CoM at 4.5 cm under rtol 1e-10, would otherwise ask for
-        steps below the float spacing): LSODA, then Radau where it stalls, then both with the
-        regularisation eps widened 10x (up to 1000x) where the stick-slip layer is too thin
-        for either. Returns (states at t_eval or None, the eps used)."""
+        steps below the float spacing): Locomotion.solve_ode (RODAS4 within its step budget,
+        then LSODA, then Radau), again with the regularisation eps widened 10x (up to
+        1000x) where the stick-slip layer is too thin for all. The force from the contact
+        state's series (coefficients, inner segments) where given, else exact. Returns
+        (states at t_eval or None, the eps used)."""
         loc, rtol, eps = self.loc, self.rtol, self.eps
-        S, k = loc.kernel_surrogate, coulomb_consts(loc.params, loc.shape)
         atol = rtol * 1e-3 * self.v_scale
         y0, shift = np.array([0.0, omega]), np.array([x_com, 0.0])
+        kernel: tuple
+        if series is None:
+            kernel = (kernels.coulomb_leg_solve, kernels.coulomb_leg_rhs,
+                      kernels.coulomb_leg_jac)
+            head: tuple = (float(a0[0]), float(a0[1]), float(v[0]), float(v[1]),
+                           loc.kernel_surrogate, coulomb_consts(loc.params, loc.shape))
+        else:
+            kernel = (kernels.coulomb_piece_solve, kernels.coulomb_piece_rhs,
+                      kernels.coulomb_piece_jac)
+            head = (float(t_eval[-1]), series[0], series[1])
         for widen in (1.0, 10.0, 100.0, 1000.0):
-            args = (float(a0[0]), float(a0[1]), float(v[0]), float(v[1]), S, k, eps * widen,
-                    self.mass_g, self.weight)
-            ys, _ = loc.solve_ode(kernels.coulomb_leg_rhs, kernels.coulomb_leg_jac, y0, t_eval,
-                                  args, rtol, atol, tfirst=True)
+            args = (*head, eps * widen, self.mass_g, self.weight)
+            ys, _ = loc.solve_ode(kernel[0], kernel[1], kernel[2], y0, t_eval, args, rtol,
+                                  atol, rodas=rtol >= SERIES_RTOL)
             if ys is not None:
                 return ys + shift, eps * widen
         return None, eps * 1000.0
+
+
+class _Part(NamedTuple):
+    """A span of a piece (from `start` s after its start, `dur` s long) and its state's
+    series (CoulombDynamics._state_series), or None: the exact force."""
+
+    start: float
+    dur: float
+    coef: np.ndarray | None
+    n_inner: int
 
 
 @dataclass(frozen=True)
@@ -317,12 +440,18 @@ class _CoulombPiece:
     dur: float
     a0: np.ndarray
     v: np.ndarray
+    #: consecutive spans of the piece with the state's series or the exact force
+    #: (CoulombDynamics.interpolate); none: the exact force over the whole piece
+    parts: tuple[_Part, ...] = ()
 
     def __call__(self, x_com: float, omega: float, off: float
                  ) -> tuple[np.ndarray, np.ndarray, tuple[float, float]]:
         dyn, t0, dur, a0, v = self.dyn, self.t0, self.dur, self.a0, self.v
         t_eval = np.linspace(0.0, dur, dyn.samples + 1)
-        ys, used = dyn.solve(a0, v, x_com, omega, t_eval)
+        if not self.parts:
+            ys, used = dyn.solve(a0, v, x_com, omega, t_eval)
+        else:
+            ys, used = self._solve_parts(x_com, omega, t_eval)
         if ys is None:
             raise DynamicsError(
                 f"the Coulomb dynamics could not be integrated on [{off + t0:.6g}, "
@@ -334,3 +463,29 @@ class _CoulombPiece:
         a_l, a_r = (np.maximum(a0[j] + v[j] * t_eval, 0.0) for j in (0, 1))
         x = (ys[:, 0] - dyn.loc.surrogate.com_x(a_l, a_r))[1:]
         return off + t0 + t_eval[1:], x, (float(ys[-1, 0]), float(ys[-1, 1]))
+
+    def _solve_parts(self, x_com: float, omega: float, t_eval: np.ndarray
+                     ) -> tuple[np.ndarray | None, float]:
+        """The piece part by part, each from the state the last one ended in; the states at
+        the piece's t_eval (t_eval[0] = 0, the start)."""
+        dyn = self.dyn
+        out = np.empty((t_eval.size, 2))
+        out[0] = x_com, omega
+        used = dyn.eps
+        # each sample after the start to the part it ends in (a sample on a border: the
+        # part before it)
+        owner = np.searchsorted([q.start for q in self.parts], t_eval[1:], side="left") - 1
+        for k, part in enumerate(self.parts):
+            inside = 1 + np.flatnonzero(owner == k)
+            times = np.r_[0.0, np.clip(t_eval[inside] - part.start, 0.0, part.dur)]
+            if times[-1] < part.dur:
+                times = np.r_[times, part.dur]
+            ys, eps = dyn.solve(self.a0 + part.start * self.v, self.v, x_com, omega, times,
+                                None if part.coef is None else (part.coef, part.n_inner))
+            if ys is None:
+                return None, eps
+            used = max(used, eps)
+            out[inside] = ys[1:1 + inside.size]
+            x_com, omega = float(ys[-1, 0]), float(ys[-1, 1])
+        out[-1] = x_com, omega
+        return out, used

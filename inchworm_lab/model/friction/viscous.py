@@ -22,7 +22,7 @@ from numpy.polynomial import chebyshev as C
 from .. import kernels
 from ..kernels import LEG
 from ..quadrature import smoothstep
-from .base import DynamicsError, Piece, Step
+from .base import DynamicsError, Piece, Step, solver_name
 
 if TYPE_CHECKING:
     from ..gait import Gait, Leg
@@ -178,7 +178,7 @@ class Viscous:
                 pieces.append(next(impulses))
             else:
                 pieces.extend(next(timed_plans))
-        return ViscousDynamics(pieces, mass_g, rtol)
+        return ViscousDynamics(pieces, mass_g, rtol, loc.integrator)
 
 
 @dataclass
@@ -186,14 +186,16 @@ class ViscousDynamics:
     pieces: list[Step | Piece]
     mass_g: float
     rtol: float
+    integrator: str = "rodas4"
     warnings: list[str] = field(default_factory=list)
 
     def error_cm(self, err_cm: float, path_cm: float, cycles: int, span_s: float) -> float:
-        # LSODA's local error control: about rtol of the distance the CoM travelled
+        # the integrator's local error control (RODAS4 at a tenth of rtol; LSODA where it
+        # stops): about rtol of the distance the CoM travelled
         return err_cm + (10.0 * self.rtol * path_cm + 1e-3 * self.rtol)
 
     def note(self) -> str:
-        return f"mass {self.mass_g:g} g, LSODA rtol {self.rtol:g}"
+        return f"mass {self.mass_g:g} g, {solver_name(self.integrator)} rtol {self.rtol:g}"
 
 
 @dataclass(frozen=True)
@@ -224,7 +226,8 @@ class _ViscousPiece:
 
     def _integrate(self, y0):
         """The piece in its own time from 0 (a piece of 1e-12 s at t = 4 s is resolved):
-        LSODA with the analytic Jacobian, Radau where it stalls (Locomotion.solve_ode)."""
+        RODAS4 with the analytic Jacobian, LSODA and Radau where it stops
+        (Locomotion.solve_ode)."""
         coef = np.ascontiguousarray(self.coef, dtype=float)
         dur, m, t0 = float(self.dur), self.mass_g, self.t0
         t_eval = np.linspace(0.0, dur, self.samples + 1)
@@ -233,9 +236,9 @@ class _ViscousPiece:
             # the right-hand side is bounded, so the state changes by O(dur)
             return t0 + t_eval, np.tile(np.asarray(y0, dtype=float), (self.samples + 1, 1))
         args = (0.0, dur, coef, float(m))
-        ys, why = self.loc.solve_ode(kernels.piece_rhs, kernels.piece_jac,
+        ys, why = self.loc.solve_ode(kernels.piece_solve, kernels.piece_rhs, kernels.piece_jac,
                                      np.array(y0, dtype=float), t_eval, args, self.rtol,
-                                     self.rtol * 1e-3, tfirst=False)
+                                     self.rtol * 1e-3)
         if ys is None:
             raise DynamicsError(f"the dynamic model could not be integrated on [{t0:.6g}, "
                                 f"{t0 + dur:.6g}] s (m = {m:.3g} g): {why}; try --solver "

@@ -12,8 +12,9 @@ results. In order:
   tracking the crossings of a neighbouring shape;
 * friction.py: the friction row of one shape (`FR` names its columns);
 * coulomb.py: the Coulomb-type law's loads, ratio, force and right-hand side (`CO`,
-  `COULOMB_LEG`);
+  `COULOMB_LEG`, `CS`: a shape's state, exact or a piece's Chebyshev series);
 * ode.py: the viscous law's dynamic right-hand side on one smooth piece;
+* rosenbrock.py: RODAS4, the compiled stiff integrator of the dynamic model's pieces;
 * chebyshev.py: one point of a Chebyshev-patch surrogate (surrogate.py) and its feasibility
   test (`SUR` names a shape surrogate's outputs);
 * legs.py: the friction-switch search along gait legs and the shape-space fields at
@@ -28,7 +29,19 @@ global tuple as a compile-time constant, so a named column costs what a literal 
 
 from __future__ import annotations
 
-from . import cache, chebyshev, contacts, coulomb, fit, friction, legs, ode, shape, sma
+from . import (
+    cache,
+    chebyshev,
+    contacts,
+    coulomb,
+    fit,
+    friction,
+    legs,
+    ode,
+    rosenbrock,
+    shape,
+    sma,
+)
 from .chebyshev import (
     CW,
     SUR,
@@ -48,25 +61,34 @@ from .contacts import GRID, MAX_CROSS, XTOL, contacts_many, contacts_one, track_
 from .coulomb import (
     CO,
     COULOMB_LEG,
+    CS,
+    INNER_CAP,
     N_CO,
+    N_CS,
     CoulombLegPoint,
     CoulombRow,
-    coulomb_force,
     coulomb_leg_jac,
     coulomb_leg_points,
     coulomb_leg_rhs,
+    coulomb_leg_solve,
     coulomb_loads,
     coulomb_many,
     coulomb_one,
+    coulomb_piece_jac,
+    coulomb_piece_rhs,
+    coulomb_piece_solve,
+    coulomb_states,
+    state_force,
 )
 from .fit import marker_fit
 from .friction import FR, N_ROW, FrictionRow, friction_many, friction_one, friction_tracked
 from .legs import LEG, N_EVENTS, LegField, leg_fields, switch_points
-from .ode import piece_jac, piece_rhs
+from .ode import piece_jac, piece_rhs, piece_solve
+from .rosenbrock import RODAS, rodas4
 from .shape import CONSTS, Consts, height, height_slope, slope
 from .sma import lag_response, thermal_response
 
-_MODULES = (chebyshev, contacts, coulomb, fit, friction, legs, ode, shape, sma)
+_MODULES = (chebyshev, contacts, coulomb, fit, friction, legs, ode, rosenbrock, shape, sma)
 
 
 #: the folders numba caches the kernels in, checked against one stamp of this package's
@@ -84,7 +106,10 @@ __all__ = [
     "CO", "CONSTS", "COULOMB_LEG", "CW", "FR", "GRID", "LEG", "MAX_CROSS",
     "N_CO", "N_EVENTS", "N_ROW", "SUR", "XTOL", "ChartData", "ChartWork", "Consts",
     "CoulombLegPoint", "CoulombRow", "FrictionRow", "LegField", "ShapePoint", "SurrogateData",
-    "chart_point", "contacts_many", "contacts_one", "coulomb_force", "coulomb_leg_jac",
+    "CS", "INNER_CAP", "N_CS", "RODAS", "chart_point", "contacts_many", "contacts_one",
+    "coulomb_leg_jac", "coulomb_leg_solve", "coulomb_piece_jac", "coulomb_piece_rhs",
+    "coulomb_piece_solve", "coulomb_states", "piece_solve", "rodas4",
+    "state_force",
     "coulomb_leg_points", "coulomb_leg_rhs", "coulomb_loads", "coulomb_many", "coulomb_one",
     "friction_many", "friction_one", "friction_tracked", "height", "height_slope", "is_compiled",
     "lag_response", "leg_fields", "marker_fit", "piece_jac", "piece_rhs", "radius_point",

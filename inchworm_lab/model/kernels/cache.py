@@ -64,8 +64,9 @@ def drop_stale(cache_dir: Path, stamp: str, modules: Iterable[str]) -> bool:
 
 def cache_dirs(dispatchers: Iterable) -> list[Path]:
     """The folders numba caches these dispatchers in (one for a package's files, wherever
-    numba puts it: beside the sources, NUMBA_CACHE_DIR or the user's cache)."""
-    return sorted({Path(d.stats.cache_path) for d in dispatchers})
+    numba puts it: beside the sources, NUMBA_CACHE_DIR or the user's cache); a kernel that
+    is not cached itself (rosenbrock.rodas4, compiled into its cached callers) has none."""
+    return sorted({Path(d.stats.cache_path) for d in dispatchers if d.stats.cache_path})
 
 
 def dispatchers(*modules) -> list:

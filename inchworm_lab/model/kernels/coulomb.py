@@ -13,6 +13,8 @@ from numba import njit
 from .chebyshev import SUR, surrogate_point, surrogate_work
 from .contacts import MAX_CROSS
 from .friction import FR, N_ROW, friction_one
+from .ode import clenshaw
+from .rosenbrock import rodas4
 from .shape import CONSTS
 
 
@@ -157,22 +159,66 @@ def _logcosh(x):
     return ax + math.log1p(math.exp(-2.0 * ax)) - math.log(2.0)
 
 
+class CoulombState(NamedTuple):
+    """The columns of a shape's Coulomb state (coulomb_leg_state): all the regularised force
+    depends on besides Omega, at one time of a leg: the number of contact segments, the feet's
+    capacities, q = dDelta-lambda/dt and the CoM's body-frame rate (cm/s), then per inner
+    segment (uniform capacity; the whole body where it lies flat) its capacity and its start
+    and end as fractions of the arclength, from column `inner` on."""
+
+    n_seg: int
+    w_left: int
+    w_right: int
+    q: int
+    com_rate: int
+    inner: int
+
+
+CS = CoulombState(*range(len(CoulombState._fields)))
+#: inner segments a piece's interpolated state holds (more: the piece is solved exactly)
+INNER_CAP = 4
+#: the columns of an interpolated state (coulomb_states)
+N_CS = CS.inner + 3 * INNER_CAP
+
+
 @njit(cache=True)
-def coulomb_force(al, ar, d, com, k, xi, q, eps, weight, buf, fr, seg, co):
-    """The regularised Coulomb force (dyn) on a body of weight `weight` (dyn) whose left foot
-    moves at xi and right foot at xi + q (cm/s): sign(v) smoothed to tanh(v / eps), the
-    interior segments (uniform capacity, linear velocity) integrated in closed form. Also
-    its derivative in xi."""
-    coulomb_one(al, ar, d, com, k, buf, fr, seg, co)
-    s_end = k[CONSTS.sigma_min] + d
+def _fill_state(co, seg, s_end, k, q, com_rate, st):
+    """A shape's state (CS) from coulomb_one's row and segments; returns its inner
+    segments' count (all of them: st must hold CS.inner + 3 MAX_CROSS columns, or the count
+    is the caller's to check against its size)."""
     n = int(co[CO.n_seg])
-    f = co[CO.w_left] * math.tanh(xi / eps) + co[CO.w_right] * math.tanh((xi + q) / eps)
-    df = (co[CO.w_left] * (1.0 - math.tanh(xi / eps) ** 2)
-          + co[CO.w_right] * (1.0 - math.tanh((xi + q) / eps) ** 2)) / eps
+    st[CS.n_seg] = n
+    st[CS.w_left] = co[CO.w_left]
+    st[CS.w_right] = co[CO.w_right]
+    st[CS.q] = q
+    st[CS.com_rate] = com_rate
     first, last = (0, 1) if n == 1 else (1, n - 1)
+    room = (st.size - CS.inner) // 3
     for j in range(first, last):
-        w = k[CONSTS.mu_high] * seg[2, j]
-        va, vb = xi + seg[0, j] * q / s_end, xi + seg[1, j] * q / s_end
+        i = j - first
+        if i < room:
+            st[CS.inner + 3 * i] = k[CONSTS.mu_high] * seg[2, j]
+            st[CS.inner + 3 * i + 1] = seg[0, j] / s_end
+            st[CS.inner + 3 * i + 2] = seg[1, j] / s_end
+    return last - first
+
+
+@njit(cache=True)
+def state_force(st, n_inner, omega, eps, weight):
+    """The regularised Coulomb force (dyn) on a body of weight `weight` (dyn) in state st
+    (CS) moving at Omega: sign(v) smoothed to tanh(v / eps), the left foot moving at
+    xi = Omega - the CoM's rate, the right foot at xi + q, the inner segments (uniform
+    capacity, linear velocity) integrated in closed form. Also its derivative in Omega."""
+    xi = omega - st[CS.com_rate]
+    q = st[CS.q]
+    tl = math.tanh(xi / eps)
+    tr = math.tanh((xi + q) / eps)
+    f = st[CS.w_left] * tl + st[CS.w_right] * tr
+    df = (st[CS.w_left] * (1.0 - tl * tl) + st[CS.w_right] * (1.0 - tr * tr)) / eps
+    for j in range(n_inner):
+        w = st[CS.inner + 3 * j]
+        va = xi + st[CS.inner + 3 * j + 1] * q
+        vb = xi + st[CS.inner + 3 * j + 2] * q
         if abs(vb - va) > 1e-6 * eps:
             f += w * eps * (_logcosh(vb / eps) - _logcosh(va / eps)) / (vb - va)
             df += w * (math.tanh(vb / eps) - math.tanh(va / eps)) / (vb - va)
@@ -224,7 +270,9 @@ def coulomb_leg_points(S, k, a0, da, owner, s):
 
 
 @njit(cache=True)
-def _coulomb_leg_force(t, omega, a0l, a0r, vl, vr, S, k, eps, weight):
+def coulomb_leg_state(t, a0l, a0r, vl, vr, S, k, st):
+    """The state (CS, into st) at time t of a piece of a leg that starts at A = (a0l, a0r) at
+    t = 0 and moves at dA/dt = (vl, vr); returns its inner segments' count."""
     w = surrogate_work(S)
     sur = np.empty(6)
     buf = np.empty(MAX_CROSS)
@@ -234,27 +282,95 @@ def _coulomb_leg_force(t, omega, a0l, a0r, vl, vr, S, k, eps, weight):
     al = max(a0l + t * vl, 0.0)
     ar = max(a0r + t * vr, 0.0)
     surrogate_point(S, al, ar, True, 2, sur, w)
-    q = sur[SUR.dl_dal] * vl + sur[SUR.dl_dar] * vr
-    xi = omega - (sur[SUR.com_dal] * vl + sur[SUR.com_dar] * vr)
-    return coulomb_force(al, ar, sur[SUR.delta_lambda], sur[SUR.com], k, xi, q, eps, weight,
-                         buf, fr, seg, co)
+    coulomb_one(al, ar, sur[SUR.delta_lambda], sur[SUR.com], k, buf, fr, seg, co)
+    return _fill_state(co, seg, k[CONSTS.sigma_min] + sur[SUR.delta_lambda], k,
+                       sur[SUR.dl_dal] * vl + sur[SUR.dl_dar] * vr,
+                       sur[SUR.com_dal] * vl + sur[SUR.com_dar] * vr, st)
+
+
+@njit(cache=True)
+def _coulomb_leg_force(t, omega, a0l, a0r, vl, vr, S, k, eps, weight):
+    st = np.empty(CS.inner + 3 * MAX_CROSS)
+    n_inner = coulomb_leg_state(t, a0l, a0r, vl, vr, S, k, st)
+    return state_force(st, n_inner, omega, eps, weight)
+
+
+@njit(cache=True)
+def _second_order(y, f, df, m, with_jac):
+    """(X_com, Omega)' = (Omega, f / m) and, with_jac, its Jacobian."""
+    out = np.empty(2)
+    out[0] = y[1]
+    out[1] = f / m
+    jac = np.zeros((2, 2))
+    if with_jac:
+        jac[0, 1] = 1.0
+        jac[1, 1] = df / m
+    return out, jac
+
+
+@njit(cache=True)
+def coulomb_leg_fj(t, y, with_jac, a0l, a0r, vl, vr, S, k, eps, m, weight):
+    """(X_com, Omega)' under regularised Coulomb friction at time t of a piece of a leg that
+    starts at A = (a0l, a0r) at t = 0 and moves at dA/dt = (vl, vr), and with_jac its
+    Jacobian (rosenbrock.rodas4's form)."""
+    f, df = _coulomb_leg_force(t, y[1], a0l, a0r, vl, vr, S, k, eps, weight)
+    return _second_order(y, f, df, m, with_jac)
 
 
 @njit(cache=True)
 def coulomb_leg_rhs(t, y, a0l, a0r, vl, vr, S, k, eps, m, weight):
-    """(X_com, Omega)' under regularised Coulomb friction at time t of a piece of a leg that
-    starts at A = (a0l, a0r) at t = 0 and moves at dA/dt = (vl, vr)."""
-    f = _coulomb_leg_force(t, y[1], a0l, a0r, vl, vr, S, k, eps, weight)[0]
-    out = np.empty(2)
-    out[0] = y[1]
-    out[1] = f / m
-    return out
+    return coulomb_leg_fj(t, y, False, a0l, a0r, vl, vr, S, k, eps, m, weight)[0]
 
 
 @njit(cache=True)
 def coulomb_leg_jac(t, y, a0l, a0r, vl, vr, S, k, eps, m, weight):
-    df = _coulomb_leg_force(t, y[1], a0l, a0r, vl, vr, S, k, eps, weight)[1]
-    jac = np.zeros((2, 2))
-    jac[0, 1] = 1.0
-    jac[1, 1] = df / m
-    return jac
+    return coulomb_leg_fj(t, y, True, a0l, a0r, vl, vr, S, k, eps, m, weight)[1]
+
+
+@njit(cache=True)
+def coulomb_states(S, k, a0, v, owner, t):
+    """The states (N_CS columns; INNER_CAP inner segments at most, n_seg -1 where a shape
+    has more) at times t[i] of pieces owner[i], each from A = a0[o] at t = 0 moving at
+    v[o]: what a piece's interpolated force (coulomb_piece_rhs) is fitted to."""
+    out = np.zeros((t.size, N_CS))
+    full = np.empty(CS.inner + 3 * MAX_CROSS)
+    for i in range(t.size):
+        o = owner[i]
+        n_inner = coulomb_leg_state(t[i], a0[o, 0], a0[o, 1], v[o, 0], v[o, 1], S, k, full)
+        if n_inner > INNER_CAP:
+            out[i, CS.n_seg] = -1.0
+            continue
+        out[i, :CS.inner + 3 * n_inner] = full[:CS.inner + 3 * n_inner]
+    return out
+
+
+@njit(cache=True)
+def coulomb_piece_fj(t, y, with_jac, dur, coef, n_inner, eps, m, weight):
+    """(X_com, Omega)' (and with_jac its Jacobian) on one piece whose state is a Chebyshev
+    series in its time (the columns of coef: CS; t = dur (z + 1) / 2; coulomb_states at the
+    nodes)."""
+    z = 2.0 * min(max(t / dur, 0.0), 1.0) - 1.0
+    f, df = state_force(clenshaw(z, coef), n_inner, y[1], eps, weight)
+    return _second_order(y, f, df, m, with_jac)
+
+
+@njit(cache=True)
+def coulomb_piece_rhs(t, y, dur, coef, n_inner, eps, m, weight):
+    return coulomb_piece_fj(t, y, False, dur, coef, n_inner, eps, m, weight)[0]
+
+
+@njit(cache=True)
+def coulomb_piece_jac(t, y, dur, coef, n_inner, eps, m, weight):
+    return coulomb_piece_fj(t, y, True, dur, coef, n_inner, eps, m, weight)[1]
+
+
+@njit(cache=True)
+def coulomb_leg_solve(y0, t_eval, args, rtol, atol, max_steps):
+    """rodas4 on coulomb_leg_fj (args: its own after with_jac)."""
+    return rodas4(coulomb_leg_fj, y0, t_eval, args, rtol, atol, max_steps)
+
+
+@njit(cache=True)
+def coulomb_piece_solve(y0, t_eval, args, rtol, atol, max_steps):
+    """rodas4 on coulomb_piece_fj (args: its own after with_jac)."""
+    return rodas4(coulomb_piece_fj, y0, t_eval, args, rtol, atol, max_steps)

@@ -8,6 +8,8 @@ import math
 import numpy as np
 from numba import njit
 
+from .rosenbrock import rodas4
+
 
 @njit(cache=True)
 def _smoothstep_inverse(u):
@@ -16,15 +18,12 @@ def _smoothstep_inverse(u):
 
 
 @njit(cache=True)
-def _piece_coeffs(t, t0, dur, coef):
-    """c, q, g at time t from their Chebyshev coefficients in tau, t = t0 + dur smoothstep(tau)
-    (coef: (n, 3)), by Clenshaw's recurrence."""
-    u = min(max((t - t0) / dur, 0.0), 1.0)
-    z = 2.0 * _smoothstep_inverse(u) - 1.0
+def clenshaw(z, coef):
+    """The columns of coef (Chebyshev coefficients, (n, columns)) summed at z in [-1, 1]."""
     z2 = 2.0 * z
-    out = np.empty(3)
-    n = coef.shape[0]
-    for j in range(3):
+    n, cols = coef.shape
+    out = np.empty(cols)
+    for j in range(cols):
         b1 = 0.0
         b2 = 0.0
         for i in range(n - 1, 0, -1):
@@ -34,19 +33,39 @@ def _piece_coeffs(t, t0, dur, coef):
 
 
 @njit(cache=True)
-def piece_rhs(y, t, t0, dur, coef, m):
-    """(X_com, Omega)' = (Omega, (-c (Omega - g) - q) / m) on one smooth piece."""
-    c, q, g = _piece_coeffs(t, t0, dur, coef)
-    out = np.empty(2)
-    out[0] = y[1]
-    out[1] = (-c * (y[1] - g) - q) / m
-    return out
+def piece_series(t, t0, dur, coef):
+    """The columns of coef (Chebyshev coefficients in tau) at time t, t = t0 + dur
+    smoothstep(tau)."""
+    u = min(max((t - t0) / dur, 0.0), 1.0)
+    return clenshaw(2.0 * _smoothstep_inverse(u) - 1.0, coef)
 
 
 @njit(cache=True)
-def piece_jac(y, t, t0, dur, coef, m):
-    c = _piece_coeffs(t, t0, dur, coef)[0]
-    out = np.zeros((2, 2))
-    out[0, 1] = 1.0
-    out[1, 1] = -c / m
-    return out
+def piece_fj(t, y, with_jac, t0, dur, coef, m):
+    """(X_com, Omega)' = (Omega, (-c (Omega - g) - q) / m) on one smooth piece and, with_jac,
+    its Jacobian (rosenbrock.rodas4's form)."""
+    c, q, g = piece_series(t, t0, dur, coef)
+    out = np.empty(2)
+    out[0] = y[1]
+    out[1] = (-c * (y[1] - g) - q) / m
+    jac = np.zeros((2, 2))
+    if with_jac:
+        jac[0, 1] = 1.0
+        jac[1, 1] = -c / m
+    return out, jac
+
+
+@njit(cache=True)
+def piece_rhs(t, y, t0, dur, coef, m):
+    return piece_fj(t, y, False, t0, dur, coef, m)[0]
+
+
+@njit(cache=True)
+def piece_jac(t, y, t0, dur, coef, m):
+    return piece_fj(t, y, True, t0, dur, coef, m)[1]
+
+
+@njit(cache=True)
+def piece_solve(y0, t_eval, args, rtol, atol, max_steps):
+    """rodas4 on piece_fj (args: its own after with_jac)."""
+    return rodas4(piece_fj, y0, t_eval, args, rtol, atol, max_steps)
