@@ -109,11 +109,13 @@ def model_rows(params: RobotParams, quick: bool = False) -> list[dict]:
                 f"rtol 1e-8, {n} cycle{'s' * (n > 1)} incl. set-up", t, "cycle",
                 abs(dyn[min(n, 2) - 1] - ref[min(n, 2) - 1]), "rtol 1e-11, 48 Chebyshev nodes")
     # the Coulomb-type law at identify's rtol: RODAS4 on the contact state's series against
-    # LSODA on the exact force (the solver before it), on this gait and the 4/2/2/12 s one
+    # LSODA on the exact force (the solver before it), on this gait and (not --quick) the
+    # 4/2/2/12 s one
     cp = params.replace(friction_law="coulomb")
     c_loc, c_peer = Locomotion(cp, sur), Locomotion(cp, sur, integrator="lsoda")
-    for label, g in (("", gait), ("the 4/2/2/12 s gait with a 2 s fall, ",
-                                  Trapezoid(4, 2, 2, 12, 0.75, 2).gait())):
+    coulomb_gaits = [("", gait)] + ([] if quick else [
+        ("the 4/2/2/12 s gait with a 2 s fall, ", Trapezoid(4, 2, 2, 12, 0.75, 2).gait())])
+    for label, g in coulomb_gaits:
         coul_ref = c_peer.dynamic(g, 1, rtol=1e-10).displacement_per_cycle_cm[0]
         for name, lo in (("RODAS4, contact state as series", c_loc),
                          ("peer: scipy LSODA, every force exact", c_peer)):

@@ -13,7 +13,7 @@ from numba import njit
 from .chebyshev import SUR, surrogate_point, surrogate_work
 from .contacts import MAX_CROSS
 from .friction import FR, N_ROW, friction_one
-from .ode import clenshaw
+from .ode import clenshaw, second_order
 from .rosenbrock import rodas4
 from .shape import CONSTS
 
@@ -296,25 +296,12 @@ def _coulomb_leg_force(t, omega, a0l, a0r, vl, vr, S, k, eps, weight):
 
 
 @njit(cache=True)
-def _second_order(y, f, df, m, with_jac):
-    """(X_com, Omega)' = (Omega, f / m) and, with_jac, its Jacobian."""
-    out = np.empty(2)
-    out[0] = y[1]
-    out[1] = f / m
-    jac = np.zeros((2, 2))
-    if with_jac:
-        jac[0, 1] = 1.0
-        jac[1, 1] = df / m
-    return out, jac
-
-
-@njit(cache=True)
 def coulomb_leg_fj(t, y, with_jac, a0l, a0r, vl, vr, S, k, eps, m, weight):
     """(X_com, Omega)' under regularised Coulomb friction at time t of a piece of a leg that
     starts at A = (a0l, a0r) at t = 0 and moves at dA/dt = (vl, vr), and with_jac its
     Jacobian (rosenbrock.rodas4's form)."""
     f, df = _coulomb_leg_force(t, y[1], a0l, a0r, vl, vr, S, k, eps, weight)
-    return _second_order(y, f, df, m, with_jac)
+    return second_order(y, f / m, df / m, with_jac)
 
 
 @njit(cache=True)
@@ -351,7 +338,7 @@ def coulomb_piece_fj(t, y, with_jac, dur, coef, n_inner, eps, m, weight):
     nodes)."""
     z = 2.0 * min(max(t / dur, 0.0), 1.0) - 1.0
     f, df = state_force(clenshaw(z, coef), n_inner, y[1], eps, weight)
-    return _second_order(y, f, df, m, with_jac)
+    return second_order(y, f / m, df / m, with_jac)
 
 
 @njit(cache=True)

@@ -41,18 +41,26 @@ def piece_series(t, t0, dur, coef):
 
 
 @njit(cache=True)
-def piece_fj(t, y, with_jac, t0, dur, coef, m):
-    """(X_com, Omega)' = (Omega, (-c (Omega - g) - q) / m) on one smooth piece and, with_jac,
-    its Jacobian (rosenbrock.rodas4's form)."""
-    c, q, g = piece_series(t, t0, dur, coef)
+def second_order(y, accel, d_accel, with_jac):
+    """(X_com, Omega)' = (Omega, accel) and, with_jac, its Jacobian (d_accel = d accel /
+    d Omega): the body-frame state's right-hand side under either friction law, in
+    rosenbrock.rodas4's form."""
     out = np.empty(2)
     out[0] = y[1]
-    out[1] = (-c * (y[1] - g) - q) / m
+    out[1] = accel
     jac = np.zeros((2, 2))
     if with_jac:
         jac[0, 1] = 1.0
-        jac[1, 1] = -c / m
+        jac[1, 1] = d_accel
     return out, jac
+
+
+@njit(cache=True)
+def piece_fj(t, y, with_jac, t0, dur, coef, m):
+    """(X_com, Omega)' = (Omega, (-c (Omega - g) - q) / m) on one smooth piece and, with_jac,
+    its Jacobian."""
+    c, q, g = piece_series(t, t0, dur, coef)
+    return second_order(y, (-c * (y[1] - g) - q) / m, -c / m, with_jac)
 
 
 @njit(cache=True)
