@@ -171,7 +171,7 @@ def test_a_series_that_passes_its_check_holds_between_the_check_points(coulomb_l
     series passed its check points, it matches the exact state at 50 other times within ten
     times its tolerance (the check is a sample, not a bound: this is how far off-sample it can
     be trusted, on draws it was not tuned on)."""
-    from inchworm_lab.model.friction.coulomb import SERIES_TOL, _CoulombPiece
+    from inchworm_lab.model.friction.coulomb import SERIES_TOL, _CoulombPiece, coulomb_consts
     from inchworm_lab.model.kernels.ode import clenshaw
     rtol = 1e-5
     g = Gait.from_samples(np.array([0.0, dur]), np.array([al0, al1]), np.array([ar0, ar1]),
@@ -181,7 +181,7 @@ def test_a_series_that_passes_its_check_holds_between_the_check_points(coulomb_l
              if q.coef is not None]
     assume(parts)
     C = kernels.CS
-    k = kernels_consts(coulomb_loc)
+    k = coulomb_consts(coulomb_loc.params, coulomb_loc.shape)
     for piece, part in parts:
         t = np.linspace(0.0, part.dur, 52)[1:-1]
         a0 = piece.a0 + part.start * piece.v
@@ -196,8 +196,3 @@ def test_a_series_that_passes_its_check_holds_between_the_check_points(coulomb_l
         rates = [C.q, C.com_rate]
         assert np.max(np.abs(got[:, rates] - exact[:, rates])) <= 10 * SERIES_TOL * plan.eps
         assert part.coef.shape[1] == C.inner + 3 * part.n_inner
-
-
-def kernels_consts(loc):
-    from inchworm_lab.model.friction.coulomb import coulomb_consts
-    return coulomb_consts(loc.params, loc.shape)

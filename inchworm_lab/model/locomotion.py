@@ -276,13 +276,12 @@ class Locomotion:
         """One smooth piece from t_eval[0] = 0 to t_eval[-1] of y' = rhs(t, y, *args), jac =
         d rhs / dy (compiled kernels): `solve`, the kernel's RODAS4 on rhs (compiled,
         kernels/rosenbrock.py: its steps run without a call into Python) at RODAS_RTOL times
-        rtol; where it stops (too many
-        steps, a step below the float spacing) LSODA (scipy's odeint: BDF when the problem
-        is stiff) with the analytic Jacobian; where LSODA stalls (m/c of 1e-11 s against
-        seconds, an extremely short piece) Radau (implicit, L-stable), which takes those in
-        a few steps. Under integrator "lsoda", or rodas False (a law's choice where LSODA
-        is the faster: friction/coulomb.py), LSODA first. Returns (states at t_eval, or
-        None where all failed; Radau's message)."""
+        rtol; where it stops (too many steps, a step below the float spacing) LSODA (scipy's
+        odeint: BDF when the problem is stiff) with the analytic Jacobian; where LSODA
+        stalls (m/c of 1e-11 s against seconds, an extremely short piece) Radau (implicit,
+        L-stable), which takes those in a few steps. Under integrator "lsoda", or rodas
+        False (a law's choice where LSODA is the faster: friction/coulomb.py), LSODA first.
+        Returns (states at t_eval, or None where all failed; Radau's message)."""
         y0 = np.asarray(y0, dtype=float)
         t_eval = np.asarray(t_eval, dtype=float)
         if self.integrator == "rodas4" and rodas:

@@ -26,6 +26,7 @@ from ..params import RobotParams
 from ..quadrature import embedded_gauss_legendre, smoothstep
 from ..shape import ShapeModel
 from .base import DynamicsError, Piece, Step, solver_name
+from .viscous import cheb_gauss_interpolation
 
 if TYPE_CHECKING:
     from ..gait import Gait, Leg
@@ -300,13 +301,19 @@ class CoulombDynamics:
         return (err_cm + 3.0 * self.eps_used * cycles * span_s + 10.0 * self.rtol * path_cm
                 + COULOMB_FLOOR_CM * cycles)
 
+    @property
+    def fast(self) -> bool:
+        """Whether this solve runs RODAS4 on the contact state's series (the "rodas4"
+        integrator at rtol >= SERIES_RTOL), else LSODA on the exact force."""
+        return self.loc.integrator == "rodas4" and self.rtol >= SERIES_RTOL
+
     def note(self) -> str:
         smooth = [p for p in self.pieces if isinstance(p, _CoulombPiece)]
         time = sum(p.dur for p in smooth)
         series = sum(q.dur for p in smooth for q in p.parts if q.coef is not None)
         return (f"mass {self.mass_g:g} g, Coulomb friction regularised at "
                 f"{self.eps_used:.2g} cm/s, "
-                f"{solver_name(self.loc.integrator if self.rtol >= SERIES_RTOL else 'lsoda')} rtol "
+                f"{solver_name('rodas4' if self.fast else 'lsoda')} rtol "
                 f"{self.rtol:g}; the force from Chebyshev series of the contact state over "
                 f"{series / time if time > 0 else 0.0:.1%} of the time, exact elsewhere")
 
@@ -321,8 +328,7 @@ class CoulombDynamics:
         solver before this one, kept as the peer), and below SERIES_RTOL too (LSODA on the
         exact force is then the faster)."""
         smooth = [p for p in self.pieces if isinstance(p, _CoulombPiece) and p.dur > 0]
-        if not smooth or nodes < 2 or self.loc.integrator != "rodas4" or \
-                self.rtol < SERIES_RTOL:
+        if not smooth or nodes < 2 or not self.fast:
             return
         todo = [(j, 0.0, p.dur) for j, p in enumerate(smooth)]
         parts: list[list[_Part]] = [[] for _ in smooth]
@@ -365,7 +371,6 @@ class CoulombDynamics:
             loc.kernel_surrogate, coulomb_consts(loc.params, loc.shape), a0, v,
             np.repeat(np.arange(len(spans)), npt), (dur[:, None] * u[None, :]).ravel()
         ).reshape(len(spans), npt, kernels.N_CS)
-        from .viscous import cheb_gauss_interpolation  # one matrix for both laws
         coef = np.einsum("kj,pjc->pkc", cheb_gauss_interpolation(nodes), st[:, :nodes])
         van = np.polynomial.chebyshev.chebvander(zc, nodes - 1)
         err = np.abs(np.einsum("ik,pkc->pic", van, coef) - st[:, nodes:])
@@ -373,7 +378,6 @@ class CoulombDynamics:
         n_inner = np.where(n_seg[:, 0] == 1, 1, n_seg[:, 0] - 2).astype(int)
         same = np.all(n_seg == n_seg[:, :1], axis=1) & (n_seg[:, 0] >= 1) & \
             (n_inner <= kernels.INNER_CAP)
-        inner = np.arange(kernels.INNER_CAP)
         col = np.arange(kernels.N_CS)
         rel = (col - C.inner) % 3
         used = col[None, :] < C.inner + 3 * n_inner[:, None]
@@ -387,7 +391,6 @@ class CoulombDynamics:
                               np.max(err * is_frac[:, None, :], axis=(1, 2)) * q_max)
         ok = same & (cap_err <= SERIES_TOL * self.rtol * total) & \
             (rate_err <= SERIES_TOL * self.eps)
-        del inner
         return [(np.ascontiguousarray(coef[i, :, :C.inner + 3 * n_inner[i]]), int(n_inner[i]))
                 if ok[i] else None for i in range(len(spans))]
 
@@ -415,7 +418,7 @@ class CoulombDynamics:
         for widen in (1.0, 10.0, 100.0, 1000.0):
             args = (*head, eps * widen, self.mass_g, self.weight)
             ys, _ = loc.solve_ode(kernel[0], kernel[1], kernel[2], y0, t_eval, args, rtol,
-                                  atol, rodas=rtol >= SERIES_RTOL)
+                                  atol, rodas=self.fast)
             if ys is not None:
                 return ys + shift, eps * widen
         return None, eps * 1000.0
