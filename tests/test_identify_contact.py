@@ -96,18 +96,20 @@ def truth_of(hidden: RobotParams) -> dict[str, float]:
 
 
 def pulls(contact, hidden: RobotParams) -> dict[str, float]:
-    """(estimate − truth)/σ of every estimate the chosen fit calls determined (c_min: against
-    its profile's 2-σ interval, ±2 at its ends)."""
+    """(estimate − truth)/σ of every estimate the chosen fit calls determined (c_min and the
+    μ ratio: against their profiles' 2-σ intervals, ±2 at their ends)."""
     truth = truth_of(hidden)
     out = {}
+    profiles = {"c_min": contact.profile, "mu_low/mu_high": contact.ratio_profile}
     for e in contact.fit.estimates:
         if e.status != "determined" or e.name not in truth:
             continue
-        if e.name == "c_min" and contact.profile is not None:
-            lo, hi = contact.profile.two_sigma
-            v = truth["c_min"]
-            out[e.name] = (2 * (v - e.value) / (hi - e.value) if v >= e.value else
-                           2 * (e.value - v) / (lo - e.value))
+        if profiles.get(e.name) is not None:
+            lo, hi = profiles[e.name].two_sigma
+            v = truth[e.name]
+            end = hi if v >= e.value else lo
+            out[e.name] = (2 * (v - e.value) / (end - e.value) if end != e.value else
+                           0.0 if v == e.value else np.inf)
         else:
             out[e.name] = (e.value - truth[e.name]) / e.sigma
     return out
@@ -158,6 +160,112 @@ def _report(r, hidden) -> dict[str, float]:
     return z
 
 
+def test_the_frames_covariance_with_the_models_spread_whitens_exactly():
+    """FootSeries.with_spread: the whitened residuals' squares sum to rᵀ Σ⁻¹ r with Σ the
+    frames' σ² plus the predictions' sample covariance, log det is Σ's, the offset is the
+    generalised least-squares mean; with no spread all three are the weighted ones."""
+    from inchworm_lab.studies.identify.contact import _offset
+    rng = np.random.default_rng(4)
+    n = 40
+    held = np.arange(n) >= 30
+    s = FootSeries("x", np.arange(n) * 0.1, np.zeros((n, 2)), rng.normal(0, 1, n),
+                   rng.uniform(0.01, 0.03, n), held, ((3.0, 3.9),))
+    pred = rng.normal(0, 1, n)
+    dev = rng.normal(0, 0.05, (6, n)).cumsum(axis=1)   # lasting, correlated shifts
+    dev -= dev.mean(axis=0)
+    w = s.with_spread(dev)
+    for h in (False, True):
+        m = s.frames(h)
+        cov = np.diag(s.sigma_mm[m] ** 2) + dev[:, m].T @ dev[:, m] / 5
+        r = pred[m] - s.x_mm[m]
+        assert w.whiten(r, h) @ w.whiten(r, h) == pytest.approx(r @ np.linalg.solve(cov, r),
+                                                                 rel=1e-9)
+        assert w.logdet(h) == pytest.approx(np.linalg.slogdet(cov)[1], rel=1e-9)
+        assert s.whiten(r, h) == pytest.approx(r / s.sigma_mm[m])
+    m = ~held
+    cov = np.diag(s.sigma_mm[m] ** 2) + dev[:, m].T @ dev[:, m] / 5
+    one = np.linalg.solve(cov, np.ones(m.sum()))
+    assert _offset(w, pred) == pytest.approx(one @ (s.x_mm - pred)[m] / one.sum(), rel=1e-9)
+    wt = 1 / s.sigma_mm[m] ** 2
+    assert _offset(s, pred) == pytest.approx(np.sum(wt * (s.x_mm - pred)[m]) / wt.sum())
+    zero = s.with_spread(np.zeros((3, n)))
+    assert zero.logdet() == pytest.approx(s.logdet()) and zero.whiten(pred[m]) == \
+        pytest.approx(s.whiten(pred[m]))
+
+
+def test_the_ratio_profile_widens_what_moves_along_its_valley():
+    """_with_ratio_profile on a made-up shelf: the ratio's σ is a quarter of its 2-σ
+    interval, μ_high's at least a quarter of the range it spans along that interval (far
+    above the Jacobian's), a value that does not move keeps its σ; a flat profile (the
+    interval the whole box) leaves the ratio not determined."""
+    from inchworm_lab.studies.identify.actuator import Estimate
+    from inchworm_lab.studies.identify.contact import Profile, _with_ratio_profile
+
+    fit = _fit_stub([Estimate("f_gnd", "robot", 0.6, 0.05, "mm", "determined"),
+                     Estimate("mu_low/mu_high", "robot", 0.9, 0.01, "", "determined"),
+                     Estimate("coulomb_mu_high", "robot", 0.22, 0.005, "", "determined"),
+                     Estimate("coulomb_mu_low", "robot", 0.198, 0.004, "", "determined")])
+    values = [0.1, 0.4, 0.6, 0.9, 1.0]
+    path = [{"f_gnd_mm": 0.6, "c_min_mm": 2.0, "mu_ratio": v, "mu_high": 0.198 / v}
+            for v in values]
+    shelf = Profile("mu_ratio", values, [6.0, 5.0, 4.0, 0.0, 400.0], 0.9, (0.8, 0.92),
+                    (0.6, 0.93), "")
+    out = {e.name: e for e in _with_ratio_profile(fit, shelf, path).estimates}
+    assert out["mu_low/mu_high"].sigma == pytest.approx(0.25 * 0.33)
+    assert out["mu_low/mu_high"].status == "determined"
+    assert out["coulomb_mu_high"].sigma == pytest.approx(0.25 * (0.198 / 0.6 - 0.198 / 0.93),
+                                                         rel=0.05)
+    assert out["f_gnd"].sigma == 0.05 and out["coulomb_mu_low"].sigma == 0.004
+    flat = Profile("mu_ratio", values, [0.3, 0.2, 0.1, 0.0, 0.2], 0.9, (0.1, 1.0),
+                   (0.1, 1.0), "")
+    out = {e.name: e for e in _with_ratio_profile(fit, flat, path).estimates}
+    assert out["mu_low/mu_high"].status == "not determined"
+    assert out["coulomb_mu_high"].status == "not determined"
+
+
+def _fit_stub(estimates):
+    from inchworm_lab.studies.identify.contact import ContactFit, DisplacementScore
+    return ContactFit(COULOMB, DYNAMIC, estimates, 100.0, 100, 5, DisplacementScore(
+        1.0, 1.0, 0.01, [0.0], 100, 50), 1, 1, 1, 1.0, 1.0, 0.0, [], RobotParams())
+
+
+@pytest.mark.parametrize("law", [VISCOUS, COULOMB])
+def test_the_true_values_fit_the_twin_once_the_drives_noise_is_counted(law):
+    """The model's prediction error from the measured A's noise (with_drive_spread): under
+    the viscous law below the camera's σ of the foot; under the Coulomb law, where a tie of
+    the feet's loads makes the motion turn on A at the 1e-5 level, several times it, so that
+    on the frames' σ alone the twin's own values misfit its session by several χ² per frame
+    (docs/identification.md, "Errors in the drive"), and with the spread in the frames'
+    covariance they fit it to about one per frame."""
+    from inchworm_lab.studies.identify.contact import (
+        _cases,
+        evaluate,
+        phys_of,
+        residuals,
+        with_drive_error,
+        with_drive_spread,
+    )
+    setting = "coulomb" if law == COULOMB else "default"
+    hidden = hidden_params(RobotParams(), *SETTINGS[setting]["hidden"])
+    d = twin_session(hidden, 1002)
+    robot = RobotParams()
+    held, _ = holdout([d])
+    s = with_drive_error(FootSeries.of(d, held[0], robot), d, held[0],
+                         robot.replace(friction_law=VISCOUS), robot)
+    w = with_drive_spread(s, d, held[0], hidden, DYNAMIC, robot, seed=2)
+    spread = float(np.median(np.std(w.spread_mm, axis=0)))
+    chi2 = {}
+    for name, series in (("σ", s), ("spread", w)):
+        case = _cases(law, DYNAMIC, robot, (series,), [phys_of(hidden, law)], 0, 0, 1)[0]
+        r = residuals(case, evaluate(case, phys_of(hidden, law)))
+        chi2[name] = float(r @ r) / r.size
+    print(law, f"median spread {spread:.3g} mm; χ² per frame at the truth {chi2}")
+    if law == VISCOUS:
+        assert spread < SIGMA_X and chi2["σ"] < 2.5 and chi2["spread"] < 2.0
+    else:
+        assert spread > 2 * SIGMA_X and chi2["σ"] > 5 and chi2["spread"] < 2.0
+
+
 def test_a_viscous_twin_is_identified():
     """The twin's default hidden contact (f_GND 0.4 mm, c_min 2.5 mm, μ 0.8 / 1.1 of the
     calibration's) under viscous friction, at two speeds: the viscous law and the dynamic
@@ -188,11 +296,11 @@ def test_a_coulomb_twin_is_identified_as_coulomb():
     the default calibration (measured: 0.266 -> 0.037 mm per cycle). Under Coulomb friction
     the dynamic model depends on how A(t) is cut into straight legs (on this session the
     model on a 10 ms grid of the coils' own A(t) differs from the twin, which cuts its legs
-    at 10 ms from each frame, by 0.16 mm; on 50 ms legs by 0.55 mm), so the fit ends at a
-    reduced χ² of ~25 (its σ scaled accordingly) and which values come out determined varies
-    (on this session only μ_c,low: f_GND 0.59 and c_min 1.80 mm against the twin's 0.6 and
-    2.0, but with σ of several mm; docs/identification.md). Slow: the Coulomb law's solve
-    is ~7x the viscous one's."""
+    at 10 ms from each frame, by 0.16 mm; on 50 ms legs by 0.55 mm): on the frames' σ alone
+    the fit ended at a reduced χ² of ~25; with the model's spread from the measured A's noise
+    in the frames' covariance (with_drive_spread) it fits them to about their covariance,
+    and which values come out determined varies (docs/identification.md, "Errors in the
+    drive"). Slow: the Coulomb law's solve is ~7x the viscous one's."""
     hidden = hidden_params(RobotParams(), 0.6, 2.0, 0.9, 1.2, COULOMB)
     r = identify_data([twin_session(hidden, 2)], RobotParams(), starts=1, contact_starts=1,
                       profile_points=0)
@@ -200,9 +308,9 @@ def test_a_coulomb_twin_is_identified_as_coulomb():
     z = _report(r, hidden)
     assert c.chosen_law == COULOMB
     assert c.of(VISCOUS, DYNAMIC).score.heldout_chi2 > 5 * c.fit.score.heldout_chi2
-    # within 3σ, not 2σ: at a reduced χ² of ~25 the model's leg-cutting error dominates the
-    # noise (docstring), and CI measured c_min at -2.06σ; the 2σ target under Coulomb friction
-    # is not met (docs/identification.md)
+    # within 3σ, not 2σ: under Coulomb friction the model's error from its drive dominates
+    # the camera's noise (docstring), and CI once measured c_min at -2.06σ; the 2σ target
+    # under Coulomb friction is not met (docs/identification.md)
     assert z and all(abs(v) <= 3 for v in z.values())
     assert r.params.friction_law == COULOMB
     assert c.fit.score.heldout_cycle_mm < c.before_cycle_mm

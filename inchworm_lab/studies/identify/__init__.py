@@ -173,6 +173,12 @@ class IdentifyResult:
             out.append(f"  c_min profile ({len(p.values)} points, the others re-fitted at "
                        f"each): best {p.best:.3g} mm, 1-σ [{iv(p.one_sigma)}] mm, 2-σ "
                        f"[{iv(p.two_sigma)}] mm")
+        r = c.ratio_profile
+        if r is not None:
+            out.append(f"  μ_low/μ_high profile over its box ({len(r.values)} points): best "
+                       f"{r.best:.3g}, 2-σ [{r.two_sigma[0]:.3g}, {r.two_sigma[1]:.3g}]; Δχ² "
+                       + ", ".join(f"{v:.2g}: {x:.3g}" for v, x in zip(r.values, r.delta_chi2,
+                                                                       strict=True)))
         out.append("  not identifiable from these data: " +
                    ("; ".join(c.not_identifiable) if c.not_identifiable else "none"))
         out += [f"  note: {n}" for n in c.notes]
@@ -226,6 +232,8 @@ class IdentifyResult:
             p = c.profile
             lines.append(f"  c_min profile: 1-sigma {list(p.one_sigma)} mm, 2-sigma "
                          f"{list(p.two_sigma)} mm (nan: open)")
+        if c.ratio_profile is not None:
+            lines.append(f"  mu_low/mu_high profile: 2-sigma {list(c.ratio_profile.two_sigma)}")
         lines += [f"not identifiable: {t}" for t in c.not_identifiable]
         return "\n".join(lines)
 

@@ -21,13 +21,21 @@ its first frame, so the held-out cycles start from the state the model carried t
   base calibration and named not identifiable;
 * Coulomb-type friction, dynamic: f_GND, c_min, μ_c,high and the ratio.
 
-The friction law is chosen by the held-out cycles (χ² per frame) and the training BIC (the
-two dynamic models have the same number of parameters: it is their training χ²); within the
+The friction law is chosen by the held-out cycles (−2 log L per frame) and the training BIC
+(the two dynamic models have the same number of parameters); within the
 viscous law the dynamic model, which has one parameter more (the absolute μ), is chosen only
 when it is better on both, else the quasi-static one and the absolute μ is "not identifiable
 from these data (the motion is quasi-static)". Under the viscous law the dynamic model
 depends on μ and the mass only through m/μ: the absolute μ is identified given the
 calibration's mass (ρ0 L), which the report states.
+
+**The model's own error from the measured A's noise** (errors in variables): each model is
+fitted on the frames' σ, then refitted from there with a covariance of the frames that adds
+the spread of 24 predictions at the fit's values, each driven by the measured A redrawn
+within its σ (`with_drive_spread`): under the Coulomb law near a tie of the feet's loads
+that spread is ~0.1 mm, five times the camera's σ, and mostly a lasting shift. Residuals
+are whitened by that covariance's Cholesky factor, the offset is its generalised least-
+squares mean, and the comparisons (BIC, held-out frames) use −2 log L = χ² + log det.
 
 **Uncertainty.** The covariance is (JᵀJ)⁻¹ of the weighted residuals' Jacobian (the last
 least-squares step's, in the fit coordinates: f_GND and c_min in mm, log10 μ_high, the
@@ -38,8 +46,12 @@ independent errors). c_min is where the problem is not regular (near the μ swit
 displacement swings within a few percent of it): its uncertainty comes from a profile of χ²
 (the other parameters re-fitted at each point of a grid), the 1-σ and 2-σ intervals where the
 scaled Δχ² crosses 1 and 4; an interval that reaches the grid's end is open and c_min is
-then "not determined". A parameter whose σ exceeds half its size (or a floor: 0.1 mm for
-f_GND, 0.2 mm for c_min, 0.05 for the ratio) is "not determined".
+then "not determined". The μ ratio has a profile over its whole box (RATIO_GRID) and around
+the fit: its σ is at least a quarter of the profile's 2-σ interval, and every other
+estimate's σ at least a quarter of the range it spans along that interval (the Jacobian's
+σ can be many times too narrow where the valley is a shelf, as under the Coulomb law). A
+parameter whose σ exceeds half its size (or a floor: 0.1 mm for f_GND, 0.2 mm for c_min,
+0.05 for the ratio) is "not determined".
 
 Every least-squares start and every profile point is a picklable case of a top-level
 function through the task map (studies/taskmap.py): serial by default, Dask unchanged.
@@ -49,9 +61,10 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
+from scipy.linalg import solve_triangular
 from scipy.optimize import least_squares
 from scipy.stats import qmc
 
@@ -82,6 +95,9 @@ CHEB_NODES = 12
 #: finite-difference step of the Jacobian, in the fit coordinates (absolute, they are O(1)):
 #: well above the ODE's error, so the differences are not its noise
 DIFF_STEP = 1e-3
+#: predictions driven by the measured A redrawn within its σ, for the model's own error
+#: from the drive's noise (`with_drive_spread`; the covariance's rank is DRAWS − 1)
+DRAWS = 24
 #: a residual where the model cannot be solved (a parameter set that fails): a barrier
 PENALTY = 1e4
 #: a parameter with σ above this share of its size (or floor) is not determined
@@ -120,6 +136,42 @@ class FootSeries:
     #: the model's error from the drive's resolution (mm per frame, `with_drive_error`),
     #: added to sigma_mm in quadrature; zeros until estimated
     drive_error_mm: np.ndarray = field(default_factory=lambda: np.empty(0))
+    #: the model's prediction error from the measured A's own noise (`with_drive_spread`):
+    #: the deviations (K, n) mm of K predictions, each driven by the measured A redrawn
+    #: within its σ, from their mean; their covariance is added to the frames' diagonal
+    #: one. Empty until estimated (the residuals are then (model − measured) / σ)
+    spread_mm: np.ndarray = field(default_factory=lambda: np.empty((0, 0)))
+    #: the lower Cholesky factors of that covariance on the training and held-out frames
+    #: (set with spread_mm)
+    chol: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False)
+
+    def frames(self, held: bool) -> np.ndarray:
+        return self.held if held else ~self.held
+
+    def with_spread(self, dev: np.ndarray) -> FootSeries:
+        """This series with the frames' covariance diag(σ²) + devᵀ dev / (K − 1), dev the
+        (K, n) deviations of K predictions from their mean (mm)."""
+        dev = np.asarray(dev, float)
+        chol = []
+        for h in (False, True):
+            m = self.frames(h)
+            cov = np.diag(self.sigma_mm[m] ** 2) + dev[:, m].T @ dev[:, m] / (len(dev) - 1)
+            chol.append(np.linalg.cholesky(cov))
+        return replace(self, spread_mm=dev, chol=(chol[0], chol[1]))
+
+    def whiten(self, r: np.ndarray, held: bool = False) -> np.ndarray:
+        """Residuals (mm) on the training (or held-out) frames → independent unit-variance
+        ones: divided by σ, or L⁻¹ r with L the Cholesky factor of the covariance."""
+        if self.chol is None:
+            return r / self.sigma_mm[self.frames(held)]
+        return solve_triangular(self.chol[int(held)], r, lower=True)
+
+    def logdet(self, held: bool = False) -> float:
+        """log det of the residuals' covariance on those frames (mm²): what a model that
+        claims a wider error pays in its likelihood."""
+        if self.chol is None:
+            return float(2.0 * np.sum(np.log(self.sigma_mm[self.frames(held)])))
+        return float(2.0 * np.sum(np.log(np.diag(self.chol[int(held)]))))
 
     @classmethod
     def of(cls, s: SessionData, held: np.ndarray, actuator: RobotParams | None = None,
@@ -215,6 +267,34 @@ def with_drive_error(s: FootSeries, session: SessionData, held: np.ndarray,
                       s.drive_t, s.drive_a, d)
 
 
+def with_drive_spread(s: FootSeries, session: SessionData, held: np.ndarray,
+                      params: RobotParams, motion: str, actuator: RobotParams | None,
+                      draws: int = DRAWS, seed: int = 0) -> FootSeries:
+    """The series with the model's prediction error from the measured A's noise (errors in
+    variables): `draws` predictions of the model at `params`, each driven by the session's
+    measured A redrawn with its σ at every frame (the drive built as the fit's), their
+    deviations kept as a low-rank covariance of the foot beside the frames' σ. Under the
+    viscous law it is a few µm; under the Coulomb law, where the feet's loads come near a
+    tie, the motion after it turns on A at the 1e-5 level and a 10 fps drive with σ_A 1e-3
+    moves the predicted foot by ~0.1 mm, mostly as a lasting shift: errors that the frames'
+    σ alone would take for signal (and did: χ² of the true values 10 per frame,
+    docs/identification.md "Errors in the drive"). Without a σ of A: the series as it is."""
+    sig_a = np.asarray(session.sigma_a, float)
+    if draws < 2 or not np.all(np.isfinite(sig_a)) or not np.any(sig_a > 0):
+        return s
+    rng = np.random.default_rng([seed, 20])
+    preds = []
+    for _ in range(draws):
+        redrawn = replace(session, a=session.a + rng.standard_normal(session.a.shape) * sig_a)
+        try:
+            preds.append(predict_mm(params, motion, FootSeries.of(redrawn, held, actuator)))
+        except (InchwormError, ValueError, FloatingPointError):
+            continue
+    if len(preds) < 2 or not np.all(np.isfinite(preds)):
+        return s
+    return s.with_spread(np.asarray(preds) - np.mean(preds, axis=0))
+
+
 def predict_mm(params: RobotParams, motion: str, s: FootSeries) -> np.ndarray:
     """The model's left foot (mm, 0 at the first frame) at each frame, driven by the measured
     A(t): from rest at the first frame (dynamic) or inertia neglected (quasi-static)."""
@@ -230,10 +310,11 @@ def predict_mm(params: RobotParams, motion: str, s: FootSeries) -> np.ndarray:
 
 
 def _offset(s: FootSeries, pred: np.ndarray) -> float:
-    """The session's start position: the weighted mean of measured − model on the training
-    frames."""
-    w = 1.0 / s.sigma_mm[~s.held] ** 2
-    return float(np.sum(w * (s.x_mm[~s.held] - pred[~s.held])) / np.sum(w))
+    """The session's start position: the generalised least-squares mean of measured − model
+    on the training frames (the weighted mean where the frames' errors are independent)."""
+    m = ~s.held
+    one = s.whiten(np.ones(int(m.sum())))
+    return float(one @ s.whiten(s.x_mm[m] - pred[m]) / (one @ one))
 
 
 def params_of(base: RobotParams, law: str, phys: dict[str, float]) -> RobotParams:
@@ -300,11 +381,11 @@ def residuals(case: ContactCase, preds: list[np.ndarray] | None, held: bool = Fa
               ) -> np.ndarray:
     out = []
     for k, s in enumerate(case.series):
-        m = s.held if held else ~s.held
+        m = s.frames(held)
         if preds is None:
             out.append(np.full(int(m.sum()), PENALTY))
         else:
-            out.append((preds[k][m] - s.x_mm[m]) / s.sigma_mm[m])
+            out.append(s.whiten(preds[k][m] - s.x_mm[m], held))
     return np.concatenate(out) if out else np.zeros(0)
 
 
@@ -337,6 +418,15 @@ class DisplacementScore:
     cycle_errors_mm: list[float]
     n_train: int
     n_heldout: int
+    #: log det of the held-out frames' covariance per frame (mm²; `FootSeries.logdet`)
+    heldout_logdet: float = 0.0
+
+    @property
+    def heldout_nll(self) -> float:
+        """−2 log-likelihood per held-out frame, the constant dropped: χ² plus what the
+        model's claimed error costs (equal for two models with the same error, so then the
+        χ² decides)."""
+        return self.heldout_chi2 + self.heldout_logdet
 
     @property
     def heldout_cycle_mm(self) -> float:
@@ -357,10 +447,12 @@ def score_of(case: ContactCase, preds: list[np.ndarray] | None) -> DisplacementS
             model = np.interp([b0, b1], s.t_s, preds[k])
             errs.append(float((model[1] - model[0]) - (meas[1] - meas[0])))
     d = np.concatenate(sq) if sq else np.zeros(0)
+    logdet = sum(s.logdet(held=True) for s in case.series)
     return DisplacementScore(float(np.mean(tr ** 2)) if tr.size else math.nan,
                              float(np.mean(he ** 2)) if he.size else math.nan,
                              float(np.sqrt(np.mean(d ** 2))) if d.size else math.nan,
-                             errs, int(tr.size), int(he.size))
+                             errs, int(tr.size), int(he.size),
+                             logdet / he.size if he.size else 0.0)
 
 
 @dataclass(frozen=True)
@@ -402,6 +494,8 @@ class ContactFit:
     #: the model's foot at every frame of each session (for the figure)
     curves: list[np.ndarray] = no_json(default_factory=list)
     x: tuple[float, ...] = ()
+    #: log det of the training frames' covariance (mm²), the model's drive spread in it
+    logdet: float = 0.0
 
     @property
     def label(self) -> str:
@@ -409,11 +503,13 @@ class ContactFit:
 
     @property
     def bic(self) -> float:
-        return self.chi2 + self.k * math.log(max(self.n, 1))
+        """−2 log-likelihood (the constant dropped) + k log n: with the frames' covariance
+        in it, two models whose drive spreads differ are compared on one scale."""
+        return self.chi2 + self.logdet + self.k * math.log(max(self.n, 1))
 
     @property
     def aic(self) -> float:
-        return self.chi2 + 2 * self.k
+        return self.chi2 + self.logdet + 2 * self.k
 
     @property
     def chi2_red(self) -> float:
@@ -445,6 +541,8 @@ class ContactResult:
     params: RobotParams | None = no_json(default=None)
     base_curves: dict[str, list[np.ndarray]] = no_json(default_factory=dict)
     series: list[FootSeries] = no_json(default_factory=list)
+    #: the μ ratio's profile over its box (where the ratio is fitted)
+    ratio_profile: Profile | None = None
 
     @property
     def identified(self) -> bool:
@@ -507,7 +605,7 @@ def _serial_correlation(case: ContactCase, preds: list[np.ndarray] | None) -> fl
         return 0.0
     num = den = 0.0
     for k, s in enumerate(case.series):
-        r = ((preds[k] - s.x_mm) / s.sigma_mm)[~s.held]
+        r = s.whiten((preds[k] - s.x_mm)[~s.held])
         r = r - r.mean()
         num += float(np.sum(r[1:] * r[:-1]))
         den += float(np.sum(r * r))
@@ -593,19 +691,40 @@ def _fit_from(case: ContactCase, best: ContactStart, starts: int, at_best: int, 
                          "converged to the tolerances; the estimate is where it stopped)")
     return ContactFit(case.law, case.motion, est, chi2, n, k, sc, starts, at_best, nfev, cond,
                       inflation, rho, fit_notes, params_of(case.base, case.law, phys),
-                      preds or [], best.x)
+                      preds or [], best.x, sum(s.logdet() for s in case.series))
 
 
-def profile_case(case: ContactCase, x_best: Sequence[float], c_min_mm: float) -> ContactCase:
-    """The fit with c_min held at c_min_mm, the others from the best fit's values."""
-    k = case.names.index("c_min_mm")
-    names = case.names[:k] + case.names[k + 1:]
-    x0 = tuple(x_best[:k]) + tuple(x_best[k + 1:])
-    return ContactCase(case.law, case.motion, case.base, case.series, names,
-                       _clip(x0, case.lower[:k] + case.lower[k + 1:],
-                             case.upper[:k] + case.upper[k + 1:]),
-                       case.lower[:k] + case.lower[k + 1:], case.upper[:k] + case.upper[k + 1:],
-                       case.fixed + (("c_min_mm", float(c_min_mm)),), case.max_nfev)
+def with_spread(fit: ContactFit, case: ContactCase,
+                sessions: Sequence[tuple[SessionData, np.ndarray]], actuator: RobotParams,
+                seed: int, task_map: TaskMap, progress: Progress
+                ) -> tuple[ContactFit, ContactCase]:
+    """The fit redone with its model's drive spread (`with_drive_spread`, estimated at the
+    fit's values) in the frames' covariance, from the fit's values: the estimates, their σ
+    and the model comparisons then count the model's error from the measured A's noise.
+    Unchanged where no session has a σ of A."""
+    series = tuple(with_drive_spread(s, sess, h, fit.params, case.motion, actuator, DRAWS,
+                                     seed + k)
+                   for k, (s, (sess, h)) in enumerate(zip(case.series, sessions, strict=True)))
+    if all(s.chol is None for s in series):
+        return fit, case
+    new = replace(case, series=series, x0=_clip(fit.x, case.lower, case.upper))
+    r = task_map.map(fit_contact_start, [new], progress, f"{case.law} {case.motion} refit")[0]
+    spread = float(np.median(np.concatenate([np.std(s.spread_mm, axis=0) for s in series
+                                             if s.chol is not None])))
+    return _fit_from(new, r, fit.starts + 1, 1, fit.nfev + r.nfev,
+                     [*fit.notes, f"refitted with the model's spread from the measured A's "
+                                  f"noise ({DRAWS} redrawn drives: median {spread:.2g} mm per "
+                                  f"frame) in the frames' covariance"]), new
+
+
+def profile_case(case: ContactCase, x_best: Sequence[float], name: str, value: float
+                 ) -> ContactCase:
+    """The fit with `name` held at `value`, the others from the best fit's values."""
+    k = case.names.index(name)
+    lo, hi = case.lower[:k] + case.lower[k + 1:], case.upper[:k] + case.upper[k + 1:]
+    return replace(case, names=case.names[:k] + case.names[k + 1:],
+                   x0=_clip(tuple(x_best[:k]) + tuple(x_best[k + 1:]), lo, hi), lower=lo,
+                   upper=hi, fixed=case.fixed + ((name, float(value)),))
 
 
 def _crossing(v: np.ndarray, d: np.ndarray, i0: int, level: float, step: int) -> float:
@@ -621,43 +740,127 @@ def _crossing(v: np.ndarray, d: np.ndarray, i0: int, level: float, step: int) ->
     return math.nan
 
 
-def c_min_profile(case: ContactCase, fit: ContactFit, points: int, task_map: TaskMap,
-                  progress: Progress) -> tuple[Profile, ContactStart | None]:
-    """The χ² profile of c_min around the fit (see the module docstring), and a start at a
-    lower minimum where the profile found one (the fit was then not the global one)."""
-    c = fit.params.c_min_cm * 10.0
-    sd = fit.estimate("c_min").sigma
-    # ±4σ of the Jacobian's estimate (at least 0.5%, at most 50%): a profile that is not
-    # the quadratic the Jacobian says shows as an interval other than ±σ, or an open one
-    w = min(max(4.0 * sd / c if math.isfinite(sd) else 0.5, 0.005), 0.5)
-    grid = np.linspace(max(LOWER["c_min_mm"], c * (1 - w)), c * (1 + w), points)
-    cases = [profile_case(case, fit.x, float(v)) for v in grid]
-    results = task_map.map(fit_contact_start, cases, progress, "c_min profile")
+#: the μ ratio's profile grid: its whole box, since its χ² can be nearly flat across it
+#: (the Coulomb twin: Δχ² 8 from μ_low/μ_high 0.19, the truth, to 0.92, μ_high re-fitted
+#: along with it), where the Jacobian's σ at one end says ±0.03
+RATIO_GRID = (0.03, 0.1, 0.2, 0.35, 0.55, 0.8, 1.0)
+
+
+def _profile(case: ContactCase, fit: ContactFit, name: str, grid: Sequence[float] | np.ndarray,
+             task_map: TaskMap, progress: Progress, box_closed: bool = False
+             ) -> tuple[Profile, ContactStart | None, list[dict[str, float]]]:
+    """χ² along `name` over `grid`, the others re-fitted at each point (see the module
+    docstring): the profile, a start at a lower minimum where it found one (the fit was
+    then not the global one), and the fitted values at each of the profile's points (in
+    its order). `box_closed`: the grid spans the parameter's whole box, whose ends close an
+    interval that reaches them (else such an interval is open: not determined)."""
+    label = name.removesuffix("_mm")
+    best = fit.x[case.names.index(name)]
+    cases = [profile_case(case, fit.x, name, float(v)) for v in grid]
+    results = task_map.map(fit_contact_start, cases, progress, f"{label} profile")
     chi = np.array([2.0 * r.cost for r in results])
-    values = np.r_[grid, c]
+    values = np.r_[np.asarray(grid, float), best]
     chi_all = np.r_[chi, fit.chi2]
+    phys = [c.phys(r.x) for c, r in zip(cases, results, strict=True)] + [case.phys(fit.x)]
     order = np.argsort(values, kind="stable")
-    values, chi_all = values[order], chi_all[order]
+    values, chi_all, phys = values[order], chi_all[order], [phys[i] for i in order]
     lower_min = None
     note = ""
     i_low = int(np.argmin(chi))
     if chi[i_low] < fit.chi2 - 1e-6 * max(fit.chi2, 1.0):
         r = results[i_low]
-        k = case.names.index("c_min_mm")
+        k = case.names.index(name)
         x = tuple(r.x[:k]) + (float(grid[i_low]),) + tuple(r.x[k:])
         lower_min = ContactStart(x, r.cost, r.nfev, r.message, np.zeros((0, 0)))
-        note = (f"the profile found a lower χ² at c_min = {grid[i_low]:.3g} mm than the fit's "
-                f"{c:.3g} mm: the fit restarts from there")
+        note = (f"the profile found a lower χ² at {label} = {grid[i_low]:.3g} than the fit's "
+                f"{best:.3g}: the fit restarts from there")
     d = (chi_all - chi_all.min()) / fit.inflation
     i0 = int(np.argmin(d))
-    one = (_crossing(values, d, i0, 1.0, -1), _crossing(values, d, i0, 1.0, 1))
-    two = (_crossing(values, d, i0, 4.0, -1), _crossing(values, d, i0, 4.0, 1))
+
+    def interval(level):
+        lo, hi = _crossing(values, d, i0, level, -1), _crossing(values, d, i0, level, 1)
+        if box_closed:
+            lo, hi = (values[0] if math.isnan(lo) else lo), (values[-1] if math.isnan(hi)
+                                                             else hi)
+        return lo, hi
+
+    one, two = interval(1.0), interval(4.0)
     if not all(math.isfinite(v) for v in two):
         note = (note + "; " if note else "") + (
-            "the 2-σ interval reaches the profile's grid end: c_min is not determined to "
+            f"the 2-σ interval reaches the profile's grid end: {label} is not determined to "
             "that level by these data")
-    return Profile("c_min_mm", values.tolist(), d.tolist(), float(values[i0]), one, two,
-                   note), lower_min
+    return (Profile(name, values.tolist(), d.tolist(), float(values[i0]), one, two, note),
+            lower_min, phys)
+
+
+def c_min_profile(case: ContactCase, fit: ContactFit, points: int, task_map: TaskMap,
+                  progress: Progress) -> tuple[Profile, ContactStart | None]:
+    """The χ² profile of c_min around the fit, ±4σ of the Jacobian's estimate (at least
+    0.5%, at most 50%): a profile that is not the quadratic the Jacobian says shows as an
+    interval other than ±σ, or an open one."""
+    c = fit.params.c_min_cm * 10.0
+    sd = fit.estimate("c_min").sigma
+    w = min(max(4.0 * sd / c if math.isfinite(sd) else 0.5, 0.005), 0.5)
+    grid = np.linspace(max(LOWER["c_min_mm"], c * (1 - w)), c * (1 + w), points)
+    prof, lower, _ = _profile(case, fit, "c_min_mm", grid, task_map, progress)
+    return prof, lower
+
+
+def ratio_profile(case: ContactCase, fit: ContactFit, task_map: TaskMap, progress: Progress
+                  ) -> tuple[Profile, ContactStart | None, list[dict[str, float]]]:
+    """The χ² profile of μ_low/μ_high over its whole box (RATIO_GRID) and ±4σ of the
+    Jacobian's estimate around the fit (5 points: a well-determined ratio's profile is
+    resolved there, where the box's grid alone would cut its interval by straight lines
+    between far points), the others re-fitted at each point, with the fitted values along
+    it."""
+    r = fit.estimate("mu_low/mu_high")
+    lo, hi = case.lower[case.names.index("mu_ratio")], case.upper[case.names.index("mu_ratio")]
+    w = 4.0 * r.sigma if math.isfinite(r.sigma) else 0.0
+    local = (np.linspace(max(lo, r.value - w), min(hi, r.value + w), 5) if w > 0 else
+             np.zeros(0))
+    grid = np.unique(np.round(np.r_[RATIO_GRID, local], 12))
+    return _profile(case, fit, "mu_ratio", grid, task_map, progress, box_closed=True)
+
+
+def _with_ratio_profile(fit: ContactFit, prof: Profile, path: list[dict[str, float]]
+                        ) -> ContactFit:
+    """The ratio's σ from its profile: a quarter of its 2-σ interval where that is wider
+    than the Jacobian's (the profile's shape
+    can be a narrow dip beside a long shelf, where half the 1-σ interval would say little);
+    every other estimate's σ at least a quarter of the range its re-fitted value spans over
+    the ratio's 2-σ interval (linear between the profile's points): the valley the ratio
+    moves along carries the others with it, and the projection of the 2-σ region on each is
+    at least that wide. The Jacobian's σ at the best point alone can be many times narrower
+    where the χ² valley is not a quadratic (the Coulomb twin: ±0.008 on a ratio whose
+    profile stays within 2σ from 0.6 to 0.92)."""
+    lo, hi = prof.two_sigma
+    closed = all(map(math.isfinite, (lo, hi)))
+    v = np.asarray(prof.values)
+    inside = np.linspace(lo, hi, 33) if closed else v
+    span = {}
+    for n in ("f_gnd_mm", "c_min_mm", "mu_high", "mu_low"):
+        vals = np.array([p["mu_ratio"] * p["mu_high"] if n == "mu_low" else p[n]
+                         for p in path])
+        span[n] = 0.25 * float(np.ptp(np.interp(inside, v, vals)))
+    names = {"f_gnd": "f_gnd_mm", "c_min": "c_min_mm", "mu_low/mu_high": "mu_ratio"}
+    est = []
+    for e in fit.estimates:
+        n = names.get(e.name, "mu_low" if e.name.endswith("mu_low") else "mu_high")
+        if e.status in ("fixed", "at bound"):
+            est.append(e)
+            continue
+        if n == "mu_ratio":
+            # an interval from one end of the box to the other says nothing, however the
+            # ratio's σ compares with its value
+            whole = closed and lo <= v[0] and hi >= v[-1]
+            sd = math.inf if whole or not closed else max(e.sigma, 0.25 * (hi - lo))
+        else:
+            sd = max(e.sigma, span[n])
+        status = "not determined" if (e.status == "not determined" and n != "mu_ratio") or \
+            not math.isfinite(sd) or sd > UNDETERMINED * max(abs(e.value), FLOOR[n]) \
+            else "determined"
+        est.append(Estimate(e.name, e.side, e.value, sd, e.unit, status))
+    return replace(fit, estimates=est)
 
 
 def _with_profile(fit: ContactFit, prof: Profile) -> ContactFit:
@@ -673,20 +876,19 @@ def _with_profile(fit: ContactFit, prof: Profile) -> ContactFit:
                 else "not determined")
             e = Estimate(e.name, e.side, e.value, sd, e.unit, status)
         est.append(e)
-    return ContactFit(fit.law, fit.motion, est, fit.chi2, fit.n, fit.k, fit.score, fit.starts,
-                      fit.at_best, fit.nfev, fit.condition, fit.inflation, fit.correlation,
-                      fit.notes, fit.params, fit.curves, fit.x)
+    return replace(fit, estimates=est)
 
 
 def _better(a: ContactFit, b: ContactFit) -> tuple[bool, bool]:
-    """(a better on the held-out frames, a lower BIC)."""
-    return a.score.heldout_chi2 < b.score.heldout_chi2, a.bic < b.bic
+    """(a better on the held-out frames, a lower BIC): both likelihoods with each model's
+    own covariance of the frames."""
+    return a.score.heldout_nll < b.score.heldout_nll, a.bic < b.bic
 
 
 def choose_law(viscous: ContactFit, coulomb: ContactFit) -> tuple[str, str]:
     ho, ic = _better(viscous, coulomb)
-    nums = (f"held-out χ² per frame {viscous.score.heldout_chi2:.3g} (viscous) vs "
-            f"{coulomb.score.heldout_chi2:.3g} (coulomb), BIC {viscous.bic:.1f} vs "
+    nums = (f"held-out −2 log L per frame {viscous.score.heldout_nll:.3g} (viscous) vs "
+            f"{coulomb.score.heldout_nll:.3g} (coulomb), BIC {viscous.bic:.1f} vs "
             f"{coulomb.bic:.1f}")
     if ho == ic:
         law = VISCOUS if ho else COULOMB
@@ -699,8 +901,8 @@ def choose_law(viscous: ContactFit, coulomb: ContactFit) -> tuple[str, str]:
 
 def choose_motion(dynamic: ContactFit, qs: ContactFit) -> tuple[str, str]:
     ho, ic = _better(dynamic, qs)
-    nums = (f"held-out χ² per frame {dynamic.score.heldout_chi2:.3g} (dynamic) vs "
-            f"{qs.score.heldout_chi2:.3g} (quasi-static), BIC {dynamic.bic:.1f} vs "
+    nums = (f"held-out −2 log L per frame {dynamic.score.heldout_nll:.3g} (dynamic) vs "
+            f"{qs.score.heldout_nll:.3g} (quasi-static), BIC {dynamic.bic:.1f} vs "
             f"{qs.bic:.1f}")
     if ho and ic:
         return DYNAMIC, f"the dynamic model predicts the held-out cycles better and its " \
@@ -764,14 +966,19 @@ def identify_contact(sessions: Sequence[SessionData], robot: RobotParams,
         ContactCase(robot.friction_law, DYNAMIC, robot, series, (), (), (), (), (), 1), robot)
     n_random = max(starts - 1, 0)
     fits: dict[tuple[str, str], tuple[ContactFit, ContactCase]] = {}
+
+    def fit(law, motion, firsts, n, seed_):
+        # each model fitted on the frames' σ, then refitted with its own drive spread
+        return with_spread(*fit_model(law, motion, robot, series, firsts, n, seed_, max_nfev,
+                                      task_map, progress), pairs, robot, seed_, task_map,
+                           progress)
+
     if VISCOUS in laws:
-        fits[(VISCOUS, DYNAMIC)] = vd, _ = fit_model(
-            VISCOUS, DYNAMIC, robot, series, [phys_of(robot, VISCOUS)], n_random, seed,
-            max_nfev, task_map, progress)
-        fits[(VISCOUS, QUASI_STATIC)] = fit_model(
-            VISCOUS, QUASI_STATIC, robot, series,
-            [phys_of(robot, VISCOUS), phys_of(vd.params, VISCOUS)], n_random, seed + 1,
-            max_nfev, task_map, progress)
+        fits[(VISCOUS, DYNAMIC)] = vd, _ = fit(VISCOUS, DYNAMIC, [phys_of(robot, VISCOUS)],
+                                               n_random, seed)
+        fits[(VISCOUS, QUASI_STATIC)] = fit(
+            VISCOUS, QUASI_STATIC, [phys_of(robot, VISCOUS), phys_of(vd.params, VISCOUS)],
+            n_random, seed + 1)
     if COULOMB in laws:
         # the Coulomb law's solve is ~7x dearer: from the base's values (and, with two or
         # more starts, from the viscous fit's contact)
@@ -779,8 +986,7 @@ def identify_contact(sessions: Sequence[SessionData], robot: RobotParams,
         if starts > 1 and VISCOUS in laws:
             firsts.append(dict(phys_of(fits[(VISCOUS, DYNAMIC)][0].params, VISCOUS),
                                mu_high=robot.coulomb_mu_high))
-        fits[(COULOMB, DYNAMIC)] = fit_model(COULOMB, DYNAMIC, robot, series, firsts, 0, seed,
-                                             max_nfev, task_map, progress)
+        fits[(COULOMB, DYNAMIC)] = fit(COULOMB, DYNAMIC, firsts, 0, seed)
     if len(laws) == 2:
         law, law_reason = choose_law(fits[(VISCOUS, DYNAMIC)][0], fits[(COULOMB, DYNAMIC)][0])
     else:
@@ -792,18 +998,34 @@ def identify_contact(sessions: Sequence[SessionData], robot: RobotParams,
         motion, motion_reason = DYNAMIC, "the Coulomb law is fitted dynamically only (its " \
             "quasi-static limit errs by 0.06-0.5 mm per cycle at every mass, docs/model.md §11)"
     chosen, case = fits[(law, motion)]
-    prof = None
+    prof = ratio_prof = None
     if profile_points > 0:
-        prof, lower = c_min_profile(case, chosen, profile_points, task_map, progress)
-        if lower is not None:
-            restart = ContactCase(case.law, case.motion, case.base, case.series, case.names,
-                                  _clip(lower.x, case.lower, case.upper), case.lower,
-                                  case.upper, case.fixed, case.max_nfev)
-            r = task_map.map(fit_contact_start, [restart], progress, "restart")[0]
-            chosen = _fit_from(restart, r, chosen.starts + 1, 1, chosen.nfev + r.nfev,
-                               [prof.note.split(";")[0]])
-            prof, _ = c_min_profile(restart, chosen, profile_points, task_map, progress)
-        chosen = _with_profile(chosen, prof)
+        # the ratio's profile over its box first: a lower minimum it finds (another basin
+        # of the valley) is where the fit restarts, and so is c_min's
+        for which in ("mu_ratio", "c_min_mm"):
+            if which not in case.names:
+                continue
+            if which == "mu_ratio":
+                p, lower, path = ratio_profile(case, chosen, task_map, progress)
+            else:
+                p, lower = c_min_profile(case, chosen, profile_points, task_map, progress)
+            if lower is not None:
+                case = replace(case, x0=_clip(lower.x, case.lower, case.upper))
+                r = task_map.map(fit_contact_start, [case], progress, "restart")[0]
+                chosen = _fit_from(case, r, chosen.starts + 1, 1, chosen.nfev + r.nfev,
+                                   [*chosen.notes, p.note.split(";")[0]])
+                if which == "mu_ratio":
+                    p, _, path = ratio_profile(case, chosen, task_map, progress)
+                else:
+                    p, _ = c_min_profile(case, chosen, profile_points, task_map, progress)
+            if which == "mu_ratio":
+                ratio_prof, ratio_path = p, path
+            else:
+                prof = p
+        if prof is not None:
+            chosen = _with_profile(chosen, prof)
+        if ratio_prof is not None:
+            chosen = _with_ratio_profile(chosen, ratio_prof, ratio_path)
         fits[(law, motion)] = (chosen, case)
     not_identifiable = []
     mu_name = "mu_high" if law == VISCOUS else "coulomb_mu_high"
@@ -823,9 +1045,16 @@ def identify_contact(sessions: Sequence[SessionData], robot: RobotParams,
                      f"{robot.mass_g:.4g} g (ρ0 L)")
     if prof is not None and prof.note:
         notes.append(f"c_min profile: {prof.note}")
+    if ratio_prof is not None:
+        one, two = ratio_prof.one_sigma, ratio_prof.two_sigma
+        notes.append(f"μ_low/μ_high profile over its box and around the fit "
+                     f"({len(ratio_prof.values)} points, the others re-fitted): 1-σ "
+                     f"{one[0]:.3g}-{one[1]:.3g}, 2-σ {two[0]:.3g}-{two[1]:.3g}; the other "
+                     "estimates' σ at least a quarter of the range they span along its 2-σ "
+                     "interval" + (f"; {ratio_prof.note}" if ratio_prof.note else ""))
     result_fits = [fits[k][0] for k in ((VISCOUS, DYNAMIC), (VISCOUS, QUASI_STATIC),
                                         (COULOMB, DYNAMIC)) if k in fits]
     return ContactResult(IDENTIFIED, f"{law} friction, {motion} model", {}, result_fits, law,
                          motion, law_reason, motion_reason, base_scores, prof,
                          not_identifiable, held_text, notes, chosen.params, base_curves,
-                         list(series))
+                         list(series), ratio_prof)
