@@ -119,21 +119,3 @@ def test_height_and_slope_are_consistent(model):
     smooth = (np.abs(mid - d) > 0.1) & (np.abs(mid - 6.636) > 0.1)
     assert np.max(np.abs(fd - model.slope(mid, 0.5, 0.4, d))[smooth]) < 1e-5
     assert f[0] > 0 and np.all(np.isfinite(fp))
-
-
-def test_the_auto_step_is_chosen_once_per_shape_and_for_the_shape_alone():
-    """ShapeModel.of remembers the quadrature step it chose by the shape's own fields: a
-    robot with other contact and friction values (what identify's fit asks for at every
-    evaluation) gets the step a fresh choice gives and its own params; another shape
-    chooses afresh."""
-    from inchworm_lab.model import shape as shape_mod
-
-    base = RobotParams(alpha=1.6, beta=2.9, sigma_min_cm=6.1, length_cm=8.3)
-    other = base.replace(f_gnd_cm=0.07, c_min_cm=0.3, mu_high_g_per_cm_s=300.0)
-    m1, m2 = ShapeModel.of(base), ShapeModel.of(other)
-    assert m2.params == other and m1.params == base
-    assert m1.rule.step == m2.rule.step == shape_mod._choose_step(other)
-    assert float(m2.delta_lambda(0.5, 0.4)) == float(
-        ShapeModel.of(other, step=shape_mod._choose_step(other)).delta_lambda(0.5, 0.4))
-    bent = base.replace(beta=1.5)
-    assert ShapeModel.of(bent).rule.step == shape_mod._choose_step(bent)

@@ -300,29 +300,10 @@ def _bump_slope(p: RobotParams, x: np.ndarray, xc: np.ndarray) -> np.ndarray:
     return g
 
 
-#: the step `_auto_model` chose, by the fields the shape depends on (alpha, beta, sigma_min,
-#: L, a_max): the contact fit of `identify` asks for the shape of one robot with other
-#: contact and friction values at every evaluation, and the choice (seven rules, ~30 ms)
-#: was a tenth of its time. In memory, per process; bounded.
-_STEPS: dict[tuple[float, ...], float] = {}
-_STEPS_MAX = 256
-
-
 def _auto_model(params: RobotParams) -> ShapeModel:
     """The coarsest tanh-sinh step whose Delta-lambda and CoM_x agree with the next finer
     step to 2e-14 cm (the root tolerance) at probe shapes spread over the feasible domain,
-    the boundary included (chosen once per shape: `_STEPS`)."""
-    key = (params.alpha, params.beta, params.sigma_min_cm, params.length_cm, params.a_max_cm)
-    step = _STEPS.get(key)
-    if step is None:
-        step = _choose_step(params)
-        if len(_STEPS) >= _STEPS_MAX:
-            _STEPS.clear()
-        _STEPS[key] = step
-    return ShapeModel._with_rule(params, tanh_sinh(step))
-
-
-def _choose_step(params: RobotParams) -> float:
+    the boundary included."""
     steps = (1 / 6, 1 / 8, 1 / 12, 1 / 16, 1 / 24, 1 / 32, 1 / 48)
     models = [ShapeModel._with_rule(params, tanh_sinh(h)) for h in steps]
     finest = models[-1]
@@ -341,5 +322,5 @@ def _choose_step(params: RobotParams) -> float:
         except InfeasibleActuation:
             continue
         if max(np.max(np.abs(di - dn)), np.max(np.abs(ci - cn))) <= 2 * ROOT_TOL_CM:
-            return model_i.rule.step
-    return finest.rule.step
+            return model_i
+    return finest

@@ -31,7 +31,7 @@ calibration's mass (ρ0 L), which the report states.
 
 **The model's own error from the measured A's noise** (errors in variables): each model is
 fitted on the frames' σ, then refitted from there with a covariance of the frames that adds
-the spread of 16 predictions at the fit's values, each driven by the measured A redrawn
+the spread of 24 predictions at the fit's values, each driven by the measured A redrawn
 within its σ (`with_drive_spread`): under the Coulomb law near a tie of the feet's loads
 that spread is ~0.1 mm, five times the camera's σ, and mostly a lasting shift. Residuals
 are whitened by that covariance's Cholesky factor, the offset is its generalised least-
@@ -97,7 +97,7 @@ CHEB_NODES = 12
 DIFF_STEP = 1e-3
 #: predictions driven by the measured A redrawn within its σ, for the model's own error
 #: from the drive's noise (`with_drive_spread`; the covariance's rank is DRAWS − 1)
-DRAWS = 16
+DRAWS = 24
 #: a residual where the model cannot be solved (a parameter set that fails): a barrier
 PENALTY = 1e4
 #: a parameter with σ above this share of its size (or floor) is not determined
@@ -743,7 +743,7 @@ def _crossing(v: np.ndarray, d: np.ndarray, i0: int, level: float, step: int) ->
 #: the μ ratio's profile grid: its whole box, since its χ² can be nearly flat across it
 #: (the Coulomb twin: Δχ² 8 from μ_low/μ_high 0.19, the truth, to 0.92, μ_high re-fitted
 #: along with it), where the Jacobian's σ at one end says ±0.03
-RATIO_GRID = (0.03, 0.15, 0.4, 0.7, 1.0)
+RATIO_GRID = (0.03, 0.1, 0.2, 0.35, 0.55, 0.8, 1.0)
 
 
 def _profile(case: ContactCase, fit: ContactFit, name: str, grid: Sequence[float] | np.ndarray,
@@ -808,16 +808,16 @@ def c_min_profile(case: ContactCase, fit: ContactFit, points: int, task_map: Tas
 
 def ratio_profile(case: ContactCase, fit: ContactFit, task_map: TaskMap, progress: Progress
                   ) -> tuple[Profile, ContactStart | None, list[dict[str, float]]]:
-    """The χ² profile of μ_low/μ_high over its whole box (RATIO_GRID) and at ±1.5σ and ±4σ
-    of the Jacobian's estimate around the fit (a well-determined ratio's profile is
+    """The χ² profile of μ_low/μ_high over its whole box (RATIO_GRID) and ±4σ of the
+    Jacobian's estimate around the fit (5 points: a well-determined ratio's profile is
     resolved there, where the box's grid alone would cut its interval by straight lines
     between far points), the others re-fitted at each point, with the fitted values along
     it."""
     r = fit.estimate("mu_low/mu_high")
     lo, hi = case.lower[case.names.index("mu_ratio")], case.upper[case.names.index("mu_ratio")]
     w = 4.0 * r.sigma if math.isfinite(r.sigma) else 0.0
-    local = np.clip(r.value + w * np.array([-1.0, -0.375, 0.375, 1.0]), lo, hi) if w > 0 \
-        else np.zeros(0)
+    local = (np.linspace(max(lo, r.value - w), min(hi, r.value + w), 5) if w > 0 else
+             np.zeros(0))
     grid = np.unique(np.round(np.r_[RATIO_GRID, local], 12))
     return _profile(case, fit, "mu_ratio", grid, task_map, progress, box_closed=True)
 
